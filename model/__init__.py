@@ -1,0 +1,1 @@
+"""The default body model (humanoid.urdf and its meshes), shipped as package data."""

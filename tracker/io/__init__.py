@@ -1,0 +1,1 @@
+"""Readers and writers of the files people already use (TRC, calibration, results)."""

@@ -1,0 +1,1 @@
+"""Synthetic multi-camera takes rendered from the body model."""

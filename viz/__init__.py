@@ -1,0 +1,1 @@
+"""Visualisation: meshcat viewer, image overlays, plots (optional extra ``viz``)."""
