@@ -1,0 +1,597 @@
+"""Pinhole cameras with OpenCV distortion, camera rigs, and their calibration files.
+
+Conventions (OpenCV): ``x_cam = R @ X_world + t`` in metres, camera frame x right, y down,
+z forward; ``p = K @ x_cam``; pixel (0, 0) is the centre of the top-left pixel; distortion
+``(k1, k2, p1, p2, k3)``; camera centre ``C = -R.T @ t``.
+
+Calibration files read by :meth:`Rig.load`: Pose2Sim / anipose TOML (translations in metres)
+and OpenCV YAML as EasyMocap writes it (``intri.yml`` + ``extri.yml``). :meth:`Rig.save`
+writes the TOML format.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import sys
+import tempfile
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tracker.errors import CalibrationError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+#: Smallest depth (metres) counted as in front of a camera; projection clamps depth to it.
+MIN_DEPTH = 1e-6
+#: Tolerance on ``R.T @ R - I`` (max abs entry) for a matrix to count as a rotation.
+ROTATION_TOL = 1e-6
+
+SizeArg = tuple[int, int] | Mapping[str, tuple[int, int]] | None
+
+
+def _field_error(camera: str, fieldname: str, detail: str) -> CalibrationError:
+    err = CalibrationError(f"camera {camera!r}: {fieldname}: {detail}")
+    err.field, err.detail = fieldname, detail  # lets file loaders re-word it with file fields
+    return err
+
+
+def _checked(camera: str, fieldname: str, value, sizes: tuple[int, ...], shape=None) -> np.ndarray:
+    """A read-only float64 copy of ``value``, with ``size in sizes`` (and ``shape`` if given)."""
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise _field_error(camera, fieldname, f"not a numeric array ({e})") from None
+    if (shape is not None and a.shape != shape) or a.size not in sizes or a.ndim > 2:
+        want = shape if shape is not None else f"{' or '.join(map(str, sizes))} values"
+        raise _field_error(camera, fieldname, f"expected {want}, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise _field_error(camera, fieldname, f"non-finite value in {a.tolist()}")
+    a = a if shape is not None else a.ravel()
+    a.flags.writeable = False
+    return a
+
+
+def _points(points: np.ndarray, dim: int, what: str) -> np.ndarray:
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim == 0 or p.shape[-1] != dim:
+        raise ValueError(f"{what}: expected shape (..., {dim}), got {p.shape}")
+    return p
+
+
+@dataclass(frozen=True, eq=False)
+class Camera:
+    """A calibrated pinhole camera with OpenCV radial-tangential distortion.
+
+    Attributes:
+        name: camera name, unique within a rig.
+        K: (3, 3) intrinsics ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` in pixels (no skew).
+        dist: (5,) distortion ``(k1, k2, p1, p2, k3)``; 4 values are accepted (k3 = 0).
+        R: (3, 3) world -> camera rotation.
+        t: (3,) world -> camera translation, metres.
+        size: ``(width, height)`` in pixels.
+        rvec: (3,) Rodrigues vector of R. Computed from R if omitted; kept when given so that
+            files storing Rodrigues vectors round-trip bit for bit.
+
+    Raises:
+        CalibrationError: naming the camera and the field, on any invalid value.
+    """
+
+    name: str
+    K: np.ndarray
+    dist: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    size: tuple[int, int]
+    rvec: np.ndarray | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise CalibrationError(f"camera name must be a non-empty string, got {self.name!r}")
+        name = self.name
+        K = _checked(name, "K", self.K, (9,), (3, 3))
+        if K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise _field_error(
+                name, "K", f"focal lengths must be positive, got {K[0, 0]}, {K[1, 1]}"
+            )
+        if K[0, 1] != 0 or K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
+            raise _field_error(
+                name, "K", f"expected [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}"
+            )
+        dist = _checked(name, "dist", self.dist, (4, 5))
+        if dist.size == 4:
+            dist = np.append(dist, 0.0)
+            dist.flags.writeable = False
+        R = _checked(name, "R", self.R, (9,), (3, 3))
+        err = float(np.abs(R.T @ R - np.eye(3)).max())
+        det = float(np.linalg.det(R))
+        if err > ROTATION_TOL or det < 0:
+            raise _field_error(
+                name, "R", f"not a rotation (|R.T R - I| = {err:.3g}, det = {det:.6g})"
+            )
+        t = _checked(name, "t", self.t, (3,))
+        try:
+            w, h = (float(s) for s in self.size)
+        except (TypeError, ValueError):
+            raise _field_error(
+                name, "size", f"expected (width, height), got {self.size!r}"
+            ) from None
+        if not (w > 0 and h > 0 and w.is_integer() and h.is_integer()):
+            raise _field_error(name, "size", f"expected positive integers, got {self.size!r}")
+        if self.rvec is None:
+            rvec = cv2.Rodrigues(R)[0].ravel()
+            rvec.flags.writeable = False
+        else:
+            rvec = _checked(name, "rvec", self.rvec, (3,))
+            gap = float(np.abs(cv2.Rodrigues(rvec)[0] - R).max())
+            if gap > ROTATION_TOL:
+                raise _field_error(name, "rvec", f"disagrees with R by {gap:.3g}")
+        for key, value in (("K", K), ("dist", dist), ("R", R), ("t", t), ("rvec", rvec)):
+            object.__setattr__(self, key, value)
+        object.__setattr__(self, "size", (int(w), int(h)))
+
+    @classmethod
+    def from_rvec(cls, name: str, K, dist, rvec, t, size: tuple[int, int]) -> Camera:
+        """A camera whose rotation is given as a (3,) Rodrigues vector (world -> camera)."""
+        rvec = _checked(name, "rvec", rvec, (3,))
+        return cls(name, K, dist, cv2.Rodrigues(rvec)[0], t, size, rvec=rvec)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Camera):
+            return NotImplemented
+        return (
+            self.name == other.name
+            and self.size == other.size
+            and all(
+                np.array_equal(getattr(self, k), getattr(other, k)) for k in "K dist R t".split()
+            )
+        )
+
+    __hash__ = None  # mutable-looking arrays inside: not hashable
+
+    @property
+    def width(self) -> int:
+        """Image width in pixels."""
+        return self.size[0]
+
+    @property
+    def height(self) -> int:
+        """Image height in pixels."""
+        return self.size[1]
+
+    @property
+    def center(self) -> np.ndarray:
+        """(3,) camera centre in the world frame, metres: ``-R.T @ t``."""
+        return -self.R.T @ self.t
+
+    @property
+    def KR(self) -> np.ndarray:
+        """(3, 3) ``K @ R``, for the cheap pinhole Jacobian rows."""
+        return self.K @ self.R
+
+    @property
+    def P(self) -> np.ndarray:
+        """(3, 4) projection matrix ``K @ [R | t]`` (pinhole part, no distortion)."""
+        return self.K @ np.column_stack([self.R, self.t])
+
+    @property
+    def has_distortion(self) -> bool:
+        """True if any distortion coefficient is non-zero."""
+        return bool(np.any(self.dist != 0))
+
+    def to_camera(self, points_world: np.ndarray) -> np.ndarray:
+        """World points to the camera frame.
+
+        Args:
+            points_world: (..., 3) metres, world frame.
+
+        Returns:
+            (..., 3) metres, camera frame (z is the depth along the optical axis).
+        """
+        return _points(points_world, 3, "points_world") @ self.R.T + self.t
+
+    def in_front(self, points_world: np.ndarray) -> np.ndarray:
+        """(...,) bool: depth greater than :data:`MIN_DEPTH` (metres)."""
+        return self.to_camera(points_world)[..., 2] > MIN_DEPTH
+
+    def _normalised(self, points_world: np.ndarray):
+        xc = self.to_camera(points_world)
+        z = np.maximum(xc[..., 2], MIN_DEPTH)
+        return xc[..., 0] / z, xc[..., 1] / z, z
+
+    def _distort(self, x: np.ndarray, y: np.ndarray):
+        k1, k2, p1, p2, k3 = self.dist
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        return xd, yd
+
+    def project(self, points_world: np.ndarray) -> np.ndarray:
+        """Project world points to pixels with the full OpenCV distortion model.
+
+        Points at depth below :data:`MIN_DEPTH` (behind the camera) are projected with their depth
+        clamped to :data:`MIN_DEPTH`: the result is finite but meaningless; mask with
+        :meth:`in_front`.
+
+        Args:
+            points_world: (..., 3) metres, world frame.
+
+        Returns:
+            (..., 2) pixels ``(u, v)``, (0, 0) the centre of the top-left pixel.
+        """
+        x, y, _ = self._normalised(points_world)
+        if self.has_distortion:
+            x, y = self._distort(x, y)
+        K = self.K
+        return np.stack([K[0, 0] * x + K[0, 2], K[1, 1] * y + K[1, 2]], axis=-1)
+
+    def project_jacobian(self, points_world: np.ndarray) -> np.ndarray:
+        """Derivative of :meth:`project` with respect to the world point, distortion included.
+
+        Args:
+            points_world: (..., 3) metres, world frame.
+
+        Returns:
+            (..., 2, 3) pixels per metre. Meaningless (but finite) where not :meth:`in_front`.
+        """
+        x, y, z = self._normalised(points_world)
+        zero = np.zeros_like(x)
+        # d(x, y)/d x_cam for x = X/Z, y = Y/Z
+        J_n = np.stack(
+            [np.stack([1 / z, zero, -x / z], -1), np.stack([zero, 1 / z, -y / z], -1)], -2
+        )
+        fx, fy = self.K[0, 0], self.K[1, 1]
+        if self.has_distortion:
+            k1, k2, p1, p2, k3 = self.dist
+            r2 = x * x + y * y
+            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            dradial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)  # d radial / d r2
+            dxx = radial + 2 * x * x * dradial + 2 * p1 * y + 6 * p2 * x
+            dxy = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y  # also d yd / d x
+            dyy = radial + 2 * y * y * dradial + 6 * p1 * y + 2 * p2 * x
+            J_d = np.stack(
+                [np.stack([fx * dxx, fx * dxy], -1), np.stack([fy * dxy, fy * dyy], -1)], -2
+            )
+            J_n = J_d @ J_n
+        else:
+            J_n = J_n * np.array([fx, fy])[:, None]
+        return J_n @ self.R
+
+    def _normalised_from_pixels(self, pixels: np.ndarray) -> np.ndarray:
+        flat = pixels.reshape(-1, 2)
+        if not self.has_distortion:
+            K = self.K
+            return (flat - K[:2, 2]) / np.array([K[0, 0], K[1, 1]])
+        # Iterate to convergence: OpenCV's default is 5 fixed iterations (visible error at corners).
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+        src = np.ascontiguousarray(flat, dtype=np.float64).reshape(-1, 1, 2)
+        if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4
+            out = cv2.undistortPointsIter(src, self.K, self.dist, None, None, crit)
+        else:  # OpenCV 5
+            out = cv2.undistortPoints(src, self.K, self.dist, criteria=crit)
+        return out.reshape(-1, 2)
+
+    def unproject(self, pixels: np.ndarray) -> np.ndarray:
+        """Unit viewing rays through pixels, undistorted, in the world frame.
+
+        Args:
+            pixels: (..., 2) pixel coordinates ``(u, v)``.
+
+        Returns:
+            (..., 3) unit directions in the world frame; the rays start at :attr:`center`.
+        """
+        pixels = _points(pixels, 2, "pixels")
+        xy = self._normalised_from_pixels(pixels)
+        rays = np.column_stack([xy, np.ones(len(xy))])
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        return (rays @ self.R).reshape(*pixels.shape[:-1], 3)  # rays @ R == (R.T @ rays.T).T
+
+    @cached_property
+    def _pixel_rays(self) -> np.ndarray:
+        u, v = np.meshgrid(np.arange(self.width, dtype=float), np.arange(self.height, dtype=float))
+        rays = self.unproject(np.stack([u, v], axis=-1))
+        rays.flags.writeable = False
+        return rays
+
+    def pixel_rays_world(self) -> np.ndarray:
+        """(H, W, 3) unit world directions of the rays through every pixel centre (cached)."""
+        return self._pixel_rays
+
+
+@dataclass(frozen=True)
+class Rig:
+    """An ordered set of cameras with unique names.
+
+    Index by position (``rig[0]``) or by name (``rig["cam0"]``); iterating yields cameras.
+
+    Attributes:
+        cameras: the cameras, in file order.
+    """
+
+    cameras: tuple[Camera, ...]
+
+    def __post_init__(self) -> None:
+        cams = tuple(self.cameras)
+        if not cams:
+            raise CalibrationError("a rig needs at least one camera")
+        for c in cams:
+            if not isinstance(c, Camera):
+                raise CalibrationError(
+                    f"rig entries must be Camera objects, got {type(c).__name__}"
+                )
+        names = [c.name for c in cams]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise CalibrationError(f"duplicate camera names in rig: {', '.join(dup)}")
+        object.__setattr__(self, "cameras", cams)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Camera names, in order."""
+        return tuple(c.name for c in self.cameras)
+
+    def __len__(self) -> int:
+        return len(self.cameras)
+
+    def __iter__(self) -> Iterator[Camera]:
+        return iter(self.cameras)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.names
+
+    def __getitem__(self, key: int | str) -> Camera:
+        if isinstance(key, str):
+            for c in self.cameras:
+                if c.name == key:
+                    return c
+            raise KeyError(f"no camera {key!r} in rig; cameras: {', '.join(self.names)}")
+        return self.cameras[key]
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, size: SizeArg = None) -> Rig:
+        """Read a calibration: Pose2Sim/anipose ``.toml``, or EasyMocap ``intri.yml``/``extri.yml``.
+
+        Args:
+            path: a ``.toml`` file; or an EasyMocap folder, or its ``intri.yml`` (``extri.yml``
+                must be its sibling).
+            size: image ``(width, height)`` in pixels, for all cameras or as ``{name: (w, h)}``.
+                Only used by EasyMocap files, which store no size (unless ``H_``/``W_`` keys).
+
+        Returns:
+            The rig, cameras in file order. Translations are in metres (as Pose2Sim writes).
+
+        Raises:
+            CalibrationError: naming the file, the camera and the field.
+        """
+        p = Path(path)
+        if p.is_dir() or p.suffix.lower() in (".yml", ".yaml"):
+            return cls(_load_easymocap(p, size))
+        return cls(_load_toml(p))
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the rig as a Pose2Sim/anipose TOML file (atomically; floats as ``repr``).
+
+        Rotations are written as Rodrigues vectors, translations in metres. Loading the file back
+        gives cameras equal to these ones (bit for bit when each camera's ``rvec`` produced its R,
+        as for cameras read from TOML, EasyMocap ``R_`` or :meth:`ring`).
+        """
+        lines = []
+        for c in self.cameras:
+            if c.name.lower() == "metadata":
+                raise CalibrationError(f"{path}: a camera named {c.name!r} clashes with [metadata]")
+            dist = c.dist if c.dist[4] != 0 else c.dist[:4]
+            lines += [
+                f"[{_toml_key(c.name)}]",
+                f"name = {_toml_str(c.name)}",
+                f"size = [{c.size[0]}, {c.size[1]}]",
+                f"matrix = [{', '.join(_toml_list(row) for row in c.K)}]",
+                f"distortions = {_toml_list(dist)}",
+                f"rotation = {_toml_list(c.rvec)}",
+                f"translation = {_toml_list(c.t)}",
+                "fisheye = false",
+                "",
+            ]
+        lines += ["[metadata]", "adjusted = false", "error = 0.0", ""]
+        p = Path(path)
+        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+                f.write("\n".join(lines))
+            os.replace(tmp, p)
+        except BaseException:
+            os.unlink(tmp)
+            raise
+
+    @classmethod
+    def ring(
+        cls,
+        n: int = 6,
+        size: tuple[int, int] = (640, 480),
+        radius: float = 4.0,
+        height: float = 1.2,
+        target: tuple[float, float, float] = (0.0, 0.0, 0.9),
+        fov_deg: float = 50.0,
+    ) -> Rig:
+        """``n`` cameras evenly spaced on a circle around the world Z axis, looking at ``target``.
+
+        Camera i sits at angle ``2 pi i / n`` from +x, ``radius`` metres from the axis, ``height``
+        metres up, without roll (image up is as close to world +Z as possible), with square
+        pixels, the principal point at the image centre and zero distortion. With the defaults a
+        2 m person standing at the target spans about 70% of the image height.
+
+        Args:
+            n: number of cameras, named ``cam0`` .. ``cam{n-1}``.
+            size: image ``(width, height)``, pixels.
+            radius: distance from the Z axis, metres.
+            height: camera height, metres.
+            target: (3,) world point at the image centre, metres.
+            fov_deg: horizontal field of view, degrees.
+        """
+        w, h = size
+        f = (w / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
+        K = np.array([[f, 0.0, (w - 1) / 2.0], [0.0, f, (h - 1) / 2.0], [0.0, 0.0, 1.0]])
+        target = np.asarray(target, dtype=float)
+        cams = []
+        for i in range(n):
+            a = 2.0 * math.pi * i / n
+            C = np.array([radius * math.cos(a), radius * math.sin(a), height])
+            z = (target - C) / np.linalg.norm(target - C)
+            down = np.array([0.0, 0.0, -1.0])
+            y = down - (down @ z) * z
+            if np.linalg.norm(y) < 1e-9:
+                raise CalibrationError(f"cam{i}: looks straight up or down; no roll-free pose")
+            y /= np.linalg.norm(y)
+            rvec = cv2.Rodrigues(np.stack([np.cross(y, z), y, z]))[0].ravel()
+            R = cv2.Rodrigues(rvec)[0]  # R from rvec exactly, so that save/load is bit-exact
+            cams.append(Camera(f"cam{i}", K, np.zeros(5), R, -R @ C, (w, h), rvec=rvec))
+        return cls(tuple(cams))
+
+
+# --- TOML (Pose2Sim / anipose) ---------------------------------------------------------------
+
+_TOML_FIELDS = {
+    "K": "matrix",
+    "dist": "distortions",
+    "rvec": "rotation",
+    "R": "rotation",
+    "t": "translation",
+    "size": "size",
+}
+
+
+def _toml_str(s: str) -> str:
+    def esc(ch: str) -> str:
+        if ch in '"\\':
+            return "\\" + ch
+        return f"\\u{ord(ch):04X}" if ord(ch) < 0x20 or ord(ch) == 0x7F else ch
+
+    return '"' + "".join(esc(ch) for ch in s) + '"'
+
+
+def _toml_key(s: str) -> str:
+    return s if re.fullmatch(r"[A-Za-z0-9_-]+", s) else _toml_str(s)
+
+
+def _toml_list(values) -> str:
+    return "[" + ", ".join(repr(float(v)) for v in values) + "]"
+
+
+def _load_toml(path: Path) -> list[Camera]:
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except OSError as e:
+        raise CalibrationError(f"{path}: cannot read calibration file ({e})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise CalibrationError(f"{path}: not a valid TOML file ({e})") from None
+    cams = []
+    for key, table in data.items():
+        if key.lower() == "metadata" or not isinstance(table, dict):
+            continue
+        where = f"{path}: camera table [{key}]"
+        missing = [k for k in _TOML_FIELDS.values() if k not in table]
+        if missing:
+            raise CalibrationError(f"{where}: missing field {missing[0]!r}")
+        if table.get("fisheye", False) is not False:
+            raise CalibrationError(
+                f"{where}: fisheye = {str(table['fisheye']).lower()} is not supported "
+                "(pinhole with OpenCV distortion only)"
+            )
+        name, rot = str(table.get("name", key)), table["rotation"]
+        try:
+            args = (name, table["matrix"], table["distortions"])
+            if np.shape(rot) == (3, 3):  # a rotation matrix instead of a Rodrigues vector
+                cam = Camera(*args, rot, table["translation"], table["size"])
+            else:
+                cam = Camera.from_rvec(*args, rot, table["translation"], table["size"])
+        except CalibrationError as e:
+            fname = _TOML_FIELDS.get(getattr(e, "field", ""), getattr(e, "field", "?"))
+            raise CalibrationError(f"{where}: field {fname!r}: {getattr(e, 'detail', e)}") from None
+        cams.append(cam)
+    if not cams:
+        raise CalibrationError(f"{path}: no camera table found")
+    return cams
+
+
+# --- OpenCV YAML (EasyMocap) -----------------------------------------------------------------
+
+
+def _open_storage(path: Path) -> cv2.FileStorage:
+    if not path.is_file():
+        raise CalibrationError(f"{path}: calibration file not found")
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError) as e:  # OpenCV reports YAML parse errors as SystemError
+        raise CalibrationError(f"{path}: not a readable OpenCV YAML file ({e})") from None
+    if not fs.isOpened():
+        raise CalibrationError(f"{path}: not a readable OpenCV YAML file")
+    return fs
+
+
+def _node_mat(fs: cv2.FileStorage, path: Path, key: str, required: bool = True):
+    node = fs.getNode(key)
+    if node.empty():
+        if required:
+            raise CalibrationError(f"{path}: missing field {key!r}")
+        return None
+    mat = node.mat() if node.isMap() else None
+    if mat is None:
+        raise CalibrationError(f"{path}: field {key!r} is not an OpenCV matrix")
+    return mat
+
+
+def _load_easymocap(path: Path, size: SizeArg) -> list[Camera]:
+    folder, intri = (path, path / "intri.yml") if path.is_dir() else (path.parent, path)
+    if path.is_dir() and not intri.exists() and (folder / "intri.yaml").exists():
+        intri = folder / "intri.yaml"
+    extri = folder / intri.name.replace("intri", "extri")
+    fs_i, fs_e = _open_storage(intri), _open_storage(extri)
+    node = fs_i.getNode("names")
+    if node.empty() or not node.isSeq():
+        raise CalibrationError(f"{intri}: missing field 'names' (a list of camera names)")
+    names = [
+        node.at(i).string() if node.at(i).isString() else str(int(node.at(i).real()))
+        for i in range(node.size())
+    ]
+    cams = []
+    for name in names:
+        K = _node_mat(fs_i, intri, f"K_{name}")
+        dist = _node_mat(fs_i, intri, f"dist_{name}", required=False)
+        if dist is None:
+            dist = _node_mat(fs_i, intri, f"D_{name}")
+        rvec = _node_mat(fs_e, extri, f"R_{name}", required=False)
+        R = _node_mat(fs_e, extri, f"Rot_{name}", required=rvec is None)
+        T = _node_mat(fs_e, extri, f"T_{name}")
+        wh = size.get(name) if isinstance(size, Mapping) else size
+        if wh is None:
+            W, H = fs_i.getNode(f"W_{name}"), fs_i.getNode(f"H_{name}")
+            if W.empty() or H.empty():
+                raise CalibrationError(
+                    f"{intri}: no image size for camera {name!r} (EasyMocap files store none): "
+                    f"pass size=(width, height) or size={{{name!r}: (width, height)}} to "
+                    f"Rig.load, or add W_{name} and H_{name} to the file"
+                )
+            wh = (W.real(), H.real())
+        try:
+            if rvec is not None:
+                cam = Camera.from_rvec(name, K, dist, rvec, T, wh)
+            else:
+                cam = Camera(name, K, dist, R, T, wh)
+        except CalibrationError as e:
+            fname = getattr(e, "field", "?")
+            key = {"K": "K", "dist": "dist", "rvec": "R", "R": "Rot", "t": "T"}.get(fname)
+            culprit = f"field '{key}_{name}'" if key else f"camera {name!r} {fname}"
+            file = intri if fname in ("K", "dist", "size") else extri
+            raise CalibrationError(f"{file}: {culprit}: {getattr(e, 'detail', e)}") from None
+        cams.append(cam)
+    return cams
