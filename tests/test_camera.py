@@ -311,7 +311,11 @@ def test_easymocap_yaml_loads_from_folder_or_intri_path(tmp_path):
     write_easymocap(tmp_path, rig)
     # cv2.FileStorage writes doubles with 16 significant digits: not bit-exact, ~1e-16 relative.
     by_name = {n: (640, 480) for n in rig.names}
-    for loaded in (Rig.load(tmp_path, size=(640, 480)), Rig.load(tmp_path / "intri.yml", by_name)):
+    for loaded in (
+        Rig.load(tmp_path, size=(640, 480)),
+        Rig.load(tmp_path / "intri.yml", by_name),
+        Rig.load(tmp_path / "extri.yml", by_name),
+    ):
         assert loaded.names == rig.names
         for a, b in zip(rig, loaded, strict=True):
             np.testing.assert_allclose(b.K, a.K, rtol=1e-15)

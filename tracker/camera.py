@@ -100,13 +100,9 @@ class Camera:
         name = self.name
         K = _checked(name, "K", self.K, (9,), (3, 3))
         if K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise _field_error(
-                name, "K", f"focal lengths must be positive, got {K[0, 0]}, {K[1, 1]}"
-            )
+            raise _field_error(name, "K", f"focal lengths must be positive, got {K[0, 0]}, {K[1, 1]}")
         if K[0, 1] != 0 or K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
-            raise _field_error(
-                name, "K", f"expected [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}"
-            )
+            raise _field_error(name, "K", f"expected [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}")
         dist = _checked(name, "dist", self.dist, (4, 5))
         if dist.size == 4:
             dist = np.append(dist, 0.0)
@@ -115,16 +111,12 @@ class Camera:
         err = float(np.abs(R.T @ R - np.eye(3)).max())
         det = float(np.linalg.det(R))
         if err > ROTATION_TOL or det < 0:
-            raise _field_error(
-                name, "R", f"not a rotation (|R.T R - I| = {err:.3g}, det = {det:.6g})"
-            )
+            raise _field_error(name, "R", f"not a rotation (|R.T R - I| = {err:.3g}, det = {det:.6g})")
         t = _checked(name, "t", self.t, (3,))
         try:
             w, h = (float(s) for s in self.size)
         except (TypeError, ValueError):
-            raise _field_error(
-                name, "size", f"expected (width, height), got {self.size!r}"
-            ) from None
+            raise _field_error(name, "size", f"expected (width, height), got {self.size!r}") from None
         if not (w > 0 and h > 0 and w.is_integer() and h.is_integer()):
             raise _field_error(name, "size", f"expected positive integers, got {self.size!r}")
         if self.rvec is None:
@@ -151,9 +143,7 @@ class Camera:
         return (
             self.name == other.name
             and self.size == other.size
-            and all(
-                np.array_equal(getattr(self, k), getattr(other, k)) for k in "K dist R t".split()
-            )
+            and all(np.array_equal(getattr(self, k), getattr(other, k)) for k in "K dist R t".split())
         )
 
     __hash__ = None  # mutable-looking arrays inside: not hashable
@@ -247,9 +237,7 @@ class Camera:
         x, y, z = self._normalised(points_world)
         zero = np.zeros_like(x)
         # d(x, y)/d x_cam for x = X/Z, y = Y/Z
-        J_n = np.stack(
-            [np.stack([1 / z, zero, -x / z], -1), np.stack([zero, 1 / z, -y / z], -1)], -2
-        )
+        J_n = np.stack([np.stack([1 / z, zero, -x / z], -1), np.stack([zero, 1 / z, -y / z], -1)], -2)
         fx, fy = self.K[0, 0], self.K[1, 1]
         if self.has_distortion:
             k1, k2, p1, p2, k3 = self.dist
@@ -259,9 +247,7 @@ class Camera:
             dxx = radial + 2 * x * x * dradial + 2 * p1 * y + 6 * p2 * x
             dxy = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y  # also d yd / d x
             dyy = radial + 2 * y * y * dradial + 6 * p1 * y + 2 * p2 * x
-            J_d = np.stack(
-                [np.stack([fx * dxx, fx * dxy], -1), np.stack([fy * dxy, fy * dyy], -1)], -2
-            )
+            J_d = np.stack([np.stack([fx * dxx, fx * dxy], -1), np.stack([fy * dxy, fy * dyy], -1)], -2)
             J_n = J_d @ J_n
         else:
             J_n = J_n * np.array([fx, fy])[:, None]
@@ -326,9 +312,7 @@ class Rig:
             raise CalibrationError("a rig needs at least one camera")
         for c in cams:
             if not isinstance(c, Camera):
-                raise CalibrationError(
-                    f"rig entries must be Camera objects, got {type(c).__name__}"
-                )
+                raise CalibrationError(f"rig entries must be Camera objects, got {type(c).__name__}")
         names = [c.name for c in cams]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
@@ -407,6 +391,7 @@ class Rig:
         try:
             with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
                 f.write("\n".join(lines))
+            os.chmod(tmp, 0o644)  # mkstemp creates 0600
             os.replace(tmp, p)
         except BaseException:
             os.unlink(tmp)
@@ -554,7 +539,9 @@ def _load_easymocap(path: Path, size: SizeArg) -> list[Camera]:
     folder, intri = (path, path / "intri.yml") if path.is_dir() else (path.parent, path)
     if path.is_dir() and not intri.exists() and (folder / "intri.yaml").exists():
         intri = folder / "intri.yaml"
-    extri = folder / intri.name.replace("intri", "extri")
+    if intri.name.startswith("extri"):  # given the extrinsics file: its sibling has the names
+        intri = folder / intri.name.replace("extri", "intri", 1)
+    extri = folder / intri.name.replace("intri", "extri", 1)
     fs_i, fs_e = _open_storage(intri), _open_storage(extri)
     node = fs_i.getNode("names")
     if node.empty() or not node.isSeq():
