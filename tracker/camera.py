@@ -341,6 +341,56 @@ class Rig:
             raise KeyError(f"no camera {key!r} in rig; cameras: {', '.join(self.names)}")
         return self.cameras[key]
 
+    @cached_property
+    def _stacked(self) -> tuple[np.ndarray, ...]:
+        K = np.array([c.K for c in self.cameras])
+        return (
+            np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2]], axis=1),
+            np.array([c.dist for c in self.cameras]),
+            np.array([c.R for c in self.cameras]),
+            np.array([c.t for c in self.cameras]),
+        )
+
+    def project_indexed(self, camera: np.ndarray, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Project many points, each into its own camera, with the projection Jacobian.
+
+        The vectorised counterpart of ``Camera.project`` and ``Camera.project_jacobian`` (same
+        model, same depth clamping), without a Python loop over cameras.
+
+        Args:
+            camera: (M,) camera index of each point.
+            points_world: (M, 3) metres, world frame.
+
+        Returns:
+            pixels (M, 2) and Jacobian (M, 2, 3) pixels per metre.
+        """
+        f, dist, R, t = self._stacked
+        f, dist, R = f[camera], dist[camera], R[camera]
+        X = np.asarray(points_world, float)
+        xc = np.einsum("mij,mj->mi", R, X) + t[camera]
+        z = np.maximum(xc[:, 2], MIN_DEPTH)
+        x, y = xc[:, 0] / z, xc[:, 1] / z
+        k1, k2, p1, p2, k3 = dist.T
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        pixels = np.stack([f[:, 0] * xd + f[:, 2], f[:, 1] * yd + f[:, 3]], axis=1)
+        dradial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)
+        dxx = radial + 2 * x * x * dradial + 2 * p1 * y + 6 * p2 * x
+        dxy = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y
+        dyy = radial + 2 * y * y * dradial + 6 * p1 * y + 2 * p2 * x
+        # d pixel / d x_cam = diag(f) J_dist [[1/z, 0, -x/z], [0, 1/z, -y/z]]
+        iz = 1.0 / z
+        J = np.empty((len(x), 2, 3))
+        J[:, 0, 0] = f[:, 0] * dxx * iz
+        J[:, 0, 1] = f[:, 0] * dxy * iz
+        J[:, 0, 2] = -f[:, 0] * (dxx * x + dxy * y) * iz
+        J[:, 1, 0] = f[:, 1] * dxy * iz
+        J[:, 1, 1] = f[:, 1] * dyy * iz
+        J[:, 1, 2] = -f[:, 1] * (dxy * x + dyy * y) * iz
+        return pixels, np.einsum("mij,mjk->mik", J, R)
+
     @classmethod
     def load(cls, path: str | os.PathLike, size: SizeArg = None) -> Rig:
         """Read a calibration: Pose2Sim/anipose ``.toml``, or EasyMocap ``intri.yml``/``extri.yml``.

@@ -1,0 +1,318 @@
+"""Extremal contours of the body's cones in every camera, and their analytic Jacobian.
+
+Section 2 of Knossow et al. (ACCV 2006). For a cone with pose (R, t) (cone -> world) and a
+camera centre C, let ``c = R.T (C - t)`` be the centre in the cone frame. The contour
+generators are the two rulings ``X(theta_i, z)`` whose angle solves
+
+    F cos(theta) + G sin(theta) + H = 0,   F = b c_x,  G = a c_y,  H = -a b (1 + k c_z),
+
+solved in phase form ``theta = phi +- arccos(-H / rho)``, ``rho = hypot(F, G)``,
+``phi = atan2(G, F)`` (the paper's tan(theta/2) substitution breaks when H = F).
+
+Image velocity of a contour point, for the cone twist ``xi = (v, w)`` of Pinocchio's
+LOCAL_WORLD_ALIGNED frame at the cone origin (linear rows first, world axes):
+
+    p_dot = J_I (A + B) xi,   A = [I, -[x - t]x],
+    B = (1 / beta) R X_theta (R n~)^T [-I, [C - t]x],   beta = n~_theta . (X - c),
+
+with ``n~ = (b cos, a sin, -a b k)`` (the normal without its (1 + k z) factor), and
+``J_I = d pixel / d x`` the camera's projection Jacobian. B is the sliding of the contour
+generator on the surface; it is tangent to the image contour.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from tracker.body import Body, Kinematics
+from tracker.camera import Rig
+from tracker.cone import ConeParams, ray_cone_hits
+
+#: Near-tangency threshold: a cone whose two contour generators are closer than this angle
+#: (radians, on the cone's cross-section) is dropped in that camera; d theta / d pose grows
+#: like 1 / sin of this angle.
+MIN_HALF_ANGLE = 0.05
+#: Cones with any contour point closer than this depth (metres) to a camera are dropped there.
+MIN_DEPTH = 0.05
+#: Minimum projected length of a contour segment, pixels; shorter pairs are dropped.
+MIN_LENGTH_PX = 2.0
+
+
+@dataclass(frozen=True)
+class ContourCounts:
+    """How many (camera, cone) pairs were kept or dropped, and why."""
+
+    kept: int
+    inside: int
+    tangent: int
+    behind: int
+    short: int
+
+
+@dataclass(frozen=True)
+class Contours:
+    """Predicted extremal contours of all cones in all cameras at one configuration.
+
+    Points are ordered by camera, then cone, then line (0, 1), then sample along the line
+    (z1 to z2); only the (camera, cone) pairs kept are present. The order is stable under
+    small changes of q as long as the same pairs are kept.
+
+    Attributes:
+        points: (M, 2) pixels.
+        points_world: (M, 3) contour generator points, world frame, metres.
+        camera: (M,) camera index in the rig.
+        cone: (M,) cone index in ``body.cones``.
+        line: (M,) 0 or 1, which of the two contour generators.
+        visible: (M,) True where no other body part hides the point and it is in the image.
+        normals: (M, 2) unit image normals of the contour, pointing out of the cone's
+            silhouette.
+        local_jacobian: (M, 2, 6) pixel velocity per cone twist, J_I (A + B) (or J_I A without
+            sliding); twist = Pinocchio LOCAL_WORLD_ALIGNED at the cone origin, linear first.
+        cone_jacobians: (C, 6, nv) the cones' kinematic Jacobians J_K.
+        counts: kept and dropped (camera, cone) pairs.
+        sliding: whether the sliding term B is included.
+    """
+
+    points: np.ndarray
+    points_world: np.ndarray
+    camera: np.ndarray
+    cone: np.ndarray
+    line: np.ndarray
+    visible: np.ndarray
+    normals: np.ndarray
+    local_jacobian: np.ndarray
+    cone_jacobians: np.ndarray
+    counts: ContourCounts
+    sliding: bool
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    @cached_property
+    def jacobian(self) -> np.ndarray:
+        """(M, 2, nv) full image Jacobian J_I (A + B) J_K of every point w.r.t. the tangent v.
+
+        Built on first access only; the solver uses ``local_jacobian`` and ``cone_jacobians``.
+        """
+        return np.einsum("mij,mjk->mik", self.local_jacobian, self.cone_jacobians[self.cone])
+
+    def bounding_boxes(self, n_cameras: int, visible_only: bool = False) -> np.ndarray:
+        """Per camera (x0, y0, x1, y1) pixel box of its contour points, shape (n_cameras, 4);
+        NaN rows for cameras without points."""
+        out = np.full((n_cameras, 4), np.nan)
+        sel = self.visible if visible_only else np.ones(len(self), bool)
+        for j in range(n_cameras):
+            p = self.points[sel & (self.camera == j)]
+            if len(p):
+                out[j] = [*p.min(axis=0), *p.max(axis=0)]
+        return out
+
+
+def _skew_rows(d: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """-rows @ [d]x for rows (M, 2, 3) and d (M, 3): each row r becomes (d x r)."""
+    return np.cross(d[:, None, :], rows)
+
+
+def extremal_contours(
+    body: Body,
+    q: np.ndarray,
+    rig: Rig,
+    *,
+    samples_per_line: int = 20,
+    sliding: bool = True,
+    visibility: bool = True,
+    kinematics: Kinematics | None = None,
+) -> Contours:
+    """Predicted extremal contours of every cone in every camera, with their Jacobian.
+
+    Args:
+        body: the body model.
+        q: (nq,) configuration.
+        rig: the cameras.
+        samples_per_line: points sampled on each contour generator, from z1 to z2 (cell
+            centres: the ends are excluded).
+        sliding: include the sliding term B in the Jacobian (the paper's claim can be measured
+            by switching it off).
+        visibility: ray-cast every point against the other cones; when False every point in
+            the image counts as visible.
+        kinematics: precomputed ``body.kinematics(q)`` (saves one forward pass).
+
+    Returns:
+        the Contours.
+    """
+    kin = body.kinematics(q) if kinematics is None else kinematics
+    R, t, JK = kin.R, kin.t, kin.J
+    P = body.cone_params
+    S = int(samples_per_line)
+    cams = rig.cameras
+    centres = np.array([cam.center for cam in cams])  # (N, 3)
+
+    # contour generator angles per (camera, cone)
+    c = np.einsum("cji,ncj->nci", R, centres[:, None, :] - t[None])  # (N, C, 3) cone frame
+    F = P.b * c[..., 0]
+    G = P.a * c[..., 1]
+    H = -P.a * P.b * (1 + P.k * c[..., 2])
+    rho = np.hypot(F, G)
+    inside = rho <= np.abs(H) * (1 + 1e-12)
+    cos_psi = np.where(inside, 0.0, -H / np.where(rho > 0, rho, 1.0))
+    psi = np.arccos(np.clip(cos_psi, -1.0, 1.0))
+    tangent = ~inside & ((psi < MIN_HALF_ANGLE) | (psi > np.pi - MIN_HALF_ANGLE))
+    # behind: the cone's bounding sphere comes closer than MIN_DEPTH to the image plane
+    centre, radius = _bounding_spheres(R, t, P)
+    Rc = np.array([cam.R for cam in cams])
+    tc = np.array([cam.t for cam in cams])
+    sphere_depth = centre @ Rc[:, 2].T + tc[:, 2]  # (C, N)
+    behind = ~inside & ~tangent & (sphere_depth.T - radius < MIN_DEPTH)
+    keep = ~(inside | tangent | behind)
+    n_idx, c_idx = np.nonzero(keep)  # camera-major
+
+    # per line (pair, line 0/1): angle and the quantities that do not depend on z
+    phi = np.arctan2(G[keep], F[keep])
+    th = (phi[:, None] + np.array([1.0, -1.0]) * psi[keep][:, None]).reshape(-1)  # (L,)
+    cone_l = np.repeat(c_idx, 2)
+    cam_l = np.repeat(n_idx, 2)
+    a, b, k = P.a[cone_l], P.b[cone_l], P.k[cone_l]
+    ct, st = np.cos(th), np.sin(th)
+    Rl, tl = R[cone_l], t[cone_l]
+    zero = np.zeros_like(th)
+
+    def rot(v):  # cone frame -> world, per line
+        return np.einsum("lij,lj->li", Rl, v)
+
+    Rn = rot(np.stack([b * ct, a * st, -a * b * k], axis=1))  # outward normal / (1 + k z)
+    ruling = rot(np.stack([a * k * ct, b * k * st, zero + 1.0], axis=1))  # dX/dz
+    base = rot(np.stack([a * ct, b * st, zero], axis=1))  # X = base (1 + k z) + ruling0 z
+    axis = Rl[:, :, 2]
+
+    # samples along each line (cell centres from z1 to z2)
+    u = (np.arange(S) + 0.5) / S
+    z = P.z1[cone_l][:, None] + u[None] * (P.z2 - P.z1)[cone_l][:, None]  # (L, S)
+    wz = 1 + k[:, None] * z
+    Xw = base[:, None, :] * wz[..., None] + axis[:, None, :] * z[..., None] + tl[:, None, :]
+    Xw = Xw.reshape(-1, 3)  # (M, 3), M = L S
+    cam_of = np.repeat(cam_l, S)
+    pts, JI = rig.project_indexed(cam_of, Xw)
+
+    # drop pairs whose image segments are too short
+    seg = pts.reshape(-1, 2, S, 2)
+    length = np.linalg.norm(seg[:, :, -1] - seg[:, :, 0], axis=-1).max(axis=1)  # (K,)
+    long_enough = length >= MIN_LENGTH_PX
+    short = int(np.count_nonzero(~long_enough))
+    if short:
+        sel_l = np.repeat(long_enough, 2)
+        sel = np.repeat(sel_l, S)
+        n_idx, c_idx = n_idx[long_enough], c_idx[long_enough]
+        th, cone_l, cam_l, wz, z = th[sel_l], cone_l[sel_l], cam_l[sel_l], wz[sel_l], z[sel_l]
+        Rn, ruling, Rl, tl, ct, st = Rn[sel_l], ruling[sel_l], Rl[sel_l], tl[sel_l], ct[sel_l], st[sel_l]
+        a, b = a[sel_l], b[sel_l]
+        Xw, cam_of, pts, JI = Xw[sel], cam_of[sel], pts[sel], JI[sel]
+    L = len(th)
+    cone_of = np.repeat(cone_l, S)
+    line = np.tile(np.repeat([0, 1], S), L // 2)
+    Cl = centres[cam_l]
+
+    # Jacobian: A = [I, -[x - t]x], so J_I A = [J_I, rows (x - t) x r]
+    local = np.empty((len(Xw), 2, 6))
+    local[:, :, :3] = JI
+    local[:, :, 3:] = np.cross((Xw - np.repeat(tl, S, axis=0))[:, None, :], JI)
+    if sliding:
+        # B = R X_theta (R n~)^T [-I, [C - t]x] / beta, with beta = n~_theta . (X - c) = -n~_theta . c
+        # (n~_theta . X = 0 on the cone), X_theta = (1 + k z) (-a sin, b cos, 0)
+        c_l = c[cam_l, cone_l]
+        beta = -(-b * st * c_l[:, 0] + a * ct * c_l[:, 1])  # (L,)
+        rot_l = np.einsum("lij,lj->li", Rl, np.stack([-a * st, b * ct, np.zeros_like(th)], 1))
+        u_vec = (rot_l / beta[:, None])[:, None, :] * wz[..., None]  # (L, S, 3)
+        w6 = np.concatenate([-Rn, np.cross(Rn, Cl - tl)], axis=1)  # (L, 6)
+        u_img = np.einsum("mij,mj->mi", JI, u_vec.reshape(-1, 3))  # (M, 2)
+        local += u_img[:, :, None] * np.repeat(w6, S, axis=0)[:, None, :]
+
+    # image normals: perpendicular to the projected ruling, on the side where J_I R n points
+    d_img = np.einsum("mij,mj->mi", JI, np.repeat(ruling, S, axis=0))
+    out_dir = np.einsum("mij,mj->mi", JI, np.repeat(Rn, S, axis=0))
+    normals = np.stack([-d_img[:, 1], d_img[:, 0]], axis=-1)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+    normals *= np.where(np.einsum("mi,mi->m", normals, out_dir) < 0, -1.0, 1.0)[:, None]
+
+    # visibility: inside the image, and not hidden by another cone
+    sizes = np.array([cam.size for cam in cams], float)
+    wh = sizes[cam_of]
+    visible = (pts[:, 0] >= 0) & (pts[:, 1] >= 0) & (pts[:, 0] <= wh[:, 0] - 1) & (pts[:, 1] <= wh[:, 1] - 1)
+    if visibility:
+        visible &= ~_occluded(Xw, cone_of, cam_of, centres, R, t, P, centre, radius)
+
+    counts = ContourCounts(
+        kept=len(n_idx),
+        inside=int(np.count_nonzero(inside)),
+        tangent=int(np.count_nonzero(tangent)),
+        behind=int(np.count_nonzero(behind)),
+        short=short,
+    )
+    return Contours(
+        points=pts,
+        points_world=Xw,
+        camera=cam_of,
+        cone=cone_of,
+        line=line,
+        visible=visible,
+        normals=normals,
+        local_jacobian=local,
+        cone_jacobians=JK,
+        counts=counts,
+        sliding=sliding,
+    )
+
+
+def _bounding_spheres(R: np.ndarray, t: np.ndarray, P: ConeParams) -> tuple[np.ndarray, np.ndarray]:
+    """Centre (C, 3) and radius (C,) of a sphere enclosing each cone, metres, world."""
+    zc = 0.5 * (P.z1 + P.z2)
+    centre = t + R[:, :, 2] * zc[:, None]
+    wmax = np.maximum(1 + P.k * P.z1, 1 + P.k * P.z2)
+    radius = np.hypot(np.maximum(P.a, P.b) * wmax, 0.5 * (P.z2 - P.z1))
+    return centre, radius
+
+
+def _occluded(
+    X: np.ndarray,
+    cone_of: np.ndarray,
+    cam_of: np.ndarray,
+    centres: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    P: ConeParams,
+    sphere_centre: np.ndarray,
+    sphere_radius: np.ndarray,
+) -> np.ndarray:
+    """(M,) True where the segment from the camera centre to X meets another cone first.
+
+    Broad phase: the segment against each cone's bounding sphere, camera by camera with one
+    matrix product; narrow phase: exact ray / closed-cone intersection (end caps included)
+    for the candidate pairs only.
+    """
+    M = len(X)
+    d = X - centres[cam_of]  # (M, 3): segment from the camera centre, s in [0, 1]
+    dd = np.einsum("mi,mi->m", d, d)
+    near = np.empty((M, len(R)), bool)
+    bounds = np.searchsorted(cam_of, np.arange(len(centres) + 1))
+    r2 = sphere_radius**2
+    for j in range(len(centres)):
+        sl = slice(bounds[j], bounds[j + 1])
+        oc = sphere_centre - centres[j]  # (C, 3)
+        od = d[sl] @ oc.T  # (Mj, C)
+        s = np.clip(od / dd[sl, None], 0.0, 1.0)
+        dist2 = np.einsum("ci,ci->c", oc, oc)[None] - 2 * s * od + s * s * dd[sl, None]
+        near[sl] = dist2 <= r2[None]
+    near[np.arange(M), cone_of] = False  # a convex cone never hides its own contour
+    m_idx, c_idx = np.nonzero(near)
+    hidden = np.zeros(M, bool)
+    if len(m_idx) == 0:
+        return hidden
+    Rk, tk = R[c_idx], t[c_idx]
+    o_cone = np.einsum("mji,mj->mi", Rk, centres[cam_of[m_idx]] - tk)
+    d_cone = np.einsum("mji,mj->mi", Rk, d[m_idx])
+    hit = ray_cone_hits(o_cone, d_cone, P.take(c_idx))
+    # s < 1 - 1e-9: the other cone is met strictly before the point (or the point is inside it)
+    hidden[m_idx[hit < 1 - 1e-9]] = True
+    return hidden
