@@ -137,6 +137,45 @@ class Camera:
         rvec = _checked(name, "rvec", rvec, (3,))
         return cls(name, K, dist, cv2.Rodrigues(rvec)[0], t, size, rvec=rvec)
 
+    @classmethod
+    def look_at(
+        cls,
+        name: str,
+        centre,
+        target,
+        size: tuple[int, int] = (640, 480),
+        fov_deg: float = 50.0,
+        roll_deg: float = 0.0,
+        dist=None,
+    ) -> Camera:
+        """A camera at ``centre`` (world, metres) looking at ``target``, image up towards world +Z.
+
+        Args:
+            name: camera name.
+            centre: (3,) camera centre, world, metres.
+            target: (3,) world point imaged at the principal point.
+            size: image (width, height), pixels.
+            fov_deg: horizontal field of view, degrees (square pixels, centred principal point).
+            roll_deg: rotation of the image about the optical axis, degrees.
+            dist: distortion (k1, k2, p1, p2[, k3]); zero by default.
+        """
+        w, h = size
+        f = (w / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
+        K = np.array([[f, 0.0, (w - 1) / 2.0], [0.0, f, (h - 1) / 2.0], [0.0, 0.0, 1.0]])
+        C, target = np.asarray(centre, float), np.asarray(target, float)
+        z = (target - C) / np.linalg.norm(target - C)
+        down = np.array([0.0, 0.0, -1.0])
+        y = down - (down @ z) * z
+        if np.linalg.norm(y) < 1e-9:
+            raise CalibrationError(f"{name}: looks straight up or down; no roll-free pose")
+        y /= np.linalg.norm(y)
+        x = np.cross(y, z)
+        r = math.radians(roll_deg)
+        x, y = math.cos(r) * x + math.sin(r) * y, -math.sin(r) * x + math.cos(r) * y
+        rvec = cv2.Rodrigues(np.stack([x, y, z]))[0].ravel()
+        R = cv2.Rodrigues(rvec)[0]  # R from rvec exactly, so that save/load is bit-exact
+        return cls(name, K, np.zeros(5) if dist is None else dist, R, -R @ C, (w, h), rvec=rvec)
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Camera):
             return NotImplemented
@@ -472,23 +511,11 @@ class Rig:
             target: (3,) world point at the image centre, metres.
             fov_deg: horizontal field of view, degrees.
         """
-        w, h = size
-        f = (w / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
-        K = np.array([[f, 0.0, (w - 1) / 2.0], [0.0, f, (h - 1) / 2.0], [0.0, 0.0, 1.0]])
-        target = np.asarray(target, dtype=float)
         cams = []
         for i in range(n):
             a = 2.0 * math.pi * i / n
-            C = np.array([radius * math.cos(a), radius * math.sin(a), height])
-            z = (target - C) / np.linalg.norm(target - C)
-            down = np.array([0.0, 0.0, -1.0])
-            y = down - (down @ z) * z
-            if np.linalg.norm(y) < 1e-9:
-                raise CalibrationError(f"cam{i}: looks straight up or down; no roll-free pose")
-            y /= np.linalg.norm(y)
-            rvec = cv2.Rodrigues(np.stack([np.cross(y, z), y, z]))[0].ravel()
-            R = cv2.Rodrigues(rvec)[0]  # R from rvec exactly, so that save/load is bit-exact
-            cams.append(Camera(f"cam{i}", K, np.zeros(5), R, -R @ C, (w, h), rvec=rvec))
+            C = (radius * math.cos(a), radius * math.sin(a), height)
+            cams.append(Camera.look_at(f"cam{i}", C, target, size, fov_deg))
         return cls(tuple(cams))
 
 
