@@ -44,3 +44,52 @@ class FrameNotFound(ModelError):
         self.name = name
         self.frames = list(frames)
         super().__init__(f"frame {name!r} not found; valid frames: {', '.join(self.frames)}")
+
+
+class ImageReadError(EvidenceError):
+    """An image or video file cannot be read or decoded.
+
+    Args:
+        path: the file that failed.
+        detail: what went wrong (missing, not decodable, frame beyond the end, ...).
+    """
+
+    def __init__(self, path: str, detail: str):
+        self.path = str(path)
+        self.detail = detail
+        super().__init__(f"{self.path}: {detail}")
+
+
+class ImageSizeMismatch(EvidenceError):
+    """An image does not have the size the calibration gives for its camera.
+
+    Args:
+        camera: the camera name.
+        path: the offending file.
+        expected: (width, height) in pixels from the calibration.
+        got: (width, height) in pixels of the image.
+    """
+
+    def __init__(self, camera: str, path: str, expected: tuple[int, int], got: tuple[int, int]):
+        self.camera = camera
+        self.path = str(path)
+        self.expected = tuple(expected)
+        self.got = tuple(got)
+        super().__init__(
+            f"camera {camera!r}: {self.path} is {got[0]}x{got[1]} px, "
+            f"calibration expects {expected[0]}x{expected[1]} (width x height)"
+        )
+
+
+class FrameCountMismatch(EvidenceError):
+    """The cameras (or a camera's masks) of a take do not have the same number of frames.
+
+    Args:
+        counts: frame count per source, e.g. ``{"cam1": 100, "cam2": 98}``.
+        what: what is counted ("frames", "masks").
+    """
+
+    def __init__(self, counts: dict[str, int], what: str = "frames"):
+        self.counts = dict(counts)
+        listing = ", ".join(f"{name!r}: {n}" for name, n in self.counts.items())
+        super().__init__(f"cameras disagree on the number of {what}: {listing}")
