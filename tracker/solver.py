@@ -1,0 +1,306 @@
+"""Fit the body to one frame's chamfer maps: Levenberg-Marquardt / Gauss-Newton on the manifold.
+
+Cost (pixels squared), for the visible predicted contour points x_i(q) of all cameras:
+
+    E(q) = sum_i rho(D_cam(i)(x_i(q))) + 1/2 mu sum_k w_k e_k(q)^2,   e = difference(q_prior, q),
+
+with D the chamfer map, rho a robust loss (Huber by default) and a weak prior toward the
+prediction that keeps weakly observed directions (the axial spin of a near-circular limb) in
+place. Jacobian rows are ``grad D(x_i)^T J_I (A + B) J_K``; the normal equations are summed
+per cone with 6 x 6 blocks, ``H = sum_c J_c^T (sum_i w_i g_i g_i^T) J_c``, so the (M, nv)
+Jacobian is never formed.
+
+Joint limits: every step is a bounded Newton step solved by an active set. Joints whose full
+step would leave their range are fixed at the bound and the system is re-solved for the
+others, until the step is feasible (box constraints, 40 unknowns: at most a few 40 x 40
+solves, far cheaper than a QP solver call). Updates go through ``pin.integrate``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from tracker.body import Body
+from tracker.camera import Rig
+from tracker.contours import Contours, extremal_contours
+from tracker.errors import TrackingError
+from tracker.evidence.robust import (
+    huber_loss,
+    huber_weights,
+    truncated_quadratic_loss,
+    truncated_quadratic_weights,
+)
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Settings of the per-frame fit.
+
+    Attributes:
+        method: "lm" (Levenberg-Marquardt, steps accepted only if the cost decreases) or "gn"
+            (plain Gauss-Newton: every step taken).
+        max_iter: iteration cap (linearisations).
+        step_tol: stop when the step's norm is below this (tangent units: radians, metres).
+        cost_tol: stop when an accepted step decreases the cost by less than this fraction.
+        damping: initial LM damping, relative to the mean diagonal of the normal matrix.
+        loss: "huber", "truncated" or "l2".
+        loss_scale: Huber delta or truncation threshold, pixels.
+        prior: weight mu of the prior toward the prediction, pixels^2 per unit^2 (rad, m).
+        samples_per_line: contour points per generator line.
+        sliding: include the contour-generator sliding term B in the Jacobian.
+        visibility: ray-cast occlusions between body parts.
+        min_points: fewer usable points than this: the frame is flagged.
+    """
+
+    method: str = "lm"
+    max_iter: int = 10
+    step_tol: float = 1e-4
+    cost_tol: float = 1e-3
+    damping: float = 1e-3
+    loss: str = "huber"
+    loss_scale: float = 3.0
+    prior: float = 10.0
+    samples_per_line: int = 12
+    sliding: bool = True
+    visibility: bool = True
+    min_points: int = 50
+
+    def __post_init__(self):
+        if self.method not in ("lm", "gn"):
+            raise ValueError(f"SolverOptions.method must be 'lm' or 'gn', got {self.method!r}")
+        if self.loss not in ("huber", "truncated", "l2"):
+            raise ValueError(f"SolverOptions.loss must be 'huber', 'truncated' or 'l2', got {self.loss!r}")
+        if self.max_iter < 1 or self.loss_scale <= 0 or self.prior < 0:
+            raise ValueError("SolverOptions: need max_iter >= 1, loss_scale > 0, prior >= 0")
+
+
+@dataclass
+class _State:
+    """Residuals and their linearisation ingredients at one configuration."""
+
+    q: np.ndarray
+    contours: Contours
+    used: np.ndarray  # (M,) bool: visible and on a chamfer map
+    r: np.ndarray  # (U,) chamfer values at the used points, px
+    grad: np.ndarray  # (U, 2) chamfer gradients
+    weights: np.ndarray  # (U,) IRLS weights
+    data_cost: float
+    prior_error: np.ndarray  # (nv,) difference(q_prior, q)
+    cost: float = field(default=0.0)
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Outcome of one frame's fit.
+
+    Attributes:
+        q: (nq,) fitted configuration (within the joint limits).
+        iterations: linearisations done.
+        evaluations: cost evaluations (contours + sampling), rejected LM trials included.
+        cost: final cost, pixels squared.
+        costs: cost after each accepted step, starting with the initial cost.
+        rms_px: RMS chamfer distance at the used contour points, pixels.
+        n_points: contour points used (visible and on a chamfer map).
+        converged: a stopping test was met before the iteration cap.
+        reason: why it stopped.
+    """
+
+    q: np.ndarray
+    iterations: int
+    evaluations: int
+    cost: float
+    costs: tuple[float, ...]
+    rms_px: float
+    n_points: int
+    converged: bool
+    reason: str
+
+
+def _loss(options: SolverOptions, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    if options.loss == "huber":
+        return huber_loss(r, options.loss_scale), huber_weights(r, options.loss_scale)
+    if options.loss == "truncated":
+        return truncated_quadratic_loss(r, options.loss_scale), truncated_quadratic_weights(
+            r, options.loss_scale
+        )
+    return 0.5 * r * r, np.ones_like(r)
+
+
+class FrameSolver:
+    """Fits the body to one frame's evidence (a chamfer map per camera).
+
+    Args:
+        body: the body model.
+        rig: the cameras, in the order of the evidence list.
+        options: solver settings.
+    """
+
+    def __init__(self, body: Body, rig: Rig, options: SolverOptions | None = None):
+        self.body = body
+        self.rig = rig
+        self.options = options or SolverOptions()
+        self._lower_v = np.concatenate([np.full(6, -np.inf), body.lower[7:]])
+        self._upper_v = np.concatenate([np.full(6, np.inf), body.upper[7:]])
+
+    # --- evaluation ---------------------------------------------------------------------
+    def evaluate(self, q: np.ndarray, evidence: list, q_prior: np.ndarray) -> _State:
+        """Contours, residuals, weights and cost at q. ``evidence[j]`` is camera j's Evidence
+        (or None / an empty Evidence: that view is skipped)."""
+        o = self.options
+        con = extremal_contours(
+            self.body,
+            q,
+            self.rig,
+            samples_per_line=o.samples_per_line,
+            sliding=o.sliding,
+            visibility=o.visibility,
+        )
+        M = len(con)
+        r = np.zeros(M)
+        grad = np.zeros((M, 2))
+        used = np.zeros(M, bool)
+        bounds = np.searchsorted(con.camera, np.arange(len(self.rig) + 1))
+        for j, ev in enumerate(evidence):
+            sl = slice(bounds[j], bounds[j + 1])
+            if ev is None or ev.empty or sl.start == sl.stop:
+                continue
+            s = ev.sample(con.points[sl])
+            r[sl], grad[sl], used[sl] = s.values, s.gradients, s.valid
+        used &= con.visible
+        r, grad = r[used], grad[used]
+        losses, weights = _loss(o, r)
+        e = pin.difference(self.body.model, q_prior, q)
+        data_cost = float(losses.sum())
+        cost = data_cost + 0.5 * o.prior * float(e @ e)
+        return _State(q, con, used, r, grad, weights, data_cost, e, cost)
+
+    def normal_equations(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
+        """Gauss-Newton normal matrix (nv, nv) and gradient (nv,) of the cost at ``state``."""
+        con = state.contours
+        nv = self.body.nv
+        C = len(self.body.cones)
+        rows = np.einsum("mi,mij->mj", state.grad, con.local_jacobian[state.used])  # (U, 6)
+        cone = con.cone[state.used]
+        order = np.argsort(cone, kind="stable")
+        rows, cone = rows[order], cone[order]
+        w = state.weights[order]
+        wr = w * state.r[order]
+        Hc = np.zeros((C, 6, 6))
+        bc = np.zeros((C, 6))
+        edges = np.searchsorted(cone, np.arange(C + 1))
+        for c in range(C):
+            a, b = edges[c], edges[c + 1]
+            if a != b:
+                g = rows[a:b]
+                Hc[c] = g.T @ (w[a:b, None] * g)
+                bc[c] = g.T @ wr[a:b]
+        J = con.cone_jacobians.reshape(C * 6, nv)
+        H = J.T @ np.matmul(Hc, con.cone_jacobians).reshape(C * 6, nv)
+        g = J.T @ bc.reshape(-1)
+        mu = self.options.prior
+        H[np.diag_indices(nv)] += mu
+        g += mu * state.prior_error
+        return H, g
+
+    # --- the bounded step ---------------------------------------------------------------
+    def bounded_step(self, A: np.ndarray, g: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Solve ``A dv = -g`` with every joint kept in its limits (active set).
+
+        Args:
+            A: (nv, nv) damped normal matrix, positive definite.
+            g: (nv,) gradient.
+            q: (nq,) current configuration (within limits).
+
+        Returns:
+            dv: (nv,) step; ``q[7:] + dv[6:]`` lies within the limits.
+        """
+        nv = len(g)
+        lo = self._lower_v - np.concatenate([np.zeros(6), q[7:]])
+        hi = self._upper_v - np.concatenate([np.zeros(6), q[7:]])
+        free = np.ones(nv, bool)
+        dv = np.zeros(nv)
+        for _ in range(nv):
+            f = free
+            rhs = -(g[f] + A[np.ix_(f, ~f)] @ dv[~f])
+            dv[f] = np.linalg.solve(A[np.ix_(f, f)], rhs)
+            out = f & ((dv < lo - 1e-12) | (dv > hi + 1e-12))
+            if not out.any():
+                break
+            dv[out] = np.clip(dv[out], lo[out], hi[out])
+            free &= ~out
+        return np.clip(dv, lo, hi)
+
+    # --- the fit ------------------------------------------------------------------------
+    def fit(self, q0: np.ndarray, evidence: list, q_prior: np.ndarray | None = None) -> FitResult:
+        """Fit from q0 (clipped into the limits) to one frame's evidence.
+
+        Args:
+            q0: (nq,) start (the prediction).
+            evidence: per camera of the rig, an Evidence or None.
+            q_prior: (nq,) configuration the prior pulls toward (default q0).
+
+        Raises:
+            TrackingError: if q0 has the wrong size or is not finite.
+        """
+        o = self.options
+        q0 = np.asarray(q0, float)
+        if q0.shape != (self.body.nq,) or not np.all(np.isfinite(q0)):
+            raise TrackingError(
+                f"fit: q0 must be a finite ({self.body.nq},) configuration, got shape {q0.shape}"
+            )
+        if len(evidence) != len(self.rig):
+            raise TrackingError(f"fit: {len(evidence)} evidence maps for {len(self.rig)} cameras")
+        q = self.body.clip(q0)
+        q_prior = q if q_prior is None else self.body.clip(q_prior)
+        state = self.evaluate(q, evidence, q_prior)
+        costs = [state.cost]
+        evaluations, iterations = 1, 0
+        lam = None
+        reason = "iteration cap"
+        converged = False
+        while iterations < o.max_iter:
+            iterations += 1
+            H, g = self.normal_equations(state)
+            if lam is None:
+                lam = o.damping * float(np.mean(np.diag(H)))
+            accepted = False
+            for _ in range(8 if o.method == "lm" else 1):
+                A = H + (lam * np.diag(np.diag(H)) if o.method == "lm" else 0)
+                dv = self.bounded_step(A, g, state.q)
+                q_new = self.body.clip(pin.integrate(self.body.model, state.q, dv))
+                trial = self.evaluate(q_new, evidence, q_prior)
+                evaluations += 1
+                if o.method == "gn" or trial.cost < state.cost:
+                    accepted = True
+                    break
+                lam *= 10.0
+            if not accepted:
+                reason, converged = "no decrease", True
+                break
+            decrease = state.cost - trial.cost
+            prev = state.cost
+            state = trial
+            costs.append(state.cost)
+            lam = max(lam * 0.3, 1e-12)
+            if np.linalg.norm(dv) < o.step_tol:
+                reason, converged = "small step", True
+                break
+            if decrease < o.cost_tol * max(prev, 1e-12):
+                reason, converged = "small decrease", True
+                break
+        n = len(state.r)
+        rms = float(np.sqrt(np.mean(state.r**2))) if n else float("nan")
+        return FitResult(
+            q=state.q,
+            iterations=iterations,
+            evaluations=evaluations,
+            cost=state.cost,
+            costs=tuple(costs),
+            rms_px=rms if np.isfinite(rms) else 0.0,
+            n_points=n,
+            converged=converged,
+            reason=reason,
+        )
