@@ -1,0 +1,178 @@
+"""Chamfer-distance map of one view: ``D = DT(not S) + DT(not E)`` and its gradient maps.
+
+``DT(not S)`` is the Euclidean distance of every pixel to the nearest silhouette pixel (zero
+inside the silhouette) and ``DT(not E)`` the distance to the nearest edge pixel, so ``D`` is zero
+on the silhouette boundary and on inner edges, grows about twice as fast outside the silhouette
+as inside, and has a single minimum across a limb (the paper's Fig. 3). Both transforms are exact
+(``cv2.DIST_L2`` with ``cv2.DIST_MASK_PRECISE``, Felzenszwalb's algorithm) and float32.
+
+Region of interest. The transforms are the per-frame cost, so they run on a crop around the
+predicted body. A transform restricted to the crop sees fewer features, so it is never smaller
+than the full-image one, and it is *exactly* equal wherever its value is below the distance to
+the crop's cut border (``Roi.border_distance``): the nearest feature then lies inside the crop.
+Since ``D`` bounds both of its terms, the same holds for ``D``. With a region grown by ``margin``
+around the predicted box, every chamfer value ``< margin`` at a point inside the box is exact;
+choose ``margin`` no smaller than the robust loss's truncation distance.
+
+One transform when the edges lie inside the silhouette. If every edge pixel is a silhouette pixel
+and the silhouette's 4-boundary is among the edges, then ``DT(not E) = DT(not S)`` at every pixel
+``p`` outside the silhouette, so ``D = 2 DT(not E)`` there and ``D = DT(not E)`` inside. Proof:
+``E`` is in ``S``, so ``DT(not E) >= DT(not S)``; and the silhouette pixel ``q`` nearest ``p`` is
+a boundary pixel, since its 4-neighbour one step towards ``p`` along the larger coordinate
+difference ``d >= 1`` would be closer (squared distance smaller by ``2d - 1 >= 1``) and so cannot
+be in ``S``; hence ``DT(not E) <= DT(not S)``. This halves the cost and is exact; edges outside
+the silhouette (``EdgeOptions.band > 0``) take the two-transform path.
+
+Gradient maps. ``gradient_x[i, j] = D[i, j + 1] - D[i, j]`` and ``gradient_y[i, j] = D[i + 1, j]
+- D[i, j]`` (last column / row zero): the slopes of the bilinear interpolant along the cell edges.
+The gradient of the bilinear interpolant inside a cell is the linear interpolation of these
+(``tracker.evidence.sampling``), which is what the solver's Jacobian needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from tracker.errors import EvidenceError
+from tracker.evidence.roi import Roi
+
+_CROSS3 = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+
+
+@dataclass(frozen=True, eq=False)
+class ChamferMap:
+    """Chamfer distance and gradient maps of one view, in a region of interest.
+
+    Attributes:
+        roi: the region; element ``[i, j]`` of every map is at image point
+            ``(roi.x0 + j, roi.y0 + i)``, pixels.
+        distance: (h, w) float32 chamfer distance ``D``, pixels.
+        gradient_x: (h, w) float32 forward difference of ``D`` along x (columns), pixels/pixel.
+        gradient_y: (h, w) float32 forward difference of ``D`` along y (rows), pixels/pixel.
+    """
+
+    roi: Roi
+    distance: np.ndarray
+    gradient_x: np.ndarray
+    gradient_y: np.ndarray
+
+
+def silhouette_boundary(silhouette: np.ndarray) -> np.ndarray:
+    """Inner boundary of a mask: the mask pixels with a 4-neighbour outside it.
+
+    Args:
+        silhouette: (h, w) uint8 or bool, nonzero = person.
+
+    Returns:
+        (h, w) uint8 in {0, 255}. Pixels on the array border are boundary only when a neighbour
+        inside the array is outside the mask: a crop's cut border is not a silhouette outline.
+    """
+    mask = _as_mask(silhouette, "silhouette")
+    # erode pads with the maximum value, so the array border does not eat the mask.
+    return cv2.subtract(mask, cv2.erode(mask, _CROSS3))
+
+
+def distance_to(features: np.ndarray) -> np.ndarray:
+    """Exact Euclidean distance of every pixel to the nearest nonzero pixel of ``features``.
+
+    Args:
+        features: (h, w) uint8 or bool mask with at least one nonzero pixel.
+
+    Returns:
+        (h, w) float32 distances, pixels (0 on the features).
+    """
+    mask = _as_mask(features, "features")
+    if not cv2.countNonZero(mask):
+        raise EvidenceError("distance_to: the feature mask is empty; the distance is undefined")
+    # compare() rather than bitwise_not(): masks may hold any nonzero value, not only 255.
+    outside = cv2.compare(mask, 0, cv2.CMP_EQ)
+    return cv2.distanceTransform(outside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+
+
+def gradient_maps(distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward differences of a map along x and y, last column / row zero.
+
+    Args:
+        distance: (h, w) float32 map.
+
+    Returns:
+        (gradient_x, gradient_y), each (h, w) float32.
+    """
+    gx = np.zeros_like(distance)
+    gy = np.zeros_like(distance)
+    np.subtract(distance[:, 1:], distance[:, :-1], out=gx[:, :-1])
+    np.subtract(distance[1:, :], distance[:-1, :], out=gy[:-1, :])
+    return gx, gy
+
+
+def chamfer_from_crops(silhouette: np.ndarray, edges: np.ndarray, roi: Roi) -> ChamferMap:
+    """Chamfer map from a silhouette and edges already cropped to ``roi``.
+
+    Args:
+        silhouette: (h, w) uint8 or bool with ``(h, w) == roi.shape``, nonzero = person; must
+            hold at least one pixel.
+        edges: (h, w) uint8 or bool, nonzero = edge; must hold at least one pixel (the
+            silhouette boundary is normally part of it).
+        roi: where the crop sits in the image.
+
+    Returns:
+        The chamfer map of the crop.
+    """
+    if silhouette.shape[:2] != roi.shape or edges.shape[:2] != roi.shape:
+        raise EvidenceError(
+            f"silhouette {silhouette.shape} and edges {edges.shape} must both have the region's "
+            f"shape (height, width) = {roi.shape}"
+        )
+    silhouette = cv2.compare(_as_mask(silhouette, "silhouette"), 0, cv2.CMP_GT)
+    edges = cv2.compare(_as_mask(edges, "edges"), 0, cv2.CMP_GT)
+    outside = cv2.compare(silhouette, 0, cv2.CMP_EQ)
+    edges_inside = not cv2.countNonZero(cv2.bitwise_and(edges, outside))
+    if not (edges_inside and not cv2.countNonZero(cv2.subtract(silhouette_boundary(silhouette), edges))):
+        distance = cv2.add(distance_to(silhouette), distance_to(edges))
+    else:
+        # Edges inside the silhouette (with its boundary): DT(not S) = DT(not E) outside S and
+        # 0 inside it, so one transform gives D exactly (module docstring).
+        distance = distance_to(edges)
+        cv2.add(distance, distance, dst=distance, mask=outside)
+    gx, gy = gradient_maps(distance)
+    return ChamferMap(roi=roi, distance=distance, gradient_x=gx, gradient_y=gy)
+
+
+def compute_chamfer(silhouette: np.ndarray, edges: np.ndarray, roi: Roi | None = None) -> ChamferMap:
+    """Chamfer map ``D = DT(not S) + DT(not E)`` of a full-size silhouette and edge image.
+
+    Args:
+        silhouette: (H, W) uint8 or bool, nonzero = person.
+        edges: (H, W) uint8 or bool, nonzero = edge (include the silhouette boundary, see
+            ``silhouette_boundary``).
+        roi: compute only inside this region (default: the whole image). Values are exact where
+            they are below ``roi.border_distance(image_size)``, see the module docstring.
+
+    Returns:
+        The chamfer map.
+
+    Raises:
+        EvidenceError: shapes differ, or the silhouette or the edges are empty in the region.
+    """
+    if silhouette.ndim != 2 or silhouette.shape != edges.shape:
+        raise EvidenceError(
+            f"silhouette {silhouette.shape} and edges {edges.shape} must be (H, W) images of the same shape"
+        )
+    height, width = silhouette.shape
+    if roi is None:
+        roi = Roi(0, 0, width, height)
+    elif not (0 <= roi.x0 <= roi.x1 <= width and 0 <= roi.y0 <= roi.y1 <= height):
+        raise EvidenceError(f"{roi} does not fit in the {width}x{height} image")
+    return chamfer_from_crops(roi.crop(silhouette), roi.crop(edges), roi)
+
+
+def _as_mask(image: np.ndarray, what: str) -> np.ndarray:
+    """uint8 {0, 255} view or copy of a 2-D mask."""
+    if image.ndim != 2:
+        raise EvidenceError(f"{what} must be a 2-D (h, w) mask, got shape {image.shape}")
+    if image.dtype == np.uint8:
+        return image
+    return np.where(image != 0, np.uint8(255), np.uint8(0))
