@@ -1,0 +1,347 @@
+"""Silhouettes: background models, shadow suppression and mask clean-up.
+
+Three sources of a silhouette, all giving (h, w) uint8 masks in {0, 255} (255 = person):
+
+- precomputed masks (``mask_silhouette``: nonzero = person);
+- a per-pixel statistical background trained on frames of the empty scene, either
+  ``GaussianBackground`` (mean and standard deviation per pixel and channel; evaluated only in the
+  region of interest, so its cost follows the person) or ``OpenCVBackground`` (OpenCV's MOG2 or
+  KNN, whole-image, with their shadow label);
+- when no empty-scene frames exist, ``GaussianBackground.from_sequence``: the temporal median of
+  the take itself and the per-pixel median absolute deviation (``temporal_median``).
+
+Shadows (``GaussianBackground``): a foreground pixel whose colour is a darkened copy of the
+background colour is background. With ``I`` the pixel, ``mu`` the background mean and
+``alpha = I.mu / |mu|^2`` the brightness ratio, a pixel is shadow when
+``shadow_brightness[0] <= alpha <= shadow_brightness[1]`` and its chromaticity distortion
+``|I - alpha mu|`` is below ``shadow_chroma`` background standard deviations (Horprasert et al.,
+ICCV 1999 frame-rate workshop). On grey images only the brightness test applies, so a person
+whose grey level is a uniform darkening of the background can be lost: prefer colour input.
+
+Clean-up (``clean_mask``): morphological opening (isolated noise pixels), closing (pinholes), then
+removal of connected blobs smaller than ``min_blob_area`` pixels.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from tracker.errors import EvidenceError
+from tracker.evidence.roi import Roi
+
+
+@dataclass(frozen=True)
+class SilhouetteOptions:
+    """Background subtraction and clean-up settings.
+
+    Attributes:
+        threshold: a pixel is foreground when a channel differs from the background mean by
+            more than this many standard deviations.
+        min_std: floor on the per-pixel standard deviation, grey levels (few training frames
+            underestimate it; compression and flicker add to it).
+        shadow: suppress shadows (``GaussianBackground`` chromaticity test; MOG2/KNN label).
+        shadow_brightness: (low, high) range of the brightness ratio ``alpha`` of a shadow.
+        shadow_chroma: largest chromaticity distortion of a shadow, in background standard
+            deviations.
+        open_radius: radius of the opening, pixels (0: none).
+        close_radius: radius of the closing, pixels (0: none).
+        min_blob_area: connected blobs (8-connectivity) smaller than this are dropped, pixels.
+    """
+
+    threshold: float = 4.0
+    min_std: float = 3.0
+    shadow: bool = True
+    shadow_brightness: tuple[float, float] = (0.35, 1.0)
+    shadow_chroma: float = 4.0
+    open_radius: int = 1
+    close_radius: int = 2
+    min_blob_area: int = 50
+
+
+class BackgroundModel(Protocol):
+    """Anything that segments a camera image into foreground (person) and background."""
+
+    image_size: tuple[int, int]
+
+    def segment(self, image: np.ndarray, roi: Roi) -> np.ndarray:
+        """Raw foreground mask (shadows excluded, not yet cleaned), (roi.height, roi.width) uint8."""
+        ...
+
+
+class GaussianBackground:
+    """Per-pixel, per-channel Gaussian model of the empty scene.
+
+    Args:
+        mean: (H, W) or (H, W, C) background mean, grey levels.
+        std: same shape, standard deviation, grey levels (floored at ``options.min_std``).
+        options: thresholds.
+    """
+
+    def __init__(self, mean: np.ndarray, std: np.ndarray, options: SilhouetteOptions | None = None):
+        options = options or SilhouetteOptions()
+        mean = np.asarray(mean, dtype=np.float32)
+        std = np.maximum(np.asarray(std, dtype=np.float32), np.float32(options.min_std))
+        if mean.ndim not in (2, 3) or mean.shape != std.shape:
+            raise EvidenceError(f"background mean {mean.shape} and std {std.shape} must be equal (H, W[, C])")
+        self.options = options
+        self.mean = mean
+        self.std = std
+        self.image_size = (mean.shape[1], mean.shape[0])
+        band = options.threshold * std
+        # uint8 acceptance bounds, so the per-frame test is one cv2.inRange.
+        self._low = np.clip(np.floor(mean - band), 0, 255).astype(np.uint8)
+        self._high = np.clip(np.ceil(mean + band), 0, 255).astype(np.uint8)
+        # Per-frame maps kept small (uint8 where possible): a frame's cost is memory traffic.
+        self._mean8 = np.clip(np.rint(mean), 0, 255).astype(np.uint8)
+        mean8 = self._mean8.astype(np.float32)
+        mu2 = mean8 * mean8 if mean.ndim == 2 else np.einsum("hwc,hwc->hw", mean8, mean8)
+        self._inv_mu2 = (1.0 / np.maximum(mu2, 1.0)).astype(np.float32)
+        var = std * std if std.ndim == 2 else np.mean(std * std, axis=2)
+        self._chroma2 = (options.shadow_chroma**2 * var).astype(np.float32)
+
+    @property
+    def channels(self) -> int:
+        """1 for grey, 3 for colour."""
+        return 1 if self.mean.ndim == 2 else self.mean.shape[2]
+
+    @classmethod
+    def from_frames(
+        cls, frames: Iterable[np.ndarray], options: SilhouetteOptions | None = None
+    ) -> GaussianBackground:
+        """Model trained on frames of the empty scene (mean and standard deviation per pixel).
+
+        Args:
+            frames: one or more (H, W[, C]) uint8 images of the empty scene.
+            options: thresholds.
+        """
+        stack = _stack(frames, "background frames").astype(np.float32)
+        return cls(stack.mean(axis=0), stack.std(axis=0), options)
+
+    @classmethod
+    def from_sequence(
+        cls,
+        frames: Iterable[np.ndarray],
+        options: SilhouetteOptions | None = None,
+        max_frames: int = 31,
+    ) -> GaussianBackground:
+        """Model estimated from the take itself, with the person in it.
+
+        The mean is the temporal median and the deviation ``1.4826`` times the median absolute
+        deviation, both robust while the person covers each pixel in fewer than half the frames.
+
+        Args:
+            frames: (H, W[, C]) uint8 images of the take; at most ``max_frames`` of them, evenly
+                spread, are used.
+            options: thresholds.
+            max_frames: cap on the frames held in memory.
+        """
+        median, mad = _median_mad(_stack(_spread(frames, max_frames), "frames"))
+        return cls(median, 1.4826 * mad, options)
+
+    def segment(self, image: np.ndarray, roi: Roi) -> np.ndarray:
+        """Foreground mask inside ``roi``, shadows excluded, before clean-up.
+
+        Args:
+            image: (H, W[, C]) uint8 image with the model's size and channels.
+            roi: region to classify.
+
+        Returns:
+            (roi.height, roi.width) uint8 in {0, 255}.
+        """
+        image = _match_channels(image, self.channels, self.image_size)
+        crop = roi.crop(image)
+        inside = cv2.inRange(crop, roi.crop(self._low), roi.crop(self._high))
+        foreground = cv2.bitwise_not(inside)
+        if self.options.shadow:
+            foreground = cv2.bitwise_and(foreground, cv2.bitwise_not(self._shadow(crop, roi)))
+        return foreground
+
+    def _shadow(self, crop: np.ndarray, roi: Roi) -> np.ndarray:
+        """Pixels of ``crop`` that look like a darkened background, uint8 {0, 255}."""
+        dot = cv2.multiply(crop, roi.crop(self._mean8), dtype=cv2.CV_32F)
+        ones = np.ones((1, self.channels), np.float32)
+        if self.channels > 1:
+            dot = cv2.transform(dot, ones)
+        ratio = cv2.multiply(dot, roi.crop(self._inv_mu2))  # alpha = I.mu / |mu|^2
+        low, high = self.options.shadow_brightness
+        shadow = cv2.inRange(ratio, float(low), float(high))
+        if self.channels == 1:
+            return shadow
+        # Chromaticity distortion |I - alpha mu|^2 = |I|^2 - alpha (I.mu).
+        norm2 = cv2.transform(cv2.multiply(crop, crop, dtype=cv2.CV_32F), ones)
+        distortion2 = cv2.subtract(norm2, cv2.multiply(ratio, dot))
+        chroma_ok = cv2.compare(distortion2, roi.crop(self._chroma2), cv2.CMP_LE)
+        return cv2.bitwise_and(shadow, chroma_ok)
+
+
+class OpenCVBackground:
+    """OpenCV's MOG2 or KNN background subtractor, trained on empty-scene frames, then frozen.
+
+    It runs on the whole image (its model cannot be evaluated on a crop), so its cost does not
+    follow the region of interest; use ``GaussianBackground`` when speed matters.
+
+    Args:
+        frames: (H, W[, C]) uint8 frames of the empty scene.
+        kind: "mog2" or "knn".
+        options: ``shadow`` turns the subtractor's shadow detection on; shadows are background.
+    """
+
+    def __init__(
+        self,
+        frames: Iterable[np.ndarray],
+        kind: str = "mog2",
+        options: SilhouetteOptions | None = None,
+    ):
+        self.options = options or SilhouetteOptions()
+        frames = list(frames)
+        if not frames:
+            raise EvidenceError("OpenCVBackground needs at least one empty-scene frame")
+        if kind == "mog2":
+            self._subtractor = cv2.createBackgroundSubtractorMOG2(
+                history=max(len(frames), 2),
+                varThreshold=self.options.threshold**2,
+                detectShadows=self.options.shadow,
+            )
+        elif kind == "knn":
+            self._subtractor = cv2.createBackgroundSubtractorKNN(
+                history=max(len(frames), 2), detectShadows=self.options.shadow
+            )
+        else:
+            raise EvidenceError(f"background kind must be 'mog2' or 'knn', got {kind!r}")
+        # Darkest shadow still called shadow: the same ratio as the Gaussian model's test.
+        self._subtractor.setShadowThreshold(float(self.options.shadow_brightness[0]))
+        self.kind = kind
+        self.image_size = (frames[0].shape[1], frames[0].shape[0])
+        for frame in frames:
+            self._subtractor.apply(frame)
+
+    def segment(self, image: np.ndarray, roi: Roi) -> np.ndarray:
+        """Foreground mask inside ``roi`` (label 255; the shadow label 127 is background)."""
+        if (image.shape[1], image.shape[0]) != self.image_size:
+            raise EvidenceError(
+                f"image is {image.shape[1]}x{image.shape[0]}, background model is "
+                f"{self.image_size[0]}x{self.image_size[1]}"
+            )
+        labels = self._subtractor.apply(image, learningRate=0.0)
+        return cv2.compare(roi.crop(labels), 200, cv2.CMP_GT)
+
+
+def mask_silhouette(mask: np.ndarray) -> np.ndarray:
+    """A precomputed mask as a silhouette: (h, w) any dtype, nonzero = person -> uint8 {0, 255}."""
+    mask = np.asarray(mask)
+    if mask.ndim == 3:
+        mask = mask.max(axis=2)
+    if mask.ndim != 2:
+        raise EvidenceError(f"mask must be (h, w) or (h, w, c), got shape {mask.shape}")
+    if mask.dtype != np.uint8:
+        mask = (mask != 0).astype(np.uint8)
+    return cv2.compare(mask, 0, cv2.CMP_GT)
+
+
+def clean_mask(mask: np.ndarray, options: SilhouetteOptions | None = None) -> np.ndarray:
+    """Opening, closing and small-blob removal of a (h, w) uint8 {0, 255} mask.
+
+    Returns:
+        (h, w) uint8 in {0, 255}.
+    """
+    options = options or SilhouetteOptions()
+    if options.open_radius > 0:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _disc(options.open_radius))
+    if options.close_radius > 0:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _disc(options.close_radius))
+    if options.min_blob_area > 1:
+        mask = remove_small_blobs(mask, options.min_blob_area)
+    return mask
+
+
+def remove_small_blobs(mask: np.ndarray, min_area: int) -> np.ndarray:
+    """Drop 8-connected blobs of fewer than ``min_area`` pixels from a uint8 mask.
+
+    A blob's pixel count is estimated from its outer contour through the boundary pixel centres
+    as ``area + perimeter / 2 + 1`` (Pick's theorem; exact for rectangles): tracing outer
+    contours costs a fraction of a connected-component labelling. Blobs inside the holes of
+    other blobs are kept.
+
+    Returns:
+        (h, w) uint8 (the input itself when nothing is dropped; erased pixels are 0).
+    """
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    small = [c for c in contours if cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1 < min_area]
+    if not small:
+        return mask
+    out = mask.copy()
+    cv2.drawContours(out, small, -1, 0, thickness=cv2.FILLED)
+    return out
+
+
+def temporal_median(frames: Iterable[np.ndarray], max_frames: int = 31) -> np.ndarray:
+    """Per-pixel temporal median of a sequence: the empty scene if nothing stays put.
+
+    Args:
+        frames: (H, W[, C]) uint8 images; at most ``max_frames`` of them, evenly spread, are
+            used (a median of ~30 frames is as good as one of thousands and fits in memory).
+        max_frames: cap on the frames held in memory.
+
+    Returns:
+        (H, W[, C]) uint8 image.
+    """
+    median, _ = _median_mad(_stack(_spread(frames, max_frames), "frames"), with_mad=False)
+    return np.clip(np.rint(median), 0, 255).astype(np.uint8)
+
+
+def _disc(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def _spread(frames: Iterable[np.ndarray], max_frames: int) -> list[np.ndarray]:
+    frames = frames if isinstance(frames, Sequence) else list(frames)
+    if max_frames < 1:
+        raise EvidenceError(f"max_frames must be >= 1, got {max_frames}")
+    if len(frames) <= max_frames:
+        return list(frames)
+    picks = np.linspace(0, len(frames) - 1, max_frames).round().astype(int)
+    return [frames[i] for i in picks]
+
+
+def _stack(frames: Iterable[np.ndarray], what: str) -> np.ndarray:
+    frames = [np.asarray(f) for f in frames]
+    if not frames:
+        raise EvidenceError(f"no {what} given")
+    shapes = {f.shape for f in frames}
+    if len(shapes) > 1:
+        raise EvidenceError(f"{what} differ in shape: {sorted(shapes)}")
+    return np.stack(frames)
+
+
+def _median_mad(stack: np.ndarray, with_mad: bool = True, rows: int = 32):
+    """Per-pixel median (and median absolute deviation) over axis 0, in bands of rows.
+
+    Working on bands keeps the float temporaries small for large images.
+    """
+    median = np.empty(stack.shape[1:], np.float32)
+    mad = np.empty(stack.shape[1:], np.float32) if with_mad else None
+    for r0 in range(0, stack.shape[1], rows):
+        band = stack[:, r0 : r0 + rows].astype(np.float32)
+        med = np.median(band, axis=0)
+        median[r0 : r0 + rows] = med
+        if with_mad:
+            mad[r0 : r0 + rows] = np.median(np.abs(band - med), axis=0)
+    return median, mad
+
+
+def _match_channels(image: np.ndarray, channels: int, image_size: tuple[int, int]) -> np.ndarray:
+    if (image.shape[1], image.shape[0]) != tuple(image_size):
+        raise EvidenceError(
+            f"image is {image.shape[1]}x{image.shape[0]}, background model is {image_size[0]}x{image_size[1]}"
+        )
+    have = 1 if image.ndim == 2 else image.shape[2]
+    if have == channels:
+        return image
+    if channels == 1:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    raise EvidenceError(f"image has {have} channel(s), background model expects {channels}")
