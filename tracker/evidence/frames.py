@@ -1,0 +1,272 @@
+"""Reading the cameras of a take in step, from image folders or video files.
+
+Take folder layout (one entry per camera name of the calibration):
+
+    <take>/images/<camera>/000000.png ...   frames as images (png, jpg, bmp, tif), or
+    <take>/videos/<camera>.mp4              one video per camera (mp4, avi, mov, mkv)
+    <take>/background/<camera>/*.png        optional: frames of the empty scene
+    <take>/masks/<camera>/000000.png ...    optional: silhouettes, nonzero = person
+
+Image files are ordered by their numeric name when every name is a number, else by name. Every
+camera (and every camera's masks) must have the same number of frames, and every image the size
+the calibration gives: otherwise a typed error names the camera and the file.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tracker.errors import EvidenceError, FrameCountMismatch, ImageReadError, ImageSizeMismatch
+
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv")
+
+
+def read_image(path: str | Path, color: bool = True) -> np.ndarray:
+    """Decode one image file.
+
+    Args:
+        path: the file.
+        color: True: (H, W, 3) BGR uint8; False: (H, W) grey uint8.
+
+    Raises:
+        ImageReadError: the file is missing, unreadable or not a decodable image.
+    """
+    path = Path(path)
+    try:
+        data = np.fromfile(path, dtype=np.uint8)
+    except OSError as exc:
+        raise ImageReadError(path, f"cannot read file ({exc.strerror or exc})") from None
+    image = None
+    if data.size:
+        image = cv2.imdecode(data, cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise ImageReadError(path, "not a decodable image (corrupt, truncated or wrong format)")
+    return image
+
+
+def list_images(folder: Path) -> list[Path]:
+    """Image files of a folder in frame order (numeric names numerically)."""
+    files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS]
+    if all(p.stem.isdigit() for p in files):
+        return sorted(files, key=lambda p: (int(p.stem), p.name))
+    return sorted(files)
+
+
+class ImageFolderSource:
+    """The frames of one camera as numbered image files."""
+
+    def __init__(self, folder: Path, color: bool = True):
+        self.path = folder
+        self.files = list_images(folder)
+        self.color = color
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.files)
+
+    def file(self, index: int) -> Path:
+        return self.files[index]
+
+    def read(self, index: int) -> np.ndarray:
+        return read_image(self.files[index], self.color)
+
+    def close(self) -> None:
+        pass
+
+
+class VideoSource:
+    """The frames of one camera as a video file, read sequentially (seeking only on a jump)."""
+
+    def __init__(self, path: Path, color: bool = True):
+        self.path = path
+        self.color = color
+        self._capture = cv2.VideoCapture(str(path))
+        if not self._capture.isOpened():
+            raise ImageReadError(path, "cannot open video")
+        count = int(self._capture.get(cv2.CAP_PROP_FRAME_COUNT))
+        if count <= 0:  # some containers do not store it: count by decoding
+            count = 0
+            while self._capture.grab():
+                count += 1
+            self._capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
+        self._count = count
+        self._next = 0
+
+    @property
+    def n_frames(self) -> int:
+        return self._count
+
+    def file(self, index: int) -> Path:
+        return self.path
+
+    def read(self, index: int) -> np.ndarray:
+        if index != self._next:
+            self._capture.set(cv2.CAP_PROP_POS_FRAMES, index)
+        ok, image = self._capture.read()
+        if not ok or image is None:
+            self._next = -1
+            raise ImageReadError(self.path, f"cannot decode frame {index} of {self._count}")
+        self._next = index + 1
+        if not self.color and image.ndim == 3:
+            image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        return image
+
+    def close(self) -> None:
+        self._capture.release()
+
+
+class TakeFrames:
+    """Every camera of a take, read in step.
+
+    Args:
+        take_dir: the take folder (layout in the module docstring).
+        sizes: ordered ``{camera_name: (width, height)}`` in pixels, from the calibration; the
+            order is the order of ``read``'s result.
+        color: True: (H, W, 3) BGR frames; False: (H, W) grey frames.
+
+    Raises:
+        EvidenceError: a camera has neither an image folder nor a video, or frames are missing.
+        FrameCountMismatch: cameras (or a camera's masks) differ in frame count.
+        ImageSizeMismatch: a camera's first frame or mask is not its calibrated size.
+        ImageReadError: a camera's first frame cannot be decoded.
+    """
+
+    def __init__(self, take_dir: str | Path, sizes: Mapping[str, tuple[int, int]], color: bool = True):
+        self.take_dir = Path(take_dir)
+        if not self.take_dir.is_dir():
+            raise EvidenceError(f"take folder {self.take_dir} does not exist")
+        if not sizes:
+            raise EvidenceError("sizes must name at least one camera")
+        self.sizes = {name: _check_size(name, size) for name, size in sizes.items()}
+        self.cameras = tuple(self.sizes)
+        self.color = color
+        self._sources = {}
+        self._masks: dict[str, ImageFolderSource] = {}
+        try:
+            self._validate()
+        except Exception:
+            self.close()
+            raise
+
+    def _validate(self) -> None:
+        for name in self.cameras:
+            self._sources[name] = self._open(name)
+        counts = {name: src.n_frames for name, src in self._sources.items()}
+        if len(set(counts.values())) > 1:
+            raise FrameCountMismatch(counts, "frames")
+        self.n_frames = next(iter(counts.values()))
+        if self.n_frames == 0:
+            raise EvidenceError(f"take {self.take_dir} has no frames")
+        for name in self.cameras:
+            folder = self.take_dir / "masks" / name
+            if folder.is_dir():
+                masks = ImageFolderSource(folder, color=False)
+                if masks.n_frames != self.n_frames:
+                    raise FrameCountMismatch(
+                        {name: self.n_frames, f"{name} masks": masks.n_frames}, "frames and masks"
+                    )
+                self._masks[name] = masks
+        for name in self.cameras:  # one decode per camera catches wrong sizes early
+            self._checked(name, self._sources[name], 0)
+            if name in self._masks:
+                self._checked(name, self._masks[name], 0)
+
+    def _open(self, name: str) -> ImageFolderSource | VideoSource:
+        folder = self.take_dir / "images" / name
+        if folder.is_dir():
+            return ImageFolderSource(folder, self.color)
+        for ext in VIDEO_EXTENSIONS:
+            path = self.take_dir / "videos" / f"{name}{ext}"
+            if path.is_file():
+                return VideoSource(path, self.color)
+        raise EvidenceError(
+            f"camera {name!r}: neither {folder}/ nor {self.take_dir / 'videos' / name}"
+            f"{{{','.join(VIDEO_EXTENSIONS)}}} exists"
+        )
+
+    def _checked(self, name: str, source, index: int) -> np.ndarray:
+        image = source.read(index)
+        got = (image.shape[1], image.shape[0])
+        if got != self.sizes[name]:
+            raise ImageSizeMismatch(name, source.file(index), self.sizes[name], got)
+        return image
+
+    def _index(self, index: int) -> int:
+        if not isinstance(index, (int, np.integer)) or not 0 <= index < self.n_frames:
+            raise EvidenceError(
+                f"frame {index!r} is out of range: take {self.take_dir} has {self.n_frames} frames"
+            )
+        return int(index)
+
+    def __len__(self) -> int:
+        return self.n_frames
+
+    def read(self, index: int) -> dict[str, np.ndarray]:
+        """Frame ``index`` of every camera: ``{camera: (H, W, 3) BGR or (H, W) grey uint8}``."""
+        index = self._index(index)
+        return {name: self._checked(name, src, index) for name, src in self._sources.items()}
+
+    def read_camera(self, name: str, index: int) -> np.ndarray:
+        """Frame ``index`` of one camera."""
+        if name not in self._sources:
+            raise EvidenceError(f"camera {name!r} is not in the take; cameras: {self.cameras}")
+        return self._checked(name, self._sources[name], self._index(index))
+
+    def __iter__(self) -> Iterator[dict[str, np.ndarray]]:
+        for index in range(self.n_frames):
+            yield self.read(index)
+
+    def has_masks(self, name: str) -> bool:
+        """True when ``masks/<name>/`` exists."""
+        return name in self._masks
+
+    def read_masks(self, index: int) -> dict[str, np.ndarray]:
+        """Masks of frame ``index`` for the cameras that have them: ``{camera: (H, W) uint8}``."""
+        index = self._index(index)
+        return {name: self._checked(name, src, index) for name, src in self._masks.items()}
+
+    def background_frames(self, name: str) -> list[np.ndarray]:
+        """Frames of the empty scene for camera ``name`` (empty list when there are none)."""
+        folder = self.take_dir / "background" / name
+        if not folder.is_dir():
+            return []
+        frames = []
+        for path in list_images(folder):
+            image = read_image(path, self.color)
+            got = (image.shape[1], image.shape[0])
+            if got != self.sizes[name]:
+                raise ImageSizeMismatch(name, path, self.sizes[name], got)
+            frames.append(image)
+        return frames
+
+    def camera_frames(self, name: str, max_frames: int) -> list[np.ndarray]:
+        """Up to ``max_frames`` frames of one camera, evenly spread over the take."""
+        count = min(max(int(max_frames), 1), self.n_frames)
+        picks = np.unique(np.linspace(0, self.n_frames - 1, count).round().astype(int))
+        return [self.read_camera(name, int(i)) for i in picks]
+
+    def close(self) -> None:
+        """Release the video files."""
+        for source in self._sources.values():
+            source.close()
+
+    def __enter__(self) -> TakeFrames:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _check_size(name: str, size) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise EvidenceError(f"camera {name!r}: size must be (width, height) pixels, got {size!r}") from None
+    if width <= 0 or height <= 0:
+        raise EvidenceError(f"camera {name!r}: size must be positive (width, height), got {size!r}")
+    return width, height
