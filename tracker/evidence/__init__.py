@@ -1,0 +1,92 @@
+"""Image evidence: silhouettes, edges, chamfer maps and their sampling (the paper's section 3).
+
+Modules, one concept each:
+
+- ``frames``: reading the cameras of a take in step (image folders or videos).
+- ``silhouette``: background models, shadow suppression, mask clean-up, temporal median.
+- ``edges``: Canny inside the (optionally dilated) silhouette plus the silhouette boundary.
+- ``roi``: the region of interest around the predicted body box.
+- ``chamfer``: ``D = DT(not S) + DT(not E)`` and its gradient maps.
+- ``sampling``: bilinear value and exact gradient at sub-pixel points.
+- ``robust``: Huber and truncated-quadratic IRLS weights.
+- ``builder``: the ``Evidence`` of a view and the builders that make it.
+"""
+
+from tracker.evidence.builder import (
+    BBox,
+    Evidence,
+    EvidenceBuilder,
+    EvidenceOptions,
+    build_evidence,
+)
+from tracker.evidence.chamfer import (
+    ChamferMap,
+    chamfer_from_crops,
+    compute_chamfer,
+    distance_to,
+    gradient_maps,
+    silhouette_boundary,
+)
+from tracker.evidence.edges import EdgeOptions, detect_edges, to_grey
+from tracker.evidence.frames import TakeFrames, read_image
+from tracker.evidence.robust import (
+    huber_loss,
+    huber_weights,
+    truncated_quadratic_loss,
+    truncated_quadratic_weights,
+)
+from tracker.evidence.roi import Roi
+from tracker.evidence.sampling import (
+    OUTSIDE_DISTANCE,
+    ChamferSamples,
+    inside_image,
+    sample,
+    sample_map,
+)
+from tracker.evidence.silhouette import (
+    BackgroundModel,
+    GaussianBackground,
+    OpenCVBackground,
+    SilhouetteOptions,
+    clean_mask,
+    mask_silhouette,
+    remove_small_blobs,
+    temporal_median,
+)
+
+__all__ = [
+    "OUTSIDE_DISTANCE",
+    "BBox",
+    "BackgroundModel",
+    "ChamferMap",
+    "ChamferSamples",
+    "EdgeOptions",
+    "Evidence",
+    "EvidenceBuilder",
+    "EvidenceOptions",
+    "GaussianBackground",
+    "OpenCVBackground",
+    "Roi",
+    "SilhouetteOptions",
+    "TakeFrames",
+    "build_evidence",
+    "chamfer_from_crops",
+    "clean_mask",
+    "compute_chamfer",
+    "detect_edges",
+    "distance_to",
+    "gradient_maps",
+    "huber_loss",
+    "huber_weights",
+    "inside_image",
+    "mask_silhouette",
+    "read_image",
+    "remove_small_blobs",
+    "sample",
+    "sample_map",
+    "silhouette_boundary",
+    "temporal_median",
+    "to_grey",
+    "truncated_quadratic_loss",
+    "truncated_quadratic_weights",
+]

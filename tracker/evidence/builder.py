@@ -1,0 +1,311 @@
+"""Evidence of one view and frame, and the builders that make it from raw images.
+
+Pipeline per camera (the paper's Fig. 4): region of interest around the predicted body box ->
+silhouette (precomputed mask, or background model + clean-up) -> Canny edges inside the
+silhouette (``EdgeOptions.band``) plus its boundary -> chamfer map ``D`` and gradient maps. Everything runs on the
+crop only, so the cost follows the person, not the image size.
+
+A view with no silhouette pixel in its region (nobody there, or the predicted box outside the
+image) gives an ``Evidence`` with ``empty = True`` and a ``reason``; the tracker skips it, and
+``sample`` on it returns no valid point.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from tracker.errors import EvidenceError
+from tracker.evidence.chamfer import ChamferMap, chamfer_from_crops
+from tracker.evidence.edges import EdgeOptions, detect_edges
+from tracker.evidence.roi import Roi
+from tracker.evidence.sampling import OUTSIDE_DISTANCE, ChamferSamples, sample
+from tracker.evidence.silhouette import (
+    BackgroundModel,
+    GaussianBackground,
+    SilhouetteOptions,
+    clean_mask,
+    mask_silhouette,
+)
+
+BBox = tuple[float, float, float, float]
+"""Predicted body bounding box (x0, y0, x1, y1), pixels."""
+
+
+@dataclass(frozen=True)
+class EvidenceOptions:
+    """Settings of the evidence pipeline.
+
+    Attributes:
+        margin: pixels added around the predicted box to make the region of interest. Chamfer
+            values below ``margin`` at points in the box are exact (see ``chamfer``); keep it
+            at least the robust-loss truncation plus the expected prediction error.
+        min_area: a silhouette with fewer pixels than this in the region is "no evidence".
+        silhouette: background subtraction and clean-up settings.
+        edges: edge detection settings.
+    """
+
+    margin: float = 20.0
+    min_area: int = 1
+    silhouette: SilhouetteOptions = field(default_factory=SilhouetteOptions)
+    edges: EdgeOptions = field(default_factory=EdgeOptions)
+
+
+@dataclass(frozen=True, eq=False)
+class Evidence:
+    """Image evidence of one camera at one frame, in a region of interest.
+
+    All arrays are crops: element ``[i, j]`` is the image pixel ``(roi.x0 + j, roi.y0 + i)``.
+
+    Attributes:
+        camera: camera name.
+        image_size: (width, height) of the full image, pixels.
+        roi: the region of interest.
+        silhouette: (h, w) uint8 {0, 255}, 255 = person.
+        edges: (h, w) uint8 {0, 255}, Canny edges within ``EdgeOptions.band`` of the silhouette
+            and the silhouette boundary.
+        chamfer: the chamfer map, or None when the view has no evidence.
+        reason: why the view has no evidence ("" when it has).
+    """
+
+    camera: str
+    image_size: tuple[int, int]
+    roi: Roi
+    silhouette: np.ndarray
+    edges: np.ndarray
+    chamfer: ChamferMap | None
+    reason: str = ""
+
+    @property
+    def empty(self) -> bool:
+        """True for "no evidence": nobody in this view, skip it."""
+        return self.chamfer is None
+
+    @property
+    def distance(self) -> np.ndarray | None:
+        """(h, w) float32 chamfer distance in the region, pixels (None when empty)."""
+        return None if self.chamfer is None else self.chamfer.distance
+
+    @property
+    def gradient_x(self) -> np.ndarray | None:
+        """(h, w) float32 forward difference of the distance along x (None when empty)."""
+        return None if self.chamfer is None else self.chamfer.gradient_x
+
+    @property
+    def gradient_y(self) -> np.ndarray | None:
+        """(h, w) float32 forward difference of the distance along y (None when empty)."""
+        return None if self.chamfer is None else self.chamfer.gradient_y
+
+    def sample(self, points_image: np.ndarray, outside_value: float = OUTSIDE_DISTANCE) -> ChamferSamples:
+        """Chamfer value and exact bilinear gradient at (M, 2) image points ``(x, y)``, pixels."""
+        return sample(self, points_image, outside_value)
+
+    def full(self, name: str, fill: float = 0) -> np.ndarray:
+        """A map pasted into a full (height, width) image, for display.
+
+        Args:
+            name: "silhouette", "edges", "distance", "gradient_x" or "gradient_y".
+            fill: value outside the region (and everywhere for an empty view's chamfer maps).
+        """
+        if name not in ("silhouette", "edges", "distance", "gradient_x", "gradient_y"):
+            raise EvidenceError(f"unknown evidence map {name!r}")
+        crop = getattr(self, name)
+        dtype = np.uint8 if name in ("silhouette", "edges") else np.float32
+        width, height = self.image_size
+        out = np.full((height, width), fill, dtype)
+        if crop is not None:
+            out[self.roi.slices] = crop
+        return out
+
+    @classmethod
+    def none(
+        cls,
+        camera: str,
+        image_size: tuple[int, int],
+        roi: Roi,
+        reason: str,
+        silhouette: np.ndarray | None = None,
+    ) -> Evidence:
+        """The "no evidence" state of a view."""
+        if silhouette is None:
+            silhouette = np.zeros(roi.shape, np.uint8)
+        return cls(camera, tuple(image_size), roi, silhouette, np.zeros_like(silhouette), None, reason)
+
+
+SilhouetteSource = np.ndarray | BackgroundModel
+"""A full-size mask (nonzero = person) or a background model."""
+
+
+def build_evidence(
+    image: np.ndarray,
+    source: SilhouetteSource,
+    bbox: BBox | None = None,
+    options: EvidenceOptions | None = None,
+    camera: str = "",
+) -> Evidence:
+    """Evidence of one camera from its raw image.
+
+    Args:
+        image: (H, W) grey or (H, W, 3) BGR uint8 image.
+        source: a full-size (H, W) mask, nonzero = person (used as is), or a background model
+            (its mask is cleaned with ``options.silhouette``).
+        bbox: predicted body box (x0, y0, x1, y1), pixels; None: the whole image.
+        options: pipeline settings.
+        camera: camera name, for messages and the result.
+
+    Returns:
+        The view's evidence (possibly "no evidence").
+
+    Raises:
+        EvidenceError: bad image or mask shape or dtype.
+    """
+    options = options or EvidenceOptions()
+    image = np.asarray(image)
+    if image.dtype != np.uint8 or image.ndim not in (2, 3):
+        raise EvidenceError(
+            f"camera {camera!r}: image must be (H, W) or (H, W, 3) uint8, got {image.shape} {image.dtype}"
+        )
+    image_size = (image.shape[1], image.shape[0])
+    try:
+        roi = Roi.full(image_size) if bbox is None else Roi.from_bbox(bbox, options.margin, image_size)
+    except EvidenceError as exc:
+        raise EvidenceError(f"camera {camera!r}: {exc}") from None
+    if roi.width < 2 or roi.height < 2:
+        return Evidence.none(camera, image_size, roi, "region of interest is outside the image")
+    if isinstance(source, np.ndarray):
+        if source.shape[:2] != image.shape[:2]:
+            raise EvidenceError(
+                f"camera {camera!r}: mask is {source.shape[1]}x{source.shape[0]}, image is "
+                f"{image_size[0]}x{image_size[1]}"
+            )
+        silhouette = mask_silhouette(roi.crop(source))
+    else:
+        silhouette = clean_mask(source.segment(image, roi), options.silhouette)
+    if cv2.countNonZero(silhouette) < max(options.min_area, 1):
+        return Evidence.none(
+            camera, image_size, roi, "silhouette is empty in the region of interest", silhouette
+        )
+    edges = detect_edges(roi.crop(image), silhouette, options.edges)
+    if not cv2.countNonZero(edges):
+        return Evidence.none(camera, image_size, roi, "silhouette fills the region: no edge", silhouette)
+    chamfer = chamfer_from_crops(silhouette, edges, roi)
+    return Evidence(camera, image_size, roi, silhouette, edges, chamfer)
+
+
+class EvidenceBuilder:
+    """Evidence of every camera of a frame.
+
+    Args:
+        backgrounds: background model per camera (cameras with masks need none).
+        options: pipeline settings.
+        workers: cameras processed in parallel threads (OpenCV releases the GIL); 1: in turn.
+    """
+
+    def __init__(
+        self,
+        backgrounds: Mapping[str, BackgroundModel] | None = None,
+        options: EvidenceOptions | None = None,
+        workers: int = 1,
+    ):
+        self.backgrounds = dict(backgrounds or {})
+        self.options = options or EvidenceOptions()
+        self.workers = max(int(workers), 1)
+        self._pool = ThreadPoolExecutor(self.workers) if self.workers > 1 else None
+
+    @classmethod
+    def from_take(
+        cls, take, options: EvidenceOptions | None = None, workers: int = 1, max_frames: int = 31
+    ) -> EvidenceBuilder:
+        """Background models for every camera of a take that has no masks.
+
+        A camera with ``background/<camera>/`` frames gets a ``GaussianBackground`` trained on
+        them; otherwise one estimated from up to ``max_frames`` frames of the take itself
+        (temporal median). Cameras with masks use them (``take_frame``).
+
+        Args:
+            take: a ``TakeFrames``.
+            options: pipeline settings.
+            workers: parallel threads.
+            max_frames: frames read for a temporal-median background.
+        """
+        options = options or EvidenceOptions()
+        backgrounds: dict[str, BackgroundModel] = {}
+        for name in take.cameras:
+            if take.has_masks(name):
+                continue
+            empty_scene = take.background_frames(name)
+            if empty_scene:
+                backgrounds[name] = GaussianBackground.from_frames(empty_scene, options.silhouette)
+            else:
+                frames = take.camera_frames(name, max_frames)
+                backgrounds[name] = GaussianBackground.from_sequence(frames, options.silhouette, max_frames)
+        return cls(backgrounds, options, workers)
+
+    def camera(
+        self,
+        name: str,
+        image: np.ndarray,
+        bbox: BBox | None = None,
+        mask: np.ndarray | None = None,
+    ) -> Evidence:
+        """Evidence of camera ``name`` from its image and, if given, its mask (else its model)."""
+        if mask is not None:
+            source: SilhouetteSource = mask
+        elif name in self.backgrounds:
+            source = self.backgrounds[name]
+        else:
+            raise EvidenceError(
+                f"camera {name!r}: no mask and no background model; models exist for "
+                f"{sorted(self.backgrounds)}"
+            )
+        return build_evidence(image, source, bbox, self.options, name)
+
+    def frame(
+        self,
+        images: Mapping[str, np.ndarray],
+        bboxes: Mapping[str, BBox | None] | None = None,
+        masks: Mapping[str, np.ndarray] | None = None,
+    ) -> dict[str, Evidence]:
+        """Evidence of every camera of one frame.
+
+        Args:
+            images: image per camera name.
+            bboxes: predicted body box per camera (missing or None: the whole image).
+            masks: mask per camera (cameras without one use their background model).
+
+        Returns:
+            Evidence per camera, in the order of ``images``.
+        """
+        bboxes = bboxes or {}
+        masks = masks or {}
+        names = list(images)
+
+        def one(name: str) -> Evidence:
+            return self.camera(name, images[name], bboxes.get(name), masks.get(name))
+
+        if self._pool is None or len(names) < 2:
+            return {name: one(name) for name in names}
+        return dict(zip(names, self._pool.map(one, names), strict=True))
+
+    def take_frame(
+        self, take, index: int, bboxes: Mapping[str, BBox | None] | None = None
+    ) -> dict[str, Evidence]:
+        """Read frame ``index`` of a ``TakeFrames`` (and its masks) and build its evidence."""
+        masks = take.read_masks(index) if any(take.has_masks(n) for n in take.cameras) else None
+        return self.frame(take.read(index), bboxes, masks)
+
+    def close(self) -> None:
+        """Stop the worker threads."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def __enter__(self) -> EvidenceBuilder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
