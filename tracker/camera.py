@@ -292,6 +292,42 @@ class Camera:
             J_n = J_n * np.array([fx, fy])[:, None]
         return J_n @ self.R
 
+    def project_with_jacobian(self, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`project` and :meth:`project_jacobian` of (N, 3) world points in one pass.
+
+        Returns:
+            pixels (N, 2) and Jacobian (N, 2, 3) pixels per metre (depth clamped as in project).
+        """
+        X = np.asarray(points_world, float)
+        xc = X @ self.R.T + self.t
+        z = np.maximum(xc[:, 2], MIN_DEPTH)
+        iz = 1.0 / z
+        x, y = xc[:, 0] * iz, xc[:, 1] * iz
+        fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
+        J = np.empty((len(X), 2, 3))
+        if self.has_distortion:
+            k1, k2, p1, p2, k3 = self.dist
+            r2 = x * x + y * y
+            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+            yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+            dradial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)
+            dxx = radial + 2 * x * x * dradial + 2 * p1 * y + 6 * p2 * x
+            dxy = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y
+            dyy = radial + 2 * y * y * dradial + 6 * p1 * y + 2 * p2 * x
+        else:
+            xd, yd = x, y
+            dxx, dxy, dyy = 1.0, 0.0, 1.0
+        # d pixel / d x_cam = diag(f) J_dist [[1/z, 0, -x/z], [0, 1/z, -y/z]]
+        J[:, 0, 0] = fx * dxx * iz
+        J[:, 0, 1] = fx * dxy * iz
+        J[:, 0, 2] = -fx * (dxx * x + dxy * y) * iz
+        J[:, 1, 0] = fy * dxy * iz
+        J[:, 1, 1] = fy * dyy * iz
+        J[:, 1, 2] = -fy * (dxy * x + dyy * y) * iz
+        pixels = np.stack([fx * xd + cx, fy * yd + cy], axis=1)
+        return pixels, J @ self.R
+
     def _normalised_from_pixels(self, pixels: np.ndarray) -> np.ndarray:
         flat = pixels.reshape(-1, 2)
         if not self.has_distortion:
@@ -380,21 +416,11 @@ class Rig:
             raise KeyError(f"no camera {key!r} in rig; cameras: {', '.join(self.names)}")
         return self.cameras[key]
 
-    @cached_property
-    def _stacked(self) -> tuple[np.ndarray, ...]:
-        K = np.array([c.K for c in self.cameras])
-        return (
-            np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2]], axis=1),
-            np.array([c.dist for c in self.cameras]),
-            np.array([c.R for c in self.cameras]),
-            np.array([c.t for c in self.cameras]),
-        )
-
     def project_indexed(self, camera: np.ndarray, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Project many points, each into its own camera, with the projection Jacobian.
 
-        The vectorised counterpart of ``Camera.project`` and ``Camera.project_jacobian`` (same
-        model, same depth clamping), without a Python loop over cameras.
+        Points grouped by camera (as the contour module orders them) are projected one
+        contiguous block per camera, with ``Camera.project_with_jacobian``.
 
         Args:
             camera: (M,) camera index of each point.
@@ -403,32 +429,22 @@ class Rig:
         Returns:
             pixels (M, 2) and Jacobian (M, 2, 3) pixels per metre.
         """
-        f, dist, R, t = self._stacked
-        f, dist, R = f[camera], dist[camera], R[camera]
+        camera = np.asarray(camera)
         X = np.asarray(points_world, float)
-        xc = np.einsum("mij,mj->mi", R, X) + t[camera]
-        z = np.maximum(xc[:, 2], MIN_DEPTH)
-        x, y = xc[:, 0] / z, xc[:, 1] / z
-        k1, k2, p1, p2, k3 = dist.T
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        pixels = np.stack([f[:, 0] * xd + f[:, 2], f[:, 1] * yd + f[:, 3]], axis=1)
-        dradial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)
-        dxx = radial + 2 * x * x * dradial + 2 * p1 * y + 6 * p2 * x
-        dxy = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y
-        dyy = radial + 2 * y * y * dradial + 6 * p1 * y + 2 * p2 * x
-        # d pixel / d x_cam = diag(f) J_dist [[1/z, 0, -x/z], [0, 1/z, -y/z]]
-        iz = 1.0 / z
-        J = np.empty((len(x), 2, 3))
-        J[:, 0, 0] = f[:, 0] * dxx * iz
-        J[:, 0, 1] = f[:, 0] * dxy * iz
-        J[:, 0, 2] = -f[:, 0] * (dxx * x + dxy * y) * iz
-        J[:, 1, 0] = f[:, 1] * dxy * iz
-        J[:, 1, 1] = f[:, 1] * dyy * iz
-        J[:, 1, 2] = -f[:, 1] * (dxy * x + dyy * y) * iz
-        return pixels, np.einsum("mij,mjk->mik", J, R)
+        pixels = np.empty((len(X), 2))
+        J = np.empty((len(X), 2, 3))
+        order = None
+        if len(camera) > 1 and np.any(camera[1:] < camera[:-1]):
+            order = np.argsort(camera, kind="stable")
+            camera, X = camera[order], X[order]
+        bounds = np.searchsorted(camera, np.arange(len(self.cameras) + 1))
+        for j, cam in enumerate(self.cameras):
+            a, b = bounds[j], bounds[j + 1]
+            if a != b:
+                pixels[a:b], J[a:b] = cam.project_with_jacobian(X[a:b])
+        if order is not None:
+            pixels[order], J[order] = pixels.copy(), J.copy()
+        return pixels, J
 
     @classmethod
     def load(cls, path: str | os.PathLike, size: SizeArg = None) -> Rig:

@@ -241,7 +241,7 @@ def extremal_contours(
     wh = sizes[cam_of]
     visible = (pts[:, 0] >= 0) & (pts[:, 1] >= 0) & (pts[:, 0] <= wh[:, 0] - 1) & (pts[:, 1] <= wh[:, 1] - 1)
     if visibility:
-        visible &= ~_occluded(Xw, cone_of, cam_of, centres, R, t, P, centre, radius)
+        visible &= ~_occluded(Xw, cone_of, cam_of, centres, R, t, P, centre, radius, 2 * S)
 
     counts = ContourCounts(
         kept=len(n_idx),
@@ -284,34 +284,57 @@ def _occluded(
     P: ConeParams,
     sphere_centre: np.ndarray,
     sphere_radius: np.ndarray,
+    pair_size: int,
 ) -> np.ndarray:
     """(M,) True where the segment from the camera centre to X meets another cone first.
 
-    Broad phase: the segment against each cone's bounding sphere, camera by camera with one
-    matrix product; narrow phase: exact ray / closed-cone intersection (end caps included)
-    for the candidate pairs only.
+    Points come in blocks of ``pair_size`` for each kept (camera, cone) pair. Broad phase, per
+    (camera, cone, other cone): the other cone's bounding sphere must overlap the cone's as
+    seen from the camera (angular radii) and start in front of its far side. Narrow phase:
+    exact ray / closed-cone intersection (end caps included) of every point of a candidate
+    pair with the other cone.
     """
     M = len(X)
-    d = X - centres[cam_of]  # (M, 3): segment from the camera centre, s in [0, 1]
-    dd = np.einsum("mi,mi->m", d, d)
-    near = np.empty((M, len(R)), bool)
-    bounds = np.searchsorted(cam_of, np.arange(len(centres) + 1))
-    r2 = sphere_radius**2
-    for j in range(len(centres)):
-        sl = slice(bounds[j], bounds[j + 1])
-        oc = sphere_centre - centres[j]  # (C, 3)
-        od = d[sl] @ oc.T  # (Mj, C)
-        s = np.clip(od / dd[sl, None], 0.0, 1.0)
-        dist2 = np.einsum("ci,ci->c", oc, oc)[None] - 2 * s * od + s * s * dd[sl, None]
-        near[sl] = dist2 <= r2[None]
-    near[np.arange(M), cone_of] = False  # a convex cone never hides its own contour
-    m_idx, c_idx = np.nonzero(near)
     hidden = np.zeros(M, bool)
-    if len(m_idx) == 0:
+    pair_cam, pair_cone = cam_of[::pair_size], cone_of[::pair_size]
+    # angular position and radius of every sphere from every camera: (N, C)
+    oc = sphere_centre[None] - centres[:, None, :]
+    dist = np.linalg.norm(oc, axis=2)
+    e = oc / dist[..., None]
+    ang_r = np.arcsin(np.clip(sphere_radius[None] / dist, 0.0, 1.0))
+    # per kept pair (K) against every cone (C)
+    cos_sep = np.einsum("ki,kci->kc", e[pair_cam, pair_cone], e[pair_cam])
+    sep = np.arccos(np.clip(cos_sep, -1.0, 1.0))
+    overlap = sep <= ang_r[pair_cam, pair_cone][:, None] + ang_r[pair_cam] + 1e-9
+    in_front = (
+        dist[pair_cam] - sphere_radius[None] < (dist[pair_cam, pair_cone] + sphere_radius[pair_cone])[:, None]
+    )
+    cand = overlap & in_front
+    cand[np.arange(len(pair_cam)), pair_cone] = False  # a convex cone never hides its own contour
+    k_idx, c_idx = np.nonzero(cand)
+    if len(k_idx) == 0:
         return hidden
-    Rk, tk = R[c_idx], t[c_idx]
-    o_cone = np.einsum("mji,mj->mi", Rk, centres[cam_of[m_idx]] - tk)
-    d_cone = np.einsum("mji,mj->mi", Rk, d[m_idx])
+    # per point of a candidate pair: the segment camera -> X must meet the other cone's sphere
+    D = (X - centres[cam_of]).reshape(-1, pair_size, 3)  # (K, 2S, 3)
+    DD = np.einsum("ksi,ksi->ks", D, D)
+    Dk = D[k_idx]  # (n, 2S, 3)
+    origin = centres[pair_cam[k_idx]]  # (n, 3)
+    W = sphere_centre[c_idx] - origin
+    wd = np.einsum("nsi,ni->ns", Dk, W)
+    dd = DD[k_idx]
+    s = np.clip(wd / dd, 0.0, 1.0)
+    gap2 = np.einsum("ni,ni->n", W, W)[:, None] - 2 * s * wd + s * s * dd
+    n_i, s_i = np.nonzero(gap2 <= (sphere_radius[c_idx] ** 2)[:, None])
+    m_idx = k_idx[n_i] * pair_size + s_i
+    c_idx = c_idx[n_i]
+    # rays in the other cones' frames: R_c^T X and R_c^T C for all points / cameras at once
+    Rcat = R.transpose(1, 0, 2).reshape(3, -1)  # (3, 3C): columns are the cones' axes
+    XR = (X @ Rcat).reshape(M, -1, 3)  # (M, C, 3)
+    CR = (centres @ Rcat).reshape(len(centres), -1, 3)  # (N, C, 3)
+    TR = np.einsum("ci,cij->cj", t, R)  # (C, 3)
+    cam_m = cam_of[m_idx]
+    o_cone = CR[cam_m, c_idx] - TR[c_idx]
+    d_cone = XR[m_idx, c_idx] - CR[cam_m, c_idx]
     hit = ray_cone_hits(o_cone, d_cone, P.take(c_idx))
     # s < 1 - 1e-9: the other cone is met strictly before the point (or the point is inside it)
     hidden[m_idx[hit < 1 - 1e-9]] = True
