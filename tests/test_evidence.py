@@ -391,6 +391,16 @@ def test_the_builder_gives_every_camera_in_order_serial_or_threaded(scene):
         threaded.camera("z", scene.frame)
 
 
+def test_the_builder_skips_cameras_without_a_box_when_asked(scene):
+    model = GaussianBackground.from_frames(scene.empty_frames)
+    builder = EvidenceBuilder({"a": model, "b": model})
+    images = {"a": scene.frame, "b": scene.frame}
+    result = builder.frame(images, {"a": (90, 75, 230, 165), "b": None}, skip_unboxed=True)
+    assert not result["a"].empty
+    assert result["b"].empty and result["b"].reason == "no predicted body box"
+    assert not builder.frame(images, {"b": None})["b"].empty  # default: the whole image
+
+
 @pytest.mark.parametrize("bbox", [(10, 10, np.nan, 50), (50, 10, 40, 60), (1, 2, 3)])
 def test_a_malformed_box_raises_naming_the_camera(scene, bbox):
     model = GaussianBackground.from_frames(scene.empty_frames)

@@ -269,13 +269,17 @@ class EvidenceBuilder:
         images: Mapping[str, np.ndarray],
         bboxes: Mapping[str, BBox | None] | None = None,
         masks: Mapping[str, np.ndarray] | None = None,
+        skip_unboxed: bool = False,
     ) -> dict[str, Evidence]:
         """Evidence of every camera of one frame.
 
         Args:
             images: image per camera name.
-            bboxes: predicted body box per camera (missing or None: the whole image).
+            bboxes: predicted body box per camera, (x0, y0, x1, y1) pixels.
             masks: mask per camera (cameras without one use their background model).
+            skip_unboxed: what a camera without a box (missing or None) gets. False: evidence
+                from the whole image (a first frame, a lost track). True: "no evidence" at no
+                cost (the prediction puts nobody in front of that camera).
 
         Returns:
             Evidence per camera, in the order of ``images``.
@@ -285,18 +289,31 @@ class EvidenceBuilder:
         names = list(images)
 
         def one(name: str) -> Evidence:
-            return self.camera(name, images[name], bboxes.get(name), masks.get(name))
+            bbox = bboxes.get(name)
+            if bbox is None and skip_unboxed:
+                image = images[name]
+                size = (image.shape[1], image.shape[0])
+                return Evidence.none(name, size, Roi(0, 0, 0, 0), "no predicted body box")
+            return self.camera(name, images[name], bbox, masks.get(name))
 
         if self._pool is None or len(names) < 2:
             return {name: one(name) for name in names}
         return dict(zip(names, self._pool.map(one, names), strict=True))
 
     def take_frame(
-        self, take, index: int, bboxes: Mapping[str, BBox | None] | None = None
+        self,
+        take,
+        index: int,
+        bboxes: Mapping[str, BBox | None] | None = None,
+        skip_unboxed: bool = False,
     ) -> dict[str, Evidence]:
-        """Read frame ``index`` of a ``TakeFrames`` (and its masks) and build its evidence."""
+        """Read frame ``index`` of a ``TakeFrames`` (and its masks) and build its evidence.
+
+        ``EvidenceBuilder.take_frame`` with a take bound (``functools.partial``) is the
+        ``evidence_fn(frame, boxes)`` the frame loop expects; pass ``skip_unboxed=True`` there.
+        """
         masks = take.read_masks(index) if any(take.has_masks(n) for n in take.cameras) else None
-        return self.frame(take.read(index), bboxes, masks)
+        return self.frame(take.read(index), bboxes, masks, skip_unboxed)
 
     def close(self) -> None:
         """Stop the worker threads."""
