@@ -18,7 +18,7 @@ solves, far cheaper than a QP solver call). Updates go through ``pin.integrate``
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -52,6 +52,10 @@ class SolverOptions:
         samples_per_line: contour points per generator line.
         sliding: include the contour-generator sliding term B in the Jacobian.
         visibility: ray-cast occlusions between body parts.
+        visibility_per_iteration: recompute visibility at every evaluation; when False (the
+            default) it is computed at the frame's start pose and held through the frame's
+            iterations (it changes little within a frame, and it is most of the contour cost),
+            and recomputed only when the set of (camera, cone) pairs changes.
         min_points: fewer usable points than this: the frame is flagged.
     """
 
@@ -66,6 +70,7 @@ class SolverOptions:
     samples_per_line: int = 12
     sliding: bool = True
     visibility: bool = True
+    visibility_per_iteration: bool = False
     min_points: int = 50
 
     def __post_init__(self):
@@ -146,18 +151,26 @@ class FrameSolver:
         self._upper_v = np.concatenate([np.full(6, np.inf), body.upper[7:]])
 
     # --- evaluation ---------------------------------------------------------------------
-    def evaluate(self, q: np.ndarray, evidence: list, q_prior: np.ndarray) -> _State:
+    def evaluate(
+        self, q: np.ndarray, evidence: list, q_prior: np.ndarray, held: Contours | None = None
+    ) -> _State:
         """Contours, residuals, weights and cost at q. ``evidence[j]`` is camera j's Evidence
-        (or None / an empty Evidence: that view is skipped)."""
+        (or None / an empty Evidence: that view is skipped). With ``held``, visibility is
+        taken from those contours when they have the same point layout."""
         o = self.options
-        con = extremal_contours(
-            self.body,
-            q,
-            self.rig,
-            samples_per_line=o.samples_per_line,
-            sliding=o.sliding,
-            visibility=o.visibility,
-        )
+        recompute = o.visibility and (held is None or o.visibility_per_iteration)
+        kwargs = dict(samples_per_line=o.samples_per_line, sliding=o.sliding)
+        con = extremal_contours(self.body, q, self.rig, visibility=recompute, **kwargs)
+        if o.visibility and not recompute:
+            same = (
+                len(con) == len(held)
+                and np.array_equal(con.cone, held.cone)
+                and np.array_equal(con.camera, held.camera)
+            )
+            if same:
+                con = replace(con, visible=con.visible & held.visible)
+            else:
+                con = extremal_contours(self.body, q, self.rig, visibility=True, **kwargs)
         M = len(con)
         r = np.zeros(M)
         grad = np.zeros((M, 2))
@@ -271,7 +284,7 @@ class FrameSolver:
                 A = H + (lam * np.diag(np.diag(H)) if o.method == "lm" else 0)
                 dv = self.bounded_step(A, g, state.q)
                 q_new = self.body.clip(pin.integrate(self.body.model, state.q, dv))
-                trial = self.evaluate(q_new, evidence, q_prior)
+                trial = self.evaluate(q_new, evidence, q_prior, held=state.contours)
                 evaluations += 1
                 if o.method == "gn" or trial.cost < state.cost:
                     accepted = True
