@@ -145,6 +145,25 @@ def test_without_the_shadow_test_the_shadow_becomes_person(scene):
     assert iou(silhouette, scene.person) < 0.9
 
 
+@pytest.mark.parametrize("gain", [0.7, 1.3])
+def test_a_global_illumination_change_is_divided_out(scene, gain):
+    frame = np.clip(np.rint(scene.frame * gain), 0, 255).astype(np.uint8)
+    model = GaussianBackground.from_frames(scene.empty_frames)
+    bbox = (85, 70, 235, 170)  # the ellipse's box; the ring of the region is background
+    roi = Roi.from_bbox(bbox, 20, (WIDTH, HEIGHT))
+    assert model.gain(roi.crop(frame), roi) == pytest.approx(gain, rel=0.03)
+    silhouette = build_evidence(frame, model, bbox=bbox).full("silhouette")
+    assert iou(silhouette, scene.person) >= 0.97
+
+
+def test_without_gain_compensation_a_brighter_frame_is_all_person(scene):
+    """Control: a 30 % brighter frame leaves most pixels outside the background's noise band."""
+    frame = np.clip(np.rint(scene.frame * 1.3), 0, 255).astype(np.uint8)
+    options = SilhouetteOptions(gain_ring=0)
+    model = GaussianBackground.from_frames(scene.empty_frames, options)
+    assert iou(silhouette_of(model, frame, options), scene.person) < 0.5
+
+
 @pytest.mark.parametrize("kind", ["mog2", "knn"])
 def test_opencv_subtractors_label_shadows_as_background(scene, kind):
     model = OpenCVBackground(scene.empty_frames, kind)
@@ -331,9 +350,11 @@ def test_roi_chamfer_equals_the_full_chamfer_where_its_nearest_feature_is_in_the
 
 
 def test_roi_pipeline_silhouette_equals_the_full_one_away_from_the_cut(scene):
-    model = GaussianBackground.from_frames(scene.empty_frames)
-    full = build_evidence(scene.frame, model)
-    options = EvidenceOptions(margin=10.0)
+    # No gain compensation: its estimate comes from the region's ring, which the cut moves.
+    silhouette_options = SilhouetteOptions(gain_ring=0)
+    model = GaussianBackground.from_frames(scene.empty_frames, silhouette_options)
+    full = build_evidence(scene.frame, model, options=EvidenceOptions(silhouette=silhouette_options))
+    options = EvidenceOptions(margin=10.0, silhouette=silhouette_options)
     part = build_evidence(scene.frame, model, bbox=(120, 90, 200, 150), options=options)
     # Clean-up looks at most open_radius + close_radius = 3 px around a pixel.
     away = part.roi.border_distance((WIDTH, HEIGHT)) > 3

@@ -192,7 +192,9 @@ def build_evidence(
     edges = detect_edges(roi.crop(image), silhouette, options.edges)
     if not cv2.countNonZero(edges):
         return Evidence.none(camera, image_size, roi, "silhouette fills the region: no edge", silhouette)
-    chamfer = chamfer_from_crops(silhouette, edges, roi)
+    # band 0: detect_edges keeps edges inside the silhouette and adds its boundary, both masks
+    # in {0, 255}, so the one-transform path needs no check.
+    chamfer = chamfer_from_crops(silhouette, edges, roi, True if options.edges.band == 0 else None)
     return Evidence(camera, image_size, roi, silhouette, edges, chamfer)
 
 

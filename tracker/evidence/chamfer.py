@@ -101,14 +101,18 @@ def gradient_maps(distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         (gradient_x, gradient_y), each (h, w) float32.
     """
-    gx = np.zeros_like(distance)
-    gy = np.zeros_like(distance)
+    gx = np.empty_like(distance)
+    gy = np.empty_like(distance)
     np.subtract(distance[:, 1:], distance[:, :-1], out=gx[:, :-1])
     np.subtract(distance[1:, :], distance[:-1, :], out=gy[:-1, :])
+    gx[:, -1] = 0.0
+    gy[-1, :] = 0.0
     return gx, gy
 
 
-def chamfer_from_crops(silhouette: np.ndarray, edges: np.ndarray, roi: Roi) -> ChamferMap:
+def chamfer_from_crops(
+    silhouette: np.ndarray, edges: np.ndarray, roi: Roi, edges_in_silhouette: bool | None = None
+) -> ChamferMap:
     """Chamfer map from a silhouette and edges already cropped to ``roi``.
 
     Args:
@@ -117,6 +121,10 @@ def chamfer_from_crops(silhouette: np.ndarray, edges: np.ndarray, roi: Roi) -> C
         edges: (h, w) uint8 or bool, nonzero = edge; must hold at least one pixel (the
             silhouette boundary is normally part of it).
         roi: where the crop sits in the image.
+        edges_in_silhouette: None: check whether the one-transform identity applies (edges in
+            the silhouette, its boundary among them). True: the caller guarantees it and that
+            both masks are uint8 in {0, 255} (``detect_edges`` with ``band = 0`` does), which
+            saves the checks. False: always two transforms.
 
     Returns:
         The chamfer map of the crop.
@@ -126,17 +134,20 @@ def chamfer_from_crops(silhouette: np.ndarray, edges: np.ndarray, roi: Roi) -> C
             f"silhouette {silhouette.shape} and edges {edges.shape} must both have the region's "
             f"shape (height, width) = {roi.shape}"
         )
-    silhouette = cv2.compare(_as_mask(silhouette, "silhouette"), 0, cv2.CMP_GT)
-    edges = cv2.compare(_as_mask(edges, "edges"), 0, cv2.CMP_GT)
-    outside = cv2.compare(silhouette, 0, cv2.CMP_EQ)
-    edges_inside = not cv2.countNonZero(cv2.bitwise_and(edges, outside))
-    if not (edges_inside and not cv2.countNonZero(cv2.subtract(silhouette_boundary(silhouette), edges))):
-        distance = cv2.add(distance_to(silhouette), distance_to(edges))
-    else:
+    if edges_in_silhouette is None:
+        silhouette = cv2.compare(_as_mask(silhouette, "silhouette"), 0, cv2.CMP_GT)
+        edges = cv2.compare(_as_mask(edges, "edges"), 0, cv2.CMP_GT)
+        outside = cv2.compare(silhouette, 0, cv2.CMP_EQ)
+        edges_in_silhouette = not cv2.countNonZero(cv2.bitwise_and(edges, outside)) and not (
+            cv2.countNonZero(cv2.subtract(silhouette_boundary(silhouette), edges))
+        )
+    if edges_in_silhouette:
         # Edges inside the silhouette (with its boundary): DT(not S) = DT(not E) outside S and
         # 0 inside it, so one transform gives D exactly (module docstring).
         distance = distance_to(edges)
-        cv2.add(distance, distance, dst=distance, mask=outside)
+        cv2.add(distance, distance, dst=distance, mask=cv2.compare(silhouette, 0, cv2.CMP_EQ))
+    else:
+        distance = cv2.add(distance_to(silhouette), distance_to(edges))
     gx, gy = gradient_maps(distance)
     return ChamferMap(roi=roi, distance=distance, gradient_x=gx, gradient_y=gy)
 

@@ -48,6 +48,11 @@ class SilhouetteOptions:
         shadow_brightness: (low, high) range of the brightness ratio ``alpha`` of a shadow.
         shadow_chroma: largest chromaticity distortion of a shadow, in background standard
             deviations.
+        gain_ring: width of the region's border ring, pixels, whose median brightness ratio to
+            the background estimates a global illumination gain (exposure, lighting drift) that
+            is divided out before the test; 0: no compensation. The ring lies ``margin -
+            gain_ring`` pixels or more outside the predicted box, so it is mostly background.
+        max_gain: the gain estimate is clipped to ``[1 / max_gain, max_gain]``.
         open_radius: radius of the opening, pixels (0: none).
         close_radius: radius of the closing, pixels (0: none).
         min_blob_area: connected blobs (8-connectivity) smaller than this are dropped, pixels.
@@ -58,6 +63,8 @@ class SilhouetteOptions:
     shadow: bool = True
     shadow_brightness: tuple[float, float] = (0.35, 1.0)
     shadow_chroma: float = 4.0
+    gain_ring: int = 6
+    max_gain: float = 1.5
     open_radius: int = 1
     close_radius: int = 2
     min_blob_area: int = 50
@@ -155,11 +162,51 @@ class GaussianBackground:
         """
         image = _match_channels(image, self.channels, self.image_size)
         crop = roi.crop(image)
+        gain = self.gain(crop, roi)
+        if abs(gain - 1.0) > 0.02:  # smaller changes are well inside the noise band
+            crop = cv2.convertScaleAbs(crop, alpha=1.0 / gain)
         inside = cv2.inRange(crop, roi.crop(self._low), roi.crop(self._high))
         foreground = cv2.bitwise_not(inside)
         if self.options.shadow:
             foreground = cv2.bitwise_and(foreground, cv2.bitwise_not(self._shadow(crop, roi)))
         return foreground
+
+    def gain(self, crop: np.ndarray, roi: Roi) -> float:
+        """Global illumination gain of a frame: median ``I.mu / |mu|^2`` over the region's ring.
+
+        Args:
+            crop: (h, w[, C]) uint8 image crop of ``roi``.
+            roi: its region.
+
+        Returns:
+            The gain (1: the training illumination), clipped to ``options.max_gain``; 1 when
+            compensation is off.
+        """
+        ring = self.options.gain_ring
+        if ring <= 0:
+            return 1.0
+        h, w = crop.shape[:2]
+        # A sparse sample (every 2nd row of the ring, every 4th pixel along it) is plenty for a
+        # median and keeps this at a few tens of microseconds.
+        if 2 * ring >= min(h, w):
+            strips = [(slice(0, h, 4), slice(0, w, 4))]
+        else:
+            strips = [
+                (slice(0, ring, 2), slice(0, w, 4)),
+                (slice(h - ring, h, 2), slice(0, w, 4)),
+                (slice(ring, h - ring, 4), slice(0, ring, 2)),
+                (slice(ring, h - ring, 4), slice(w - ring, w, 2)),
+            ]
+        mean8 = roi.crop(self._mean8)
+        inv_mu2 = roi.crop(self._inv_mu2)
+        channels = self.channels
+        pixel = np.concatenate([crop[r, c].reshape(-1, channels) for r, c in strips])
+        mean = np.concatenate([mean8[r, c].reshape(-1, channels) for r, c in strips])
+        inv = np.concatenate([inv_mu2[r, c].ravel() for r, c in strips])
+        dot = np.einsum("nc,nc->n", pixel.astype(np.float32), mean.astype(np.float32))
+        gain = float(np.median(dot * inv))
+        limit = self.options.max_gain
+        return min(max(gain, 1.0 / limit), limit)
 
     def _shadow(self, crop: np.ndarray, roi: Roi) -> np.ndarray:
         """Pixels of ``crop`` that look like a darkened background, uint8 {0, 255}."""
