@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -31,6 +32,9 @@ from tracker.evidence.silhouette import (
     clean_mask,
     mask_silhouette,
 )
+
+if TYPE_CHECKING:
+    from tracker.evidence.frames import TakeFrames
 
 BBox = tuple[float, float, float, float]
 """Predicted body bounding box (x0, y0, x1, y1), pixels."""
@@ -220,7 +224,11 @@ class EvidenceBuilder:
 
     @classmethod
     def from_take(
-        cls, take, options: EvidenceOptions | None = None, workers: int = 1, max_frames: int = 31
+        cls,
+        take: TakeFrames,
+        options: EvidenceOptions | None = None,
+        workers: int = 1,
+        max_frames: int = 31,
     ) -> EvidenceBuilder:
         """Background models for every camera of a take that has no masks.
 
@@ -304,7 +312,7 @@ class EvidenceBuilder:
 
     def take_frame(
         self,
-        take,
+        take: TakeFrames,
         index: int,
         bboxes: Mapping[str, BBox | None] | None = None,
         skip_unboxed: bool = False,

@@ -52,7 +52,7 @@ class ChamferSamples(NamedTuple):
     valid: np.ndarray
 
 
-def sample(source, points_image: np.ndarray, outside_value: float = OUTSIDE_DISTANCE):
+def sample(source, points_image: np.ndarray, outside_value: float = OUTSIDE_DISTANCE) -> ChamferSamples:
     """Bilinear chamfer value and exact gradient at sub-pixel points.
 
     Args:
