@@ -399,12 +399,13 @@ def render_cones(cones: PosedCones, camera: Camera, *, supersample: int = 1, lig
         coverage = (labels >= 0).astype(np.float32)
     else:
         ray, cone, _, normals, (hs, ws) = _cast_grid(cones, camera, s)
-        rgb = np.zeros((hs * ws, 3), np.float32)
-        rgb[ray] = shade(normals, cones.colours[cone], light)
-        on = np.zeros(hs * ws, np.float32)
-        on[ray] = 1.0
-        image = rgb.reshape(h, s, w, s, 3).mean(axis=(1, 3))
-        coverage = on.reshape(h, s, w, s).mean(axis=(1, 3))
+        rgb = shade(normals, cones.colours[cone], light)
+        parent = (ray // ws // s) * w + (ray % ws) // s  # the image pixel of each sub-sample
+        weight = 1.0 / (s * s)
+        coverage = (np.bincount(parent, minlength=h * w) * weight).astype(np.float32)
+        image = np.stack(
+            [np.bincount(parent, weights=rgb[:, i], minlength=h * w) * weight for i in range(3)], axis=1
+        ).astype(np.float32)
     return Render(labels.reshape(h, w), depth.reshape(h, w), image.reshape(h, w, 3), coverage.reshape(h, w))
 
 
