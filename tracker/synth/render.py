@@ -189,7 +189,8 @@ def cone_rectangles(cones: PosedCones, camera: Camera, supersample: int = 1) -> 
     The cone's box is in front of the camera when its 8 corners are, and then its pinhole image
     lies inside the box of the projected corners (central projection keeps convexity); that box,
     in normalised coordinates, is mapped through the distortion by sampling its boundary. A cone
-    with a corner behind (or within 1 mm of) the camera gets the whole grid.
+    with a corner behind (or within 1 mm of) the camera gets the whole grid, one wholly behind
+    the camera an empty rectangle.
 
     Returns:
         (C, 4) int ``(u0, v0, u1, v1)`` inclusive grid bounds; empty (u1 < u0) when the cone is
@@ -222,6 +223,7 @@ def cone_rectangles(cones: PosedCones, camera: Camera, supersample: int = 1) -> 
         axis=1,
     )
     rect = np.where(front[:, None], rect, [0, 0, W - 1, H - 1])
+    rect = np.where((z <= 0).all(axis=1)[:, None], [0, 0, -1, -1], rect)  # wholly behind: nothing
     rect = np.nan_to_num(rect, nan=-1.0, posinf=1e9, neginf=-1e9)
     lo = np.maximum(rect[:, :2], 0)
     hi = np.minimum(rect[:, 2:], [W - 1, H - 1])
