@@ -121,6 +121,16 @@ def timings_ms(configs: dict, repeats: int) -> dict[str, tuple[float, float]]:
     return {name: (statistics.median(t), min(t)) for name, t in times.items()}
 
 
+def with_cv2_threads(n: int, fn):
+    """Run ``fn`` with OpenCV's own thread pool set to ``n`` threads, then restore it."""
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(n)
+    try:
+        return fn()
+    finally:
+        cv2.setNumThreads(before)
+
+
 def median_ms(fn, repeats: int) -> float:
     return timings_ms({"fn": fn}, repeats)["fn"][0]
 
@@ -168,6 +178,7 @@ def main() -> None:
             "full_threads": lambda: parallel.frame(images),
             "roi_threads": lambda: parallel.frame(images, bboxes),
             "roi_band3": lambda: band3.frame(images, bboxes),
+            "roi_threads_cv1": lambda: with_cv2_threads(1, lambda: parallel.frame(images, bboxes)),
         },
         args.repeats,
     )
@@ -216,6 +227,11 @@ def main() -> None:
         ("silhouette+edges+chamfer+gradients, ROI", frame_times["roi"], full_ms),
         (f"  same, full, {args.workers} threads", frame_times["full_threads"], full_ms),
         (f"  same, ROI, {args.workers} threads", frame_times["roi_threads"], full_ms),
+        (
+            f"  same, ROI, {args.workers} threads, cv2 threads 1",
+            frame_times["roi_threads_cv1"],
+            full_ms,
+        ),
         ("  same, ROI, edges band 3 px (two transforms)", frame_times["roi_band3"], full_ms),
     ]
     rows += [(f"  ROI stage alone (hot cache): {name}", (ms, None), full_ms) for name, ms in stages.items()]
@@ -229,7 +245,7 @@ def main() -> None:
         print(f"{label:52s} {median:8.3f} {low} {ratio}")
     print()
     roi_ms = frame_times["roi"][0]
-    best = min(roi_ms, frame_times["roi_threads"][0])
+    best = min(roi_ms, frame_times["roi_threads"][0], frame_times["roi_threads_cv1"][0])
     verdict = "meets" if best <= 10.0 else "misses"
     print(
         f"ROI / full = {roi_ms / full_ms:.2f} (serial, medians); best ROI median {best:.2f} ms per "
