@@ -45,7 +45,8 @@ class SolverOptions:
         max_iter: iteration cap (linearisations).
         step_tol: stop when the step's norm is below this (tangent units: radians, metres).
         cost_tol: stop when an accepted step decreases the cost by less than this fraction.
-        damping: initial LM damping, relative to the mean diagonal of the normal matrix.
+        damping: initial Marquardt damping lambda (dimensionless): the step solves
+            (H + lambda diag(H)) dv = -g.
         loss: "huber", "truncated" or "l2".
         loss_scale: Huber delta or truncation threshold, pixels.
         prior: weight mu of the prior toward the prediction, pixels^2 per unit^2 (rad, m).
@@ -278,7 +279,7 @@ class FrameSolver:
             iterations += 1
             H, g = self.normal_equations(state)
             if lam is None:
-                lam = o.damping * float(np.mean(np.diag(H)))
+                lam = o.damping
             accepted = False
             for _ in range(8 if o.method == "lm" else 1):
                 A = H + (lam * np.diag(np.diag(H)) if o.method == "lm" else 0)

@@ -118,6 +118,17 @@ class Tracker:
         self._first = True
         self._rms: list[float] = []
 
+    def restore(self, qs: np.ndarray, diagnostics: list[dict]) -> None:
+        """Continue after frames already tracked (``--resume``): their q (F, nq) and their
+        frames.csv rows, so the prediction and the jump test are as in an unbroken run."""
+        if len(qs) == 0:
+            return
+        self._previous = [np.asarray(q, float) for q in qs[-2:]]
+        self._first = False
+        self._rms = [
+            float(d["rms_px"]) for d in diagnostics if d.get("rms_px") and d.get("failed") in ("0", 0, False)
+        ]
+
     def predict(self) -> np.ndarray:
         """The predicted configuration of the next frame, within the joint limits."""
         if self._first or self.options.prediction == "previous" or len(self._previous) < 2:

@@ -136,6 +136,8 @@ class Results:
 def read_q_csv(path) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
     """Read a q.csv (ours, or a truth_q.csv): frames (F,), q (F, nq), column names.
 
+    The "frame" and "time" columns are optional (frames then count from 0).
+
     A last row cut short by a crash is ignored. Raises FormatError naming the file and line.
     """
     path = Path(path)
@@ -144,11 +146,12 @@ def read_q_csv(path) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
             rows = list(csv.reader(f))
     except OSError as exc:
         raise FormatError(f"{path}: cannot read ({exc.strerror})") from None
-    if not rows or rows[0][:1] != ["frame"]:
-        raise FormatError(f"{path}: expected a header starting with 'frame'")
+    if not rows:
+        raise FormatError(f"{path}: empty file, expected a header line")
     header = rows[0]
-    has_time = len(header) > 1 and header[1] == "time"
-    first = 2 if has_time else 1
+    has_frame = header[0] == "frame"
+    has_time = has_frame and len(header) > 1 and header[1] == "time"
+    first = 2 if has_time else int(has_frame)
     frames, qs = [], []
     for i, row in enumerate(rows[1:], start=2):
         if len(row) != len(header):
@@ -156,7 +159,7 @@ def read_q_csv(path) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
                 break
             raise FormatError(f"{path}: line {i} has {len(row)} fields, header has {len(header)}")
         try:
-            frames.append(int(row[0]))
+            frames.append(int(row[0]) if has_frame else i - 2)
             qs.append([float(v) for v in row[first:]])
         except ValueError:
             raise FormatError(f"{path}: line {i}: non-numeric value") from None

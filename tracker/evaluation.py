@@ -1,0 +1,124 @@
+"""Accuracy of a tracking run against ground truth (synthetic takes, or mocap).
+
+MPJPE: mean per-joint position error, the mean over frames and keypoints of the 3-D distance
+between tracked and true keypoints (matched by name), millimetres. Joint-angle RMS: over the
+revolute joints (matched by name) and frames, degrees.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracker.errors import FormatError
+from tracker.io.results import Results
+from tracker.io.trc import Trc
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Errors of a run.
+
+    Attributes:
+        frames: number of frames compared.
+        mpjpe_mm: mean per-joint position error, mm.
+        per_joint_mm: keypoint name -> mean error over frames, mm.
+        per_frame_mm: (F,) mean error over keypoints per frame, mm.
+        angle_rms_deg: RMS joint-angle error over joints and frames, degrees (None without q truth).
+        per_angle_rms_deg: joint name -> RMS error, degrees.
+        rms_px: mean RMS chamfer distance of the run, pixels (from frames.csv).
+        median_iterations: median solver iterations per frame.
+        fps: frames per second of the run (summary.json), None if unknown.
+        flagged_frames: frames flagged by the tracker.
+    """
+
+    frames: int
+    mpjpe_mm: float
+    per_joint_mm: dict[str, float]
+    per_frame_mm: np.ndarray
+    angle_rms_deg: float | None
+    per_angle_rms_deg: dict[str, float]
+    rms_px: float
+    median_iterations: float
+    fps: float | None
+    flagged_frames: int
+
+    def table(self) -> str:
+        """A printable report."""
+        lines = [
+            f"frames compared      {self.frames}",
+            f"MPJPE                {self.mpjpe_mm:.1f} mm",
+        ]
+        if self.angle_rms_deg is not None:
+            lines.append(f"joint-angle RMS      {self.angle_rms_deg:.2f} deg")
+        lines += [
+            f"RMS chamfer          {self.rms_px:.2f} px (mean over frames)",
+            f"iterations / frame   {self.median_iterations:.1f} (median)",
+            f"fps                  {self.fps:.1f}" if self.fps else "fps                  n/a",
+            f"flagged frames       {self.flagged_frames}",
+            "per-keypoint error (mm):",
+        ]
+        for name, v in self.per_joint_mm.items():
+            lines.append(f"  {name:<10} {v:7.1f}")
+        if self.per_angle_rms_deg:
+            worst = sorted(self.per_angle_rms_deg.items(), key=lambda kv: -kv[1])[:5]
+            lines.append("worst joint angles (deg RMS): " + ", ".join(f"{k} {v:.1f}" for k, v in worst))
+        return "\n".join(lines)
+
+
+def evaluate_run(
+    results: Results,
+    truth: Trc,
+    truth_q: tuple[np.ndarray, np.ndarray, tuple[str, ...]] | None = None,
+) -> Evaluation:
+    """Compare a run with ground truth.
+
+    Args:
+        results: the run (read_results).
+        truth: true keypoints; frame i of the run is compared with row i of the truth.
+        truth_q: optional (frames, q (F, nq), names) of the true joint parameters.
+
+    Raises:
+        FormatError: no keypoint name in common, or the truth has fewer frames than the run.
+    """
+    names = [n for n in results.keypoint_names if n in truth.names]
+    if not names:
+        raise FormatError(
+            f"truth has no keypoint in common with the run: run {results.keypoint_names}, truth {truth.names}"
+        )
+    frames = results.frames
+    if len(frames) and frames.max() >= truth.points.shape[0]:
+        raise FormatError(f"truth has {truth.points.shape[0]} frames; the run reaches frame {frames.max()}")
+    est = results.keypoints[:, [results.keypoint_names.index(n) for n in names]]
+    ref = truth.points[frames][:, [truth.names.index(n) for n in names]]
+    err = np.linalg.norm(est - ref, axis=2) * 1e3  # (F, K) mm, NaN where truth is missing
+    per_joint = {n: float(np.nanmean(err[:, k])) for k, n in enumerate(names)}
+    per_frame = np.nanmean(err, axis=1)
+    angle_rms, per_angle = None, {}
+    if truth_q is not None:
+        t_frames, t_q, t_names = truth_q
+        common = [n for n in results.q_names[7:] if n in t_names[7:]]
+        row = {f: i for i, f in enumerate(t_frames)}
+        keep = [i for i, f in enumerate(frames) if f in row]
+        if common and keep:
+            a = results.q[keep][:, [results.q_names.index(n) for n in common]]
+            b = t_q[[row[frames[i]] for i in keep]][:, [t_names.index(n) for n in common]]
+            d = np.degrees(np.angle(np.exp(1j * (a - b))))  # wrapped difference
+            angle_rms = float(np.sqrt(np.mean(d**2)))
+            per_angle = {n: float(np.sqrt(np.mean(d[:, k] ** 2))) for k, n in enumerate(common)}
+    rms = [float(r["rms_px"]) for r in results.diagnostics if r.get("rms_px")]
+    its = [float(r["iterations"]) for r in results.diagnostics if r.get("iterations")]
+    flagged = sum(1 for r in results.diagnostics if r.get("failed") == "1")
+    return Evaluation(
+        frames=len(frames),
+        mpjpe_mm=float(np.nanmean(err)),
+        per_joint_mm=per_joint,
+        per_frame_mm=per_frame,
+        angle_rms_deg=angle_rms,
+        per_angle_rms_deg=per_angle,
+        rms_px=float(np.mean(rms)) if rms else 0.0,
+        median_iterations=float(np.median(its)) if its else 0.0,
+        fps=results.summary.get("fps"),
+        flagged_frames=flagged,
+    )
