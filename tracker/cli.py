@@ -69,6 +69,8 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--loss-scale", type=float, default=3.0, help="Huber delta / truncation, px")
     g.add_argument("--prior", type=float, default=10.0, help="weight of the prior toward the prediction")
     g.add_argument("--prediction", choices=["velocity", "previous"], default="velocity")
+    g.add_argument("--ignore-masks", action="store_true", help="background subtraction even if masks/ exist")
+    g.add_argument("--workers", type=int, default=2, help="threads building the cameras' evidence")
 
 
 def _run_options(args):
@@ -88,6 +90,8 @@ def _run_options(args):
     return RunOptions(
         tracker=TrackerOptions(solver=solver, prediction=args.prediction),
         scale=not getattr(args, "no_scale", False),
+        use_masks=not args.ignore_masks,
+        workers=args.workers,
     )
 
 

@@ -33,12 +33,14 @@ class RunOptions:
         evidence: image evidence settings.
         scale: scale the body's segments to the subject from the init TRC (IK) first.
         workers: threads building the cameras' evidence in parallel.
+        use_masks: use the take's masks/ when present; False: background subtraction always.
     """
 
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     evidence: EvidenceOptions = field(default_factory=EvidenceOptions)
     scale: bool = True
     workers: int = 1
+    use_masks: bool = True
 
 
 def load_rig(take_dir: Path) -> Rig:
@@ -132,7 +134,9 @@ def track_take(
     (out_dir / "body.urdf").write_text(body.description.xml)
     rig.save(out_dir / "calibration.toml")
     tracker = Tracker(body, rig, q0, options.tracker)
-    builder = EvidenceBuilder.from_take(take, options.evidence, workers=options.workers)
+    builder = EvidenceBuilder.from_take(
+        take, options.evidence, workers=options.workers, use_masks=options.use_masks
+    )
     outcomes: list[FrameOutcome] = []
     writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, _rate(take_dir))
     start = 0
@@ -146,7 +150,7 @@ def track_take(
             tracker.restore(done.q, done.diagnostics)
 
         def evidence_fn(i, boxes):
-            return builder.take_frame(take, i, boxes)
+            return builder.take_frame(take, i, boxes, skip_unboxed=True)
 
         def on_frame(outcome: FrameOutcome):
             writer.write(outcome.frame, outcome.q, outcome.keypoints, outcome.diagnostics())

@@ -209,6 +209,7 @@ class EvidenceBuilder:
         backgrounds: background model per camera (cameras with masks need none).
         options: pipeline settings.
         workers: cameras processed in parallel threads (OpenCV releases the GIL); 1: in turn.
+        use_masks: read the take's masks in ``take_frame`` when it has some.
     """
 
     def __init__(
@@ -216,8 +217,10 @@ class EvidenceBuilder:
         backgrounds: Mapping[str, BackgroundModel] | None = None,
         options: EvidenceOptions | None = None,
         workers: int = 1,
+        use_masks: bool = True,
     ):
         self.backgrounds = dict(backgrounds or {})
+        self.use_masks = use_masks
         self.options = options or EvidenceOptions()
         self.workers = max(int(workers), 1)
         self._pool = ThreadPoolExecutor(self.workers) if self.workers > 1 else None
@@ -229,6 +232,7 @@ class EvidenceBuilder:
         options: EvidenceOptions | None = None,
         workers: int = 1,
         max_frames: int = 31,
+        use_masks: bool = True,
     ) -> EvidenceBuilder:
         """Background models for every camera of a take that has no masks.
 
@@ -241,11 +245,13 @@ class EvidenceBuilder:
             options: pipeline settings.
             workers: parallel threads.
             max_frames: frames read for a temporal-median background.
+            use_masks: False: ignore the take's masks, every camera gets a background model
+                (e.g. to measure background subtraction on a synthetic take).
         """
         options = options or EvidenceOptions()
         backgrounds: dict[str, BackgroundModel] = {}
         for name in take.cameras:
-            if take.has_masks(name):
+            if use_masks and take.has_masks(name):
                 continue
             empty_scene = take.background_frames(name)
             if empty_scene:
@@ -253,7 +259,7 @@ class EvidenceBuilder:
             else:
                 frames = take.camera_frames(name, max_frames)
                 backgrounds[name] = GaussianBackground.from_sequence(frames, options.silhouette, max_frames)
-        return cls(backgrounds, options, workers)
+        return cls(backgrounds, options, workers, use_masks)
 
     def camera(
         self,
@@ -322,7 +328,8 @@ class EvidenceBuilder:
         ``EvidenceBuilder.take_frame`` with a take bound (``functools.partial``) is the
         ``evidence_fn(frame, boxes)`` the frame loop expects; pass ``skip_unboxed=True`` there.
         """
-        masks = take.read_masks(index) if any(take.has_masks(n) for n in take.cameras) else None
+        use = self.use_masks and any(take.has_masks(n) for n in take.cameras)
+        masks = take.read_masks(index) if use else None
         return self.frame(take.read(index), bboxes, masks, skip_unboxed)
 
     def close(self) -> None:
