@@ -322,10 +322,11 @@ def _limb_groups(body: Body) -> tuple[list, np.ndarray, np.ndarray]:
     return groups, parent, ~np.any(support & in_group, axis=1)
 
 
-def _chain_points(body: Body, q: np.ndarray, k: int, cols: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """World positions (N, 3) of keypoint k with the revolute joints of tangent indices
-    ``cols`` set to ``values`` (N, len(cols)), every other joint as in q: one batched pass up
-    the joint chain instead of N forward kinematics."""
+def _chain_points(body: Body, q: np.ndarray, k: int, cols: np.ndarray, grid: list) -> np.ndarray:
+    """World positions of keypoint k over a grid of joint angles, (n_1, ..., n_m, 3): the
+    revolute joints of tangent indices ``cols`` (ascending, m of them) take the values
+    ``grid[i]`` ((n_i,) radians), every other joint is as in q. One batched pass up the joint
+    chain (each varied joint adds an axis) instead of n_1 ... n_m forward kinematics."""
     m, d, s = body.model, body.data, _structure(body)
     pin.forwardKinematics(m, d, q)
     varied = {s.joint_of[int(c)]: i for i, c in enumerate(cols)}
@@ -334,18 +335,28 @@ def _chain_points(body: Body, q: np.ndarray, k: int, cols: np.ndarray, values: n
     while j >= top:  # joint ids grow down the tree, so the top varied joint is an ancestor
         path.append(j)
         j = m.parents[j] if j != top else -1
-    p = np.tile(frame.placement.translation, (len(values), 1))
-    for j in path:  # joint placement * rotation(theta), from the keypoint's joint upward
-        a = s.axes[j]
-        theta = values[:, varied[j]] if j in varied else np.full(len(values), q[m.joints[j].idx_q])
-        c, sn = np.cos(theta)[:, None], np.sin(theta)[:, None]
-        axp = np.stack([a[1] * p[:, 2] - a[2] * p[:, 1], a[2] * p[:, 0] - a[0] * p[:, 2],
-                        a[0] * p[:, 1] - a[1] * p[:, 0]], axis=1)  # fmt: skip
-        p = p * c + axp * sn + (1 - c) * (p @ a)[:, None] * a
+    p, on_path = frame.placement.translation[None], []
+    for j in path:  # placement * rotation(theta), from the keypoint's joint upward
         M = m.jointPlacements[j]
-        p = p @ M.rotation.T + M.translation
+        R = M.rotation @ _rotations(s.axes[j], grid[varied[j]] if j in varied else q[m.joints[j].idx_q])
+        if R.ndim == 3:  # a varied joint: a new leading axis
+            p = np.einsum("aij,...j->a...i", R, p)
+            on_path.insert(0, varied[j])
+        else:
+            p = p @ R.T
+        p = p + M.translation
     base = d.oMi[m.parents[path[-1]]]
-    return p @ base.rotation.T + base.translation
+    p = p @ base.rotation.T + base.translation
+    shape = [len(g) if i in on_path else 1 for i, g in enumerate(grid)]
+    return np.broadcast_to(p.reshape(*shape, 3), (*(len(g) for g in grid), 3))
+
+
+def _rotations(axis: np.ndarray, theta) -> np.ndarray:
+    """Rotation matrices about a unit axis: (3, 3) for a scalar angle, (n, 3, 3) for (n,)."""
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    theta = np.asarray(theta, float)
+    s, c = np.sin(theta)[..., None, None], np.cos(theta)[..., None, None]
+    return np.eye(3) + s * K + (1 - c) * (K @ K)
 
 
 def _cold_start(body, lm, targets, idx, T, w, q_ref):
@@ -384,10 +395,10 @@ def _cold_start(body, lm, targets, idx, T, w, q_ref):
         done.update(chain)
         cols = np.concatenate([group_of[c] for c in chain])
         n = _GRID[len(cols)]
-        axes = [np.linspace(body.lower[c + 1], body.upper[c + 1], n) for c in cols]
-        values = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, len(cols))
-        err = sum(np.sum((_chain_points(body, q, c, cols, values) - T[row[c]]) ** 2, axis=1) for c in chain)
-        q[cols + 1] = values[np.argmin(err)]  # revolute: q index = tangent index + 1
+        grid = [np.linspace(body.lower[c + 1], body.upper[c + 1], n) for c in cols]
+        err = sum(np.sum((_chain_points(body, q, c, cols, grid) - T[row[c]]) ** 2, axis=-1) for c in chain)
+        best = np.unravel_index(np.argmin(err), err.shape)
+        q[cols + 1] = [g[i] for g, i in zip(grid, best, strict=True)]  # revolute: q index = v index + 1
         free = np.zeros(body.nv, bool)
         free[cols] = True
         rows = [row[c] for c in chain]
@@ -463,12 +474,16 @@ def _box_step(H, g, mu, blocked, lo, hi):
     (H + mu I)_ff d_f = -(g_f + H_fc d_c). Clamping only grows the fixed set, so this ends.
     """
     nv = len(g)
-    A = H + mu * np.eye(nv)
+    A = H.copy()
+    A.flat[:: nv + 1] += mu
     lo_v = np.concatenate([np.full(6, -np.inf), lo])
     hi_v = np.concatenate([np.full(6, np.inf), hi])
     fixed, d = blocked.copy(), np.zeros(nv)
     while (f := ~fixed).any():
-        d[f] = np.linalg.solve(A[np.ix_(f, f)], -(g[f] + A[np.ix_(f, fixed)] @ d[fixed]))
+        if f.all():
+            d = np.linalg.solve(A, -g)
+        else:
+            d[f] = np.linalg.solve(A[np.ix_(f, f)], -(g[f] + A[np.ix_(f, fixed)] @ d[fixed]))
         over = f & ((d < lo_v) | (d > hi_v))
         if not over.any():
             return d
@@ -609,7 +624,8 @@ def fit_sequence(
                 cold = fit_keypoints(body, points, None, warn=False, **options)
                 r = cold if cold.rms < r.rms else r
                 reference = r.mean
-            reference = min(reference, r.mean) if q is not None else r.mean
+            if q is None:
+                reference = r.mean
         except TrackingError as exc:
             raise TrackingError(
                 f"fit_sequence: frame {int(trc.frame_numbers[i])} (row {int(i)}): {exc}"
