@@ -529,17 +529,18 @@ def fit_subject(
 ) -> Body:
     """The body scaled to a subject.
 
-    First ``body.scaled(segments=calibrate_segments(...))``. The lengths are measured between
-    keypoints at the neutral pose, but a fitted pose can shorten a segment whose keypoints
-    the joints move relative to each other: the shared clips' shoulders sit above the neck
-    base, which the body reaches by raising its clavicles, and that narrows the shoulders.
-    So then, ``refine`` times: fit up to 12 frames spread over the selection and multiply each
-    segment's length by (measured median) / (median between the fitted keypoints).
+    First ``body.scaled(segments=calibrate_segments(...))``. Those lengths are measured between
+    keypoints at the neutral pose, but a fitted pose can shorten a segment whose keypoints the
+    joints move relative to each other: the shared clips' shoulders sit above the neck base,
+    which the body reaches by raising its clavicles, and that narrows its shoulders. So then,
+    ``refine`` times: fit up to 20 frames evenly spread over the selection (warm-started)
+    and multiply each segment's length by (measured median) / (median between the fitted
+    keypoints). The body whose fits have the lowest mean residual is returned.
 
     Args:
         body: the body (left untouched).
         trc_or_frames, frames, symmetric: as calibrate_segments.
-        refine: refinement rounds (0: plain calibration).
+        refine: refinement rounds (0: the plain calibration).
         **options: passed to fit_keypoints for the refinement fits.
 
     Returns:
@@ -549,20 +550,22 @@ def fit_subject(
     measured = calibrate_segments(points, symmetric=symmetric)
     segments = dict(measured)
     scaled = body.scaled(segments=segments)
-    sample = [
-        points[int(i)] for i in np.unique(np.linspace(0, len(points) - 1, min(12, len(points))).round())
-    ]
-    for _ in range(refine):
-        fitted, q = [], None
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            for p in sample:
-                q = fit_keypoints(scaled, p, q, warn=False, **options).q
-                fitted.append(dict(zip(scaled.keypoint_names, scaled.keypoints(q), strict=True)))
+    if refine <= 0:
+        return scaled
+    sample = points[:: max(1, -(-len(points) // 20))]
+    best = None
+    for round_ in range(refine + 1):
+        results = _fit_frames(scaled, sample, True, None, options)
+        score = float(np.mean([r.mean for r in results]))
+        if best is None or score < best[0]:
+            best = score, scaled
+        if round_ == refine:
+            break
+        fitted = [dict(zip(scaled.keypoint_names, scaled.keypoints(r.q), strict=True)) for r in results]
         lengths = calibrate_segments(fitted, symmetric=symmetric)
         segments = {k: v * measured[k] / lengths[k] for k, v in segments.items() if k in lengths}
         scaled = body.scaled(segments=segments)
-    return scaled
+    return best[1]
 
 
 def fit_sequence(
@@ -572,7 +575,7 @@ def fit_sequence(
     scale: bool = True,
     warm_start: bool = True,
     frames=None,
-    restart: float | None = 0.2,
+    restart: float | None = 0.01,
     **options,
 ) -> tuple[Body, np.ndarray, list[IkResult]]:
     """Retarget a TRC clip onto the body, frame by frame.
@@ -584,11 +587,10 @@ def fit_sequence(
         warm_start: start each frame from the previous solution (and use it as the prior);
             else every frame is a cold start.
         frames: selection of frames (slice or indices); None for all.
-        restart: a warm start can be carried into a poor minimum (an arm spun the wrong way
-            while straight, then bent); when a frame's mean residual exceeds the reference by
-            this fraction plus 1 mm, a cold start is tried too and the better fit kept. The
-            reference is the mean residual at the last such check (or the first frame). None:
-            never.
+        restart: metres. A warm start can be carried into a poor minimum (an arm spun the
+            wrong way while straight, then bent): when a keypoint's residual has grown by more
+            than this since the last check (or the first frame), a cold start is tried too and
+            the fit with the lower rms kept; its residuals become the reference. None: never.
         **options: passed to fit_keypoints (weights, regularization, max_iter, tol, damping).
 
     Returns:
@@ -609,35 +611,39 @@ def fit_sequence(
         raise FormatError("fit_sequence: the frame selection is empty")
     if scale:
         body = fit_subject(body, trc, frames=sel)
-    qs, results, missing = np.empty((len(sel), body.nq)), [], {}
-    q, reference = None, np.inf
-    for n, i in enumerate(sel):
-        points = trc.frame(int(i))
-        try:
-            r = fit_keypoints(body, points, q if warm_start else None, warn=False, **options)
-            if (
-                restart is not None
-                and q is not None
-                and warm_start
-                and r.mean > (1 + restart) * reference + 1e-3
-            ):
-                cold = fit_keypoints(body, points, None, warn=False, **options)
-                r = cold if cold.rms < r.rms else r
-                reference = r.mean
-            if q is None:
-                reference = r.mean
-        except TrackingError as exc:
-            raise TrackingError(
-                f"fit_sequence: frame {int(trc.frame_numbers[i])} (row {int(i)}): {exc}"
-            ) from None
+    results = _fit_frames(body, [trc.frame(int(i)) for i in sel], warm_start, restart, options, trc, sel)
+    missing: dict[str, int] = {}
+    for r in results:
         for name in r.missing:
             missing[name] = missing.get(name, 0) + 1
-        q = qs[n] = r.q
-        results.append(r)
     if missing:
         listing = ", ".join(f"{k} ({v} frame{'s' if v > 1 else ''})" for k, v in missing.items())
         warnings.warn(f"fit_sequence: keypoints missing or NaN, fitted without them: {listing}", stacklevel=2)
-    return body, qs, results
+    return body, np.array([r.q for r in results]), results
+
+
+def _fit_frames(body, frames, warm_start, restart, options, trc=None, rows=None) -> list[IkResult]:
+    """Fit frames in order, warm-started, with the cold-start check of fit_sequence."""
+    results, q, reference = [], None, None
+    for n, points in enumerate(frames):
+        try:
+            r = fit_keypoints(body, points, q if warm_start else None, warn=False, **options)
+            if q is None:
+                reference = r.residuals
+            elif (
+                warm_start
+                and restart is not None
+                and any(d > reference.get(k, np.inf) + restart for k, d in r.residuals.items())
+            ):
+                cold = fit_keypoints(body, points, None, warn=False, **options)
+                r = cold if cold.rms < r.rms else r
+                reference = r.residuals
+        except TrackingError as exc:
+            where = f"frame {int(trc.frame_numbers[rows[n]])} (row {int(rows[n])})" if trc else f"frame {n}"
+            raise TrackingError(f"fit_sequence: {where}: {exc}") from None
+        q = r.q
+        results.append(r)
+    return results
 
 
 def _frames_of(trc_or_frames: Frames, frames=None) -> list[Mapping[str, np.ndarray]]:
