@@ -94,8 +94,15 @@ def test_default_prior_bias_is_below_its_bound(body):
 
 
 def test_accepted_steps_decrease_the_cost_on_a_cold_start(body, walk):
-    r = fit_keypoints(body.scaled(segments=calibrate_segments(walk)), walk.frame(7))
-    assert len(r.costs) > 3
+    scaled = body.scaled(segments=calibrate_segments(walk))
+    targets = walk.frame(7)
+    # the whole descent from the pelvis placement with neutral joints ...
+    r = fit_keypoints(scaled, targets, initial_configuration(scaled, targets))
+    assert len(r.costs) > 3 and r.costs[0] > 10 * r.costs[-1]
+    assert np.all(np.diff(r.costs) < 0)
+    # ... and the last stage of the cold start
+    r = fit_keypoints(scaled, targets)
+    assert len(r.costs) > 1
     assert np.all(np.diff(r.costs) < 0)
 
 
@@ -197,6 +204,17 @@ def test_cold_start_without_pelvis_markers_raises_but_a_warm_start_fits(walk_fit
         fit_keypoints(body, targets, warn=False)
     r = fit_keypoints(body, targets, qs[2], warn=False)
     assert r.mean < WALK_TARGET
+
+
+def test_fit_sequence_names_the_frame_it_cannot_start_from(body, walk, tmp_path):
+    from tracker.io.trc import write_trc
+
+    points = np.array(walk.points)
+    points[0, walk.names.index("LHip")] = np.nan
+    path = tmp_path / "no_lhip.trc"
+    write_trc(path, walk.names, points, rate=walk.rate)
+    with pytest.raises(TrackingError, match=r"frame 1 \(row 0\).*LHip"):
+        fit_sequence(body, path, scale=False)
 
 
 def test_bad_arguments_raise_format_errors(body, walk):

@@ -8,10 +8,13 @@ is minimised by Levenberg-Marquardt in the tangent space (every update through
 ``pin.integrate``), with the revolute joints kept inside their limits by an active-set box step
 (see ``fit_keypoints``). The prior toward ``q_ref`` (the start, or the neutral pose) holds the
 directions the keypoints do not see: forearm pronation, the spin of a straight limb, the split
-of a bend between the two spine joints.
+of a bend between the two spine joints. Without a start, a cold start places the pelvis on the
+pelvis keypoints and searches each limb on a grid of its joint angles before the descent.
 
 Subject calibration (``calibrate_segments``, ``fit_subject``) scales the body's segments to the
-median keypoint distances of a clip; ``fit_sequence`` retargets a whole clip.
+median keypoint distances of a clip, then refines them so that the fitted poses reproduce those
+distances; ``fit_sequence`` retargets a whole clip, each frame warm-started from the previous
+one, with a cold start tried when a keypoint's residual grows.
 """
 
 from __future__ import annotations
