@@ -207,7 +207,7 @@
     <parent link="shoulder_r_link1"/>
     <child link="shoulder_r_link2"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
-    <axis xyz="1 0 0"/>
+    <axis xyz="-1 0 0"/>
     <limit lower="-0.523599" upper="3.141593" effort="100" velocity="10"/>  <!-- [-30, 180] deg -->
   </joint>
   <joint name="shoulder_r_rotation" type="revolute">
@@ -328,7 +328,7 @@
     <parent link="shoulder_l_link1"/>
     <child link="shoulder_l_link2"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
-    <axis xyz="-1 0 0"/>
+    <axis xyz="1 0 0"/>
     <limit lower="-0.523599" upper="3.141593" effort="100" velocity="10"/>  <!-- [-30, 180] deg -->
   </joint>
   <joint name="shoulder_l_rotation" type="revolute">
@@ -417,7 +417,7 @@
     <parent link="hip_r_link1"/>
     <child link="hip_r_link2"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
-    <axis xyz="1 0 0"/>
+    <axis xyz="-1 0 0"/>
     <limit lower="-0.523599" upper="0.785398" effort="100" velocity="10"/>  <!-- [-30, 45] deg -->
   </joint>
   <joint name="hip_r_rotation" type="revolute">
@@ -512,7 +512,7 @@
     <parent link="hip_l_link1"/>
     <child link="hip_l_link2"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
-    <axis xyz="-1 0 0"/>
+    <axis xyz="1 0 0"/>
     <limit lower="-0.523599" upper="0.785398" effort="100" velocity="10"/>  <!-- [-30, 45] deg -->
   </joint>
   <joint name="hip_l_rotation" type="revolute">

@@ -152,3 +152,32 @@ def test_cone_poses_place_each_cone_in_its_link(body):
     for i, c in enumerate(body.cones):
         M = body.data.oMf[body.frame_id(c.name)] * c.link2cone
         assert np.allclose(R[i], M.rotation) and np.allclose(t[i], M.translation)
+
+
+@pytest.mark.parametrize(
+    "joint, keypoint, axis, sign",
+    [
+        ("hip_r_flexion", "RKnee", 0, +1),  # thigh forward
+        ("hip_r_abduction", "RKnee", 1, -1),  # right leg away from the midline (-y)
+        ("hip_l_abduction", "LKnee", 1, +1),
+        ("hip_r_rotation", "RBigToe", 1, +1),  # internal rotation turns the toes inward
+        ("hip_l_rotation", "LBigToe", 1, -1),
+        ("knee_r_flexion", "RAnkle", 0, -1),  # shank backward
+        ("shoulder_r_flexion", "RElbow", 0, +1),  # arm forward
+        ("shoulder_r_abduction", "RElbow", 1, -1),  # arm sideways, away from the body
+        ("shoulder_l_abduction", "LElbow", 1, +1),
+        ("elbow_l_flexion", "LWrist", 0, +1),  # forearm forward
+        ("clavicle_r_elevation", "RShoulder", 2, +1),  # shoulder up
+        ("clavicle_l_protraction", "LShoulder", 0, +1),  # shoulder forward
+        ("head_flexion", "Head", 0, +1),  # nod forward
+        ("abdomen_flexion", "Neck", 0, +1),  # bend forward
+        ("torso_flexion", "Neck", 0, +1),
+    ],
+)
+def test_positive_joint_angles_move_the_body_as_their_names_say(body, joint, keypoint, axis, sign):
+    q = body.neutral()
+    k = body.keypoint_names.index(keypoint)
+    before = body.keypoints(q)[k]
+    q[7 + body.joint_names.index(joint)] = 0.3
+    after = body.keypoints(q)[k]
+    assert sign * (after[axis] - before[axis]) > 0.01

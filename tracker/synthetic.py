@@ -111,6 +111,8 @@ def synthesise_take(
     write_synthetic_take(
         out_dir, body, qs, rig, rate=trc.rate, options=options, progress=report, overwrite=True
     )
+    # the rendered (subject-scaled) body: the model's ground truth, for diagnostics
+    (Path(out_dir) / "truth_body.urdf").write_text(body.description.xml)
     return {
         "take": str(out_dir),
         "frames": int(len(qs)),
