@@ -2,11 +2,13 @@
 
 Cost (pixels squared), for the visible predicted contour points x_i(q) of all cameras:
 
-    E(q) = sum_i rho(D_cam(i)(x_i(q))) + 1/2 mu sum_k w_k e_k(q)^2,   e = difference(q_prior, q),
+    E(q) = sum_i rho(D_cam(i)(x_i(q))) + 1/2 sum_k mu_k e_k(q)^2 + 1/2 sum_j nu_j q_j^2,
 
-with D the chamfer map, rho a robust loss (Huber by default) and a weak prior toward the
-prediction that keeps weakly observed directions (the axial spin of a near-circular limb) in
-place. Jacobian rows are ``grad D(x_i)^T J_I (A + B) J_K``; the normal equations are summed
+with D the chamfer map, rho a robust loss (Huber by default), ``e = difference(q_prior, q)``
+a prior toward the prediction, and a weak pull of the axial spins (``SPIN_JOINTS``) toward
+their rest angle. A limb whose cone is nearly circular hardly shows its spin (the forearm's
+pronation, the upper arm's rotation while the elbow is straight): without these terms it
+random-walks from frame to frame. Jacobian rows are ``grad D(x_i)^T J_I (A + B) J_K``; the normal equations are summed
 per cone with 6 x 6 blocks, ``H = sum_c J_c^T (sum_i w_i g_i g_i^T) J_c``, so the (M, nv)
 Jacobian is never formed.
 
@@ -27,6 +29,9 @@ from tracker.body import Body
 from tracker.camera import Rig
 from tracker.contours import Contours, extremal_contours
 from tracker.errors import TrackingError
+
+#: Name endings of the joints that spin a segment about its own axis (weakly observed).
+SPIN_JOINTS = ("_rotation", "_pronation")
 from tracker.evidence.robust import (
     huber_loss,
     huber_weights,
@@ -50,6 +55,8 @@ class SolverOptions:
         loss: "huber", "truncated" or "l2".
         loss_scale: Huber delta or truncation threshold, pixels.
         prior: weight mu of the prior toward the prediction, pixels^2 per unit^2 (rad, m).
+        spin_prior: weight mu of that prior on the axial spins (SPIN_JOINTS), px^2 / rad^2.
+        spin_rest: weight nu pulling the axial spins toward 0, px^2 / rad^2.
         samples_per_line: contour points per generator line.
         sliding: include the contour-generator sliding term B in the Jacobian.
         visibility: ray-cast occlusions between body parts.
@@ -68,6 +75,8 @@ class SolverOptions:
     loss: str = "huber"
     loss_scale: float = 3.0
     prior: float = 10.0
+    spin_prior: float = 1e4
+    spin_rest: float = 1e3
     samples_per_line: int = 12
     sliding: bool = True
     visibility: bool = True
@@ -79,8 +88,8 @@ class SolverOptions:
             raise ValueError(f"SolverOptions.method must be 'lm' or 'gn', got {self.method!r}")
         if self.loss not in ("huber", "truncated", "l2"):
             raise ValueError(f"SolverOptions.loss must be 'huber', 'truncated' or 'l2', got {self.loss!r}")
-        if self.max_iter < 1 or self.loss_scale <= 0 or self.prior < 0:
-            raise ValueError("SolverOptions: need max_iter >= 1, loss_scale > 0, prior >= 0")
+        if self.max_iter < 1 or self.loss_scale <= 0 or min(self.prior, self.spin_prior, self.spin_rest) < 0:
+            raise ValueError("SolverOptions: need max_iter >= 1, loss_scale > 0, priors >= 0")
 
 
 @dataclass
@@ -148,6 +157,10 @@ class FrameSolver:
         self.body = body
         self.rig = rig
         self.options = options or SolverOptions()
+        o = self.options
+        spin = np.array([n.endswith(SPIN_JOINTS) for n in body.joint_names])
+        self._mu = np.concatenate([np.full(6, o.prior), np.where(spin, o.spin_prior, o.prior)])
+        self._nu = np.concatenate([np.zeros(6), np.where(spin, o.spin_rest, 0.0)])
         self._lower_v = np.concatenate([np.full(6, -np.inf), body.lower[7:]])
         self._upper_v = np.concatenate([np.full(6, np.inf), body.upper[7:]])
 
@@ -188,7 +201,7 @@ class FrameSolver:
         losses, weights = _loss(o, r)
         e = pin.difference(self.body.model, q_prior, q)
         data_cost = float(losses.sum())
-        cost = data_cost + 0.5 * o.prior * float(e @ e)
+        cost = data_cost + 0.5 * float(self._mu @ (e * e)) + 0.5 * float(self._nu[6:] @ (q[7:] ** 2))
         return _State(q, con, used, r, grad, weights, data_cost, e, cost)
 
     def normal_equations(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
@@ -214,9 +227,9 @@ class FrameSolver:
         J = con.cone_jacobians.reshape(C * 6, nv)
         H = J.T @ np.matmul(Hc, con.cone_jacobians).reshape(C * 6, nv)
         g = J.T @ bc.reshape(-1)
-        mu = self.options.prior
-        H[np.diag_indices(nv)] += mu
-        g += mu * state.prior_error
+        H[np.diag_indices(nv)] += self._mu + self._nu
+        g += self._mu * state.prior_error
+        g[6:] += self._nu[6:] * state.q[7:]
         return H, g
 
     # --- the bounded step ---------------------------------------------------------------

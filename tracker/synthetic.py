@@ -96,7 +96,9 @@ def synthesise_take(
         n = min(int(frames), trc.points.shape[0])
         trc = Trc(trc.names, trc.points[:n], trc.times[:n], trc.frame_numbers[:n], trc.rate, trc.units)
     rig = Rig.load(rig_path) if rig_path else Rig.ring(cameras, size)
-    body, qs, results = fit_sequence(body or Body.from_urdf(), trc)
+    # no cold restarts: the rendered motion must be smooth (a restart can switch a straight
+    # limb to another spin branch between two frames)
+    body, qs, results = fit_sequence(body or Body.from_urdf(), trc, restart=None)
     ik_mm = [1e3 * r.mean for r in results]
     options = SynthOptions(noise_sigma=noise, clutter=clutter, seed=seed, background_frames=5)
 

@@ -37,6 +37,9 @@ class TrackerOptions:
             the last frames (and ``jump_min_px``) is flagged "jump".
         jump_min_px: RMS below this is never a jump, pixels.
         history: frames in the running median of the RMS.
+        retry_factor: when a fit's cost per point exceeds this multiple of the recent median,
+            the frame is fitted again from the previous pose (the constant-velocity guess can
+            overshoot into another minimum) and the better fit is kept; 0 disables it.
     """
 
     solver: SolverOptions = field(default_factory=SolverOptions)
@@ -44,6 +47,7 @@ class TrackerOptions:
     jump_factor: float = 3.0
     jump_min_px: float = 2.0
     history: int = 15
+    retry_factor: float = 1.3
 
     def __post_init__(self):
         if self.prediction not in ("velocity", "previous"):
@@ -64,6 +68,7 @@ class FrameOutcome:
         n_views: cameras with evidence.
         fit_s, evidence_s: seconds spent fitting and building the evidence.
         flags: why the frame is suspect ("no_evidence", "few_points", "jump"); empty if fine.
+        retried: the frame was fitted a second time from the previous pose, and that fit kept.
     """
 
     frame: int
@@ -74,6 +79,7 @@ class FrameOutcome:
     fit_s: float
     evidence_s: float
     flags: tuple[str, ...]
+    retried: bool = False
 
     @property
     def failed(self) -> bool:
@@ -87,12 +93,14 @@ class FrameOutcome:
             "iterations": f.iterations if f else 0,
             "evaluations": f.evaluations if f else 0,
             "rms_px": f.rms_px if f else float("nan"),
+            "cost_per_point": f.cost / max(f.n_points, 1) if f else float("nan"),
             "n_points": f.n_points if f else 0,
             "n_views": self.n_views,
             "fit_ms": 1e3 * self.fit_s,
             "evidence_ms": 1e3 * self.evidence_s,
             "failed": self.failed,
             "flags": "|".join(self.flags),
+            "retried": self.retried,
         }
 
 
@@ -117,6 +125,7 @@ class Tracker:
         self._previous: list[np.ndarray] = [body.clip(q0)]
         self._first = True
         self._rms: list[float] = []
+        self._unit_cost: list[float] = []
 
     def restore(self, qs: np.ndarray, diagnostics: list[dict]) -> None:
         """Continue after frames already tracked (``--resume``): their q (F, nq) and their
@@ -125,9 +134,9 @@ class Tracker:
             return
         self._previous = [np.asarray(q, float) for q in qs[-2:]]
         self._first = False
-        self._rms = [
-            float(d["rms_px"]) for d in diagnostics if d.get("rms_px") and d.get("failed") in ("0", 0, False)
-        ]
+        good = [d for d in diagnostics if d.get("rms_px") and d.get("failed") in ("0", 0, False)]
+        self._rms = [float(d["rms_px"]) for d in good]
+        self._unit_cost = [float(d["cost_per_point"]) for d in good if d.get("cost_per_point")]
 
     def predict(self) -> np.ndarray:
         """The predicted configuration of the next frame, within the joint limits."""
@@ -158,10 +167,14 @@ class Tracker:
         flags: list[str] = []
         fit = None
         q = q_pred
+        retried = False
         if n_views == 0:
             flags.append("no_evidence")
         else:
             fit = self.solver.fit(q_pred, per_camera)
+            other = self._maybe_retry(fit, per_camera)
+            retried = other is not None
+            fit = other or fit
             if fit.n_points < self.options.solver.min_points:
                 flags.append("few_points")
             else:
@@ -173,10 +186,25 @@ class Tracker:
                     flags.append("jump")
                 else:
                     self._rms.append(fit.rms_px)
+                    self._unit_cost.append(fit.cost / max(fit.n_points, 1))
         t2 = time.perf_counter()
         self._first = False
         self._previous = [self._previous[-1], q]
-        return FrameOutcome(frame, q, self.body.keypoints(q), fit, n_views, t2 - t1, t1 - t0, tuple(flags))
+        kp = self.body.keypoints(q)
+        return FrameOutcome(frame, q, kp, fit, n_views, t2 - t1, t1 - t0, tuple(flags), retried)
+
+    def _maybe_retry(self, fit: FitResult, per_camera: list) -> FitResult | None:
+        """A second fit from the previous pose when this one's cost per point is unusually
+        high; returns it if it is better, else None."""
+        factor = self.options.retry_factor
+        recent = self._unit_cost[-self.options.history :]
+        unit = fit.cost / max(fit.n_points, 1)
+        if factor <= 0 or not recent or self._first or unit <= factor * float(np.median(recent)):
+            return None
+        other = self.solver.fit(self._previous[-1], per_camera)
+        if other.cost / max(other.n_points, 1) < unit:
+            return other
+        return None
 
     def run(
         self,

@@ -27,8 +27,8 @@ from tracker.errors import FormatError
 from tracker.io.trc import TrcWriter, read_trc
 
 FRAME_FIELDS = (
-    "frame", "time", "iterations", "evaluations", "rms_px", "n_points", "n_views",
-    "fit_ms", "evidence_ms", "failed", "flags",
+    "frame", "time", "iterations", "evaluations", "rms_px", "cost_per_point", "n_points", "n_views",
+    "fit_ms", "evidence_ms", "failed", "flags", "retried",
 )  # fmt: skip
 
 
@@ -98,7 +98,7 @@ def _fmt(v) -> str:
     if isinstance(v, bool | np.bool_):
         return str(int(v))
     if isinstance(v, float | np.floating):
-        return f"{float(v):.6g}" if math.isfinite(v) else ""
+        return repr(float(v)) if math.isfinite(v) else ""
     return str(v)
 
 
