@@ -29,15 +29,15 @@ from tracker.body import Body
 from tracker.camera import Rig
 from tracker.contours import Contours, extremal_contours
 from tracker.errors import TrackingError
-
-#: Name endings of the joints that spin a segment about its own axis (weakly observed).
-SPIN_JOINTS = ("_rotation", "_pronation")
 from tracker.evidence.robust import (
     huber_loss,
     huber_weights,
     truncated_quadratic_loss,
     truncated_quadratic_weights,
 )
+
+#: Name endings of the joints that spin a segment about its own axis (weakly observed).
+SPIN_JOINTS = ("_rotation", "_pronation")
 
 
 @dataclass(frozen=True)
