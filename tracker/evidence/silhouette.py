@@ -61,8 +61,8 @@ class SilhouetteOptions:
     threshold: float = 4.0
     min_std: float = 3.0
     shadow: bool = True
-    shadow_brightness: tuple[float, float] = (0.35, 1.0)
-    shadow_chroma: float = 4.0
+    shadow_brightness: tuple[float, float] = (0.45, 0.95)
+    shadow_chroma: float = 2.0
     gain_ring: int = 6
     max_gain: float = 1.5
     open_radius: int = 1
