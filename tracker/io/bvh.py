@@ -1,0 +1,379 @@
+"""BVH export: the body's joint tree and a motion q as a Biovision Hierarchy file.
+
+Hierarchy: the free-flyer becomes the ROOT (6 channels: positions, then three rotations); each
+chain of 1-3 revolute joints that share an origin (zero translation between them, no branch)
+becomes one BVH JOINT named after its child link (``thigh_l``, ``forearm_r``, ...), with
+``OFFSET`` the placement of its first joint in the parent's frame. Leaves get an ``End Site``
+at the farthest keypoint or cone end of their link.
+
+Rotation channels. A chain whose joint axes are distinct +-x/y/z axes and whose placements carry
+no rotation (the shipped body) is written exactly: one channel per joint, in chain order, value
+``+-q`` in degrees (BVH composes ``R = R(ch1) R(ch2) R(ch3)``, the same order as the chain).
+By default every joint is padded to three rotation channels (the missing axes, always 0),
+because Blender's importer and most BVH tools accept only three. Any other chain (rotated
+placements, tilted axes) is written as intrinsic Z-X-Y Euler angles of its local rotation.
+
+Units and axes (BVH has no field for them): offsets and root positions in centimetres by
+default (``units="m"`` for metres), Y-up by default (BVH's habit, what Blender's importer
+expects): file ``(X, Y, Z) = (y, z, x)`` of the library's Z-up world (x forward, y left,
+z up). ``up="z"`` keeps the world axes. See docs/formats.md.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial.transform import Rotation
+
+from tracker.body import Body
+from tracker.errors import FormatError, ModelError
+
+#: File units per metre.
+UNIT_SCALE = {"m": 1.0, "cm": 100.0}
+#: World (Z-up) -> file axes: rows are the file's X, Y, Z in world coordinates.
+AXES = {
+    "y": np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),
+    "z": np.eye(3),
+}
+#: Euler order (file axes) of the chains written as generic rotations.
+GENERIC_ORDER = "ZXY"
+_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class BvhJoint:
+    """One BVH joint.
+
+    Attributes:
+        name: joint name in the file.
+        parent: index of the parent in ``BvhSkeleton.joints``, -1 for the root.
+        offset: (3,) origin in the parent's frame, file units and axes.
+        channels: channel names, e.g. ("Yrotation", "Xrotation", "Zrotation").
+        model_joints: the Pinocchio joint ids the BVH joint stands for (chain order).
+        exact: True when the channels are the chain's own axes (values +-q); False for Euler.
+        signs: per channel, the sign of q (exact chains), 0 for a padded channel.
+        q_index: per channel, the q index it reads (exact chains), -1 for a padded channel.
+        end_site: (3,) End Site offset (file units and axes) or None.
+    """
+
+    name: str
+    parent: int
+    offset: np.ndarray
+    channels: tuple[str, ...]
+    model_joints: tuple[int, ...]
+    exact: bool
+    signs: tuple[int, ...]
+    q_index: tuple[int, ...]
+    end_site: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class BvhSkeleton:
+    """The BVH hierarchy built from a body (``bvh_skeleton``).
+
+    Attributes:
+        joints: the joints in file order (depth first, parents before children).
+        scale: file units per metre.
+        units: "cm" or "m".
+        axes: (3, 3) world -> file axes.
+    """
+
+    joints: tuple[BvhJoint, ...]
+    scale: float
+    units: str
+    axes: np.ndarray
+
+    @property
+    def n_channels(self) -> int:
+        """Channels per frame."""
+        return sum(len(j.channels) for j in self.joints)
+
+    def children(self, index: int) -> list[int]:
+        """Indices of the children of joint ``index``."""
+        return [i for i, j in enumerate(self.joints) if j.parent == index]
+
+
+def _axis_letter(axis_file: np.ndarray) -> tuple[str, int] | None:
+    """("X"|"Y"|"Z", sign) when ``axis_file`` is +-a unit axis, else None."""
+    i = int(np.argmax(np.abs(axis_file)))
+    if abs(abs(axis_file[i]) - 1) > 1e-9 or np.abs(np.delete(axis_file, i)).max() > 1e-9:
+        return None
+    return "XYZ"[i], int(np.sign(axis_file[i]))
+
+
+def _link_name(model: pin.Model, joint: int) -> str:
+    """Name of the link (BODY frame) carried by ``joint`` directly, or the joint's name."""
+    for f in model.frames:
+        if f.parentJoint == joint and f.type == pin.FrameType.BODY:
+            parent = model.frames[f.parentFrame]
+            if parent.type == pin.FrameType.JOINT and parent.name == model.names[joint]:
+                return f.name
+    return model.names[joint]
+
+
+def _check_joints(model: pin.Model, data: pin.Data) -> None:
+    if model.njoints < 2 or model.joints[1].shortname() != "JointModelFreeFlyer":
+        raise ModelError("BVH export needs a free-flyer root joint (Body models have one)")
+    for j in range(2, model.njoints):
+        jm = model.joints[j]
+        S = np.asarray(data.joints[j].S, float)
+        revolute = jm.nq == 1 and jm.nv == 1 and np.abs(S[:3]).max() < _TOL and np.abs(S[3:]).max() > 0.5
+        if not revolute:
+            raise ModelError(
+                f"BVH export: joint {model.names[j]!r} is a {jm.shortname()} (nq={jm.nq}); "
+                "only the free-flyer root and 1-DOF revolute joints are supported"
+            )
+
+
+def _joint_axis(data: pin.Data, joint: int) -> np.ndarray:
+    """(3,) rotation axis of a revolute joint, in its own frame (its motion subspace)."""
+    S = np.asarray(data.joints[joint].S, float).reshape(6)
+    return S[3:] / np.linalg.norm(S[3:])
+
+
+def _chains(model: pin.Model) -> list[list[int]]:
+    """Group the revolute joints into chains: a joint joins its parent's chain when the parent
+    is revolute, has no other child, the chain has fewer than 3 joints and the joint's origin
+    coincides with the parent's (zero translation in its placement)."""
+    children: dict[int, list[int]] = {j: [] for j in range(model.njoints)}
+    for j in range(2, model.njoints):
+        children[model.parents[j]].append(j)
+    chain_of: dict[int, list[int]] = {}
+    chains: list[list[int]] = []
+    for j in range(2, model.njoints):
+        p = model.parents[j]
+        chain = chain_of.get(p)
+        merge = (
+            chain is not None
+            and len(children[p]) == 1
+            and len(chain) < 3
+            and np.abs(model.jointPlacements[j].translation).max() < _TOL
+        )
+        if merge:
+            chain.append(j)
+        else:
+            chain = [j]
+            chains.append(chain)
+        chain_of[j] = chain
+    return chains
+
+
+def _end_site(body: Body, joint: int) -> np.ndarray | None:
+    """Farthest keypoint or cone end attached to ``joint``, in the joint frame (metres)."""
+    model = body.model
+    points = []
+    names = set(body.keypoint_names)
+    for f in model.frames:
+        if f.parentJoint == joint and f.name in names:
+            points.append(f.placement.translation)
+    for c in body.cones:
+        f = model.frames[c.frame_id]
+        if f.parentJoint == joint:
+            points.append(f.placement.act(np.array([0.0, 0.0, c.shape.z2])))
+            points.append(f.placement.act(np.array([0.0, 0.0, c.shape.z1])))
+    if not points:
+        return None
+    points = np.array(points)
+    return points[int(np.argmax(np.linalg.norm(points, axis=1)))]
+
+
+def bvh_skeleton(body: Body, units: str = "cm", up: str = "y", pad: bool = True) -> BvhSkeleton:
+    """The BVH hierarchy of a body.
+
+    Args:
+        body: the body (free-flyer root, 1-DOF revolute joints).
+        units: "cm" or "m", the unit of offsets and root positions in the file.
+        up: "y" (BVH's habit, Blender) or "z" (the library's world axes).
+        pad: give every joint three rotation channels (padding with zero channels).
+
+    Raises:
+        ModelError: a joint the format cannot hold (prismatic, multi-DOF, no free-flyer root).
+        ValueError: unknown units or up axis.
+    """
+    if units not in UNIT_SCALE:
+        raise ValueError(f"units must be one of {sorted(UNIT_SCALE)}, got {units!r}")
+    if up not in AXES:
+        raise ValueError(f"up must be 'y' or 'z', got {up!r}")
+    model = body.model
+    M, scale = AXES[up], UNIT_SCALE[units]
+    data = model.createData()
+    pin.forwardKinematics(model, data, pin.neutral(model))
+    _check_joints(model, data)
+
+    # root rotation order: world yaw (z), pitch (y), roll (x) in file axes
+    root_order = "".join("XYZ"[int(np.argmax(np.abs(M @ e)))] for e in np.eye(3)[::-1])
+    chains = _chains(model)
+    joints: list[BvhJoint] = []
+    last_of_chain = {1: 0}
+    root_channels = ("Xposition", "Yposition", "Zposition", *(f"{a}rotation" for a in root_order))
+    joints.append(BvhJoint("pelvis" if model.existFrame("pelvis") else model.names[1], -1,
+                           np.zeros(3), root_channels, (1,), False, (), (), None))  # fmt: skip
+    used = {joints[0].name}
+    has_child = {0: False}
+    for chain in chains:
+        first, last = chain[0], chain[-1]
+        parent = last_of_chain[model.parents[first]]
+        has_child[parent] = True
+        placements = [model.jointPlacements[j] for j in chain]
+        axes = [M @ _joint_axis(data, j) for j in chain]
+        letters = [_axis_letter(a) for a in axes]
+        exact = (
+            all(L is not None for L in letters)
+            and len({L[0] for L in letters}) == len(letters)
+            and all(np.abs(P.rotation - np.eye(3)).max() < _TOL for P in placements)
+        )
+        if exact:
+            channels = [f"{L[0]}rotation" for L in letters]
+            signs = [L[1] for L in letters]
+            q_index = [model.joints[j].idx_q for j in chain]
+            if pad:
+                for a in "XYZ":
+                    if f"{a}rotation" not in channels:
+                        channels.append(f"{a}rotation")
+                        signs.append(0)
+                        q_index.append(-1)
+        else:
+            channels = [f"{a}rotation" for a in GENERIC_ORDER]
+            signs, q_index = [], []
+        name = _link_name(model, last)
+        while name in used:
+            name += "_"
+        used.add(name)
+        offset = M @ placements[0].translation * scale
+        joints.append(BvhJoint(name, parent, offset, tuple(channels), tuple(chain), exact,
+                               tuple(signs), tuple(q_index), None))  # fmt: skip
+        last_of_chain[last] = len(joints) - 1
+        has_child[len(joints) - 1] = False
+    # End Sites on the leaves
+    for i, jt in enumerate(joints):
+        if not has_child.get(i, False):
+            p = _end_site(body, jt.model_joints[-1])
+            if p is not None:
+                joints[i] = BvhJoint(**{**jt.__dict__, "end_site": M @ p * scale})
+    return BvhSkeleton(tuple(joints), scale, units, M)
+
+
+def bvh_motion(skeleton: BvhSkeleton, body: Body, qs: np.ndarray) -> np.ndarray:
+    """Channel values of every frame, (F, n_channels): positions in file units, angles in degrees.
+
+    Args:
+        skeleton: from :func:`bvh_skeleton` for this body.
+        body: the body.
+        qs: (F, nq) configurations.
+    """
+    qs = np.atleast_2d(np.asarray(qs, float))
+    if qs.ndim != 2 or qs.shape[1] != body.nq:
+        raise ValueError(f"qs: expected shape (F, {body.nq}), got {qs.shape}")
+    M = skeleton.axes
+    model = body.model
+    F = len(qs)
+    cols = []
+    # root: file position and Euler angles of M R M^T
+    quat = qs[:, 3:7] / np.linalg.norm(qs[:, 3:7], axis=1, keepdims=True)
+    R_root = Rotation.from_quat(quat).as_matrix()
+    cols.append(qs[:, :3] @ M.T * skeleton.scale)
+    root_order = "".join(c[0] for c in skeleton.joints[0].channels[3:])
+    cols.append(_euler_deg(M @ R_root @ M.T, root_order))
+    generic = [j for j in skeleton.joints[1:] if not j.exact]
+    local = {}
+    if generic:
+        data = model.createData()
+        for jt in generic:
+            local[jt.name] = np.empty((F, 3, 3))
+        for f, q in enumerate(qs):
+            pin.forwardKinematics(model, data, q)
+            for jt in generic:
+                R = np.eye(3)
+                for j in jt.model_joints:
+                    R = R @ data.liMi[j].rotation
+                local[jt.name][f] = R
+    for jt in skeleton.joints[1:]:
+        if jt.exact:
+            idx = np.array(jt.q_index)
+            signs = np.array(jt.signs, float)
+            vals = np.degrees(qs[:, np.maximum(idx, 0)]) * signs
+            cols.append(np.where(idx >= 0, vals, 0.0))
+        else:
+            order = "".join(c[0] for c in jt.channels)
+            cols.append(_euler_deg(M @ local[jt.name] @ M.T, order))
+    return np.concatenate(cols, axis=1)
+
+
+def _euler_deg(R: np.ndarray, order: str) -> np.ndarray:
+    """(F, 3) intrinsic Euler angles (R = R_a R_b R_c for order "abc"), degrees, unwrapped
+    over frames so that they are continuous."""
+    angles = Rotation.from_matrix(R).as_euler(order.upper(), degrees=False)
+    return np.degrees(np.unwrap(angles, axis=0))
+
+
+def format_bvh(skeleton: BvhSkeleton, motion: np.ndarray, rate: float) -> str:
+    """The BVH text of a skeleton and its channel values (F, n_channels) at ``rate`` Hz."""
+    if not np.isfinite(rate) or rate <= 0:
+        raise ValueError(f"rate must be a positive number of frames per second, got {rate}")
+    motion = np.asarray(motion, float)
+    if motion.ndim != 2 or motion.shape[1] != skeleton.n_channels:
+        raise ValueError(f"motion: expected shape (F, {skeleton.n_channels}), got {motion.shape}")
+    lines = ["HIERARCHY"]
+
+    def emit(i: int, depth: int) -> None:
+        jt = skeleton.joints[i]
+        pad = "\t" * depth
+        lines.append(f"{pad}{'ROOT' if jt.parent < 0 else 'JOINT'} {jt.name}")
+        lines.append(f"{pad}{{")
+        lines.append(f"{pad}\tOFFSET {_vec(jt.offset)}")
+        lines.append(f"{pad}\tCHANNELS {len(jt.channels)} {' '.join(jt.channels)}")
+        kids = skeleton.children(i)
+        for k in kids:
+            emit(k, depth + 1)
+        if not kids:
+            end = jt.end_site if jt.end_site is not None else np.zeros(3)
+            lines.extend([f"{pad}\tEnd Site", f"{pad}\t{{", f"{pad}\t\tOFFSET {_vec(end)}", f"{pad}\t}}"])
+        lines.append(f"{pad}}}")
+
+    emit(0, 0)
+    lines += ["MOTION", f"Frames: {len(motion)}", f"Frame Time: {1.0 / rate:.8f}"]
+    lines += [" ".join(f"{v:.6f}" for v in row) for row in motion]
+    return "\n".join(lines) + "\n"
+
+
+def _vec(v: np.ndarray) -> str:
+    return " ".join(f"{float(x):.6f}" for x in v)
+
+
+def write_bvh(
+    path: str | os.PathLike,
+    body: Body,
+    qs: np.ndarray,
+    rate: float,
+    *,
+    units: str = "cm",
+    up: str = "y",
+    pad: bool = True,
+) -> BvhSkeleton:
+    """Write a motion of the body as a BVH file.
+
+    Args:
+        path: the .bvh file to write.
+        body: the body the motion belongs to.
+        qs: (F, nq) configurations, Pinocchio order (free-flyer x, y, z, qx, qy, qz, qw, angles).
+        rate: frame rate, Hz.
+        units: "cm" (default) or "m" for offsets and root positions.
+        up: "y" (default, BVH's habit) or "z".
+        pad: three rotation channels per joint (default; Blender needs it).
+
+    Returns:
+        the skeleton written (joints, channels, scale, axes).
+    """
+    qs = np.atleast_2d(np.asarray(qs, float))
+    if not np.all(np.isfinite(qs)):
+        raise FormatError(
+            f"{path}: cannot export non-finite q (frame {int(np.argwhere(~np.isfinite(qs))[0, 0])})"
+        )
+    skeleton = bvh_skeleton(body, units=units, up=up, pad=pad)
+    text = format_bvh(skeleton, bvh_motion(skeleton, body, qs), rate)
+    Path(path).write_text(text)
+    return skeleton

@@ -1,0 +1,82 @@
+"""Export a result folder's motion to the tools people use: BVH (animation) and OpenSim .mot.
+
+``tracker export result/ --format bvh|mot --out FILE`` runs :func:`export_result`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from tracker.errors import FormatError
+
+#: Formats :func:`export_result` writes, with their file extension.
+FORMATS = {"bvh": ".bvh", "mot": ".mot"}
+
+
+def export_result(
+    result_dir: str | os.PathLike,
+    fmt: str,
+    out_path: str | os.PathLike | None = None,
+    *,
+    units: str = "cm",
+    up: str = "y",
+) -> Path:
+    """Write the tracked motion of a result folder as BVH or .mot.
+
+    Args:
+        result_dir: the result folder (q.csv, keypoints.trc, body.urdf).
+        fmt: "bvh" or "mot".
+        out_path: the file to write (default ``<result_dir>/motion.<fmt>``).
+        units: BVH only: "cm" (default) or "m".
+        up: BVH only: "y" (default) or "z".
+
+    Returns:
+        the path written.
+
+    Raises:
+        FormatError: unknown format, missing body.urdf, q columns that do not match the body.
+    """
+    from tracker.body import Body
+    from tracker.io.results import read_results
+    from tracker.io.trc import read_trc
+
+    if fmt not in FORMATS:
+        raise FormatError(f"export: unknown format {fmt!r}; formats: {', '.join(FORMATS)}")
+    d = Path(result_dir)
+    if not d.is_dir():
+        raise FormatError(f"export: {d} is not a result folder")
+    results = read_results(d)
+    if len(results.frames) == 0:
+        raise FormatError(f"{d / 'q.csv'}: no tracked frame to export")
+    rate = read_trc(d / "keypoints.trc").rate
+    out = Path(out_path) if out_path is not None else d / f"motion{FORMATS[fmt]}"
+    if fmt == "mot":
+        from tracker.io.mot import write_mot
+
+        write_mot(
+            out, results.q_names, results.q, rate, times=results.frames / rate, name=d.name or "tracker"
+        )
+        return out
+    urdf = d / "body.urdf"
+    if not urdf.is_file():
+        raise FormatError(f"{urdf}: missing; BVH export needs the body the run used")
+    from tracker.io.bvh import write_bvh
+
+    body = Body.from_urdf(urdf)
+    qs = _q_in_body_order(results, body, d / "q.csv")
+    write_bvh(out, body, qs, rate, units=units, up=up)
+    return out
+
+
+def _q_in_body_order(results, body, where: Path) -> np.ndarray:
+    """results.q with its columns in the body's q order (matched by name)."""
+    from tracker.io.results import q_names
+
+    want = q_names(body.joint_names)
+    missing = [n for n in want if n not in results.q_names]
+    if missing:
+        raise FormatError(f"{where}: columns missing for the body {body.description.source}: {missing}")
+    return results.q[:, [results.q_names.index(n) for n in want]]
