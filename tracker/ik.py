@@ -40,6 +40,8 @@ UP_KEYPOINTS = ("Neck", "Head")
 MIN_KEYPOINTS = 3
 #: Grid points per joint of the cold start's search, by the number of joints searched together.
 _GRID = {1: 13, 2: 13, 3: 9, 4: 9}
+#: Grid start: weight (m^2 / rad^2) of the pull toward the rest angles among equivalent branches.
+GRID_REST_WEIGHT = 1e-4
 
 Frames = Trc | str | os.PathLike | Mapping[str, np.ndarray] | Iterable[Mapping[str, np.ndarray]]
 
@@ -400,6 +402,12 @@ def _cold_start(body, lm, targets, idx, T, w, q_ref):
         n = _GRID[len(cols)]
         grid = [np.linspace(body.lower[c + 1], body.upper[c + 1], n) for c in cols]
         err = sum(np.sum((_chain_points(body, q, c, cols, grid) - T[row[c]]) ** 2, axis=-1) for c in chain)
+        # Equivalent Euler branches reach the same points (a straight arm at flexion 180 deg and
+        # abduction 180 deg hangs like one at 0, 0): prefer the one nearest the rest pose.
+        for i, g in enumerate(grid):
+            shape = [1] * len(grid)
+            shape[i] = len(g)
+            err = err + GRID_REST_WEIGHT * ((g - s.neutral[cols[i] + 1]) ** 2).reshape(shape)
         best = np.unravel_index(np.argmin(err), err.shape)
         q[cols + 1] = [g[i] for g, i in zip(grid, best, strict=True)]  # revolute: q index = v index + 1
         free = np.zeros(body.nv, bool)

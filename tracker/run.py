@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -149,8 +150,11 @@ def track_take(
                 writer.write(int(done.frames[i]), done.q[i], done.keypoints[i], diag)
             tracker.restore(done.q, done.diagnostics)
 
+        reader = FramePrefetcher(take, use_masks=options.use_masks)
+
         def evidence_fn(i, boxes):
-            return builder.take_frame(take, i, boxes, skip_unboxed=True)
+            images, masks = reader.get(i, next_index=i + 1 if i + 1 < n_total else None)
+            return builder.frame(images, boxes, masks, skip_unboxed=True)
 
         def on_frame(outcome: FrameOutcome):
             writer.write(outcome.frame, outcome.q, outcome.keypoints, outcome.diagnostics())
@@ -163,10 +167,37 @@ def track_take(
         summary.update({"take": str(take_dir), "cameras": list(rig.names), "resumed_from": start})
         writer.write_summary(summary)
     finally:
+        if "reader" in locals():
+            reader.close()
         writer.close()
         builder.close()
         take.close()
     return summary
+
+
+class FramePrefetcher:
+    """Reads frame i + 1 (images and masks, PNG or video decoding) in a background thread
+    while frame i is being tracked: decoding releases the GIL, so it overlaps the fit."""
+
+    def __init__(self, take: TakeFrames, use_masks: bool = True):
+        self.take = take
+        self.use_masks = use_masks and any(take.has_masks(n) for n in take.cameras)
+        self._pool = ThreadPoolExecutor(1)
+        self._pending: dict[int, Future] = {}
+
+    def _read(self, i: int):
+        return self.take.read(i), (self.take.read_masks(i) if self.use_masks else None)
+
+    def get(self, i: int, next_index: int | None = None):
+        """(images, masks or None) of frame i; starts reading ``next_index``."""
+        future = self._pending.pop(i, None)
+        result = future.result() if future is not None else self._read(i)
+        if next_index is not None and next_index not in self._pending:
+            self._pending[next_index] = self._pool.submit(self._read, next_index)
+        return result
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _rate(take_dir: Path) -> float:
