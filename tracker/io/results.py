@@ -133,6 +133,19 @@ class Results:
     summary: dict
 
 
+def write_q_csv(path, qs: np.ndarray, names) -> None:
+    """Write configurations (F, nq) as a q.csv (header "frame,<names>"), e.g. for --init-q."""
+    qs = np.atleast_2d(np.asarray(qs, float))
+    names = list(names)
+    if qs.shape[1] != len(names):
+        raise FormatError(f"{path}: {qs.shape[1]} q values per row but {len(names)} column names")
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["frame", *names])
+        for i, q in enumerate(qs):
+            w.writerow([i, *(repr(float(v)) for v in q)])
+
+
 def read_q_csv(path) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
     """Read a q.csv (ours, or a truth_q.csv): frames (F,), q (F, nq), column names.
 
