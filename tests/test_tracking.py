@@ -133,7 +133,7 @@ def test_bounded_step_keeps_joints_within_limits_and_beats_clipping():
         q_new = pin.integrate(body.model, q, dv)
         assert body.within_limits(q_new, tol=1e-12)
 
-        def model_cost(d):
+        def model_cost(d, A=A, g=g):
             return 0.5 * d @ A @ d + g @ d
 
         free = np.linalg.solve(A, -g)
