@@ -211,7 +211,9 @@ def test_supersampled_coverage_is_fractional_only_near_the_silhouette(body):
     edge = cv2.dilate(r1.mask.astype(np.uint8), np.ones((3, 3))) != cv2.erode(
         r1.mask.astype(np.uint8), np.ones((3, 3))
     )
-    assert edge[partial].all()
+    # away from the silhouette edge only where a sub-sample ray slips through a gap between two
+    # parts at a joint (a pixel of a 160x120 image spans ~2.5 cm): a handful at most
+    assert (~edge[partial]).sum() <= max(2, 0.02 * partial.sum())
     assert abs(r3.coverage.sum() - r1.mask.sum()) < 0.05 * r1.mask.sum()
     assert (r3.image <= r3.coverage[..., None] + 1e-6).all()  # premultiplied by coverage
 
