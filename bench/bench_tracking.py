@@ -1,0 +1,179 @@
+"""Benchmark: the tracker on synthetic takes of the shared motion clips.
+
+For every clip: a take is synthesised (6 cameras 640x480, sensor noise), the tracker runs from
+the first frame's keypoints (IK with subject scaling) on background-subtracted silhouettes,
+with and without the sliding term, and a scipy.optimize.least_squares baseline (same robust
+residual, finite-difference Jacobian, same bounds) fits a few frames from the same starts as
+our solver. An HD row tracks 4 cameras of 1920x1080. Everything is measured in the same run.
+
+    python bench/bench_tracking.py [--clips walk run ...] [--frames N] [--scipy-frames 3] [--hd-frames 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from tracker.body import Body
+from tracker.camera import Rig
+from tracker.contours import extremal_contours
+from tracker.evaluation import evaluate_run
+from tracker.evidence.builder import EvidenceBuilder
+from tracker.evidence.frames import TakeFrames
+from tracker.io.results import read_q_csv, read_results
+from tracker.io.trc import read_trc
+from tracker.run import RunOptions, track_take
+from tracker.solver import FrameSolver, SolverOptions
+from tracker.synthetic import synthesise_take
+from tracker.tracking import TrackerOptions
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "motions"
+LOCAL = Path(__file__).resolve().parents[1] / "tracker" / "data"
+
+
+def clip_path(name: str) -> Path:
+    for folder in (SHARED, LOCAL):
+        if (folder / f"{name}.trc").is_file():
+            return folder / f"{name}.trc"
+    raise SystemExit(f"clip {name!r} not found in {SHARED} or {LOCAL}")
+
+
+def track(take: Path, out: Path, sliding: bool) -> dict:
+    options = RunOptions(tracker=TrackerOptions(solver=SolverOptions(sliding=sliding)), use_masks=False, workers=2)
+    summary = track_take(take, out, init_trc=take / "truth.trc", options=options)
+    ev = evaluate_run(read_results(out), read_trc(take / "truth.trc"), read_q_csv(take / "truth_q.csv"))
+    lost = int(np.sum(ev.per_frame_mm > 30.0))
+    its = [float(r["iterations"]) for r in read_results(out).diagnostics]
+    return dict(summary=summary, mpjpe=ev.mpjpe_mm, angle=ev.angle_rms_deg, rms=ev.rms_px, lost=lost,
+                it_median=float(np.median(its)), it_mean=float(np.mean(its)), max_frame_mm=float(ev.per_frame_mm.max()))  # fmt: skip
+
+
+def scipy_baseline(take: Path, frames: list[int]) -> dict:
+    """Our solver and scipy's least_squares (2-point FD Jacobian) from identical starts."""
+    from scipy.optimize import least_squares
+
+    body = Body.from_urdf(take / "truth_body.urdf")
+    rig = Rig.load(take / "calibration.toml")
+    _, qt, _ = read_q_csv(take / "truth_q.csv")
+    tf = TakeFrames(take, {c.name: c.size for c in rig.cameras})
+    builder = EvidenceBuilder.from_take(tf, use_masks=False)
+    options = SolverOptions()
+    solver = FrameSolver(body, rig, options)
+    out = {"ours_s": [], "scipy_s": [], "ours_mm": [], "scipy_mm": [], "start_mm": [], "nfev": []}
+    for f in frames:
+        q_pred = pin.integrate(body.model, qt[f - 1], pin.difference(body.model, qt[f - 2], qt[f - 1]))
+        ev = builder.take_frame(tf, f)
+        evidence = [ev[n] for n in rig.names]
+        kt = body.keypoints(qt[f])
+
+        def mm(q, kt=kt):
+            return 1e3 * float(np.linalg.norm(body.keypoints(q) - kt, axis=1).mean())
+
+        t0 = time.perf_counter()
+        fit = solver.fit(q_pred, evidence)
+        out["ours_s"].append(time.perf_counter() - t0)
+        out["ours_mm"].append(mm(fit.q))
+        out["start_mm"].append(mm(q_pred))
+        held = extremal_contours(body, q_pred, rig, samples_per_line=options.samples_per_line)
+
+        def residuals(x, q_pred=q_pred, held=held, evidence=evidence):
+            q = pin.integrate(body.model, q_pred, x)
+            con = extremal_contours(body, q, rig, samples_per_line=options.samples_per_line, visibility=False)
+            r = np.zeros(len(held))
+            if len(con) != len(held):
+                return r + 50.0  # the pair layout changed: a large, flat residual
+            use = held.visible
+            for j, e in enumerate(evidence):
+                sel = (con.camera == j) & use
+                if e is not None and not e.empty and sel.any():
+                    s = e.sample(con.points[sel])
+                    r[sel] = np.where(s.valid, s.values, 0.0)
+            return r
+
+        lo = np.r_[np.full(6, -np.inf), body.lower[7:] - q_pred[7:]]
+        hi = np.r_[np.full(6, np.inf), body.upper[7:] - q_pred[7:]]
+        x0 = np.clip(np.zeros(body.nv), lo + 1e-12, hi - 1e-12)
+        t0 = time.perf_counter()
+        sol = least_squares(residuals, x0, jac="2-point", bounds=(lo, hi), loss="huber", f_scale=options.loss_scale,
+                            max_nfev=400, x_scale="jac")  # fmt: skip
+        out["scipy_s"].append(time.perf_counter() - t0)
+        out["scipy_mm"].append(mm(pin.integrate(body.model, q_pred, sol.x)))
+        out["nfev"].append(sol.nfev)
+    tf.close()
+    return {k: float(np.median(v)) for k, v in out.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--clips", nargs="+", default=["walk", "run", "kick", "punch", "dance_a"])
+    parser.add_argument("--frames", type=int, default=None, help="frames per clip (default: all)")
+    parser.add_argument("--size", default="640x480")
+    parser.add_argument("--noise", type=float, default=3.0, help="sensor noise sigma, grey levels")
+    parser.add_argument("--scipy-frames", type=int, default=3)
+    parser.add_argument("--hd-frames", type=int, default=8)
+    parser.add_argument("--out", default="bench_out/tracking")
+    args = parser.parse_args()
+    w, h = (int(v) for v in args.size.split("x"))
+    root = Path(args.out)
+    print("# bench_tracking")
+    print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cpus, "
+          f"python {platform.python_version()}, numpy {np.__version__}")  # fmt: skip
+    print(f"settings: 6 cameras {w}x{h}, noise sigma {args.noise}, background subtraction (no masks), "
+          f"init = IK on frame 0 of truth.trc with subject scaling, evidence workers 2")  # fmt: skip
+    rows, baseline = [], []
+    for clip in args.clips:
+        take = root / clip / "take"
+        synthesise_take(clip_path(clip), take, cameras=6, size=(w, h), frames=args.frames, noise=args.noise, seed=1)
+        on = track(take, root / clip / "sliding", sliding=True)
+        off = track(take, root / clip / "no_sliding", sliding=False)
+        rows.append((clip, on, off))
+        if args.scipy_frames:
+            frames = list(range(2, 2 + args.scipy_frames))
+            baseline.append((clip, scipy_baseline(take, frames)))
+    print()
+    print(f"{'clip':<8} {'frames':>6} {'MPJPE mm':>8} {'max mm':>7} {'angle deg':>9} {'RMS px':>6} {'it med':>6} "
+          f"{'it mean':>7} {'lost':>4} {'fps all':>7} {'fps fit':>7} {'ev ms':>6} | {'no-slide MPJPE':>14} "
+          f"{'it med':>6} {'it mean':>7}")  # fmt: skip
+    for clip, on, off in rows:
+        s = on["summary"]
+        print(f"{clip:<8} {s['frames']:>6} {on['mpjpe']:8.1f} {on['max_frame_mm']:7.1f} {on['angle']:9.2f} "
+              f"{on['rms']:6.2f} {on['it_median']:6.1f} {on['it_mean']:7.2f} {on['lost']:4d} {s['fps']:7.1f} "
+              f"{s['fps_fit_only']:7.1f} {s['evidence_ms_per_frame']:6.1f} | {off['mpjpe']:14.1f} "
+              f"{off['it_median']:6.1f} {off['it_mean']:7.2f}")  # fmt: skip
+    if baseline:
+        print()
+        print(f"{'clip':<8} {'start mm':>8} {'ours ms':>8} {'ours mm':>8} {'scipy ms':>9} {'scipy mm':>9} "
+              f"{'scipy nfev':>10} {'speed-up':>8}   (median over frames)")  # fmt: skip
+        for clip, b in baseline:
+            print(f"{clip:<8} {b['start_mm']:8.1f} {1e3 * b['ours_s']:8.1f} {b['ours_mm']:8.1f} "
+                  f"{1e3 * b['scipy_s']:9.0f} {b['scipy_mm']:9.1f} {b['nfev']:10.0f} {b['scipy_s'] / b['ours_s']:8.1f}x")  # fmt: skip
+    if args.hd_frames:
+        take = root / "hd" / "take"
+        synthesise_take(clip_path("walk"), take, cameras=4, size=(1920, 1080), frames=args.hd_frames,
+                        noise=args.noise, seed=1)  # fmt: skip
+        hd = track(take, root / "hd" / "sliding", sliding=True)
+        s = hd["summary"]
+        print()
+        print(f"HD: 4 cameras 1920x1080, walk, {s['frames']} frames: MPJPE {hd['mpjpe']:.1f} mm, RMS {hd['rms']:.2f} px, "
+              f"fps {s['fps']:.1f} (fit only {s['fps_fit_only']:.1f}), evidence {s['evidence_ms_per_frame']:.1f} ms/frame")  # fmt: skip
+    all_on = [r[1] for r in rows]
+    print()
+    print("targets: MPJPE <= 20 mm, RMS <= 1 px, median iterations <= 5, no lost frame (> 30 mm), "
+          ">= 30 fps with evidence, >= 20x faster than scipy")
+    print(f"measured: MPJPE {max(r['mpjpe'] for r in all_on):.1f} mm (worst clip), RMS {max(r['rms'] for r in all_on):.2f} px, "
+          f"median it {max(r['it_median'] for r in all_on):.1f}, lost {sum(r['lost'] for r in all_on)}, "
+          f"fps {min(r['summary']['fps'] for r in all_on):.1f} (slowest clip)")  # fmt: skip
+    (root / "summary.json").write_text(json.dumps({c: {"on": {k: v for k, v in on.items() if k != "summary"},
+                                                       "off": {k: v for k, v in off.items() if k != "summary"}}
+                                                   for c, on, off in rows}, indent=2))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
