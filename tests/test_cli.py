@@ -1,0 +1,52 @@
+"""The command line: the demo end to end (small), and one-line errors on bad input."""
+
+import subprocess
+import sys
+
+import pytest
+
+from tracker.cli import main
+
+
+def test_body_prints_the_model_summary(capsys):
+    assert main(["body"]) == 0
+    out = capsys.readouterr().out
+    assert "nq = 41, nv = 40" in out and "thigh_r" in out
+
+
+def test_demo_synthesises_tracks_and_evaluates(tmp_path, capsys):
+    status = main(["demo", "--frames", "3", "--size", "240x180", "--out", str(tmp_path), "--quiet"])
+    out = capsys.readouterr().out
+    assert status == 0
+    assert "MPJPE" in out and "RMS chamfer" in out and "fps" in out
+    mpjpe = float(out.split("MPJPE")[1].split("mm")[0])
+    assert mpjpe < 25  # tiny images (a pixel is ~1 cm): loose, but a failure would be far worse
+    assert (tmp_path / "result" / "q.csv").is_file()
+    assert (tmp_path / "take" / "truth.trc").is_file()
+
+
+def test_track_without_an_initial_pose_is_a_one_line_error(tmp_path, capsys):
+    status = main(["track", str(tmp_path), "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.count("\n") == 1 and "--init" in err
+
+
+def test_track_on_a_folder_without_calibration_names_the_file(tmp_path, capsys):
+    trc = tmp_path / "init.trc"
+    trc.write_text("")
+    status = main(["track", str(tmp_path), "--init", str(trc), "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert status == 2 and "calibration.toml" in err
+
+
+def test_bad_size_argument_is_rejected_by_the_parser(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["synth", "--motion", "x.trc", "--out", "o", "--size", "640by480"])
+    assert exc.value.code == 2
+    assert "640x480" in capsys.readouterr().err
+
+
+def test_the_console_script_runs():
+    out = subprocess.run([sys.executable, "-m", "tracker.cli", "body"], capture_output=True, text=True)
+    assert out.returncode == 0 and "cones = 18" in out.stdout
