@@ -49,12 +49,20 @@ class EvidenceOptions:
             values below ``margin`` at points in the box are exact (see ``chamfer``); keep it
             at least the robust-loss truncation plus the expected prediction error.
         min_area: a silhouette with fewer pixels than this in the region is "no evidence".
+        max_fill: a silhouette covering more than this fraction of the region is "no evidence":
+            a blank, saturated or noise frame segments as foreground everywhere, and a
+            person's silhouette never fills the box around its prediction plus the margin.
+        blank_std: with a background model, a region whose grey levels vary less than this
+            standard deviation (grey levels) is a blank frame (a camera gone black or
+            saturated): "no evidence".
         silhouette: background subtraction and clean-up settings.
         edges: edge detection settings.
     """
 
     margin: float = 20.0
     min_area: int = 1
+    max_fill: float = 0.9
+    blank_std: float = 2.0
     silhouette: SilhouetteOptions = field(default_factory=SilhouetteOptions)
     edges: EdgeOptions = field(default_factory=EdgeOptions)
 
@@ -188,10 +196,20 @@ def build_evidence(
             )
         silhouette = mask_silhouette(roi.crop(source))
     else:
-        silhouette = clean_mask(source.segment(image, roi), options.silhouette)
-    if cv2.countNonZero(silhouette) < max(options.min_area, 1):
+        foreground = source.segment(image, roi)  # checks the image size first
+        _, std = cv2.meanStdDev(roi.crop(image))
+        if float(std.max()) < options.blank_std:
+            return Evidence.none(camera, image_size, roi, "blank image in the region of interest")
+        silhouette = clean_mask(foreground, options.silhouette)
+    area = cv2.countNonZero(silhouette)
+    if area < max(options.min_area, 1):
         return Evidence.none(
             camera, image_size, roi, "silhouette is empty in the region of interest", silhouette
+        )
+    if area > options.max_fill * silhouette.size:
+        return Evidence.none(
+            camera, image_size, roi, "silhouette fills the region of interest (blank or noise frame?)",
+            silhouette,
         )
     edges = detect_edges(roi.crop(image), silhouette, options.edges)
     if not cv2.countNonZero(edges):

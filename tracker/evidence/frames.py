@@ -7,15 +7,21 @@ Take folder layout (one entry per camera name of the calibration):
     <take>/background/<camera>/*.png        optional: frames of the empty scene
     <take>/masks/<camera>/000000.png ...    optional: silhouettes, nonzero = person
 
-Image files are ordered by their numeric name when every name is a number, else by name. Every
-camera (and every camera's masks) must have the same number of frames, and every image the size
-the calibration gives: otherwise a typed error names the camera and the file.
+Image files are ordered by their numeric name when every name is a number, else by name. When
+every name is a number, frame i of a camera is the file numbered (its first number + i): a gap
+in the numbering is a frame that camera dropped, which ``read`` reports as an ``ImageReadError``
+naming the missing file (``read_available`` as a missing view). Every camera (and every
+camera's masks) must have the same number of frames (first to last number), its first frame
+must decode, and every image must have the size the calibration gives: otherwise a typed error
+names the camera and the file.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -58,22 +64,47 @@ def list_images(folder: Path) -> list[Path]:
 
 
 class ImageFolderSource:
-    """The frames of one camera as numbered image files."""
+    """The frames of one camera as image files.
+
+    With numeric names, frame i is the file numbered ``first + i`` (a gap is a dropped frame);
+    otherwise the files in name order.
+    """
 
     def __init__(self, folder: Path, color: bool = True):
         self.path = folder
         self.files = list_images(folder)
         self.color = color
+        self._by_number: dict[int, Path] | None = None
+        if self.files and all(p.stem.isdigit() for p in self.files):
+            numbers = [int(p.stem) for p in self.files]
+            self._first = numbers[0]
+            self._by_number = dict(zip(numbers, self.files, strict=True))
+            self._count = numbers[-1] - numbers[0] + 1
+            self._width = len(self.files[0].stem)
+            self._suffix = self.files[0].suffix
+        else:
+            self._count = len(self.files)
 
     @property
     def n_frames(self) -> int:
-        return len(self.files)
+        return self._count
+
+    @property
+    def missing(self) -> int:
+        """Frames absent from the numbering (dropped)."""
+        return self._count - len(self.files)
 
     def file(self, index: int) -> Path:
-        return self.files[index]
+        if self._by_number is None:
+            return self.files[index]
+        number = self._first + index
+        return self._by_number.get(number, self.path / f"{number:0{self._width}d}{self._suffix}")
 
     def read(self, index: int) -> np.ndarray:
-        return read_image(self.files[index], self.color)
+        path = self.file(index)
+        if self._by_number is not None and (self._first + index) not in self._by_number:
+            raise ImageReadError(path, f"frame {index} is missing (a gap in the numbering of {self.path}/)")
+        return read_image(path, self.color)
 
     def close(self) -> None:
         pass
@@ -184,9 +215,14 @@ class TakeFrames:
             path = self.take_dir / "videos" / f"{name}{ext}"
             if path.is_file():
                 return VideoSource(path, self.color)
+        found = sorted(
+            {p.name for p in (self.take_dir / "images").glob("*") if p.is_dir()}
+            | {p.stem for p in (self.take_dir / "videos").glob("*") if p.suffix.lower() in VIDEO_EXTENSIONS}
+        )
         raise EvidenceError(
             f"camera {name!r}: neither {folder}/ nor {self.take_dir / 'videos' / name}"
-            f"{{{','.join(VIDEO_EXTENSIONS)}}} exists"
+            f"{{{','.join(VIDEO_EXTENSIONS)}}} exists; the calibration names cameras "
+            f"{', '.join(self.cameras)}, the take folder has {', '.join(found) or 'no camera'}"
         )
 
     def _checked(self, name: str, source, index: int) -> np.ndarray:
@@ -210,6 +246,31 @@ class TakeFrames:
         """Frame ``index`` of every camera: ``{camera: (H, W, 3) BGR or (H, W) grey uint8}``."""
         index = self._index(index)
         return {name: self._checked(name, src, index) for name, src in self._sources.items()}
+
+    def read_available(self, index: int, masks: bool = False) -> AvailableFrame:
+        """Frame ``index`` of every camera that has it, for tracking through faults.
+
+        A camera whose frame (or mask, with ``masks``) is missing, cannot be decoded or has
+        another size than its calibration gets None and a line in ``problems``, instead of the
+        error ``read`` raises: a camera that drops a frame mid-take is a missing view.
+        """
+        index = self._index(index)
+        images: dict[str, np.ndarray | None] = {}
+        mask_images: dict[str, np.ndarray | None] = {}
+        problems: dict[str, str] = {}
+        for name, src in self._sources.items():
+            try:
+                images[name] = self._checked(name, src, index)
+            except EvidenceError as exc:
+                images[name] = None
+                problems[name] = str(exc)
+            if masks and name in self._masks:
+                try:
+                    mask_images[name] = self._checked(name, self._masks[name], index)
+                except EvidenceError as exc:
+                    mask_images[name] = None
+                    problems.setdefault(name, str(exc))
+        return AvailableFrame(images, mask_images if masks else None, problems)
 
     def read_camera(self, name: str, index: int) -> np.ndarray:
         """Frame ``index`` of one camera."""
@@ -248,7 +309,21 @@ class TakeFrames:
         """Up to ``max_frames`` frames of one camera, evenly spread over the take."""
         count = min(max(int(max_frames), 1), self.n_frames)
         picks = np.unique(np.linspace(0, self.n_frames - 1, count).round().astype(int))
-        return [self.read_camera(name, int(i)) for i in picks]
+        frames, skipped = [], []
+        for i in picks:
+            try:
+                frames.append(self.read_camera(name, int(i)))
+            except EvidenceError as exc:  # a dropped or corrupt frame: the others suffice
+                if int(i) == 0:
+                    raise
+                skipped.append(str(exc))
+        if skipped:
+            warnings.warn(
+                f"camera {name!r}: {len(skipped)} unreadable frame(s) left out of the background "
+                f"estimate, first: {skipped[0]}",
+                stacklevel=2,
+            )
+        return frames
 
     def close(self) -> None:
         """Release the video files."""
@@ -260,6 +335,21 @@ class TakeFrames:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class AvailableFrame(NamedTuple):
+    """One frame of every camera, read tolerantly (``TakeFrames.read_available``).
+
+    Attributes:
+        images: per camera, (H, W, 3) BGR / (H, W) grey uint8, or None when unreadable.
+        masks: per camera with masks, (H, W) uint8 or None when unreadable; None when masks
+            were not asked for.
+        problems: per camera whose frame or mask was unreadable, the reason (names the file).
+    """
+
+    images: dict[str, np.ndarray | None]
+    masks: dict[str, np.ndarray | None] | None
+    problems: dict[str, str]
 
 
 def _check_size(name: str, size) -> tuple[int, int]:
