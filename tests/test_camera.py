@@ -387,3 +387,26 @@ def test_ring_cameras_are_evenly_spaced():
     angles = [np.arctan2(c.center[1], c.center[0]) for c in rig]
     np.testing.assert_allclose(np.unwrap(angles), np.arange(4) * np.pi / 2, atol=1e-12)
     assert rig[0].size == (800, 600)
+
+
+def test_a_scaled_camera_matches_a_resized_image():
+    import cv2
+
+    cam = Camera.look_at(
+        "hd", (4.0, 0.5, 1.2), (0, 0, 0.9), (1920, 1080), 55.0, dist=[0.05, -0.01, 0.001, 0, 0]
+    )
+    half = cam.scaled(0.5)
+    assert half.size == (960, 540)
+    rng = np.random.default_rng(0)
+    X = rng.uniform([-0.5, -0.5, 0.2], [0.5, 0.5, 1.8], (50, 3))
+    # pixel centres: u_half = 0.5 (u + 0.5) - 0.5
+    assert np.allclose(half.project(X), 0.5 * (cam.project(X) + 0.5) - 0.5, atol=1e-9)
+    # and cv2.resize maps a dot at u to u_half
+    img = np.zeros((1080, 1920), np.float32)
+    img[500:504, 1000:1004] = 1.0  # centre (1001.5, 501.5)
+    small = cv2.resize(img, half.size, interpolation=cv2.INTER_AREA)
+    ys, xs = np.nonzero(small)
+    w = small[ys, xs]
+    assert np.isclose((xs * w).sum() / w.sum(), 0.5 * (1001.5 + 0.5) - 0.5)
+    with pytest.raises(CalibrationError, match="hd"):
+        cam.scaled(0.0)

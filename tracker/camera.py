@@ -176,6 +176,23 @@ class Camera:
         R = cv2.Rodrigues(rvec)[0]  # R from rvec exactly, so that save/load is bit-exact
         return cls(name, K, np.zeros(5) if dist is None else dist, R, -R @ C, (w, h), rvec=rvec)
 
+    def scaled(self, factor: float) -> Camera:
+        """The same camera imaging at ``factor`` times the resolution (e.g. 0.5 for a 1920x1080
+        camera whose images are processed at 960x540).
+
+        Pixel centres are kept consistent: ``u' = factor (u + 0.5) - 0.5``, so ``cv2.resize`` of
+        the image to the new size matches this camera.
+        """
+        if not (np.isfinite(factor) and factor > 0):
+            raise CalibrationError(f"{self.name}: scale factor must be > 0, got {factor}")
+        w, h = self.size
+        size = (max(1, round(w * factor)), max(1, round(h * factor)))
+        sx, sy = size[0] / w, size[1] / h  # exact ratios of the rounded size
+        K = self.K.copy()
+        K[0, 0], K[1, 1] = K[0, 0] * sx, K[1, 1] * sy
+        K[0, 2], K[1, 2] = sx * (K[0, 2] + 0.5) - 0.5, sy * (K[1, 2] + 0.5) - 0.5
+        return Camera(self.name, K, self.dist, self.R, self.t, size, rvec=self.rvec)
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Camera):
             return NotImplemented
@@ -445,6 +462,10 @@ class Rig:
         if order is not None:
             pixels[order], J[order] = pixels.copy(), J.copy()
         return pixels, J
+
+    def scaled(self, factor: float) -> Rig:
+        """Every camera at ``factor`` times its resolution (see Camera.scaled)."""
+        return Rig(tuple(c.scaled(factor) for c in self.cameras))
 
     @classmethod
     def load(cls, path: str | os.PathLike, size: SizeArg = None) -> Rig:
