@@ -1,0 +1,228 @@
+"""``tracker view`` and ``tracker overlay`` (registered by tracker.cli when viz imports).
+
+    tracker view result/                         live meshcat viewer; prints its URL
+    tracker view result/ --html out.html         one self-contained page, nothing opened
+    tracker overlay result/ --camera cam0 --out overlay.mp4
+    tracker overlay result/ --frame 12 --sheet sheet.png
+
+Only this module's functions run on those commands: meshcat and matplotlib are imported there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import signal
+import sys
+import time
+from pathlib import Path
+
+from tracker.errors import TrackerError
+
+VIDEO_EXTENSIONS = (".mp4", ".m4v", ".mov", ".avi")
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp")
+
+
+def add_commands(subparsers) -> None:
+    """Add ``view`` and ``overlay`` to the ``tracker`` command's subparsers."""
+    s = subparsers.add_parser("view", help="show a result in meshcat (live, or as one HTML page)")
+    s.add_argument("result", help="result folder")
+    s.add_argument("--html", default=None, help="write a self-contained HTML page instead of serving")
+    s.add_argument(
+        "--take", default=None, help="take folder for the ground-truth ghost (default: summary.json)"
+    )
+    s.add_argument("--no-truth", dest="truth", action="store_false", help="no ghost of the ground truth")
+    s.add_argument("--fps", type=float, default=None, help="playback rate (default: the run's rate)")
+    s.add_argument("--open", action="store_true", help="open the live viewer in a browser")
+    s.add_argument("--zmq-url", default=None, help="use a running meshcat server instead of starting one")
+    s.set_defaults(func=cmd_view)
+
+    s = subparsers.add_parser("overlay", help="draw the tracked contours on the take's images")
+    s.add_argument("result", help="result folder")
+    s.add_argument("--take", default=None, help="take folder (default: summary.json's take)")
+    s.add_argument("--camera", default=None, help="camera name (video: default all cameras tiled)")
+    s.add_argument(
+        "--out", default=None, help="video (.mp4, .avi) of the tracked frames, or an image of --frame"
+    )
+    s.add_argument("--frame", type=int, default=None, help="take frame for --sheet or an image --out")
+    s.add_argument("--sheet", default=None, help="contact sheet PNG of every camera at --frame")
+    s.add_argument("--frames", default=None, help="video frames A:B (take frame numbers, B excluded)")
+    s.add_argument("--no-hidden", dest="hidden", action="store_false", help="draw visible contours only")
+    s.add_argument("--samples", type=int, default=20, help="contour samples per generator line")
+    s.add_argument("--crop", type=_size, default=None, help="cut each view around the body, tile size WxH")
+    s.set_defaults(func=cmd_overlay)
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 240x320, got {text!r}") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"size must be positive, got {text!r}")
+    return w, h
+
+
+# --- view --------------------------------------------------------------------------------------
+
+
+def cmd_view(args) -> int:
+    from viz.result import load_result
+
+    try:
+        from viz.viewer import Viewer
+    except ImportError as exc:
+        raise TrackerError(str(exc)) from None
+    view = load_result(args.result, args.take)
+    truth = view.truth() if args.truth else None
+    fps = args.fps if args.fps is not None else view.rate
+    if fps <= 0:
+        raise TrackerError(f"view: --fps must be positive, got {fps}")
+    with _terminate_as_interrupt():
+        viewer = Viewer(view.body, view.rig, zmq_url=args.zmq_url, truth_body=truth[1] if truth else None)
+        try:
+            viewer.animate(view.q, fps=fps, truth=truth[0] if truth else None, play=args.html is None)
+            ghost = " with the ground truth as a green ghost" if truth else ""
+            if args.html:
+                path = viewer.save_html(args.html)
+                print(f"wrote {path} ({len(view.q)} frames at {fps:g} fps{ghost})")
+                return 0
+            try:
+                print(f"meshcat viewer: {viewer.url}  ({len(view.q)} frames at {fps:g} fps{ghost})")
+                print("press Ctrl-C to stop")
+                sys.stdout.flush()
+                if args.open:
+                    viewer.vis.open()
+                while True:
+                    time.sleep(3600)
+            except KeyboardInterrupt:
+                print("stopped")
+            return 0
+        finally:
+            viewer.close()
+
+
+def _stop(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM and SIGHUP raise KeyboardInterrupt inside the block, so that the ``finally`` that
+    stops the meshcat server runs (the server has its own session and outlives a killed parent)."""
+    previous = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None:
+            previous[sig] = signal.signal(sig, _stop)
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+# --- overlay -----------------------------------------------------------------------------------
+
+
+def _frame_range(text: str | None, tracked) -> list[int]:
+    frames = [int(f) for f in tracked]
+    if text is None:
+        return frames
+    try:
+        a, b = text.split(":")
+        lo = int(a) if a else min(frames)
+        hi = int(b) if b else max(frames) + 1
+    except ValueError:
+        raise TrackerError(f"overlay: --frames must look like A:B, got {text!r}") from None
+    picked = [f for f in frames if lo <= f < hi]
+    if not picked:
+        raise TrackerError(
+            f"overlay: --frames {text} selects no tracked frame (tracked {min(frames)}-{max(frames)})"
+        )
+    return picked
+
+
+def cmd_overlay(args) -> int:
+    from tracker.evidence.frames import TakeFrames
+    from viz.overlay import contact_sheet, label_image, overlay_images, write_video
+    from viz.result import load_result
+
+    if args.sheet is None and args.out is None:
+        raise TrackerError("overlay: give --out FILE (video or image) or --sheet PNG")
+    view = load_result(args.result, args.take)
+    take = view.require_take()
+    rig = view.rig
+    if args.camera is not None and args.camera not in rig.names:
+        raise TrackerError(f"overlay: no camera {args.camera!r}; cameras: {', '.join(rig.names)}")
+    frames = TakeFrames(take, {cam.name: cam.size for cam in rig.cameras})
+    options = dict(samples_per_line=args.samples, show_hidden=args.hidden, crop=args.crop)
+    try:
+
+        def drawn(frame: int, cameras) -> dict:
+            row = view.row_of_frame(frame)
+            images = {name: frames.read_camera(name, frame) for name in cameras}
+            out = overlay_images(view.body, view.q[row], rig, images, **options)
+            return {name: label_image(img, f"{name}  frame {frame}") for name, img in out.items()}
+
+        first = int(view.results.frames[0])
+        if args.sheet is not None:
+            frame = first if args.frame is None else args.frame
+            sheet = contact_sheet(drawn(frame, rig.names), labels=[])
+            _write_image(args.sheet, sheet)
+            print(f"wrote {args.sheet} ({len(rig)} cameras, frame {frame})")
+        if args.out is not None:
+            out = Path(args.out)
+            cameras = [args.camera] if args.camera else list(rig.names)
+            if out.suffix.lower() in IMAGE_EXTENSIONS:
+                frame = first if args.frame is None else args.frame
+                images = drawn(frame, cameras)
+                picture = images[cameras[0]] if len(cameras) == 1 else contact_sheet(images, labels=[])
+                _write_image(out, picture)
+                print(f"wrote {out} (frame {frame})")
+            elif out.suffix.lower() in VIDEO_EXTENSIONS:
+                picked = _frame_range(args.frames, view.results.frames)
+
+                def video_frames():
+                    for f in picked:
+                        images = drawn(f, cameras)
+                        yield images[cameras[0]] if len(cameras) == 1 else contact_sheet(images, labels=[])
+
+                n = write_video(out, video_frames(), fps=view.rate)
+                print(f"wrote {out} ({n} frames, {', '.join(cameras)})")
+            else:
+                raise TrackerError(
+                    f"overlay: --out must end in one of {', '.join(VIDEO_EXTENSIONS + IMAGE_EXTENSIONS)}, got {out.name}"
+                )
+    finally:
+        frames.close()
+    return 0
+
+
+def _write_image(path, image) -> None:
+    import cv2
+
+    path = Path(path)
+    if path.suffix.lower() not in IMAGE_EXTENSIONS:
+        raise TrackerError(
+            f"overlay: image file must end in one of {', '.join(IMAGE_EXTENSIONS)}, got {path.name}"
+        )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), image):
+        raise TrackerError(f"{path}: OpenCV could not write the image")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``view`` / ``overlay`` on their own (``python -m viz.cli``), as tracker.cli does."""
+    parser = argparse.ArgumentParser(prog="viz")
+    add_commands(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except TrackerError as exc:
+        print(f"viz {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
