@@ -46,13 +46,39 @@ def clip_path(name: str) -> Path:
 
 
 def track(take: Path, out: Path, sliding: bool) -> dict:
-    options = RunOptions(tracker=TrackerOptions(solver=SolverOptions(sliding=sliding)), use_masks=False, workers=2)
+    options = RunOptions(
+        tracker=TrackerOptions(solver=SolverOptions(sliding=sliding)), use_masks=False, workers=2
+    )
     summary = track_take(take, out, init_trc=take / "truth.trc", options=options)
     ev = evaluate_run(read_results(out), read_trc(take / "truth.trc"), read_q_csv(take / "truth_q.csv"))
     lost = int(np.sum(ev.per_frame_mm > 30.0))
     its = [float(r["iterations"]) for r in read_results(out).diagnostics]
     return dict(summary=summary, mpjpe=ev.mpjpe_mm, angle=ev.angle_rms_deg, rms=ev.rms_px, lost=lost,
                 it_median=float(np.median(its)), it_mean=float(np.mean(its)), max_frame_mm=float(ev.per_frame_mm.max()))  # fmt: skip
+
+
+def track_in_memory(take: Path, sliding: bool = True) -> dict:
+    """fps of the tracker on frames already decoded in memory (as from a live camera driver):
+    evidence (silhouettes, edges, chamfer maps) + fit, without PNG decoding."""
+    from tracker.run import initial_pose_from_trc
+    from tracker.tracking import Tracker
+
+    rig = Rig.load(take / "calibration.toml")
+    tf = TakeFrames(take, {c.name: c.size for c in rig.cameras})
+    frames = [tf.read(i) for i in range(len(tf))]
+    builder = EvidenceBuilder.from_take(tf, use_masks=False, workers=2)
+    body, q0 = initial_pose_from_trc(Body.from_urdf(), take / "truth.trc")
+    tracker = Tracker(body, rig, q0, TrackerOptions(solver=SolverOptions(sliding=sliding)))
+    t0 = time.perf_counter()
+    outcomes = tracker.run(
+        range(len(frames)), lambda i, boxes: builder.frame(frames[i], boxes, skip_unboxed=True)
+    )
+    wall = time.perf_counter() - t0
+    builder.close()
+    tf.close()
+    ev_ms = 1e3 * float(np.median([o.evidence_s for o in outcomes]))
+    fit_ms = 1e3 * float(np.median([o.fit_s for o in outcomes]))
+    return {"fps": len(frames) / wall, "evidence_ms": ev_ms, "fit_ms": fit_ms}
 
 
 def scipy_baseline(take: Path, frames: list[int]) -> dict:
@@ -130,9 +156,12 @@ def main() -> None:
     rows, baseline = [], []
     for clip in args.clips:
         take = root / clip / "take"
-        synthesise_take(clip_path(clip), take, cameras=6, size=(w, h), frames=args.frames, noise=args.noise, seed=1)
+        synthesise_take(
+            clip_path(clip), take, cameras=6, size=(w, h), frames=args.frames, noise=args.noise, seed=1
+        )
         on = track(take, root / clip / "sliding", sliding=True)
         off = track(take, root / clip / "no_sliding", sliding=False)
+        on["memory"] = track_in_memory(take)
         rows.append((clip, on, off))
         if args.scipy_frames:
             frames = list(range(2, 2 + args.scipy_frames))
@@ -147,6 +176,12 @@ def main() -> None:
               f"{on['rms']:6.2f} {on['it_median']:6.1f} {on['it_mean']:7.2f} {on['lost']:4d} {s['fps']:7.1f} "
               f"{s['fps_fit_only']:7.1f} {s['evidence_ms_per_frame']:6.1f} | {off['mpjpe']:14.1f} "
               f"{off['it_median']:6.1f} {off['it_mean']:7.2f}")  # fmt: skip
+    print()
+    print("frames decoded in memory beforehand (evidence + fit, no PNG decoding), median per frame:")
+    print(f"{'clip':<8} {'fps':>6} {'evidence ms':>11} {'fit ms':>7}")
+    for clip, on, _ in rows:
+        m = on["memory"]
+        print(f"{clip:<8} {m['fps']:6.1f} {m['evidence_ms']:11.1f} {m['fit_ms']:7.1f}")
     if baseline:
         print()
         print(f"{'clip':<8} {'start mm':>8} {'ours ms':>8} {'ours mm':>8} {'scipy ms':>9} {'scipy mm':>9} "
@@ -165,11 +200,14 @@ def main() -> None:
               f"fps {s['fps']:.1f} (fit only {s['fps_fit_only']:.1f}), evidence {s['evidence_ms_per_frame']:.1f} ms/frame")  # fmt: skip
     all_on = [r[1] for r in rows]
     print()
-    print("targets: MPJPE <= 20 mm, RMS <= 1 px, median iterations <= 5, no lost frame (> 30 mm), "
-          ">= 30 fps with evidence, >= 20x faster than scipy")
+    print(
+        "targets: MPJPE <= 20 mm, RMS <= 1 px, median iterations <= 5, no lost frame (> 30 mm), "
+        ">= 30 fps with evidence, >= 20x faster than scipy"
+    )
     print(f"measured: MPJPE {max(r['mpjpe'] for r in all_on):.1f} mm (worst clip), RMS {max(r['rms'] for r in all_on):.2f} px, "
           f"median it {max(r['it_median'] for r in all_on):.1f}, lost {sum(r['lost'] for r in all_on)}, "
-          f"fps {min(r['summary']['fps'] for r in all_on):.1f} (slowest clip)")  # fmt: skip
+          f"fps {min(r['summary']['fps'] for r in all_on):.1f} with PNG decoding, "
+          f"{min(r['memory']['fps'] for r in all_on):.1f} from memory (slowest clip)")  # fmt: skip
     (root / "summary.json").write_text(json.dumps({c: {"on": {k: v for k, v in on.items() if k != "summary"},
                                                        "off": {k: v for k, v in off.items() if k != "summary"}}
                                                    for c, on, off in rows}, indent=2))  # fmt: skip
