@@ -1,17 +1,30 @@
-"""The frame loop: predict, gather evidence around the prediction, fit, flag, record.
+"""The frame loop: predict, gather evidence around the prediction, fit, check, recover, record.
 
 Per frame: predict the pose (constant velocity on the manifold, or the previous pose), predict
 each camera's body box from the extremal contours at the prediction, build the evidence in that
-region of interest (so the cost follows the person, not the image size), fit with the
-FrameSolver, and flag the frame when the evidence is missing (no view), too thin (few contour
-points) or the residual jumps. A flagged frame without evidence carries the prediction.
+region of interest (so the cost follows the person, not the image size), and fit with the
+FrameSolver. A fit that stops at the iteration cap is continued (``extra_iter``): on fast
+motion the cap, not the evidence, is what loses a limb.
+
+Every fit is checked for divergence: the RMS chamfer distance jumps ("jump"), keypoints leave
+the capture volume ("outside_volume": seen by fewer than ``volume_views`` cameras), joints newly
+pinned at their limits ("limits"), a non-finite result ("solver_error"). A suspect fit is
+redone from the last good pose, once with more Levenberg-Marquardt damping and once coarse to
+fine (a wide robust loss first); the best clean candidate is kept ("recovered"). Frames without
+evidence ("no_evidence", or "few_points") carry the prediction with a decaying velocity
+(``coast_decay``), so that the pose coasts to a stop instead of flying off, and tracking picks
+up from there when the evidence returns.
+
+The loop's state (previous poses, velocity, last good pose, RMS history) is a function of the
+frames written so far (their q and frames.csv rows): ``restore`` replays them, so a resumed run
+continues exactly as an unbroken one.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -40,6 +53,16 @@ class TrackerOptions:
         retry_factor: when a fit's cost per point exceeds this multiple of the recent median,
             the frame is fitted again from the previous pose (the constant-velocity guess can
             overshoot into another minimum) and the better fit is kept; 0 disables it.
+        extra_iter: a fit that stops at the solver's iteration cap is continued for up to
+            this many more iterations; 0 disables it.
+        coast_decay: velocity kept per frame without evidence (1: constant velocity, 0: hold).
+        recover: redo suspect fits from the last good pose (more damping; coarse to fine).
+        recovery_damping: initial LM damping of the recovery fit (the solver's is 1e-3).
+        coarse_scale: robust-loss scale factor of the coarse pass of the recovery.
+        volume_views: a keypoint is in the capture volume when it lies in front of and inside
+            the image of at least this many cameras; 0 disables the test.
+        limit_jump: this many joints newly at a limit (compared with the last good pose) is
+            a divergence; 0 disables the test.
     """
 
     solver: SolverOptions = field(default_factory=SolverOptions)
@@ -48,12 +71,27 @@ class TrackerOptions:
     jump_min_px: float = 2.0
     history: int = 15
     retry_factor: float = 1.3
+    extra_iter: int = 20
+    coast_decay: float = 0.5
+    recover: bool = True
+    recovery_damping: float = 1.0
+    coarse_scale: float = 4.0
+    volume_views: int = 2
+    limit_jump: int = 4
 
     def __post_init__(self):
         if self.prediction not in ("velocity", "previous"):
             raise ValueError(
                 f"TrackerOptions.prediction must be 'velocity' or 'previous', got {self.prediction!r}"
             )
+        if not 0.0 <= self.coast_decay <= 1.0:
+            raise ValueError(f"TrackerOptions.coast_decay must be in [0, 1], got {self.coast_decay}")
+        if min(self.extra_iter, self.volume_views, self.limit_jump) < 0 or self.coarse_scale <= 0:
+            raise ValueError("TrackerOptions: extra_iter, volume_views, limit_jump >= 0, coarse_scale > 0")
+
+
+#: Flags that mark a frame as failed; the others ("recovered", "dropped:<camera>") are notes.
+FAILURE_FLAGS = ("no_evidence", "few_points", "jump", "outside_volume", "limits", "solver_error")
 
 
 @dataclass(frozen=True)
@@ -67,7 +105,8 @@ class FrameOutcome:
         fit: the solver's result (None when there was no evidence to fit).
         n_views: cameras with evidence.
         fit_s, evidence_s: seconds spent fitting and building the evidence.
-        flags: why the frame is suspect ("no_evidence", "few_points", "jump"); empty if fine.
+        flags: why the frame is suspect (FAILURE_FLAGS) and notes ("recovered",
+            "dropped:<camera>"); empty if fine.
         retried: the frame was fitted a second time from the previous pose, and that fit kept.
     """
 
@@ -83,17 +122,17 @@ class FrameOutcome:
 
     @property
     def failed(self) -> bool:
-        """True when the frame is flagged."""
-        return bool(self.flags)
+        """True when the frame carries a failure flag (FAILURE_FLAGS)."""
+        return any(f in FAILURE_FLAGS for f in self.flags)
 
     def diagnostics(self) -> dict:
-        """The frames.csv fields of this frame."""
+        """The frames.csv fields of this frame (blank, never NaN, where there was no fit)."""
         f = self.fit
         return {
             "iterations": f.iterations if f else 0,
             "evaluations": f.evaluations if f else 0,
-            "rms_px": f.rms_px if f else float("nan"),
-            "cost_per_point": f.cost / max(f.n_points, 1) if f else float("nan"),
+            "rms_px": f.rms_px if f else "",
+            "cost_per_point": f.cost / max(f.n_points, 1) if f else "",
             "n_points": f.n_points if f else 0,
             "n_views": self.n_views,
             "fit_ms": 1e3 * self.fit_s,
@@ -102,6 +141,22 @@ class FrameOutcome:
             "flags": "|".join(self.flags),
             "retried": self.retried,
         }
+
+
+def capture_counts(rig: Rig, points_world: np.ndarray) -> np.ndarray:
+    """(K,) number of cameras that see each point: in front of the camera and in its image.
+
+    Args:
+        rig: the cameras.
+        points_world: (K, 3) metres.
+    """
+    counts = np.zeros(len(points_world), int)
+    for cam in rig.cameras:
+        px = cam.project(points_world)
+        w, h = cam.size
+        inside = (px[:, 0] >= 0) & (px[:, 1] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] <= h - 1)
+        counts += cam.in_front(points_world) & inside
+    return counts
 
 
 class Tracker:
@@ -120,31 +175,75 @@ class Tracker:
             raise TrackingError(f"initial q must be a finite ({body.nq},) vector, got shape {q0.shape}")
         self.body = body
         self.rig = rig
-        self.options = options or TrackerOptions()
-        self.solver = FrameSolver(body, rig, self.options.solver)
-        self._previous: list[np.ndarray] = [body.clip(q0)]
+        self.options = o = options or TrackerOptions()
+        so = o.solver
+        self.solver = FrameSolver(body, rig, so)
+        self._more = FrameSolver(body, rig, replace(so, max_iter=max(o.extra_iter, 1)))
+        long_iter = so.max_iter + o.extra_iter
+        self._damped = FrameSolver(body, rig, replace(so, max_iter=long_iter, damping=o.recovery_damping))
+        self._coarse = FrameSolver(
+            body, rig, replace(so, max_iter=long_iter, loss_scale=so.loss_scale * o.coarse_scale)
+        )
+        self._last = body.clip(q0)  # the previous frame's output
+        self._velocity: np.ndarray | None = None  # (nv,) per frame; None: unknown
+        self._good = self._last  # the last pose that passed every check
+        self._last_good = False  # the previous frame was fitted and passed the checks (q0 is
+        # an initial guess: no velocity from it)
         self._first = True
         self._rms: list[float] = []
         self._unit_cost: list[float] = []
 
+    # --- state ------------------------------------------------------------------------
+    def _advance(self, q: np.ndarray, kind: str, rms: float | None = None, unit: float | None = None):
+        """Update the loop state after a frame whose output is q.
+
+        ``kind``: "good" (fitted, passed the checks), "coast" (no evidence used: q is the
+        prediction) or "bad" (fitted but flagged). The state depends only on these, so that
+        ``restore`` can replay a written run.
+        """
+        model = self.body.model
+        if kind == "good":
+            self._velocity = pin.difference(model, self._last, q) if self._last_good else None
+            self._good = q
+            if rms is not None:
+                self._rms.append(rms)
+            if unit is not None:
+                self._unit_cost.append(unit)
+        elif kind == "coast":
+            if self._velocity is not None:
+                self._velocity = self.options.coast_decay * self._velocity
+        else:
+            self._velocity = None
+        self._last_good = kind == "good"
+        self._last = q
+        self._first = False
+
     def restore(self, qs: np.ndarray, diagnostics: list[dict]) -> None:
         """Continue after frames already tracked (``--resume``): their q (F, nq) and their
-        frames.csv rows, so the prediction and the jump test are as in an unbroken run."""
-        if len(qs) == 0:
-            return
-        self._previous = [np.asarray(q, float) for q in qs[-2:]]
-        self._first = False
-        good = [d for d in diagnostics if d.get("rms_px") and d.get("failed") in ("0", 0, False)]
-        self._rms = [float(d["rms_px"]) for d in good]
-        self._unit_cost = [float(d["cost_per_point"]) for d in good if d.get("cost_per_point")]
+        frames.csv rows (dicts of strings), replayed so that the prediction, the checks and
+        the recovery continue exactly as in an unbroken run."""
+        for q, row in zip(qs, diagnostics, strict=True):
+            flags = set(filter(None, str(row.get("flags", "")).split("|")))
+            if flags & {"no_evidence", "few_points", "solver_error"}:
+                kind = "coast"
+            elif flags & set(FAILURE_FLAGS):
+                kind = "bad"
+            else:
+                kind = "good"
+            rms = row.get("rms_px") or None
+            unit = row.get("cost_per_point") or None
+            self._advance(
+                np.asarray(q, float),
+                kind,
+                None if rms is None else float(rms),
+                None if unit is None else float(unit),
+            )
 
     def predict(self) -> np.ndarray:
         """The predicted configuration of the next frame, within the joint limits."""
-        if self._first or self.options.prediction == "previous" or len(self._previous) < 2:
-            return self._previous[-1].copy()
-        q1, q2 = self._previous[-2], self._previous[-1]
-        velocity = pin.difference(self.body.model, q1, q2)
-        return self.body.clip(pin.integrate(self.body.model, q2, velocity))
+        if self.options.prediction == "previous" or self._velocity is None:
+            return self._last.copy()
+        return self.body.clip(pin.integrate(self.body.model, self._last, self._velocity))
 
     def predicted_boxes(self, q: np.ndarray) -> dict[str, tuple | None]:
         """Per camera name, the (x0, y0, x1, y1) pixel box of the body's contours at q (None
@@ -156,6 +255,7 @@ class Tracker:
             for name, b in zip(self.rig.names, boxes, strict=True)
         }
 
+    # --- the frame ----------------------------------------------------------------------
     def step(self, frame: int, evidence_fn: EvidenceFn) -> FrameOutcome:
         """Track one frame; ``evidence_fn(frame, boxes)`` builds its evidence."""
         q_pred = self.predict()
@@ -165,33 +265,89 @@ class Tracker:
         per_camera = [evidence.get(name) for name in self.rig.names]
         n_views = sum(1 for e in per_camera if e is not None and not e.empty)
         flags: list[str] = []
-        fit = None
-        q = q_pred
-        retried = False
+        fit, retried, q = None, False, q_pred
         if n_views == 0:
             flags.append("no_evidence")
         else:
-            fit = self.solver.fit(q_pred, per_camera)
-            other = self._maybe_retry(fit, per_camera)
-            retried = other is not None
-            fit = other or fit
-            if fit.n_points < self.options.solver.min_points:
-                flags.append("few_points")
-            else:
+            fit, retried = self._fit(q_pred, per_camera)
+            problems = self.check(fit)
+            if problems and self.options.recover and fit is not None and "few_points" not in problems:
+                better = self._recover(fit, problems, q_pred, per_camera)
+                if better is not None:
+                    fit, problems = better, self.check(better)
+                    if not problems:
+                        flags.append("recovered")
+            flags[:0] = problems
+            if fit is not None and not {"few_points", "solver_error"} & set(problems):
                 q = fit.q
-                recent = self._rms[-self.options.history :]
-                if recent and fit.rms_px > max(
-                    self.options.jump_min_px, self.options.jump_factor * float(np.median(recent))
-                ):
-                    flags.append("jump")
-                else:
-                    self._rms.append(fit.rms_px)
-                    self._unit_cost.append(fit.cost / max(fit.n_points, 1))
         t2 = time.perf_counter()
-        self._first = False
-        self._previous = [self._previous[-1], q]
+        failed = any(f in FAILURE_FLAGS for f in flags)
+        if fit is None or {"few_points", "solver_error"} & set(flags):
+            self._advance(q, "coast")
+        elif failed:
+            self._advance(q, "bad")
+        else:
+            self._advance(q, "good", fit.rms_px, fit.cost / max(fit.n_points, 1))
         kp = self.body.keypoints(q)
         return FrameOutcome(frame, q, kp, fit, n_views, t2 - t1, t1 - t0, tuple(flags), retried)
+
+    def check(self, fit: FitResult | None) -> list[str]:
+        """Failure flags of a fit against the recent history (empty: the fit looks right)."""
+        o = self.options
+        if fit is None or not np.all(np.isfinite(fit.q)) or not np.isfinite(fit.cost):
+            return ["solver_error"]
+        if fit.n_points < o.solver.min_points:
+            return ["few_points"]
+        flags = []
+        recent = self._rms[-o.history :]
+        if recent and fit.rms_px > max(o.jump_min_px, o.jump_factor * float(np.median(recent))):
+            flags.append("jump")
+        if o.volume_views > 0:
+            inside = capture_counts(self.rig, self.body.keypoints(fit.q)) >= o.volume_views
+            was_inside = capture_counts(self.rig, self.body.keypoints(self._good)) >= o.volume_views
+            if np.any(was_inside & ~inside):
+                flags.append("outside_volume")
+        if (
+            o.limit_jump > 0
+            and np.count_nonzero(self._at_limit(fit.q) & ~self._at_limit(self._good)) >= o.limit_jump
+        ):
+            flags.append("limits")
+        return flags
+
+    def _at_limit(self, q: np.ndarray) -> np.ndarray:
+        tol = 1e-6
+        return (q[7:] <= self.body.lower[7:] + tol) | (q[7:] >= self.body.upper[7:] - tol)
+
+    def _solve(self, solver: FrameSolver, q0, per_camera, q_prior=None) -> FitResult | None:
+        """One fit; None when the solver fails numerically (a singular system, NaN)."""
+        try:
+            with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+                fit = solver.fit(q0, per_camera, q_prior)
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError):
+            return None
+        if not (np.all(np.isfinite(fit.q)) and np.isfinite(fit.cost)):
+            return None
+        return fit
+
+    def _fit(self, q_pred: np.ndarray, per_camera: list) -> tuple[FitResult | None, bool]:
+        """The frame's fit from the prediction: retried from the previous pose when its cost
+        per point jumps, continued when it stops at the iteration cap."""
+        fit = self._solve(self.solver, q_pred, per_camera)
+        if fit is None:
+            return None, False
+        other = self._maybe_retry(fit, per_camera)
+        retried = other is not None
+        fit = other or fit
+        if self.options.extra_iter > 0 and fit.reason == "iteration cap":
+            more = self._solve(self._more, fit.q, per_camera, q_prior=q_pred if not retried else self._last)
+            if more is not None and more.cost <= fit.cost:
+                fit = replace(
+                    more,
+                    iterations=fit.iterations + more.iterations,
+                    evaluations=fit.evaluations + more.evaluations,
+                    costs=fit.costs + more.costs[1:],
+                )
+        return fit, retried
 
     def _maybe_retry(self, fit: FitResult, per_camera: list) -> FitResult | None:
         """A second fit from the previous pose when this one's cost per point is unusually
@@ -201,9 +357,36 @@ class Tracker:
         unit = fit.cost / max(fit.n_points, 1)
         if factor <= 0 or not recent or self._first or unit <= factor * float(np.median(recent)):
             return None
-        other = self.solver.fit(self._previous[-1], per_camera)
-        if other.cost / max(other.n_points, 1) < unit:
+        other = self._solve(self.solver, self._last, per_camera)
+        if other is not None and other.cost / max(other.n_points, 1) < unit:
             return other
+        return None
+
+    def _recover(
+        self, fit: FitResult, problems: list[str], q_pred: np.ndarray, per_camera: list
+    ) -> FitResult | None:
+        """Fits from the last good pose (more damping; coarse to fine); the best candidate
+        that passes the checks, else the one with the lowest cost per point, if better than
+        ``fit``; None when nothing beats ``fit``."""
+        candidates = []
+        damped = self._solve(self._damped, self._good, per_camera)
+        if damped is not None:
+            candidates.append(damped)
+        coarse = self._solve(self._coarse, self._good, per_camera)
+        if coarse is not None:
+            fine = self._solve(self._damped, coarse.q, per_camera, q_prior=self._good)
+            if fine is not None:
+                candidates.append(replace(fine, iterations=coarse.iterations + fine.iterations))
+        if not candidates:
+            return None
+
+        def unit(f: FitResult) -> float:
+            return f.cost / max(f.n_points, 1)
+
+        clean = [f for f in candidates if not self.check(f)]
+        best = min(clean or candidates, key=unit)
+        if clean or unit(best) < unit(fit):
+            return best
         return None
 
     def run(
@@ -222,21 +405,41 @@ class Tracker:
         return out
 
 
-def summarise(outcomes: list[FrameOutcome], wall_s: float | None = None) -> dict:
-    """Totals of a run: frames, flagged frames, iterations, RMS px, timings and fps."""
-    fits = [o.fit for o in outcomes if o.fit is not None]
-    fit_s = sum(o.fit_s for o in outcomes)
-    ev_s = sum(o.evidence_s for o in outcomes)
-    n = len(outcomes)
+def _number(value) -> float | None:
+    if value is None or value == "":
+        return None
+    v = float(value)
+    return v if np.isfinite(v) else None
+
+
+def summarise(outcomes: list, wall_s: float | None = None) -> dict:
+    """Totals of a run: frames, flagged frames, iterations, RMS px, timings and fps.
+
+    Args:
+        outcomes: FrameOutcome objects, or frames.csv rows (dicts, e.g. a resumed run's).
+        wall_s: wall-clock seconds of the run (default: fit plus evidence time).
+    """
+    rows = [o.diagnostics() if isinstance(o, FrameOutcome) else o for o in outcomes]
+    fitted = [r for r in rows if _number(r.get("rms_px")) is not None]
+    its = [float(r["iterations"]) for r in fitted]
+    rms = [_number(r["rms_px"]) for r in fitted]
+    fit_s = sum(_number(r.get("fit_ms")) or 0.0 for r in rows) / 1e3
+    ev_s = sum(_number(r.get("evidence_ms")) or 0.0 for r in rows) / 1e3
+    n = len(rows)
     total = wall_s if wall_s is not None else fit_s + ev_s
+    flags = [set(filter(None, str(r.get("flags", "")).split("|"))) for r in rows]
+    failed = [bool(f & set(FAILURE_FLAGS)) for f in flags]
     return {
         "frames": n,
-        "flagged_frames": sum(1 for o in outcomes if o.failed),
-        "flags": sorted({f for o in outcomes for f in o.flags}),
-        "median_iterations": float(np.median([f.iterations for f in fits])) if fits else 0.0,
-        "mean_iterations": float(np.mean([f.iterations for f in fits])) if fits else 0.0,
-        "rms_px_mean": float(np.mean([f.rms_px for f in fits])) if fits else 0.0,
-        "rms_px_median": float(np.median([f.rms_px for f in fits])) if fits else 0.0,
+        "flagged_frames": sum(failed),
+        "flags": sorted(set().union(*flags)) if flags else [],
+        "flag_counts": {k: sum(1 for f in flags if k in f) for k in sorted(set().union(*flags))}
+        if flags
+        else {},
+        "median_iterations": float(np.median(its)) if its else 0.0,
+        "mean_iterations": float(np.mean(its)) if its else 0.0,
+        "rms_px_mean": float(np.mean(rms)) if rms else 0.0,
+        "rms_px_median": float(np.median(rms)) if rms else 0.0,
         "fit_ms_per_frame": 1e3 * fit_s / max(n, 1),
         "evidence_ms_per_frame": 1e3 * ev_s / max(n, 1),
         "fps": n / total if total > 0 else 0.0,
