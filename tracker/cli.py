@@ -123,6 +123,7 @@ def cmd_synth(args) -> int:
 
 
 def cmd_track(args) -> int:
+    from tracker.body import Body
     from tracker.run import track_take
 
     if not args.resume and args.init is None and args.init_q is None:
@@ -132,6 +133,7 @@ def cmd_track(args) -> int:
         args.out,
         init_trc=args.init,
         init_q=args.init_q,
+        body=Body.from_urdf(args.urdf) if args.urdf else None,
         options=_run_options(args),
         frames=args.frames,
         resume=args.resume,
@@ -233,9 +235,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--init", default=None, help="TRC whose first frame initialises the pose (IK)")
     s.add_argument("--init-q", default=None, help="q.csv whose first row is the initial configuration")
     s.add_argument("--no-scale", action="store_true", help="keep the model's segment lengths")
+    s.add_argument("--urdf", default=None, help="body URDF (default: the shipped humanoid)")
     s.add_argument("--out", required=True, help="result folder")
     s.add_argument("--frames", type=int, default=None, help="track only the first N frames")
-    s.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    s.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted run in --out from its last complete frame (same result as an unbroken run)",
+    )
     s.add_argument("--quiet", action="store_true")
     _solver_args(s)
     s.set_defaults(func=cmd_track)
@@ -266,6 +273,10 @@ def main(argv: list[str] | None = None) -> int:
             return int(args.func(args) or 0)
     except TrackerError as exc:
         print(f"tracker {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file the command writes or reads outside the typed checks
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"tracker {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"tracker {args.command}: interrupted (outputs so far are complete)", file=sys.stderr)

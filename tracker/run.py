@@ -6,11 +6,15 @@ The result folder also keeps ``body.urdf`` (the subject-scaled body the run used
 
 from __future__ import annotations
 
+import csv
+import json
+import os
+import shutil
 import time
 import warnings
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +22,10 @@ import numpy as np
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.errors import FormatError, TrackingError
-from tracker.evidence.builder import EvidenceBuilder, EvidenceOptions
+from tracker.evidence.builder import Evidence, EvidenceBuilder, EvidenceOptions
 from tracker.evidence.frames import TakeFrames
-from tracker.io.results import ResultWriter, read_q_csv, read_results
+from tracker.evidence.roi import Roi
+from tracker.io.results import ResultWriter, read_q_csv
 from tracker.io.trc import read_trc
 from tracker.tracking import FrameOutcome, Tracker, TrackerOptions, summarise
 
@@ -57,29 +62,54 @@ def initial_pose_from_trc(
 ) -> tuple[Body, np.ndarray]:
     """Body (scaled to the subject when ``scale``) and its q fitted to one TRC frame.
 
-    Markers that are not body keypoints are ignored; body keypoints missing from the file
-    are named in a warning and the fit uses the others.
+    Every body keypoint must be a marker of the file (a missing column is a wrong marker set:
+    the error names the missing ones); markers that are not body keypoints are ignored. A
+    keypoint without a position (NaN, a blank cell) at ``frame`` is an occlusion: a warning
+    names it and the frame, and the pose is fitted without it, as long as the pelvis (RHip,
+    LHip) and at least 3 keypoints remain. Scaling uses every frame, each without its NaNs.
+
+    Raises:
+        TrackingError: missing markers, a frame out of range, too few keypoints at ``frame``.
+        FormatError: an infinite coordinate (names marker and frame), or a malformed file.
     """
     from tracker.ik import fit_keypoints, fit_subject
 
     trc = read_trc(trc_path)
     if not 0 <= frame < trc.points.shape[0]:
         raise TrackingError(f"{trc_path}: has {trc.points.shape[0]} frames, frame {frame} asked")
-    known = set(body.keypoint_names)
     missing = [n for n in body.keypoint_names if n not in trc.names]
     if missing:
-        warnings.warn(
-            f"{trc_path}: markers missing, fitting without them: {', '.join(missing)}", stacklevel=2
-        )
-    if not known & set(trc.names):
         raise TrackingError(
-            f"{trc_path}: none of the body's keypoints ({', '.join(body.keypoint_names)}) is in the file"
+            f"{trc_path}: lacks required marker(s) {', '.join(missing)} "
+            f"(the body's keypoints are {', '.join(body.keypoint_names)})"
         )
-    if scale:
-        body = fit_subject(body, trc)
-    targets = {n: p for n, p in trc.frame(frame).items() if n in known}
-    result = fit_keypoints(body, targets, warn=False)
+    infinite = np.argwhere(np.isinf(trc.points))
+    if len(infinite):
+        f, k, _ = infinite[0]
+        raise FormatError(
+            f"{trc_path}: frame {f} (Frame# {trc.frame_numbers[f]}): marker {trc.names[k]!r} has an "
+            "infinite coordinate (leave the cells blank for a missing marker)"
+        )
+    points = trc.frame(frame)
+    targets = {n: points[n] for n in body.keypoint_names}
+    absent = [n for n, p in targets.items() if not np.all(np.isfinite(p))]
+    if absent:
+        warnings.warn(
+            f"{trc_path}: frame {frame} (Frame# {trc.frame_numbers[frame]}): no position for "
+            f"{', '.join(absent)}; the initial pose is fitted without them",
+            stacklevel=2,
+        )
+    try:
+        if scale:
+            body = fit_subject(body, trc)
+        result = fit_keypoints(body, targets, warn=False)
+    except TrackingError as exc:
+        raise TrackingError(f"{trc_path}: frame {frame}: {exc}") from None
     return body, result.q
+
+
+def _options_dict(options: RunOptions) -> dict:
+    return json.loads(json.dumps(asdict(options), default=str))
 
 
 def track_take(
@@ -96,6 +126,10 @@ def track_take(
 ) -> dict:
     """Track every frame of a take and stream the outputs into ``out_dir``.
 
+    A camera frame that is missing, cannot be decoded or has the wrong size mid-take is a
+    missing view for that frame (flag "dropped:<camera>", one warning per camera); the take's
+    first frame must be readable in every camera.
+
     Args:
         take_dir: the take folder (docs/formats.md).
         out_dir: the result folder (created).
@@ -104,7 +138,8 @@ def track_take(
         body: the body (default: the shipped model; with init_trc and scaling, its scaled copy).
         options: run settings.
         frames: track only the first ``frames`` frames.
-        resume: continue an interrupted run in ``out_dir`` from its last complete frame.
+        resume: continue an interrupted run in ``out_dir`` from its last complete frame; the
+            result is the same, bit for bit, as an unbroken run with the same options.
         progress: called after every frame with (outcome, total frames).
 
     Returns:
@@ -114,70 +149,212 @@ def track_take(
     take_dir, out_dir = Path(take_dir), Path(out_dir)
     rig = load_rig(take_dir)
     take = TakeFrames(take_dir, {cam.name: cam.size for cam in rig.cameras})
-    n_total = len(take) if frames is None else min(int(frames), len(take))
-    done = None
-    if resume and (out_dir / "q.csv").is_file():
-        done = read_results(out_dir)
-        body = Body.from_urdf(out_dir / "body.urdf")
-        q0 = done.q[0]
-    else:
-        body = body or Body.from_urdf()
-        if init_trc is not None:
-            body, q0 = initial_pose_from_trc(body, Path(init_trc), scale=options.scale)
-        elif init_q is not None:
-            _, qs, _ = read_q_csv(init_q)
-            if qs.shape[0] == 0 or qs.shape[1] != body.nq:
-                raise TrackingError(f"{init_q}: needs rows of {body.nq} q values, got shape {qs.shape}")
-            q0 = qs[0]
+    try:
+        n_total = len(take) if frames is None else min(int(frames), len(take))
+        done = _read_done(out_dir) if resume else None
+        if done is not None:
+            _check_resume(out_dir, options)
+            body = Body.from_urdf(out_dir / "body.urdf")
+            q0 = done[1][0] if len(done[1]) else None
+            if q0 is None or done[1].shape[1] != body.nq:
+                raise TrackingError(f"{out_dir}: nothing to resume (q.csv has no complete row for this body)")
         else:
-            raise TrackingError("track: give an initial pose (init_trc or init_q)")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "body.urdf").write_text(body.description.xml)
-    rig.save(out_dir / "calibration.toml")
+            if resume and init_trc is None and init_q is None:
+                raise TrackingError(f"{out_dir}: nothing to resume (no q.csv) and no initial pose given")
+            body = body or Body.from_urdf()
+            if init_trc is not None:
+                body, q0 = initial_pose_from_trc(body, Path(init_trc), scale=options.scale)
+            elif init_q is not None:
+                _, qs, _ = read_q_csv(init_q)
+                if qs.shape[0] == 0 or qs.shape[1] != body.nq:
+                    raise TrackingError(f"{init_q}: needs rows of {body.nq} q values, got shape {qs.shape}")
+                q0 = qs[0]
+            else:
+                raise TrackingError("track: give an initial pose (init_trc or init_q)")
+            out_dir.mkdir(parents=True, exist_ok=True)
+            if (out_dir / ".resume").is_dir():  # left by an older interrupted resume
+                shutil.rmtree(out_dir / ".resume")
+            (out_dir / "body.urdf").write_text(body.description.xml)
+            # the run uses the body as read back from its own body.urdf, so that a resumed run
+            # (which can only read that file) has the very same model
+            body = Body.from_urdf(out_dir / "body.urdf")
+            rig.save(out_dir / "calibration.toml")
+            (out_dir / "run.json").write_text(json.dumps({"options": _options_dict(options)}, indent=2))
+        return _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_dir)
+    finally:
+        take.close()
+
+
+def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_dir) -> dict:
     tracker = Tracker(body, rig, q0, options.tracker)
     builder = EvidenceBuilder.from_take(
         take, options.evidence, workers=options.workers, use_masks=options.use_masks
     )
-    outcomes: list[FrameOutcome] = []
+    reader = FramePrefetcher(take, use_masks=options.use_masks)
+    backup = out_dir / ".resume"
     writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, _rate(take_dir))
     start = 0
     wall0 = time.perf_counter()
+    warned: set[str] = set()
     try:
-        if done is not None and len(done.frames):
-            start = len(done.frames)
+        if done is not None:
+            frames_done, qs, rows = done
+            start = min(len(frames_done), n_total)
             for i in range(start):
-                diag = done.diagnostics[i] if i < len(done.diagnostics) else {}
-                writer.write(int(done.frames[i]), done.q[i], done.keypoints[i], diag)
-            tracker.restore(done.q, done.diagnostics)
-
-        reader = FramePrefetcher(take, use_masks=options.use_masks)
+                writer.write(int(frames_done[i]), qs[i], body.keypoints(qs[i]), _row_values(rows[i]))
+            tracker.restore(qs[:start], rows[:start])
+            if backup.is_dir():
+                shutil.rmtree(backup)
+        problems: dict[str, str] = {}
 
         def evidence_fn(i, boxes):
-            images, masks = reader.get(i, next_index=i + 1 if i + 1 < n_total else None)
-            return builder.frame(images, boxes, masks, skip_unboxed=True)
+            images, masks, bad = reader.get(i, next_index=i + 1 if i + 1 < n_total else None)
+            problems.clear()
+            problems.update(bad)
+            good = {n: im for n, im in images.items() if n not in bad}
+            evidence = builder.frame(good, boxes, masks and {n: m for n, m in masks.items() if n not in bad},
+                                     skip_unboxed=True)  # fmt: skip
+            for name in bad:
+                if name not in warned:
+                    warned.add(name)
+                    warnings.warn(
+                        f"camera {name!r}: frame {i} unreadable, tracked without that view ({bad[name]}); "
+                        "later drops of this camera are flagged in frames.csv only",
+                        stacklevel=2,
+                    )
+                evidence[name] = Evidence.none(
+                    name, rig[name].size, Roi(0, 0, 0, 0), f"unreadable: {bad[name]}"
+                )
+            return evidence
 
-        def on_frame(outcome: FrameOutcome):
+        for i in range(start, n_total):
+            outcome = tracker.step(i, evidence_fn)
+            if problems:
+                dropped = tuple(f"dropped:{name}" for name in rig.names if name in problems)
+                outcome = replace(outcome, flags=outcome.flags + dropped)
             writer.write(outcome.frame, outcome.q, outcome.keypoints, outcome.diagnostics())
-            outcomes.append(outcome)
             if progress is not None:
                 progress(outcome, n_total)
-
-        tracker.run(range(start, n_total), evidence_fn, on_frame)
-        summary = summarise(outcomes, time.perf_counter() - wall0)
-        summary.update({"take": str(take_dir), "cameras": list(rig.names), "resumed_from": start})
+            if (i + 1) % SUMMARY_EVERY == 0:
+                writer.write_summary(_summary(writer, time.perf_counter() - wall0, take_dir, rig, start))
+        summary = _summary(writer, time.perf_counter() - wall0, take_dir, rig, start)
         writer.write_summary(summary)
     finally:
-        if "reader" in locals():
-            reader.close()
+        reader.close()
         writer.close()
         builder.close()
-        take.close()
     return summary
+
+
+#: summary.json is rewritten every this many frames (and at the end).
+SUMMARY_EVERY = 50
+
+
+def _summary(writer: ResultWriter, wall_s: float, take_dir, rig: Rig, start: int) -> dict:
+    rows = writer.records
+    summary = summarise(rows[start:], wall_s)  # timings and fps: this session's frames
+    totals = summarise(rows)
+    for key in ("frames", "flagged_frames", "flags", "flag_counts", "median_iterations",
+                "mean_iterations", "rms_px_mean", "rms_px_median"):  # fmt: skip
+        summary[key] = totals[key]
+    summary.update({"take": str(take_dir), "cameras": list(rig.names), "resumed_from": start})
+    return summary
+
+
+def _row_values(row: dict) -> dict:
+    """A frames.csv row read back, as written again (the text of every field kept)."""
+    return {k: v for k, v in row.items() if k not in ("frame", "time")}
+
+
+def _complete_lines(path: Path) -> list[str]:
+    """The lines of a text file that were completely written (ended by a newline)."""
+    if not path.is_file():
+        return []
+    text = path.read_text(encoding="utf-8", errors="replace")
+    lines = text.splitlines(keepends=True)
+    return [ln for ln in lines if ln.endswith("\n")]
+
+
+def _read_done(out_dir: Path):
+    """The complete frames of an interrupted run: (frames (F,), q (F, nq), frames.csv rows).
+
+    Only rows written to the end (a newline) in both q.csv and frames.csv count; keypoints
+    are recomputed from q. The files are moved to ``out_dir/.resume/`` before they are
+    written again, so an interruption while resuming loses nothing either. None when there is
+    no run to resume.
+    """
+    backup = out_dir / ".resume"
+    names = ("q.csv", "frames.csv", "keypoints.trc", "summary.json")
+
+    def load(folder: Path):
+        q_lines = _complete_lines(folder / "q.csv")
+        f_lines = _complete_lines(folder / "frames.csv")
+        if len(q_lines) < 1:
+            return None
+        header = next(csv.reader(q_lines[:1]))
+        frames, qs = [], []
+        for i, row in enumerate(csv.reader(q_lines[1:])):
+            if len(row) != len(header):
+                break
+            try:
+                values = [float(v) for v in row[2:]]
+                frame = int(row[0])
+            except ValueError:
+                break
+            if frame != i or not all(np.isfinite(values)):
+                raise FormatError(f"{folder / 'q.csv'}: line {i + 2}: expected frame {i}, finite q")
+            frames.append(frame)
+            qs.append(values)
+        rows = [r for r in csv.DictReader(f_lines) if r.get("flags") is not None and None not in r]
+        n = min(len(qs), len(rows))
+        return np.array(frames[:n], int), np.array(qs[:n], float).reshape(n, len(header) - 2), rows[:n]
+
+    current = load(out_dir) if (out_dir / "q.csv").is_file() else None
+    saved = load(backup) if backup.is_dir() else None
+    if current is None and saved is None:
+        return None
+    if saved is not None and (current is None or len(saved[0]) >= len(current[0])):
+        return saved  # a previous resume stopped while writing the frames again
+    if backup.is_dir():
+        shutil.rmtree(backup)
+    backup.mkdir()
+    for name in names:
+        if (out_dir / name).is_file():
+            os.replace(out_dir / name, backup / name)
+    return current
+
+
+def _check_resume(out_dir: Path, options: RunOptions) -> None:
+    if not (out_dir / "body.urdf").is_file():
+        raise TrackingError(f"{out_dir}: cannot resume, body.urdf is missing from the result folder")
+    meta = out_dir / "run.json"
+    if meta.is_file():
+        saved = json.loads(meta.read_text()).get("options", {})
+        now = _options_dict(options)
+        diff = sorted(_diff_keys(saved, now))
+        if diff:
+            warnings.warn(
+                f"{out_dir}: resuming with options that differ from the interrupted run's "
+                f"({', '.join(diff)}): the result will differ from an unbroken run",
+                stacklevel=3,
+            )
+
+
+def _diff_keys(a, b, prefix=""):
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in set(a) | set(b):
+            yield from _diff_keys(a.get(k), b.get(k), f"{prefix}{k}.")
+    elif a != b:
+        yield prefix.rstrip(".")
 
 
 class FramePrefetcher:
     """Reads frame i + 1 (images and masks, PNG or video decoding) in a background thread
-    while frame i is being tracked: decoding releases the GIL, so it overlaps the fit."""
+    while frame i is being tracked: decoding releases the GIL, so it overlaps the fit.
+
+    Frames are read tolerantly (``TakeFrames.read_available``): ``get`` returns the images,
+    the masks (or None) and, per camera whose frame or mask is unreadable, the reason.
+    """
 
     def __init__(self, take: TakeFrames, use_masks: bool = True):
         self.take = take
@@ -186,23 +363,21 @@ class FramePrefetcher:
         self._pending: dict[int, Future] = {}
 
     def _read(self, i: int):
-        return self.take.read(i), (self.take.read_masks(i) if self.use_masks else None)
+        return self.take.read_available(i, masks=self.use_masks)
 
     def get(self, i: int, next_index: int | None = None):
-        """(images, masks or None) of frame i; starts reading ``next_index``."""
+        """(images, masks or None, problems) of frame i; starts reading ``next_index``."""
         future = self._pending.pop(i, None)
         result = future.result() if future is not None else self._read(i)
         if next_index is not None and next_index not in self._pending:
             self._pending[next_index] = self._pool.submit(self._read, next_index)
-        return result
+        return result.images, result.masks, result.problems
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _rate(take_dir: Path) -> float:
-    import json
-
     meta = Path(take_dir) / "take.json"
     if meta.is_file():
         return float(json.loads(meta.read_text()).get("rate", 30.0))
