@@ -208,7 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="demo_out", help="folder for the take and the result")
     s.add_argument("--quiet", action="store_true")
     _solver_args(s)
-    s.set_defaults(func=cmd_demo)
+    s.add_argument("--use-masks", dest="ignore_masks", action="store_false",
+                   help="use the rendered masks instead of background subtraction")  # fmt: skip
+    s.set_defaults(func=cmd_demo, ignore_masks=True)
 
     s = sub.add_parser("body", help="print the body model's summary")
     s.add_argument("--urdf", default=None, help="URDF file (default: the shipped humanoid)")
