@@ -118,7 +118,9 @@ def test_gauss_newton_and_no_sliding_also_converge(take, truth):
         assert err < 10, options
 
 
-def test_bounded_step_keeps_joints_within_limits_and_beats_clipping():
+def test_bounded_step_is_the_box_constrained_optimum():
+    import casadi as ca
+
     body = Body.from_urdf()
     solver = FrameSolver(body, Rig.ring(2, (64, 48)))
     rng = np.random.default_rng(0)
@@ -142,6 +144,12 @@ def test_bounded_step_keeps_joints_within_limits_and_beats_clipping():
         )
         assert model_cost(dv) <= model_cost(clipped) + 1e-9
         assert model_cost(dv) < 0  # a descent step
+        # the optimum of the same QP by casadi's qpOASES (an independent solver)
+        lo = np.where(np.isfinite(solver._lower_v), solver._lower_v - np.r_[np.zeros(6), q[7:]], -1e20)
+        hi = np.where(np.isfinite(solver._upper_v), solver._upper_v - np.r_[np.zeros(6), q[7:]], 1e20)
+        qp = ca.conic("qp", "qpoases", {"h": ca.DM.ones(body.nv, body.nv).sparsity()}, {"printLevel": "none"})
+        ref = np.asarray(qp(h=ca.DM(A), g=ca.DM(g), lbx=ca.DM(lo), ubx=ca.DM(hi))["x"]).ravel()
+        assert model_cost(dv) <= model_cost(ref) + 1e-9 * abs(model_cost(ref))
 
 
 def test_fit_rejects_a_bad_start(truth):
