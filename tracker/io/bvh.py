@@ -22,7 +22,7 @@ z up). ``up="z"`` keeps the world axes. See docs/formats.md.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -253,7 +253,7 @@ def bvh_skeleton(body: Body, units: str = "cm", up: str = "y", pad: bool = True)
         if not has_child.get(i, False):
             p = _end_site(body, jt.model_joints[-1])
             if p is not None:
-                joints[i] = BvhJoint(**{**jt.__dict__, "end_site": M @ p * scale})
+                joints[i] = replace(jt, end_site=M @ p * scale)
     return BvhSkeleton(tuple(joints), scale, units, M)
 
 
@@ -318,9 +318,11 @@ def format_bvh(skeleton: BvhSkeleton, motion: np.ndarray, rate: float) -> str:
     if motion.ndim != 2 or motion.shape[1] != skeleton.n_channels:
         raise ValueError(f"motion: expected shape (F, {skeleton.n_channels}), got {motion.shape}")
     lines = ["HIERARCHY"]
+    order: list[int] = []  # joints in the order the hierarchy lists them (the channel order)
 
     def emit(i: int, depth: int) -> None:
         jt = skeleton.joints[i]
+        order.append(i)
         pad = "\t" * depth
         lines.append(f"{pad}{'ROOT' if jt.parent < 0 else 'JOINT'} {jt.name}")
         lines.append(f"{pad}{{")
@@ -335,6 +337,9 @@ def format_bvh(skeleton: BvhSkeleton, motion: np.ndarray, rate: float) -> str:
         lines.append(f"{pad}}}")
 
     emit(0, 0)
+    start = np.cumsum([0] + [len(j.channels) for j in skeleton.joints])
+    columns = np.concatenate([np.arange(start[i], start[i + 1]) for i in order])
+    motion = motion[:, columns]
     lines += ["MOTION", f"Frames: {len(motion)}", f"Frame Time: {1.0 / rate:.8f}"]
     lines += [" ".join(f"{v:.6f}" for v in row) for row in motion]
     return "\n".join(lines) + "\n"
