@@ -214,24 +214,29 @@ def extremal_contours(
     line = np.tile(np.repeat([0, 1], S), L // 2)
     Cl = centres[cam_l]
 
-    # Jacobian: A = [I, -[x - t]x], so J_I A = [J_I, rows (x - t) x r]
-    local = np.empty((len(Xw), 2, 6))
-    local[:, :, :3] = JI
-    local[:, :, 3:] = np.cross((Xw - np.repeat(tl, S, axis=0))[:, None, :], JI)
+    # Jacobian, in (line, sample) blocks: A = [I, -[x - t]x], so J_I A = [J_I, rows (x - t) x r]
+    M = len(Xw)
+    J4 = JI.reshape(L, S, 2, 3)
+    d = (Xw.reshape(L, S, 3) - tl[:, None, :])[:, :, None, :]  # (L, S, 1, 3)
+    local = np.empty((L, S, 2, 6))
+    local[..., :3] = J4
+    local[..., 3] = d[..., 1] * J4[..., 2] - d[..., 2] * J4[..., 1]
+    local[..., 4] = d[..., 2] * J4[..., 0] - d[..., 0] * J4[..., 2]
+    local[..., 5] = d[..., 0] * J4[..., 1] - d[..., 1] * J4[..., 0]
     if sliding:
         # B = R X_theta (R n~)^T [-I, [C - t]x] / beta, with beta = n~_theta . (X - c) = -n~_theta . c
         # (n~_theta . X = 0 on the cone), X_theta = (1 + k z) (-a sin, b cos, 0)
         c_l = c[cam_l, cone_l]
         beta = -(-b * st * c_l[:, 0] + a * ct * c_l[:, 1])  # (L,)
-        rot_l = np.einsum("lij,lj->li", Rl, np.stack([-a * st, b * ct, np.zeros_like(th)], 1))
-        u_vec = (rot_l / beta[:, None])[:, None, :] * wz[..., None]  # (L, S, 3)
+        rot_l = np.einsum("lij,lj->li", Rl, np.stack([-a * st, b * ct, np.zeros_like(th)], 1)) / beta[:, None]
+        u_img = np.einsum("lsik,lk->lsi", J4, rot_l) * wz[:, :, None]  # (L, S, 2)
         w6 = np.concatenate([-Rn, np.cross(Rn, Cl - tl)], axis=1)  # (L, 6)
-        u_img = np.einsum("mij,mj->mi", JI, u_vec.reshape(-1, 3))  # (M, 2)
-        local += u_img[:, :, None] * np.repeat(w6, S, axis=0)[:, None, :]
+        local += u_img[..., None] * w6[:, None, None, :]
+    local = local.reshape(M, 2, 6)
 
     # image normals: perpendicular to the projected ruling, on the side where J_I R n points
-    d_img = np.einsum("mij,mj->mi", JI, np.repeat(ruling, S, axis=0))
-    out_dir = np.einsum("mij,mj->mi", JI, np.repeat(Rn, S, axis=0))
+    d_img = np.einsum("lsik,lk->lsi", J4, ruling).reshape(M, 2)
+    out_dir = np.einsum("lsik,lk->lsi", J4, Rn).reshape(M, 2)
     normals = np.stack([-d_img[:, 1], d_img[:, 0]], axis=-1)
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
     normals *= np.where(np.einsum("mi,mi->m", normals, out_dir) < 0, -1.0, 1.0)[:, None]
