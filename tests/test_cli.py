@@ -50,3 +50,15 @@ def test_bad_size_argument_is_rejected_by_the_parser(capsys):
 def test_the_console_script_runs():
     out = subprocess.run([sys.executable, "-m", "tracker.cli", "body"], capture_output=True, text=True)
     assert out.returncode == 0 and "cones = 18" in out.stdout
+
+
+def test_export_writes_bvh_and_mot_from_a_result(tmp_path, capsys):
+    assert main(["demo", "--frames", "2", "--size", "200x150", "--out", str(tmp_path), "--quiet"]) == 0
+    result = tmp_path / "result"
+    for fmt in ("bvh", "mot"):
+        out = tmp_path / f"motion.{fmt}"
+        assert main(["export", str(result), "--format", fmt, "--out", str(out)]) == 0
+        text = out.read_text()
+        assert ("HIERARCHY" in text and "Frames: 2" in text) if fmt == "bvh" else ("endheader" in text)
+    capsys.readouterr()
+    assert main(["export", str(tmp_path / "nothing"), "--format", "bvh"]) == 2

@@ -5,7 +5,8 @@
     tracker synth --motion walk.trc --out take/    render a synthetic take from a TRC clip
     tracker track take/ --init init.trc --out result/
     tracker eval result/ --truth take/truth.trc
-    tracker view / overlay / export                (optional extra ``viz``)
+    tracker export result/ --format bvh|mot        BVH animation or OpenSim joint angles
+    tracker view / overlay                         (optional extra ``viz``)
 
 Errors on bad input print one line naming the file or field and exit with status 2.
 """
@@ -194,6 +195,13 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from tracker.io.export import export_result
+
+    print(f"wrote {export_result(args.result, args.format, args.out, units=args.units, up=args.up)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="tracker", description="Markerless multi-camera tracking from extremal contours"
@@ -257,6 +265,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--no-plots", dest="plots", action="store_false", help="do not write the PNG plots")
     s.set_defaults(func=cmd_eval)
+
+    s = sub.add_parser("export", help="write the tracked motion as BVH (animation) or OpenSim .mot")
+    s.add_argument("result", help="result folder")
+    s.add_argument("--format", choices=["bvh", "mot"], required=True)
+    s.add_argument("--out", default=None, help="file to write (default result/motion.<format>)")
+    s.add_argument("--units", choices=["cm", "m"], default="cm", help="BVH offsets and positions")
+    s.add_argument("--up", choices=["y", "z"], default="y", help="BVH up axis")
+    s.set_defaults(func=cmd_export)
 
     try:
         from viz.cli import add_commands
