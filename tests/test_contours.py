@@ -4,6 +4,7 @@ visibility."""
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import random_rig
 
 from tracker.body import Body
 from tracker.camera import Camera, Rig
@@ -11,26 +12,6 @@ from tracker.cone import ray_cone_hits
 from tracker.contours import extremal_contours
 from tracker.contours_ad import contour_point_jacobian
 from tracker.numdiff import fd_jacobian, relative_error
-
-
-@pytest.fixture(scope="module")
-def body():
-    return Body.from_urdf()
-
-
-def random_rig(rng, n=4, size=(320, 240), distortion=True):
-    """Cameras 3-5 m from the body, random heading, height and roll, mild distortion."""
-    cams = []
-    for i in range(n):
-        heading = rng.uniform(0, 2 * np.pi)
-        r = rng.uniform(3.0, 5.0)
-        centre = (r * np.cos(heading), r * np.sin(heading), rng.uniform(0.3, 2.5))
-        target = (rng.normal(0, 0.1), rng.normal(0, 0.1), rng.uniform(0.7, 1.1))
-        dist = rng.normal(0, [0.05, 0.02, 0.002, 0.002, 0.0]) if distortion else None
-        cams.append(
-            Camera.look_at(f"r{i}", centre, target, size, rng.uniform(50, 65), rng.uniform(-20, 20), dist)
-        )
-    return Rig(tuple(cams))
 
 
 def hits_cone(body, cone_index, q, camera, pixels):

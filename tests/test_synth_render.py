@@ -6,8 +6,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from conftest import random_rig
 
-from tracker.body import Body
 from tracker.camera import Camera, Rig
 from tracker.cone import ConeParams, ConeShape, ray_cone_hits
 from tracker.contours import extremal_contours
@@ -22,26 +22,6 @@ from tracker.synth.render import (
     render_cones,
     render_pixels,
 )
-
-
-@pytest.fixture(scope="module")
-def body():
-    return Body.from_urdf()
-
-
-def random_rig(rng, n=4, size=(320, 240), distortion=True):
-    """Cameras 3-5 m from the body, random heading, height and roll, mild distortion."""
-    cams = []
-    for i in range(n):
-        heading = rng.uniform(0, 2 * np.pi)
-        r = rng.uniform(3.0, 5.0)
-        centre = (r * np.cos(heading), r * np.sin(heading), rng.uniform(0.3, 2.5))
-        target = (rng.normal(0, 0.1), rng.normal(0, 0.1), rng.uniform(0.7, 1.1))
-        dist = rng.normal(0, [0.05, 0.02, 0.002, 0.002, 0.0]) if distortion else None
-        cams.append(
-            Camera.look_at(f"r{i}", centre, target, size, rng.uniform(50, 65), rng.uniform(-20, 20), dist)
-        )
-    return Rig(tuple(cams))
 
 
 def one_cone(shape: ConeShape, R, t, colour=(0.5, 0.5, 0.5)) -> PosedCones:

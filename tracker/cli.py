@@ -23,7 +23,8 @@ from pathlib import Path
 from tracker.errors import TrackerError
 
 
-def _size(text: str) -> tuple[int, int]:
+def parse_size(text: str) -> tuple[int, int]:
+    """argparse type of an image size written WIDTHxHEIGHT, e.g. 640x480."""
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
@@ -211,7 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("demo", help="synthesise a take from a shipped clip, track it and evaluate")
     s.add_argument("--clip", default="walk", help="shipped clip: walk or kick (default walk)")
     s.add_argument("--cameras", type=int, default=6)
-    s.add_argument("--size", type=_size, default=(640, 480))
+    s.add_argument("--size", type=parse_size, default=(640, 480))
     s.add_argument("--frames", type=int, default=None, help="frames to use (default: the whole clip)")
     s.add_argument("--out", default="demo_out", help="folder for the take and the result")
     s.add_argument("--quiet", action="store_true")
@@ -228,7 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--motion", required=True, help="TRC clip (Z-up, body keypoint names)")
     s.add_argument("--out", required=True, help="take folder to write")
     s.add_argument("--cameras", type=int, default=6, help="ring of N cameras (default 6)")
-    s.add_argument("--size", type=_size, default=(640, 480), help="image size, e.g. 640x480")
+    s.add_argument("--size", type=parse_size, default=(640, 480), help="image size, e.g. 640x480")
     s.add_argument("--rig", default=None, help="calibration TOML instead of a ring")
     s.add_argument("--frames", type=int, default=None, help="number of frames (after looping)")
     s.add_argument(

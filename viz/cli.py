@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from tracker.cli import parse_size
 from tracker.errors import TrackerError
 
 VIDEO_EXTENSIONS = (".mp4", ".m4v", ".mov", ".avi")
@@ -49,18 +50,10 @@ def add_commands(subparsers) -> None:
     s.add_argument("--frames", default=None, help="video frames A:B (take frame numbers, B excluded)")
     s.add_argument("--no-hidden", dest="hidden", action="store_false", help="draw visible contours only")
     s.add_argument("--samples", type=int, default=20, help="contour samples per generator line")
-    s.add_argument("--crop", type=_size, default=None, help="cut each view around the body, tile size WxH")
+    s.add_argument(
+        "--crop", type=parse_size, default=None, help="cut each view around the body, tile size WxH"
+    )
     s.set_defaults(func=cmd_overlay)
-
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must look like 240x320, got {text!r}") from None
-    if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError(f"size must be positive, got {text!r}")
-    return w, h
 
 
 # --- view --------------------------------------------------------------------------------------

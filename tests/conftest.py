@@ -1,0 +1,28 @@
+"""Shared fixtures and helpers of the test suite."""
+
+import numpy as np
+import pytest
+
+from tracker.body import Body
+from tracker.camera import Camera, Rig
+
+
+@pytest.fixture(scope="module")
+def body():
+    """The shipped default body."""
+    return Body.from_urdf()
+
+
+def random_rig(rng, n=4, size=(320, 240), distortion=True):
+    """Cameras 3-5 m from the body, random heading, height and roll, mild distortion."""
+    cams = []
+    for i in range(n):
+        heading = rng.uniform(0, 2 * np.pi)
+        r = rng.uniform(3.0, 5.0)
+        centre = (r * np.cos(heading), r * np.sin(heading), rng.uniform(0.3, 2.5))
+        target = (rng.normal(0, 0.1), rng.normal(0, 0.1), rng.uniform(0.7, 1.1))
+        dist = rng.normal(0, [0.05, 0.02, 0.002, 0.002, 0.0]) if distortion else None
+        cams.append(
+            Camera.look_at(f"r{i}", centre, target, size, rng.uniform(50, 65), rng.uniform(-20, 20), dist)
+        )
+    return Rig(tuple(cams))
