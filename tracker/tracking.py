@@ -36,7 +36,10 @@ from tracker.errors import TrackingError
 from tracker.solver import FitResult, FrameSolver, SolverOptions
 
 EvidenceFn = Callable[[int, Mapping[str, tuple | None]], Mapping[str, object]]
-"""(frame index, predicted box per camera name) -> Evidence per camera name."""
+"""(frame index, predicted box per camera name) -> Evidence per camera name. A camera whose box
+is None has nobody predicted in it (no evidence needed); an empty mapping means there is no
+prediction to trust (the previous frame had no evidence): build every camera's evidence from
+its whole image."""
 
 
 @dataclass(frozen=True)
@@ -187,6 +190,7 @@ class Tracker:
         self._last = body.clip(q0)  # the previous frame's output
         self._velocity: np.ndarray | None = None  # (nv,) per frame; None: unknown
         self._good = self._last  # the last pose that passed every check
+        self._coasting = 0  # frames in a row without evidence
         self._last_good = False  # the previous frame was fitted and passed the checks (q0 is
         # an initial guess: no velocity from it)
         self._first = True
@@ -201,19 +205,18 @@ class Tracker:
         prediction) or "bad" (fitted but flagged). The state depends only on these, so that
         ``restore`` can replay a written run.
         """
-        model = self.body.model
         if kind == "good":
-            self._velocity = pin.difference(model, self._last, q) if self._last_good else None
+            self._velocity = pin.difference(self.body.model, self._last, q) if self._last_good else None
             self._good = q
             if rms is not None:
                 self._rms.append(rms)
             if unit is not None:
                 self._unit_cost.append(unit)
-        elif kind == "coast":
-            if self._velocity is not None:
-                self._velocity = self.options.coast_decay * self._velocity
-        else:
+        elif kind == "coast" and self._velocity is not None:
+            self._velocity = self.options.coast_decay * self._velocity
+        elif kind == "bad":
             self._velocity = None
+        self._coasting = self._coasting + 1 if kind == "coast" else 0
         self._last_good = kind == "good"
         self._last = q
         self._first = False
@@ -232,8 +235,10 @@ class Tracker:
                 kind = "good"
             rms = row.get("rms_px") or None
             unit = row.get("cost_per_point") or None
+            # a fresh copy: a row of a 2-D array can sit off the 16-byte alignment that fresh
+            # arrays have, and Eigen's unaligned code paths round differently (1e-12)
             self._advance(
-                np.asarray(q, float),
+                np.array(q, dtype=float, copy=True),
                 kind,
                 None if rms is None else float(rms),
                 None if unit is None else float(unit),
@@ -260,7 +265,7 @@ class Tracker:
         """Track one frame; ``evidence_fn(frame, boxes)`` builds its evidence."""
         q_pred = self.predict()
         t0 = time.perf_counter()
-        evidence = evidence_fn(frame, self.predicted_boxes(q_pred))
+        evidence = evidence_fn(frame, {} if self._coasting else self.predicted_boxes(q_pred))
         t1 = time.perf_counter()
         per_camera = [evidence.get(name) for name in self.rig.names]
         n_views = sum(1 for e in per_camera if e is not None and not e.empty)
