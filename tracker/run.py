@@ -206,14 +206,16 @@ def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_
             if backup.is_dir():
                 shutil.rmtree(backup)
         problems: dict[str, str] = {}
+        empty: list[str] = []
 
         def evidence_fn(i, boxes):
             images, masks, bad = reader.get(i, next_index=i + 1 if i + 1 < n_total else None)
             problems.clear()
             problems.update(bad)
             good = {n: im for n, im in images.items() if n not in bad}
-            evidence = builder.frame(good, boxes, masks and {n: m for n, m in masks.items() if n not in bad},
-                                     skip_unboxed=True)  # fmt: skip
+            # no boxes: the tracker has no prediction to trust (coasting), use the whole images
+            kept_masks = masks and {n: m for n, m in masks.items() if n not in bad}
+            evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=bool(boxes))
             for name in bad:
                 if name not in warned:
                     warned.add(name)
@@ -225,13 +227,20 @@ def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_
                 evidence[name] = Evidence.none(
                     name, rig[name].size, Roi(0, 0, 0, 0), f"unreadable: {bad[name]}"
                 )
+            # views where the person was predicted but no silhouette was found (gone black,
+            # noise, the person left that view): a note per camera
+            empty.clear()
+            empty.extend(
+                n for n, e in evidence.items() if n not in bad and e.empty and _silhouette_fault(e.reason)
+            )
             return evidence
 
         for i in range(start, n_total):
             outcome = tracker.step(i, evidence_fn)
-            if problems:
-                dropped = tuple(f"dropped:{name}" for name in rig.names if name in problems)
-                outcome = replace(outcome, flags=outcome.flags + dropped)
+            notes = tuple(f"dropped:{name}" for name in rig.names if name in problems)
+            notes += tuple(f"empty:{name}" for name in rig.names if name in empty)
+            if notes:
+                outcome = replace(outcome, flags=outcome.flags + notes)
             writer.write(outcome.frame, outcome.q, outcome.keypoints, outcome.diagnostics())
             if progress is not None:
                 progress(outcome, n_total)
@@ -244,6 +253,11 @@ def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_
         writer.close()
         builder.close()
     return summary
+
+
+def _silhouette_fault(reason: str) -> bool:
+    """True for a view without evidence because of its image (not its predicted box)."""
+    return reason.startswith(("silhouette", "blank"))
 
 
 #: summary.json is rewritten every this many frames (and at the end).

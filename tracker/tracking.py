@@ -93,7 +93,8 @@ class TrackerOptions:
             raise ValueError("TrackerOptions: extra_iter, volume_views, limit_jump >= 0, coarse_scale > 0")
 
 
-#: Flags that mark a frame as failed; the others ("recovered", "dropped:<camera>") are notes.
+#: Flags that mark a frame as failed; the others are notes: "recovered", "dropped:<camera>" (its
+#: frame unreadable), "empty:<camera>" (a view predicted to show the person had no silhouette).
 FAILURE_FLAGS = ("no_evidence", "few_points", "jump", "outside_volume", "limits", "solver_error")
 
 
@@ -109,7 +110,7 @@ class FrameOutcome:
         n_views: cameras with evidence.
         fit_s, evidence_s: seconds spent fitting and building the evidence.
         flags: why the frame is suspect (FAILURE_FLAGS) and notes ("recovered",
-            "dropped:<camera>"); empty if fine.
+            "dropped:<camera>", "empty:<camera>"); empty if fine.
         retried: the frame was fitted a second time from the previous pose, and that fit kept.
     """
 
