@@ -91,6 +91,8 @@ class TrackerOptions:
             raise ValueError(f"TrackerOptions.coast_decay must be in [0, 1], got {self.coast_decay}")
         if min(self.extra_iter, self.volume_views, self.limit_jump) < 0 or self.coarse_scale <= 0:
             raise ValueError("TrackerOptions: extra_iter, volume_views, limit_jump >= 0, coarse_scale > 0")
+        if self.history < 1:
+            raise ValueError(f"TrackerOptions.history must be >= 1 frame, got {self.history}")
 
 
 #: Flags that mark a frame as failed; the others are notes: "recovered", "dropped:<camera>" (its
@@ -209,10 +211,12 @@ class Tracker:
         if kind == "good":
             self._velocity = pin.difference(self.body.model, self._last, q) if self._last_good else None
             self._good = q
+            # only the last ``history`` values are ever used: keep no more (flat memory)
+            keep = self.options.history - 1
             if rms is not None:
-                self._rms.append(rms)
+                self._rms = [*(self._rms[-keep:] if keep else []), rms]
             if unit is not None:
-                self._unit_cost.append(unit)
+                self._unit_cost = [*(self._unit_cost[-keep:] if keep else []), unit]
         elif kind == "coast" and self._velocity is not None:
             self._velocity = self.options.coast_decay * self._velocity
         elif kind == "bad":
