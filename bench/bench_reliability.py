@@ -138,11 +138,10 @@ def run(take: Path, out: Path, options: RunOptions | None = None) -> dict:
 
 
 def describe(flags: list[set[str]]) -> str:
-    """What the tracker did: its flags with frame counts."""
+    """What the tracker did: its flags, each with the number of frames that carry it."""
     counts: dict[str, int] = {}
     for f in flags:
-        for k in f:
-            key = {"dropped": "dropped view", "empty": "empty view"}.get(k.split(":")[0], k)
+        for key in {{"dropped": "dropped view", "empty": "empty view"}.get(k.split(":")[0], k) for k in f}:
             counts[key] = counts.get(key, 0) + 1
     return ", ".join(f"{k} x{v}" for k, v in sorted(counts.items())) or "nothing flagged"
 

@@ -199,3 +199,15 @@ def test_a_urdf_joint_without_limits_names_the_joint(take, capsys, tmp_path):
     status, err = _track(take, capsys, "--urdf", str(bad))
     line = _one_line_error(status, err)
     assert "nolimit.urdf" in line and joint.group(1) in line and "limits" in line
+
+
+def test_a_camera_folder_not_in_the_calibration_is_ignored_with_a_warning(take):
+    from tracker.camera import Rig
+    from tracker.evidence import TakeFrames
+
+    shutil.copytree(take / "images" / "cam3", take / "images" / "spare")
+    rig = Rig.load(take / "calibration.toml")
+    with pytest.warns(UserWarning, match=r"spare have frames but are not in the calibration"):
+        frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
+    assert frames.cameras == rig.names
+    frames.close()

@@ -208,7 +208,10 @@ def build_evidence(
         )
     if area > options.max_fill * silhouette.size:
         return Evidence.none(
-            camera, image_size, roi, "silhouette fills the region of interest (blank or noise frame?)",
+            camera,
+            image_size,
+            roi,
+            "silhouette fills the region of interest (blank or noise frame?)",
             silhouette,
         )
     edges = detect_edges(roi.crop(image), silhouette, options.edges)

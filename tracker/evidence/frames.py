@@ -187,6 +187,13 @@ class TakeFrames:
     def _validate(self) -> None:
         for name in self.cameras:
             self._sources[name] = self._open(name)
+        extra = sorted(set(self._camera_folders()) - set(self.cameras))
+        if extra:
+            warnings.warn(
+                f"take {self.take_dir}: camera(s) {', '.join(extra)} have frames but are not in the "
+                f"calibration ({', '.join(self.cameras)}): ignored",
+                stacklevel=3,
+            )
         counts = {name: src.n_frames for name, src in self._sources.items()}
         if len(set(counts.values())) > 1:
             raise FrameCountMismatch(counts, "frames")
@@ -215,15 +222,20 @@ class TakeFrames:
             path = self.take_dir / "videos" / f"{name}{ext}"
             if path.is_file():
                 return VideoSource(path, self.color)
-        found = sorted(
-            {p.name for p in (self.take_dir / "images").glob("*") if p.is_dir()}
-            | {p.stem for p in (self.take_dir / "videos").glob("*") if p.suffix.lower() in VIDEO_EXTENSIONS}
-        )
+        found = self._camera_folders()
         raise EvidenceError(
             f"camera {name!r}: neither {folder}/ nor {self.take_dir / 'videos' / name}"
             f"{{{','.join(VIDEO_EXTENSIONS)}}} exists; the calibration names cameras "
             f"{', '.join(self.cameras)}, the take folder has {', '.join(found) or 'no camera'}"
         )
+
+    def _camera_folders(self) -> list[str]:
+        """Names of the cameras the take folder has frames for (images/ folders, videos)."""
+        images = {p.name for p in (self.take_dir / "images").glob("*") if p.is_dir()}
+        videos = {
+            p.stem for p in (self.take_dir / "videos").glob("*") if p.suffix.lower() in VIDEO_EXTENSIONS
+        }
+        return sorted(images | videos)
 
     def _checked(self, name: str, source, index: int) -> np.ndarray:
         image = source.read(index)
