@@ -152,12 +152,14 @@ def track_take(
     try:
         n_total = len(take) if frames is None else min(int(frames), len(take))
         done = _read_done(out_dir) if resume else None
+        if done is not None and len(done[0]) == 0 and (init_trc is not None or init_q is not None):
+            done = None  # stopped before its first frame was written: start again
         if done is not None:
             _check_resume(out_dir, options)
             body = Body.from_urdf(out_dir / "body.urdf")
-            q0 = done[1][0] if len(done[1]) else None
-            if q0 is None or done[1].shape[1] != body.nq:
+            if len(done[0]) == 0 or done[1].shape[1] != body.nq:
                 raise TrackingError(f"{out_dir}: nothing to resume (q.csv has no complete row for this body)")
+            q0 = done[1][0]
         else:
             if resume and init_trc is None and init_q is None:
                 raise TrackingError(f"{out_dir}: nothing to resume (no q.csv) and no initial pose given")
