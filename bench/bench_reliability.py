@@ -33,14 +33,14 @@ import cv2
 import numpy as np
 
 from tracker.body import Body
-from tracker.camera import Rig
+from tracker.camera import Camera, Rig
 from tracker.evaluation import evaluate_run
 from tracker.evidence import EvidenceBuilder, TakeFrames
 from tracker.io.results import read_q_csv, read_results
 from tracker.io.trc import Trc, read_trc
 from tracker.run import RunOptions, track_take
 from tracker.synthetic import synthesise_take
-from tracker.tracking import FAILURE_FLAGS, Tracker, TrackerOptions
+from tracker.tracking import FAILURE_FLAGS, Tracker, TrackerOptions, capture_counts
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "motions"
 LOCAL = Path(__file__).resolve().parents[1] / "tracker" / "data"
@@ -146,7 +146,7 @@ def describe(flags: list[set[str]]) -> str:
     return ", ".join(f"{k} x{v}" for k, v in sorted(counts.items())) or "nothing flagged"
 
 
-def fault_table(work: Path, size, threshold: float) -> list[str]:
+def fault_table(work: Path, size, threshold: float, only_walk_out: bool = False) -> list[str]:
     take = make_take(work, "walk", clip_path("walk"), size)
     n = len(read_trc(take / "truth.trc").points)
     rng = np.random.default_rng(1)
@@ -172,7 +172,7 @@ def fault_table(work: Path, size, threshold: float) -> list[str]:
         "| fault | what the tracker did | frames lost | MPJPE after (mean / max, mm) |",
         "|---|---|---|---|",
     ]
-    for label, kind, frames, camera, options in cases:
+    for label, kind, frames, camera, options in [] if only_walk_out else cases:
         src = (
             take
             if kind is None
@@ -186,8 +186,9 @@ def fault_table(work: Path, size, threshold: float) -> list[str]:
             f"| {label} | {describe(r['flags'])} | {lost} of {n} | {after.mean():.1f} / {after.max():.1f} |"
         )
         print(rows[-1], flush=True)
-    rows.append(knocked_row(take, threshold))
-    print(rows[-1], flush=True)
+    if not only_walk_out:
+        rows.append(knocked_row(take, threshold))
+        print(rows[-1], flush=True)
     rows.append(walk_out_row(work, size, threshold))
     print(rows[-1], flush=True)
     return rows
@@ -234,16 +235,33 @@ def knocked_row(take: Path, threshold: float) -> str:
 
 
 def walk_out_row(work: Path, size, threshold: float) -> str:
-    """walk looped 8 times (10 m): the subject walks out of the ring of cameras (radius 4 m)."""
-    take = make_take(work, "walk_x8", _looped("walk", 8), size)
+    """walk looped 4 times (5 m) through a ring of radius 4 m centred on its start: the subject
+    walks from the centre out of the capture volume."""
+    take = work / "takes" / f"walk_out-{size[0]}x{size[1]}"
+    if not (take / "truth.trc").is_file():
+        start = np.array([-2.5, 0.0])  # the looped, centred clip starts here
+        cams = []
+        for i in range(6):
+            a = np.radians(30 + 60 * i)  # no camera on the path (y = 0)
+            centre = (start[0] + 4 * np.cos(a), 4 * np.sin(a), 1.2)
+            cams.append(Camera.look_at(f"cam{i}", centre, (start[0], 0.0, 0.9), size, 50.0))
+        rig_path = work / "walk_out_rig.toml"
+        Rig(tuple(cams)).save(rig_path)
+        synthesise_take(clip_path("walk"), take, rig_path=rig_path, loop=4, seed=0)
     r = run(take, work / "results" / "walk_out")
     err, flags = r["err"], r["flags"]
-    inside = [i for i, f in enumerate(flags) if not f & set(FAILURE_FLAGS)]
-    first_out = next((i for i, f in enumerate(flags) if "outside_volume" in f or "no_evidence" in f), None)
+    hip = read_trc(take / "truth.trc").marker("Hip")
+    rig = Rig.load(take / "calibration.toml")
+    seen = capture_counts(rig, hip) >= 2
+    left = int(np.argmin(seen)) if not seen.all() else len(err)
+    flagged = [i for i, f in enumerate(flags) if f & set(FAILURE_FLAGS)]
+    inside = err[:left]
     return (
-        f"| subject walks out of the capture volume (walk x8, {len(err)} frames) | {describe(flags)}"
-        f" (first at frame {first_out}) | {int(np.sum(err > threshold))} of {len(err)} | "
-        f"unflagged frames: {err[inside].mean():.1f} / {err[inside].max():.1f} |"
+        f"| subject walks out of the capture volume (walk x4 from the centre of the ring, {len(err)} frames; "
+        f"the pelvis leaves the 2-camera volume at frame {left}) | {describe(flags)}; first failure flag at "
+        f"frame {flagged[0] if flagged else None}, frames after leaving flagged: "
+        f"{sum(1 for i in flagged if i >= left)} of {len(err) - left} | {int(np.sum(inside > threshold))} of "
+        f"{left} before leaving | before leaving: {inside.mean():.1f} / {inside.max():.1f} |"
     )
 
 
@@ -357,6 +375,7 @@ def main() -> None:
     p.add_argument("--skip-long", action="store_true")
     p.add_argument("--skip-faults", action="store_true")
     p.add_argument("--skip-clips", action="store_true")
+    p.add_argument("--only-walk-out", action="store_true", help="of the fault table, only the walk-out row")
     args = p.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
     work = Path(args.work)
@@ -372,7 +391,7 @@ def main() -> None:
     )
     if not args.skip_faults:
         print("\nfaults (walk):")
-        fault_table(work, size, args.threshold_mm)
+        fault_table(work, size, args.threshold_mm, args.only_walk_out)
     if not args.skip_clips:
         print("\nfraction of frames tracked (mean MPJPE), background subtraction:")
         clip_table(work, args.clips, size, args.threshold_mm)
