@@ -8,9 +8,12 @@ motion the cap, not the evidence, is what loses a limb.
 
 Every fit is checked for divergence: the RMS chamfer distance jumps ("jump"), keypoints leave
 the capture volume ("outside_volume": seen by fewer than ``volume_views`` cameras), joints newly
-pinned at their limits ("limits"), a non-finite result ("solver_error"). A suspect fit is
-redone from the last good pose, once with more Levenberg-Marquardt damping and once coarse to
-fine (a wide robust loss first); the best clean candidate is kept ("recovered"). Frames without
+pinned at their limits ("limits"), part of the silhouettes' outline far from every contour
+generator of the model ("unexplained": the reverse chamfer test, which sees a limb lost inside
+the torso), a non-finite result ("solver_error"). A suspect fit is redone from the last good
+pose, once with more Levenberg-Marquardt damping and once coarse to fine (a wide robust loss
+first), and from the current root with the last good joint angles; the best clean candidate is
+kept ("recovered"), else the one that explains the most. Frames without
 evidence ("no_evidence", or "few_points") carry the prediction with a decaying velocity
 (``coast_decay``), so that the pose coasts to a stop instead of flying off, and tracking picks
 up from there when the evidence returns.
@@ -26,6 +29,7 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 import pinocchio as pin
 
@@ -33,6 +37,7 @@ from tracker.body import Body
 from tracker.camera import Rig
 from tracker.contours import extremal_contours
 from tracker.errors import TrackingError
+from tracker.evidence.chamfer import silhouette_boundary
 from tracker.solver import FitResult, FrameSolver, SolverOptions
 
 EvidenceFn = Callable[[int, Mapping[str, tuple | None]], Mapping[str, object]]
@@ -63,9 +68,18 @@ class TrackerOptions:
         recovery_damping: initial LM damping of the recovery fit (the solver's is 1e-3).
         coarse_scale: robust-loss scale factor of the coarse pass of the recovery.
         volume_views: a keypoint is in the capture volume when it lies in front of and inside
-            the image of at least this many cameras; 0 disables the test.
+            the image of at least this many cameras (at most the rig's size); 0 disables the
+            test. Three, not two: a ring's two-camera volume reaches far out along the axes of
+            opposite cameras, where two nearly collinear views cannot fix the depth.
         limit_jump: this many joints newly at a limit (compared with the last good pose) is
             a divergence; 0 disables the test.
+        unexplained_max: a fit whose contour generators leave more than this fraction of the
+            silhouettes' boundary pixels farther than ``unexplained_px`` from any of them is
+            flagged "unexplained": a limb lost inside the torso leaves the image's limb
+            unexplained, which the one-sided chamfer cost cannot see (at the true pose the
+            fraction is 0.03-0.06 on the synthetic takes, a lost arm 0.12-0.17); 0 disables.
+        unexplained_px: distance from the model's contour generators beyond which a
+            silhouette boundary pixel is unexplained, pixels.
     """
 
     solver: SolverOptions = field(default_factory=SolverOptions)
@@ -79,8 +93,10 @@ class TrackerOptions:
     recover: bool = True
     recovery_damping: float = 1.0
     coarse_scale: float = 4.0
-    volume_views: int = 2
+    volume_views: int = 3
     limit_jump: int = 4
+    unexplained_max: float = 0.10
+    unexplained_px: float = 4.0
 
     def __post_init__(self):
         if self.prediction not in ("velocity", "previous"):
@@ -97,7 +113,9 @@ class TrackerOptions:
 
 #: Flags that mark a frame as failed; the others are notes: "recovered", "dropped:<camera>" (its
 #: frame unreadable), "empty:<camera>" (a view predicted to show the person had no silhouette).
-FAILURE_FLAGS = ("no_evidence", "few_points", "jump", "outside_volume", "limits", "solver_error")
+FAILURE_FLAGS = (
+    "no_evidence", "few_points", "jump", "outside_volume", "limits", "unexplained", "solver_error",
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -280,11 +298,11 @@ class Tracker:
             flags.append("no_evidence")
         else:
             fit, retried = self._fit(q_pred, per_camera)
-            problems = self.check(fit)
+            problems = self.check(fit, per_camera)
             if problems and self.options.recover and fit is not None and "few_points" not in problems:
                 better = self._recover(fit, problems, q_pred, per_camera)
                 if better is not None:
-                    fit, problems = better, self.check(better)
+                    fit, problems = better, self.check(better, per_camera)
                     if not problems:
                         flags.append("recovered")
             flags[:0] = problems
@@ -301,8 +319,13 @@ class Tracker:
         kp = self.body.keypoints(q)
         return FrameOutcome(frame, q, kp, fit, n_views, t2 - t1, t1 - t0, tuple(flags), retried)
 
-    def check(self, fit: FitResult | None) -> list[str]:
-        """Failure flags of a fit against the recent history (empty: the fit looks right)."""
+    def check(self, fit: FitResult | None, evidence: list | None = None) -> list[str]:
+        """Failure flags of a fit against the recent history (empty: the fit looks right).
+
+        Args:
+            fit: the fit.
+            evidence: per camera of the rig, its Evidence (or None): enables "unexplained".
+        """
         o = self.options
         if fit is None or not np.all(np.isfinite(fit.q)) or not np.isfinite(fit.cost):
             return ["solver_error"]
@@ -313,8 +336,9 @@ class Tracker:
         if recent and fit.rms_px > max(o.jump_min_px, o.jump_factor * float(np.median(recent))):
             flags.append("jump")
         if o.volume_views > 0:
-            inside = capture_counts(self.rig, self.body.keypoints(fit.q)) >= o.volume_views
-            was_inside = capture_counts(self.rig, self.body.keypoints(self._good)) >= o.volume_views
+            need = min(o.volume_views, len(self.rig))
+            inside = capture_counts(self.rig, self.body.keypoints(fit.q)) >= need
+            was_inside = capture_counts(self.rig, self.body.keypoints(self._good)) >= need
             if np.any(was_inside & ~inside):
                 flags.append("outside_volume")
         if (
@@ -322,7 +346,39 @@ class Tracker:
             and np.count_nonzero(self._at_limit(fit.q) & ~self._at_limit(self._good)) >= o.limit_jump
         ):
             flags.append("limits")
+        if evidence is not None and o.unexplained_max > 0:
+            if self.unexplained(fit.q, evidence) > o.unexplained_max:
+                flags.append("unexplained")
         return flags
+
+    def unexplained(self, q: np.ndarray, evidence: list) -> float:
+        """Fraction of the silhouettes' boundary pixels farther than ``unexplained_px`` from
+        every contour generator of the body at q (all views with evidence pooled; 0 without).
+
+        The reverse of the chamfer cost: the cost measures model to image, this image to
+        model. The generators are drawn as full segments (occluded ones too: they lie inside
+        the silhouette, where no boundary pixel is); the end caps are not drawn, which leaves
+        ~3-6% of the boundary (hands, feet, head) unexplained at the true pose.
+        """
+        con = extremal_contours(self.body, q, self.rig, samples_per_line=2, sliding=False, visibility=False)
+        # two samples per line at 1/4 and 3/4: the segment's ends are 1/2 a step beyond each
+        seg = con.points.reshape(-1, 2, 2)
+        ends = np.stack([1.5 * seg[:, 0] - 0.5 * seg[:, 1], 1.5 * seg[:, 1] - 0.5 * seg[:, 0]], axis=1)
+        cam_of = con.camera[::2]
+        total = far = 0
+        for j, ev in enumerate(evidence):
+            if ev is None or ev.empty:
+                continue
+            ys, xs = np.nonzero(silhouette_boundary(ev.silhouette))
+            if not len(xs):
+                continue
+            canvas = np.full(ev.silhouette.shape, 255, np.uint8)
+            lines = np.round(ends[cam_of == j] - [ev.roi.x0, ev.roi.y0]).astype(np.int32)
+            cv2.polylines(canvas, list(lines), False, 0, 1)
+            distance = cv2.distanceTransform(canvas, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            total += len(xs)
+            far += int(np.count_nonzero(distance[ys, xs] > self.options.unexplained_px))
+        return far / total if total else 0.0
 
     def _at_limit(self, q: np.ndarray) -> np.ndarray:
         tol = 1e-6
@@ -387,17 +443,29 @@ class Tracker:
             fine = self._solve(self._damped, coarse.q, per_camera, q_prior=self._good)
             if fine is not None:
                 candidates.append(replace(fine, iterations=coarse.iterations + fine.iterations))
+        # the limbs re-initialised: the current root with the last good joint angles
+        reset = fit.q.copy()
+        reset[7:] = self._good[7:]
+        limbs = self._solve(self._damped, reset, per_camera)
+        if limbs is not None:
+            candidates.append(limbs)
         if not candidates:
             return None
 
         def unit(f: FitResult) -> float:
             return f.cost / max(f.n_points, 1)
 
-        clean = [f for f in candidates if not self.check(f)]
-        best = min(clean or candidates, key=unit)
-        if clean or unit(best) < unit(fit):
-            return best
-        return None
+        checks = [self.check(f, per_camera) for f in candidates]
+        clean = [f for f, c in zip(candidates, checks, strict=True) if not c]
+        if clean:
+            return min(clean, key=unit)
+        if "unexplained" in problems:  # keep the candidate that explains the most
+            best = min(candidates, key=lambda f: self.unexplained(f.q, per_camera))
+            if self.unexplained(best.q, per_camera) < self.unexplained(fit.q, per_camera):
+                return best
+            return None
+        best = min(candidates, key=unit)
+        return best if unit(best) < unit(fit) else None
 
     def run(
         self,
