@@ -11,7 +11,8 @@ long take (drift, memory, resume).
    the loop without this issue's additions (no continued fits, no divergence checks or
    recovery) measured in the same run.
 3. Long takes: walk and dance_a played forward then backward (an in-place loop: the subject
-   stays in the capture volume; a plain loop of these clips walks out of it) to 700 frames; MPJPE of the first and last 100 frames, RSS of the process
+   stays in the capture volume; a plain loop of these clips walks out of it) to 700 frames,
+   with eased turns (a cosine time warp: no faster than the clip, stopping at each turn); MPJPE of the first and last 100 frames, RSS of the process
    every 100 frames, and a run interrupted at frame 350 then resumed, compared with the
    unbroken run.
 
@@ -73,11 +74,24 @@ def make_take(work: Path, name: str, motion, size, frames=None) -> Path:
     return take
 
 
-def palindrome(trc: Trc, frames: int) -> Trc:
-    """The clip forward then backward, repeated to ``frames`` frames (stays in place)."""
-    cycle = np.concatenate([trc.points, trc.points[-2:0:-1]])
-    reps = -(-frames // len(cycle))
-    points = np.concatenate([cycle] * reps)[:frames]
+def palindrome(trc: Trc, frames: int, eased: bool = True) -> Trc:
+    """The clip played forward then backward, repeated to ``frames`` frames: it stays in place.
+
+    ``eased``: with a cosine time warp, clip position ``(L - 1) (1 - cos(pi t / T)) / 2`` with
+    ``T = (L - 1) pi / 2`` frames, so that the motion slows to a stop at each turn and is
+    nowhere faster than the original (keypoints interpolated linearly between frames);
+    otherwise the direction flips within one frame (a velocity jump no real motion has).
+    """
+    L = len(trc.points)
+    if eased:
+        T = (L - 1) * np.pi / 2
+        phase = (L - 1) * (1 - np.cos(np.pi * np.arange(frames) / T)) / 2
+        i0 = np.clip(np.floor(phase).astype(int), 0, L - 2)
+        w = (phase - i0)[:, None, None]
+        points = (1 - w) * trc.points[i0] + w * trc.points[i0 + 1]
+    else:
+        cycle = np.concatenate([trc.points, trc.points[-2:0:-1]])
+        points = np.concatenate([cycle] * -(-frames // len(cycle)))[:frames]
     n = len(points)
     return Trc(trc.names, points, np.arange(n) / trc.rate, np.arange(1, n + 1), trc.rate, trc.units)
 
@@ -235,11 +249,11 @@ def knocked_row(take: Path, threshold: float) -> str:
 
 
 def walk_out_row(work: Path, size, threshold: float) -> str:
-    """walk looped 4 times (5 m) through a ring of radius 4 m centred on its start: the subject
-    walks from the centre out of the capture volume."""
-    take = work / "takes" / f"walk_out-{size[0]}x{size[1]}"
+    """walk looped 8 times (10 m) from the centre of a ring of radius 4 m: the subject walks
+    out of the capture volume."""
+    take = work / "takes" / f"walk_out8-{size[0]}x{size[1]}"
     if not (take / "truth.trc").is_file():
-        start = np.array([-2.5, 0.0])  # the looped, centred clip starts here
+        start = np.array([-5.0, 0.0])  # the looped (8 x 1.24 m), centred clip starts here
         cams = []
         for i in range(6):
             a = np.radians(30 + 60 * i)  # no camera on the path (y = 0)
@@ -247,7 +261,7 @@ def walk_out_row(work: Path, size, threshold: float) -> str:
             cams.append(Camera.look_at(f"cam{i}", centre, (start[0], 0.0, 0.9), size, 50.0))
         rig_path = work / "walk_out_rig.toml"
         Rig(tuple(cams)).save(rig_path)
-        synthesise_take(clip_path("walk"), take, rig_path=rig_path, loop=4, seed=0)
+        synthesise_take(clip_path("walk"), take, rig_path=rig_path, loop=8, seed=0)
     r = run(take, work / "results" / "walk_out")
     err, flags = r["err"], r["flags"]
     hip = read_trc(take / "truth.trc").marker("Hip")
@@ -257,7 +271,7 @@ def walk_out_row(work: Path, size, threshold: float) -> str:
     flagged = [i for i, f in enumerate(flags) if f & set(FAILURE_FLAGS)]
     inside = err[:left]
     return (
-        f"| subject walks out of the capture volume (walk x4 from the centre of the ring, {len(err)} frames; "
+        f"| subject walks out of the capture volume (walk x8 from the centre of the ring, {len(err)} frames; "
         f"the pelvis leaves the 2-camera volume at frame {left}) | {describe(flags)}; first failure flag at "
         f"frame {flagged[0] if flagged else None}, frames after leaving flagged: "
         f"{sum(1 for i in flagged if i >= left)} of {len(err) - left} | {int(np.sum(inside > threshold))} of "
@@ -300,9 +314,10 @@ def clip_table(work: Path, clips, size, threshold: float) -> list[str]:
 # --- the long take ----------------------------------------------------------------------------
 
 
-def long_take(work: Path, clip: str, size, frames: int) -> list[str]:
-    take = make_take(work, f"{clip}_pal{frames}", palindrome(read_trc(clip_path(clip)), frames), size)
-    out = work / "results" / f"long_{clip}"
+def long_take(work: Path, clip: str, size, frames: int, eased: bool = True) -> list[str]:
+    tag = f"{clip}_{'eased' if eased else 'sharp'}{frames}"
+    take = make_take(work, tag, palindrome(read_trc(clip_path(clip)), frames, eased), size)
+    out = work / "results" / f"long_{tag}"
     samples = []
 
     def progress(outcome, total):
@@ -318,7 +333,7 @@ def long_take(work: Path, clip: str, size, frames: int) -> list[str]:
     err = evaluate_run(res, read_trc(take / "truth.trc")).per_frame_mm
     flagged = sum(1 for r in res.diagnostics if r["failed"] == "1")
     rows = [
-        f"long take: {clip} forward and backward, {len(err)} frames, 6 cameras {size[0]}x{size[1]}, "
+        f"long take: {clip} forward and backward ({'eased' if eased else 'sharp'} turns), {len(err)} frames, 6 cameras {size[0]}x{size[1]}, "
         f"{wall:.0f} s ({len(err) / wall:.1f} fps), flagged frames {flagged}",
         f"  MPJPE first 100 frames {err[:100].mean():.1f} mm (max {err[:100].max():.1f}), "
         f"last 100 {err[-100:].mean():.1f} mm (max {err[-100:].max():.1f}), all {err.mean():.1f} mm",
@@ -333,7 +348,7 @@ def long_take(work: Path, clip: str, size, frames: int) -> list[str]:
         )
 
     # resume: stop at half way, resume, compare with the unbroken run
-    broken = work / "results" / f"long_{clip}_resumed"
+    broken = work / "results" / f"long_{tag}_resumed"
     if broken.exists():
         shutil.rmtree(broken)
 
@@ -371,6 +386,7 @@ def main() -> None:
     p.add_argument("--clips", nargs="*", default=["walk", "run", "kick", "punch", "dance_a"])
     p.add_argument("--long-frames", type=int, default=700)
     p.add_argument("--long-clips", nargs="*", default=["walk", "dance_a"])
+    p.add_argument("--sharp-turns", action="store_true", help="long takes turn within one frame")
     p.add_argument("--threshold-mm", type=float, default=30.0)
     p.add_argument("--skip-long", action="store_true")
     p.add_argument("--skip-faults", action="store_true")
@@ -398,7 +414,7 @@ def main() -> None:
     if not args.skip_long:
         for clip in args.long_clips:
             print()
-            long_take(work, clip, size, args.long_frames)
+            long_take(work, clip, size, args.long_frames, eased=not args.sharp_turns)
 
 
 if __name__ == "__main__":
