@@ -325,3 +325,29 @@ def test_velocity_coasting_decays(take):
         assert out.flags == ("no_evidence",)
         xs.append(out.q[0])
     np.testing.assert_allclose(np.diff(xs), [0.1, 0.05, 0.025], rtol=1e-9)
+
+
+def test_an_arm_lost_from_its_silhouette_is_unexplained(take):
+    """The reverse chamfer test: with both arms raised forward in the model while the image's
+    arms hang down, the image arms' outline is far from every contour generator."""
+    body = Body.from_urdf(take / "truth_body.urdf")
+    rig = Rig.load(take / "calibration.toml")
+    from tracker.io.results import read_q_csv
+
+    _, q_true, _ = read_q_csv(take / "truth_q.csv")
+    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
+    builder = EvidenceBuilder.from_take(frames)
+    tracker = Tracker(body, rig, q_true[4])
+    evidence = builder.take_frame(frames, 4, tracker.predicted_boxes(q_true[4]), skip_unboxed=True)
+    per_camera = [evidence[n] for n in rig.names]
+    wrong = q_true[4].copy()
+    for side in "rl":
+        wrong[7 + body.joint_names.index(f"shoulder_{side}_flexion")] = 1.5
+        wrong[7 + body.joint_names.index(f"elbow_{side}_flexion")] = 1.5
+    at_truth, lost = tracker.unexplained(q_true[4], per_camera), tracker.unexplained(wrong, per_camera)
+    # measured 0.02 at the truth (what is left: the end caps, not drawn) and 0.20 arms lost
+    assert at_truth < 0.05 and lost > 1.5 * TrackerOptions().unexplained_max
+    fit = replace(tracker.solver.fit(q_true[4], per_camera, q_prior=q_true[4]), q=wrong)
+    assert "unexplained" in tracker.check(fit, per_camera)
+    frames.close()
+    builder.close()
