@@ -353,7 +353,8 @@ class Tracker:
 
     def unexplained(self, q: np.ndarray, evidence: list) -> float:
         """Fraction of the silhouettes' boundary pixels farther than ``unexplained_px`` from
-        every contour generator of the body at q (all views with evidence pooled; 0 without).
+        every contour generator of the body at q (the views with evidence pooled, the worst
+        one left out when there are three or more; 0 without evidence).
 
         The reverse of the chamfer cost: the cost measures model to image, this image to
         model. The generators are drawn as full segments (occluded ones too: they lie inside
@@ -365,7 +366,7 @@ class Tracker:
         seg = con.points.reshape(-1, 2, 2)
         ends = np.stack([1.5 * seg[:, 0] - 0.5 * seg[:, 1], 1.5 * seg[:, 1] - 0.5 * seg[:, 0]], axis=1)
         cam_of = con.camera[::2]
-        total = far = 0
+        counts = []  # (unexplained, boundary pixels) per view
         for j, ev in enumerate(evidence):
             if ev is None or ev.empty:
                 continue
@@ -376,9 +377,11 @@ class Tracker:
             lines = np.round(ends[cam_of == j] - [ev.roi.x0, ev.roi.y0]).astype(np.int32)
             cv2.polylines(canvas, list(lines), False, 0, 1)
             distance = cv2.distanceTransform(canvas, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-            total += len(xs)
-            far += int(np.count_nonzero(distance[ys, xs] > self.options.unexplained_px))
-        return far / total if total else 0.0
+            counts.append((int(np.count_nonzero(distance[ys, xs] > self.options.unexplained_px)), len(xs)))
+        if len(counts) >= 3:  # without the worst view: one garbage silhouette (noise) is not a lost limb
+            counts.remove(max(counts, key=lambda c: c[0] / c[1]))
+        total = sum(c[1] for c in counts)
+        return sum(c[0] for c in counts) / total if total else 0.0
 
     def _at_limit(self, q: np.ndarray) -> np.ndarray:
         tol = 1e-6
