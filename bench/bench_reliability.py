@@ -46,7 +46,7 @@ from tracker.tracking import FAILURE_FLAGS, Tracker, TrackerOptions, capture_cou
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "motions"
 LOCAL = Path(__file__).resolve().parents[1] / "tracker" / "data"
 #: The loop as it was before the reliability work: no continued fits, no checks but the jump.
-PLAIN = TrackerOptions(extra_iter=0, recover=False, volume_views=0, limit_jump=0)
+PLAIN = TrackerOptions(extra_iter=0, recover=False, volume_views=0, limit_jump=0, unexplained_max=0)
 
 
 def clip_path(name: str) -> Path:
@@ -266,13 +266,13 @@ def walk_out_row(work: Path, size, threshold: float) -> str:
     err, flags = r["err"], r["flags"]
     hip = read_trc(take / "truth.trc").marker("Hip")
     rig = Rig.load(take / "calibration.toml")
-    seen = capture_counts(rig, hip) >= 2
+    seen = capture_counts(rig, hip) >= min(TrackerOptions().volume_views, len(rig))
     left = int(np.argmin(seen)) if not seen.all() else len(err)
     flagged = [i for i, f in enumerate(flags) if f & set(FAILURE_FLAGS)]
     inside = err[:left]
     return (
         f"| subject walks out of the capture volume (walk x8 from the centre of the ring, {len(err)} frames; "
-        f"the pelvis leaves the 2-camera volume at frame {left}) | {describe(flags)}; first failure flag at "
+        f"the pelvis leaves the 3-camera volume at frame {left}) | {describe(flags)}; first failure flag at "
         f"frame {flagged[0] if flagged else None}, frames after leaving flagged: "
         f"{sum(1 for i in flagged if i >= left)} of {len(err) - left} | {int(np.sum(inside > threshold))} of "
         f"{left} before leaving | before leaving: {inside.mean():.1f} / {inside.max():.1f} |"

@@ -13,7 +13,9 @@ generator of the model ("unexplained": the reverse chamfer test, which sees a li
 the torso), a non-finite result ("solver_error"). A suspect fit is redone from the last good
 pose, once with more Levenberg-Marquardt damping and once coarse to fine (a wide robust loss
 first), and from the current root with the last good joint angles; the best clean candidate is
-kept ("recovered"), else the one that explains the most. Frames without
+kept ("recovered"). A fit that is only "unexplained" is reported but kept for the prediction
+(it converged: part of the image is just not matched); after the other flags the prediction
+does not use the flagged fit's velocity. Frames without
 evidence ("no_evidence", or "few_points") carry the prediction with a decaying velocity
 (``coast_decay``), so that the pose coasts to a stop instead of flying off, and tracking picks
 up from there when the evidence returns.
@@ -116,6 +118,10 @@ class TrackerOptions:
 FAILURE_FLAGS = (
     "no_evidence", "few_points", "jump", "outside_volume", "limits", "unexplained", "solver_error",
 )  # fmt: skip
+#: Failure flags after which the fit is not trusted for the prediction (no velocity from it; the
+#: last good pose stays the recovery's start). "unexplained" alone is reported but trusted: the
+#: fit converged, part of the image is just not matched (a limb lost, or a garbage view).
+DIVERGENCE_FLAGS = ("jump", "outside_volume", "limits")
 
 
 @dataclass(frozen=True)
@@ -222,7 +228,7 @@ class Tracker:
     def _advance(self, q: np.ndarray, kind: str, rms: float | None = None, unit: float | None = None):
         """Update the loop state after a frame whose output is q.
 
-        ``kind``: "good" (fitted, passed the checks), "coast" (no evidence used: q is the
+        ``kind``: "good" (fitted, passed the divergence checks), "coast" (no evidence used: q is the
         prediction) or "bad" (fitted but flagged). The state depends only on these, so that
         ``restore`` can replay a written run.
         """
@@ -252,7 +258,7 @@ class Tracker:
             flags = set(filter(None, str(row.get("flags", "")).split("|")))
             if flags & {"no_evidence", "few_points", "solver_error"}:
                 kind = "coast"
-            elif flags & set(FAILURE_FLAGS):
+            elif flags & set(DIVERGENCE_FLAGS):
                 kind = "bad"
             else:
                 kind = "good"
@@ -309,12 +315,11 @@ class Tracker:
             if fit is not None and not {"few_points", "solver_error"} & set(problems):
                 q = fit.q
         t2 = time.perf_counter()
-        failed = any(f in FAILURE_FLAGS for f in flags)
         if fit is None or {"few_points", "solver_error"} & set(flags):
             self._advance(q, "coast")
-        elif failed:
+        elif any(f in DIVERGENCE_FLAGS for f in flags):
             self._advance(q, "bad")
-        else:
+        else:  # fine, or "unexplained" only: reported, but the fit is the best there is
             self._advance(q, "good", fit.rms_px, fit.cost / max(fit.n_points, 1))
         kp = self.body.keypoints(q)
         return FrameOutcome(frame, q, kp, fit, n_views, t2 - t1, t1 - t0, tuple(flags), retried)
@@ -462,10 +467,7 @@ class Tracker:
         clean = [f for f, c in zip(candidates, checks, strict=True) if not c]
         if clean:
             return min(clean, key=unit)
-        if "unexplained" in problems:  # keep the candidate that explains the most
-            best = min(candidates, key=lambda f: self.unexplained(f.q, per_camera))
-            if self.unexplained(best.q, per_camera) < self.unexplained(fit.q, per_camera):
-                return best
+        if set(problems) <= {"unexplained"}:  # only a clean candidate replaces a converged fit
             return None
         best = min(candidates, key=unit)
         return best if unit(best) < unit(fit) else None
