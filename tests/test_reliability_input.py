@@ -211,3 +211,18 @@ def test_a_camera_folder_not_in_the_calibration_is_ignored_with_a_warning(take):
         frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
     assert frames.cameras == rig.names
     frames.close()
+
+
+def test_track_resume_on_the_command_line_continues_to_the_same_result(take, capsys, tmp_path):
+    from tracker.io.results import read_results
+
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    common = ["--quiet", "--workers", "1", "--init", str(take / "truth.trc")]
+    assert main(["track", str(take), "--out", str(whole), *common]) == 0
+    assert main(["track", str(take), "--out", str(part), "--frames", "2", *common]) == 0
+    assert len(read_results(part).frames) == 2
+    assert main(["track", str(take), "--out", str(part), "--resume", "--quiet", "--workers", "1"]) == 0
+    capsys.readouterr()
+    a, b = read_results(whole), read_results(part)
+    assert len(b.frames) == 3 and b.summary["resumed_from"] == 2
+    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=1e-9)
