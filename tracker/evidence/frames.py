@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from tracker.errors import EvidenceError, FrameCountMismatch, ImageReadError, ImageSizeMismatch
+from tracker.evidence.roi import check_size
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv")
@@ -173,7 +174,7 @@ class TakeFrames:
             raise EvidenceError(f"take folder {self.take_dir} does not exist")
         if not sizes:
             raise EvidenceError("sizes must name at least one camera")
-        self.sizes = {name: _check_size(name, size) for name, size in sizes.items()}
+        self.sizes = {name: check_size(size, f"camera {name!r}: size") for name, size in sizes.items()}
         self.cameras = tuple(self.sizes)
         self.color = color
         self._sources = {}
@@ -362,13 +363,3 @@ class AvailableFrame(NamedTuple):
     images: dict[str, np.ndarray | None]
     masks: dict[str, np.ndarray | None] | None
     problems: dict[str, str]
-
-
-def _check_size(name: str, size) -> tuple[int, int]:
-    try:
-        width, height = (int(v) for v in size)
-    except (TypeError, ValueError):
-        raise EvidenceError(f"camera {name!r}: size must be (width, height) pixels, got {size!r}") from None
-    if width <= 0 or height <= 0:
-        raise EvidenceError(f"camera {name!r}: size must be positive (width, height), got {size!r}")
-    return width, height

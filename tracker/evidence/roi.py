@@ -83,7 +83,7 @@ class Roi:
         inf = np.inf
         left = top = right = bottom = True
         if image_size is not None:
-            width, height = _check_size(image_size)
+            width, height = check_size(image_size)
             left, top = self.x0 > 0, self.y0 > 0
             right, bottom = self.x1 < width, self.y1 < height
         rows = np.arange(self.height, dtype=float)
@@ -95,7 +95,7 @@ class Roi:
     @classmethod
     def full(cls, image_size: tuple[int, int]) -> Roi:
         """The whole image. ``image_size``: (width, height) pixels."""
-        width, height = _check_size(image_size)
+        width, height = check_size(image_size)
         return cls(0, 0, width, height)
 
     @classmethod
@@ -118,7 +118,7 @@ class Roi:
         Returns:
             The smallest pixel window holding every pixel centre of the grown box.
         """
-        width, height = _check_size(image_size)
+        width, height = check_size(image_size)
         values = np.asarray(bbox, dtype=float)
         if values.shape != (4,) or not np.all(np.isfinite(values)):
             raise EvidenceError(f"bbox must be 4 finite numbers (x0, y0, x1, y1), got {bbox!r}")
@@ -134,11 +134,12 @@ class Roi:
         return cls(int(x0), int(y0), int(x1), int(y1))
 
 
-def _check_size(image_size: tuple[int, int]) -> tuple[int, int]:
+def check_size(image_size, what: str = "image_size") -> tuple[int, int]:
+    """(width, height) as positive ints; EvidenceError naming ``what`` otherwise."""
     try:
         width, height = (int(v) for v in image_size)
     except (TypeError, ValueError):
-        raise EvidenceError(f"image_size must be (width, height), got {image_size!r}") from None
+        raise EvidenceError(f"{what} must be (width, height) pixels, got {image_size!r}") from None
     if width <= 0 or height <= 0:
-        raise EvidenceError(f"image_size must be positive (width, height), got {image_size!r}")
+        raise EvidenceError(f"{what} must be positive (width, height), got {image_size!r}")
     return width, height
