@@ -12,7 +12,7 @@ from tracker.evidence.builder import EvidenceBuilder
 from tracker.evidence.frames import TakeFrames
 from tracker.io.results import q_names, read_q_csv, read_results, write_q_csv
 from tracker.io.trc import read_trc
-from tracker.run import track_take
+from tracker.run import RunOptions, track_take
 from tracker.solver import FrameSolver, SolverOptions
 from tracker.synthetic import shipped_clip, synthesise_take
 
@@ -159,3 +159,19 @@ def test_fit_rejects_a_bad_start(truth):
         solver.fit(np.full(body.nq, np.nan), [None, None])
     with pytest.raises(TrackingError, match="evidence"):
         solver.fit(body.neutral(), [None])
+
+
+def test_tracking_at_half_resolution_uses_scaled_cameras_and_stays_accurate(take, truth, tmp_path):
+    body, q_true = truth
+    init = tmp_path / "q0.csv"
+    write_q_csv(init, q_true[0], q_names(body.joint_names))
+    options = RunOptions(image_scale=0.5)
+    summary = track_take(take, tmp_path / "half", init_q=init, body=body, options=options, frames=3)
+    res = read_results(tmp_path / "half")
+    ev = evaluate_run(res, read_trc(take / "truth.trc"))
+    assert summary["frames"] == 3
+    # 200x150 images: a pixel is ~1.2 cm at the subject, so a few mm more than full size
+    assert ev.mpjpe_mm < 12
+    assert Rig.load(tmp_path / "half" / "calibration.toml") == Rig.load(take / "calibration.toml")
+    with pytest.raises(TrackingError, match="image_scale"):
+        track_take(take, tmp_path / "bad", init_q=init, body=body, options=RunOptions(image_scale=2.0))

@@ -61,6 +61,20 @@ class Progress:
         sys.stderr.flush()
 
 
+def _image_scale(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"image scale must be a number in (0, 1] or 'auto', got {text!r}"
+        ) from None
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"image scale must be in (0, 1], got {text!r}")
+    return value
+
+
 def _solver_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("solver")
     g.add_argument("--method", choices=["lm", "gn"], default="lm", help="Levenberg-Marquardt or Gauss-Newton")
@@ -73,6 +87,9 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--prediction", choices=["velocity", "previous"], default="velocity")
     g.add_argument("--ignore-masks", action="store_true", help="background subtraction even if masks/ exist")
     g.add_argument("--workers", type=int, default=2, help="threads building the cameras' evidence")
+    g.add_argument("--image-scale", default="auto", type=_image_scale,
+                   help="process images at this fraction of their size, or 'auto' (default): "
+                        "at most 600 rows, e.g. 1920x1080 -> 960x540")  # fmt: skip
 
 
 def _run_options(args):
@@ -94,6 +111,7 @@ def _run_options(args):
         scale=not getattr(args, "no_scale", False),
         use_masks=not args.ignore_masks,
         workers=args.workers,
+        image_scale=args.image_scale,
     )
 
 

@@ -40,6 +40,10 @@ class RunOptions:
         scale: scale the body's segments to the subject from the init TRC (IK) first.
         workers: threads building the cameras' evidence in parallel.
         use_masks: use the take's masks/ when present; False: background subtraction always.
+        image_scale: process the images at this fraction of their resolution (the cameras are
+            scaled to match, ``Rig.scaled``); "auto": the largest of 1, 1/2, 1/3, ... that
+            brings every image to at most ``AUTO_MAX_HEIGHT`` rows, which keeps HD takes
+            near the cost of VGA ones.
     """
 
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
@@ -47,6 +51,25 @@ class RunOptions:
     scale: bool = True
     workers: int = 1
     use_masks: bool = True
+    image_scale: float | str = 1.0
+
+
+#: Image height (rows) that image_scale="auto" brings every camera down to.
+AUTO_MAX_HEIGHT = 600
+
+
+def image_scale_for(rig: Rig, setting: float | str) -> float:
+    """The processing scale of a rig for a RunOptions.image_scale setting."""
+    if setting == "auto":
+        tallest = max(cam.height for cam in rig.cameras)
+        return 1.0 / max(1, int(np.ceil(tallest / AUTO_MAX_HEIGHT)))
+    try:
+        value = float(setting)
+    except (TypeError, ValueError):
+        raise TrackingError(f"image_scale must be a number in (0, 1] or 'auto', got {setting!r}") from None
+    if not 0 < value <= 1:
+        raise TrackingError(f"image_scale must be in (0, 1], got {value}")
+    return value
 
 
 def load_rig(take_dir: Path) -> Rig:
@@ -148,7 +171,8 @@ def track_take(
     options = options or RunOptions()
     take_dir, out_dir = Path(take_dir), Path(out_dir)
     rig = load_rig(take_dir)
-    take = TakeFrames(take_dir, {cam.name: cam.size for cam in rig.cameras})
+    image_scale = image_scale_for(rig, options.image_scale)
+    take = TakeFrames(take_dir, {cam.name: cam.size for cam in rig.cameras}, scale=image_scale)
     try:
         n_total = len(take) if frames is None else min(int(frames), len(take))
         done = _read_done(out_dir) if resume else None
@@ -182,7 +206,9 @@ def track_take(
             body = Body.from_urdf(out_dir / "body.urdf")
             rig.save(out_dir / "calibration.toml")
             (out_dir / "run.json").write_text(json.dumps({"options": _options_dict(options)}, indent=2))
-        return _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_dir)
+        # the tracker sees the cameras at the processing resolution; the result keeps the original
+        work_rig = rig if image_scale == 1.0 else rig.scaled(image_scale)
+        return _track(take, work_rig, body, q0, out_dir, options, n_total, done, progress, take_dir)
     finally:
         take.close()
 

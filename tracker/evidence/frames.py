@@ -168,8 +168,19 @@ class TakeFrames:
         ImageReadError: a camera's first frame cannot be decoded.
     """
 
-    def __init__(self, take_dir: str | Path, sizes: Mapping[str, tuple[int, int]], color: bool = True):
+    def __init__(
+        self,
+        take_dir: str | Path,
+        sizes: Mapping[str, tuple[int, int]],
+        color: bool = True,
+        scale: float = 1.0,
+    ):
         self.take_dir = Path(take_dir)
+        if not (np.isfinite(scale) and 0 < scale <= 1):
+            raise EvidenceError(f"take {take_dir}: image scale must be in (0, 1], got {scale!r}")
+        #: images, masks and empty-scene frames are returned resized by this factor (cv2.resize,
+        #: area for images, nearest for masks), to match ``Camera.scaled(scale)``
+        self.scale = float(scale)
         if not self.take_dir.is_dir():
             raise EvidenceError(f"take folder {self.take_dir} does not exist")
         if not sizes:
@@ -213,7 +224,7 @@ class TakeFrames:
         for name in self.cameras:  # one decode per camera catches wrong sizes early
             self._checked(name, self._sources[name], 0)
             if name in self._masks:
-                self._checked(name, self._masks[name], 0)
+                self._checked(name, self._masks[name], 0, mask=True)
 
     def _open(self, name: str) -> ImageFolderSource | VideoSource:
         folder = self.take_dir / "images" / name
@@ -238,12 +249,19 @@ class TakeFrames:
         }
         return sorted(images | videos)
 
-    def _checked(self, name: str, source, index: int) -> np.ndarray:
+    def _checked(self, name: str, source, index: int, mask: bool = False) -> np.ndarray:
         image = source.read(index)
         got = (image.shape[1], image.shape[0])
         if got != self.sizes[name]:
             raise ImageSizeMismatch(name, source.file(index), self.sizes[name], got)
-        return image
+        return self._scaled(image, mask)
+
+    def _scaled(self, image: np.ndarray, mask: bool = False) -> np.ndarray:
+        if self.scale == 1.0:
+            return image
+        w, h = image.shape[1], image.shape[0]
+        size = (max(1, round(w * self.scale)), max(1, round(h * self.scale)))
+        return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST if mask else cv2.INTER_AREA)
 
     def _index(self, index: int) -> int:
         if not isinstance(index, (int, np.integer)) or not 0 <= index < self.n_frames:
@@ -279,7 +297,7 @@ class TakeFrames:
                 problems[name] = str(exc)
             if masks and name in self._masks:
                 try:
-                    mask_images[name] = self._checked(name, self._masks[name], index)
+                    mask_images[name] = self._checked(name, self._masks[name], index, mask=True)
                 except EvidenceError as exc:
                     mask_images[name] = None
                     problems.setdefault(name, str(exc))
@@ -302,7 +320,7 @@ class TakeFrames:
     def read_masks(self, index: int) -> dict[str, np.ndarray]:
         """Masks of frame ``index`` for the cameras that have them: ``{camera: (H, W) uint8}``."""
         index = self._index(index)
-        return {name: self._checked(name, src, index) for name, src in self._masks.items()}
+        return {name: self._checked(name, src, index, mask=True) for name, src in self._masks.items()}
 
     def background_frames(self, name: str) -> list[np.ndarray]:
         """Frames of the empty scene for camera ``name`` (empty list when there are none)."""
@@ -315,7 +333,7 @@ class TakeFrames:
             got = (image.shape[1], image.shape[0])
             if got != self.sizes[name]:
                 raise ImageSizeMismatch(name, path, self.sizes[name], got)
-            frames.append(image)
+            frames.append(self._scaled(image))
         return frames
 
     def camera_frames(self, name: str, max_frames: int) -> list[np.ndarray]:
