@@ -13,6 +13,12 @@ def body():
     return Body.from_urdf()
 
 
+@pytest.fixture(scope="module")
+def rig():
+    """A small ring of 3 cameras, 160x120."""
+    return Rig.ring(3, (160, 120))
+
+
 def random_rig(rng, n=4, size=(320, 240), distortion=True):
     """Cameras 3-5 m from the body, random heading, height and roll, mild distortion."""
     cams = []

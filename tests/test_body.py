@@ -6,14 +6,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from tracker.body import KEYPOINT_NAMES, Body
+from tracker.body import KEYPOINT_NAMES
 from tracker.errors import ModelError
 from tracker.numdiff import fd_jacobian, relative_error
-
-
-@pytest.fixture(scope="module")
-def body():
-    return Body.from_urdf()
 
 
 def test_default_body_has_the_papers_sizes(body):

@@ -8,7 +8,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from tracker.body import Body
 from tracker.errors import FormatError, TrackingError
 from tracker.ik import calibrate_segments, fit_keypoints, fit_sequence, fit_subject, initial_configuration
 from tracker.io.trc import read_trc
@@ -18,11 +17,6 @@ MOTIONS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "moti
 CLIPS = ["walk", "run", "kick", "punch", "dance_a"]
 #: The issue's target: mean keypoint residual of every frame of the walk, after scaling.
 WALK_TARGET = 0.015  # metres
-
-
-@pytest.fixture(scope="module")
-def body():
-    return Body.from_urdf()
 
 
 @pytest.fixture(scope="module")

@@ -6,20 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tracker.body import Body
-from tracker.camera import Rig
 from tracker.synth.render import PosedCones, render
 from tracker.synth.scene import Scene, SynthOptions
-
-
-@pytest.fixture(scope="module")
-def body():
-    return Body.from_urdf()
-
-
-@pytest.fixture(scope="module")
-def rig():
-    return Rig.ring(3, (160, 120))
 
 
 def test_background_is_deterministic_from_the_seed_and_differs_between_seeds(rig):

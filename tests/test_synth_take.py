@@ -10,8 +10,6 @@ import cv2
 import numpy as np
 import pytest
 
-from tracker.body import Body
-from tracker.camera import Rig
 from tracker.errors import CalibrationError, EvidenceError, FormatError, FrameCountMismatch, ImageSizeMismatch
 from tracker.io.trc import read_trc
 from tracker.synth.render import PosedCones, render
@@ -20,16 +18,6 @@ from tracker.synth.take import q_names, read_q_csv, read_take, write_q_csv
 from tracker.synth.writer import write_synthetic_take
 
 OPTIONS = SynthOptions(noise_sigma=3.0, clutter=3, illumination=0.1, background_frames=2, seed=11)
-
-
-@pytest.fixture(scope="module")
-def body():
-    return Body.from_urdf()
-
-
-@pytest.fixture(scope="module")
-def rig():
-    return Rig.ring(3, (160, 120))
 
 
 @pytest.fixture(scope="module")
