@@ -15,6 +15,8 @@ import pytest
 from scipy.spatial import cKDTree
 
 from tracker.errors import EvidenceError
+from tracker.evidence.chamfer import INNER_EDGE_DEPTH, signed_chamfer_from_crops
+from tracker.evidence.sampling import sample_map
 from tracker.evidence import (
     EdgeOptions,
     EvidenceBuilder,
@@ -255,7 +257,9 @@ def brute_force_distance(features):
     return tree.query(grid)[0].reshape(features.shape)
 
 
-def test_chamfer_is_zero_on_the_silhouette_boundary_and_on_edges(evidence):
+def test_chamfer_is_zero_on_the_silhouette_boundary_and_on_edges(scene):
+    model = GaussianBackground.from_frames(scene.empty_frames)
+    evidence = build_evidence(scene.frame, model, options=EvidenceOptions(subpixel=False))
     boundary = silhouette_boundary(evidence.silhouette) > 0
     assert boundary.sum() > 300
     assert (evidence.distance[boundary] == 0).all()
@@ -265,7 +269,7 @@ def test_chamfer_is_zero_on_the_silhouette_boundary_and_on_edges(evidence):
 
 @pytest.mark.parametrize("band", [0, 3])  # 0: one-transform path; 3: edges outside S, two
 def test_chamfer_equals_the_exact_distance_to_silhouette_plus_distance_to_edges(scene, band):
-    options = EvidenceOptions(edges=EdgeOptions(band=band))
+    options = EvidenceOptions(edges=EdgeOptions(band=band), subpixel=False)
     model = GaussianBackground.from_frames(scene.empty_frames)
     ev = build_evidence(scene.frame, model, options=options)
     if band:
@@ -273,6 +277,44 @@ def test_chamfer_equals_the_exact_distance_to_silhouette_plus_distance_to_edges(
     expected = brute_force_distance(ev.silhouette > 0) + brute_force_distance(ev.edges > 0)
     # The transform is exact; float32 rounding of distances up to ~400 px is ~3e-5 px.
     np.testing.assert_allclose(ev.distance, expected, rtol=0, atol=1e-3)
+
+
+def test_signed_chamfer_equals_its_formula_with_exact_distances(scene):
+    """s = 2 DT(not S) - 1.5 outside, -min(DT(S) - 0.5, DT(not E_in)) inside (brute force)."""
+    ev = build_evidence(scene.frame, GaussianBackground.from_frames(scene.empty_frames))
+    assert ev.chamfer.signed
+    inside = ev.silhouette > 0
+    depth = brute_force_distance(~inside)  # inside pixel -> nearest outside pixel
+    inner = (ev.edges > 0) & (depth >= INNER_EDGE_DEPTH)
+    assert inner.sum() > 50  # the inner line is there
+    inside_value = np.minimum(depth - 0.5, brute_force_distance(inner))
+    expected = np.where(inside, -inside_value, 2.0 * brute_force_distance(inside) - 1.5)
+    np.testing.assert_allclose(ev.distance, expected, rtol=0, atol=1e-3)
+
+
+def test_signed_chamfer_is_zero_on_the_true_outline_where_the_paper_map_reads_one_pixel(scene):
+    """Sampled on the continuous ellipse (S = pixel centres inside it), the signed map is
+    unbiased to the raster's resolution: |s| median < 0.25 px, 95% < 0.5 px. The paper's map
+    reads about 1 px there (bilinear between a boundary pixel's 0 and the next pixel's 2)."""
+    silhouette = (scene.person * 255).astype(np.uint8)
+    edges = silhouette_boundary(silhouette)
+    roi = Roi(0, 0, WIDTH, HEIGHT)
+    cx, cy, a, b, angle = ELLIPSE
+    t = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
+    c, s = np.cos(angle), np.sin(angle)
+    curve = np.column_stack(
+        [cx + a * np.cos(t) * c - b * np.sin(t) * s, cy + a * np.cos(t) * s + b * np.sin(t) * c]
+    )
+    signed = np.abs(sample_map(signed_chamfer_from_crops(silhouette, edges, roi).distance, (0, 0), curve).values)
+    paper = sample_map(compute_chamfer(silhouette, edges).distance, (0, 0), curve).values
+    assert np.median(signed) < 0.25 and np.quantile(signed, 0.95) < 0.5
+    assert np.median(paper) > 0.7
+    # the sign tells the side: 1.5 px inside the curve is negative, 1.5 px outside positive
+    normal = curve - (cx, cy)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    field = signed_chamfer_from_crops(silhouette, edges, roi).distance
+    assert (sample_map(field, (0, 0), curve - 1.5 * normal).values < 0).all()
+    assert (sample_map(field, (0, 0), curve + 1.5 * normal).values > 0).all()
 
 
 def test_chamfer_matches_the_continuous_geometry_up_to_the_pixel_raster(scene):

@@ -13,7 +13,9 @@ generator of the model ("unexplained": the reverse chamfer test, which sees a li
 the torso), a non-finite result ("solver_error"). A suspect fit is redone from the last good
 pose, once with more Levenberg-Marquardt damping and once coarse to fine (a wide robust loss
 first), and from the current root with the last good joint angles; the best clean candidate is
-kept ("recovered"). A fit that is only "unexplained" is reported but kept for the prediction
+kept ("recovered"). A fit still "unexplained" then gets the lost-limb search
+(``tracker.limbs``): limb postures sampled and ranked by silhouette disagreement, the best
+refitted, kept when the silhouettes agree better ("refound:<limb>"). A fit that is only "unexplained" is reported but kept for the prediction
 (it converged: part of the image is just not matched); after the other flags the prediction
 does not use the flagged fit's velocity. Frames without
 evidence ("no_evidence", or "few_points") carry the prediction with a decaying velocity
@@ -40,6 +42,7 @@ from tracker.camera import Rig
 from tracker.contours import extremal_contours
 from tracker.errors import TrackingError
 from tracker.evidence.chamfer import silhouette_boundary
+from tracker.limbs import LimbSearchOptions, search_limbs
 from tracker.solver import FitResult, FrameSolver, SolverOptions
 
 EvidenceFn = Callable[[int, Mapping[str, tuple | None]], Mapping[str, object]]
@@ -82,6 +85,8 @@ class TrackerOptions:
             fraction is 0.03-0.06 on the synthetic takes, a lost arm 0.12-0.17); 0 disables.
         unexplained_px: distance from the model's contour generators beyond which a
             silhouette boundary pixel is unexplained, pixels.
+        limbs: settings of the lost-limb search (``tracker.limbs``) run on fits still
+            "unexplained" after the recovery (with ``recover``); None disables it.
     """
 
     solver: SolverOptions = field(default_factory=SolverOptions)
@@ -99,6 +104,7 @@ class TrackerOptions:
     limit_jump: int = 4
     unexplained_max: float = 0.10
     unexplained_px: float = 4.0
+    limbs: LimbSearchOptions | None = field(default_factory=LimbSearchOptions)
 
     def __post_init__(self):
         if self.prediction not in ("velocity", "previous"):
@@ -311,6 +317,11 @@ class Tracker:
                     fit, problems = better, self.check(better, per_camera)
                     if not problems:
                         flags.append("recovered")
+            if "unexplained" in problems and self.options.recover and self.options.limbs is not None:
+                found, changed = self._search_limbs(fit, per_camera)
+                if found is not None:
+                    fit, problems = found, self.check(found, per_camera)
+                    flags.extend(f"refound:{limb}" for limb in changed)
             flags[:0] = problems
             if fit is not None and not {"few_points", "solver_error"} & set(problems):
                 q = fit.q
@@ -471,6 +482,15 @@ class Tracker:
             return None
         best = min(candidates, key=unit)
         return best if unit(best) < unit(fit) else None
+
+    def _search_limbs(self, fit: FitResult, per_camera: list) -> tuple[FitResult | None, tuple]:
+        """The lost-limb search from ``fit`` (``tracker.limbs``): its fit and the limbs it
+        changed, or (None, ()) when no limb explains the silhouettes better or the new fit
+        diverges."""
+        found, _, _, changed = search_limbs(self.solver, fit.q, per_camera, self.options.limbs)
+        if found is None or set(self.check(found, per_camera)) & set(DIVERGENCE_FLAGS):
+            return None, ()
+        return found, changed
 
     def run(
         self,

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from tracker.errors import EvidenceError
-from tracker.evidence.chamfer import ChamferMap, chamfer_from_crops
+from tracker.evidence.chamfer import ChamferMap, chamfer_from_crops, signed_chamfer_from_crops
 from tracker.evidence.edges import EdgeOptions, detect_edges
 from tracker.evidence.roi import Roi
 from tracker.evidence.sampling import OUTSIDE_DISTANCE, ChamferSamples, sample
@@ -57,6 +57,17 @@ class EvidenceOptions:
             saturated): "no evidence".
         silhouette: background subtraction and clean-up settings.
         edges: edge detection settings.
+        subpixel: True (default): the sub-pixel signed chamfer map (zero on the outline's pixel
+            edges, negative inside; ``chamfer.signed_chamfer_from_crops``); False: the paper's
+            ``D = DT(not S) + DT(not E)``, zero at boundary-pixel centres (1 px on the true
+            outline).
+        grow_steps: times the region of interest may grow where the silhouette runs into its
+            cut border (the person continues beyond it: a limb the prediction has lost, whose
+            image the chamfer fit and the lost-limb search need); 0: never.
+        grow_fraction: each growth moves a cut side out by this fraction of the region's
+            larger side (at least ``margin``).
+        grow_min_pixels: silhouette pixels on a cut side that make it "cut" (fewer are
+            segmentation specks).
     """
 
     margin: float = 20.0
@@ -65,6 +76,10 @@ class EvidenceOptions:
     blank_std: float = 2.0
     silhouette: SilhouetteOptions = field(default_factory=SilhouetteOptions)
     edges: EdgeOptions = field(default_factory=EdgeOptions)
+    subpixel: bool = True
+    grow_steps: int = 3
+    grow_fraction: float = 0.25
+    grow_min_pixels: int = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,6 +167,26 @@ SilhouetteSource = np.ndarray | BackgroundModel
 """A full-size mask (nonzero = person) or a background model."""
 
 
+def _grow_where_cut(roi: Roi, silhouette: np.ndarray, image_size, options: EvidenceOptions) -> Roi:
+    """The region grown on every side where the silhouette runs into the region's cut border
+    (not the image's): the person continues beyond the crop, typically a limb the prediction
+    has lost. Each such side moves out by ``grow_fraction`` of the region's larger side (at
+    least ``margin``), clipped to the image."""
+    width, height = image_size
+    step = int(max(options.margin, options.grow_fraction * max(roi.width, roi.height)))
+    need = options.grow_min_pixels
+    x0, y0, x1, y1 = roi.x0, roi.y0, roi.x1, roi.y1
+    if x0 > 0 and cv2.countNonZero(silhouette[:, 0]) >= need:
+        x0 = max(0, x0 - step)
+    if y0 > 0 and cv2.countNonZero(silhouette[0, :]) >= need:
+        y0 = max(0, y0 - step)
+    if x1 < width and cv2.countNonZero(silhouette[:, -1]) >= need:
+        x1 = min(width, x1 + step)
+    if y1 < height and cv2.countNonZero(silhouette[-1, :]) >= need:
+        y1 = min(height, y1 + step)
+    return Roi(x0, y0, x1, y1)
+
+
 def build_evidence(
     image: np.ndarray,
     source: SilhouetteSource,
@@ -188,19 +223,26 @@ def build_evidence(
         raise EvidenceError(f"camera {camera!r}: {exc}") from None
     if roi.width < 2 or roi.height < 2:
         return Evidence.none(camera, image_size, roi, "region of interest is outside the image")
-    if isinstance(source, np.ndarray):
-        if source.shape[:2] != image.shape[:2]:
-            raise EvidenceError(
-                f"camera {camera!r}: mask is {source.shape[1]}x{source.shape[0]}, image is "
-                f"{image_size[0]}x{image_size[1]}"
-            )
-        silhouette = mask_silhouette(roi.crop(source))
-    else:
-        foreground = source.segment(image, roi)  # checks the image size first
-        _, std = cv2.meanStdDev(roi.crop(image))
-        if float(std.max()) < options.blank_std:
-            return Evidence.none(camera, image_size, roi, "blank image in the region of interest")
-        silhouette = clean_mask(foreground, options.silhouette)
+    if isinstance(source, np.ndarray) and source.shape[:2] != image.shape[:2]:
+        raise EvidenceError(
+            f"camera {camera!r}: mask is {source.shape[1]}x{source.shape[0]}, image is "
+            f"{image_size[0]}x{image_size[1]}"
+        )
+    for attempt in range(options.grow_steps + 1):
+        if isinstance(source, np.ndarray):
+            silhouette = mask_silhouette(roi.crop(source))
+        else:
+            foreground = source.segment(image, roi)  # checks the image size first
+            _, std = cv2.meanStdDev(roi.crop(image))
+            if float(std.max()) < options.blank_std:
+                return Evidence.none(camera, image_size, roi, "blank image in the region of interest")
+            silhouette = clean_mask(foreground, options.silhouette)
+        if attempt == options.grow_steps or cv2.countNonZero(silhouette) > options.max_fill * silhouette.size:
+            break
+        grown = _grow_where_cut(roi, silhouette, image_size, options)
+        if grown == roi:
+            break
+        roi = grown
     area = cv2.countNonZero(silhouette)
     if area < max(options.min_area, 1):
         return Evidence.none(
@@ -217,9 +259,12 @@ def build_evidence(
     edges = detect_edges(roi.crop(image), silhouette, options.edges)
     if not cv2.countNonZero(edges):
         return Evidence.none(camera, image_size, roi, "silhouette fills the region: no edge", silhouette)
-    # band 0: detect_edges keeps edges inside the silhouette and adds its boundary, both masks
-    # in {0, 255}, so the one-transform path needs no check.
-    chamfer = chamfer_from_crops(silhouette, edges, roi, True if options.edges.band == 0 else None)
+    if options.subpixel:
+        chamfer = signed_chamfer_from_crops(silhouette, edges, roi)
+    else:
+        # band 0: detect_edges keeps edges inside the silhouette and adds its boundary, both
+        # masks in {0, 255}, so the one-transform path needs no check.
+        chamfer = chamfer_from_crops(silhouette, edges, roi, True if options.edges.band == 0 else None)
     return Evidence(camera, image_size, roi, silhouette, edges, chamfer)
 
 

@@ -27,6 +27,24 @@ Gradient maps. ``gradient_x[i, j] = D[i, j + 1] - D[i, j]`` and ``gradient_y[i, 
 - D[i, j]`` (last column / row zero): the slopes of the bilinear interpolant along the cell edges.
 The gradient of the bilinear interpolant inside a cell is the linear interpolation of these
 (``tracker.evidence.sampling``), which is what the solver's Jacobian needs.
+
+Sub-pixel signed map (``signed_chamfer_from_crops``, the tracker's default). ``D`` above is zero
+at the *centres* of the silhouette's boundary pixels, but the outline itself runs along the pixel
+*edges*, half a pixel further out: bilinear sampling between a boundary pixel (0) and the first
+outside pixel (2) reads 1 px on the true outline, so even the true pose leaves a ~1 px residual
+and the fit shrinks every limb by half a pixel. The signed map puts the zero on the pixel edges:
+
+    outside S:  s = 2 DT(not S) - 1.5            (0.5 on the first outside pixel, slope 2 beyond)
+    inside S:   s = -min(DT(S) - 0.5, DT(not E_in))
+
+``DT(S)`` is the distance of an inside pixel to the nearest outside one (1 on the boundary
+pixels, so -0.5 there) and ``E_in`` the edges at least ``INNER_EDGE_DEPTH`` pixels deep in the
+silhouette (the image's own response to the outline, within a pixel or two of it, would put a
+second zero inside the outline). Across the outline the bilinear interpolant runs -0.5 -> 0.5
+and crosses zero on the pixel edge, so ``s^2`` is smooth there and the fit is unbiased; on inner
+edges ``|s|`` is the distance to the edge as before, and outside the silhouette it still grows
+twice as fast as inside (the paper's single minimum across a limb). Robust losses use ``|s|``.
+Three transforms instead of one: about +0.4 ms per 250 x 150 crop.
 """
 
 from __future__ import annotations
@@ -41,6 +59,10 @@ from tracker.evidence.roi import Roi
 
 _CROSS3 = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 
+INNER_EDGE_DEPTH = 2.5
+"""Edges count as inner occluding contours in the signed map when they lie at least this far
+(pixels, ``DT(S)``) inside the silhouette; nearer ones are the outline's own image edge."""
+
 
 @dataclass(frozen=True, eq=False)
 class ChamferMap:
@@ -52,12 +74,15 @@ class ChamferMap:
         distance: (h, w) float32 chamfer distance ``D``, pixels.
         gradient_x: (h, w) float32 forward difference of ``D`` along x (columns), pixels/pixel.
         gradient_y: (h, w) float32 forward difference of ``D`` along y (rows), pixels/pixel.
+        signed: True for the sub-pixel signed map (negative inside the silhouette, zero on its
+            outline's pixel edges and on inner edges), False for ``D >= 0``.
     """
 
     roi: Roi
     distance: np.ndarray
     gradient_x: np.ndarray
     gradient_y: np.ndarray
+    signed: bool = False
 
 
 def silhouette_boundary(silhouette: np.ndarray) -> np.ndarray:
@@ -150,6 +175,43 @@ def chamfer_from_crops(
         distance = cv2.add(distance_to(silhouette), distance_to(edges))
     gx, gy = gradient_maps(distance)
     return ChamferMap(roi=roi, distance=distance, gradient_x=gx, gradient_y=gy)
+
+
+def signed_chamfer_from_crops(silhouette: np.ndarray, edges: np.ndarray, roi: Roi) -> ChamferMap:
+    """Sub-pixel signed chamfer map from a silhouette and edges already cropped to ``roi``.
+
+    See the module docstring: ``s = 2 DT(not S) - 1.5`` outside the silhouette and
+    ``-min(DT(S) - 0.5, DT(not E_in))`` inside it, zero on the outline's pixel edges.
+
+    Args:
+        silhouette: (h, w) uint8 or bool with ``(h, w) == roi.shape``, nonzero = person; must
+            hold at least one pixel.
+        edges: (h, w) uint8 or bool, nonzero = edge (the silhouette boundary may be among them:
+            only edges deeper than ``INNER_EDGE_DEPTH`` are used).
+        roi: where the crop sits in the image.
+
+    Returns:
+        The chamfer map, ``signed=True``.
+    """
+    if silhouette.shape[:2] != roi.shape or edges.shape[:2] != roi.shape:
+        raise EvidenceError(
+            f"silhouette {silhouette.shape} and edges {edges.shape} must both have the region's "
+            f"shape (height, width) = {roi.shape}"
+        )
+    inside = cv2.compare(_as_mask(silhouette, "silhouette"), 0, cv2.CMP_GT)
+    if not cv2.countNonZero(inside):
+        raise EvidenceError("signed chamfer: the silhouette is empty in the region")
+    # the array border is not a feature of distanceTransform: a cut crop border is no outline.
+    depth = cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # 0 outside
+    outside = distance_to(inside)  # 0 inside
+    inner = cv2.compare(_as_mask(edges, "edges"), 0, cv2.CMP_GT)
+    inner[depth < INNER_EDGE_DEPTH] = 0
+    inside_value = depth - 0.5
+    if cv2.countNonZero(inner):
+        np.minimum(inside_value, distance_to(inner), out=inside_value)
+    distance = np.where(inside > 0, -inside_value, 2.0 * outside - 1.5).astype(np.float32)
+    gx, gy = gradient_maps(distance)
+    return ChamferMap(roi=roi, distance=distance, gradient_x=gx, gradient_y=gy, signed=True)
 
 
 def compute_chamfer(silhouette: np.ndarray, edges: np.ndarray, roi: Roi | None = None) -> ChamferMap:

@@ -1,0 +1,120 @@
+"""The lost-limb search: model silhouettes against the ray-cast renderer, re-finding a lost arm,
+and the region of interest growing to where a lost limb's image is."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from tracker.camera import Rig
+from tracker.evidence import EvidenceOptions, build_evidence
+from tracker.limbs import LIMB_JOINTS, LimbSearchOptions, SilhouetteModel, limb_cones, search_limbs
+from tracker.solver import FrameSolver
+from tracker.synth.render import render
+
+
+def posed(body, **angles):
+    q = body.neutral()
+    for name, value in angles.items():
+        q[7 + body.joint_names.index(name)] = value
+    return q
+
+
+def views(body, q, rig, bbox=None):
+    """Evidence of every camera from the rendered silhouette of the body at q."""
+    out = []
+    for cam in rig.cameras:
+        r = render(body, q, cam)
+        image = np.clip(255 * r.image, 0, 255).astype(np.uint8)[:, :, ::-1].copy()
+        out.append(build_evidence(image, r.mask.astype(np.uint8) * 255, bbox, camera=cam.name))
+    return out
+
+
+@pytest.fixture(scope="module")
+def rig4():
+    return Rig.ring(4, (320, 240))
+
+
+def test_limb_cones_are_the_kinematic_subtree_of_the_limb(body):
+    names = {limb: [body.cones[c].name for c in limb_cones(body, joints)] for limb, joints in LIMB_JOINTS.items()}
+    assert names["left_arm"] == ["upper_arm_l", "forearm_l", "hand_l"]
+    assert names["right_leg"] == ["thigh_r", "shank_r", "foot_r"]
+
+
+def test_drawn_silhouettes_match_the_ray_cast_renderer(body, rig4):
+    """Convex hulls of the projected end ellipses against per-pixel ray casting (independent):
+    every disagreeing pixel lies on the rendered outline (within 1 px; fillConvexPoly also
+    fills the pixels its edges cross, and the hull of 12 points per ellipse cuts the ellipse
+    by 3.4% of its radius, < 0.5 px here), IoU > 0.9 on these thin 320 x 240 figures."""
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        q = body.random_configuration(rng, spread=0.4)
+        q[:3] = rng.normal(0, 0.1, 3)
+        model = SilhouetteModel(body, rig4, views(body, q, rig4), tolerance_px=0)
+        for (j, ev), drawn in zip(model.views, model.draw(q), strict=True):
+            truth = ev.silhouette > 0
+            ours = drawn > 0
+            iou = np.count_nonzero(truth & ours) / np.count_nonzero(truth | ours)
+            assert iou > 0.9, (rig4.cameras[j].name, iou)
+            outline = cv2.subtract(truth.astype(np.uint8), cv2.erode(truth.astype(np.uint8), None))
+            outline |= cv2.dilate(truth.astype(np.uint8), None) - truth.astype(np.uint8)
+            near = cv2.distanceTransform((outline == 0).astype(np.uint8), cv2.DIST_L2, 5)
+            assert near[truth != ours].max() <= 1.0
+
+
+def test_disagreement_is_zero_at_the_truth_and_counts_a_moved_arm(body, rig4):
+    q = posed(body, shoulder_l_abduction=1.3, elbow_l_flexion=0.4)
+    model = SilhouetteModel(body, rig4, views(body, q, rig4))
+    assert model.disagreement(q) < 0.005 * model.area
+    lowered = posed(body, elbow_l_flexion=0.4)
+    assert model.disagreement(lowered) > 0.03 * model.area
+
+
+def test_the_search_finds_an_arm_the_chamfer_fit_cannot(body, rig4):
+    """The real left arm is raised sideways; the model's hangs at the side. The chamfer fit
+    alone stays far (the torso's edges hold the hanging arm); the search brings the wrist
+    within 6 cm and names the limb it changed. Not closer: at 320 x 240 in four views other
+    arm postures (more flexion and rotation, the clavicle drawn back) draw the same silhouette
+    within a pixel, and the solver settles in one of them (its chamfer cost 2.4x the truth's);
+    the following frames' fits refine it."""
+    truth = posed(body, shoulder_l_abduction=1.4, shoulder_l_flexion=0.3, elbow_l_flexion=0.6)
+    lost = posed(body)
+    evidence = views(body, truth, rig4)
+    solver = FrameSolver(body, rig4)
+    wrist = body.keypoint_names.index("LWrist")
+
+    def wrist_error(q):
+        return float(np.linalg.norm(body.keypoints(q)[wrist] - body.keypoints(truth)[wrist]))
+
+    alone = solver.fit(lost, evidence)
+    assert wrist_error(alone.q) > 0.15
+    fit, before, after, changed = search_limbs(solver, alone.q, evidence)
+    assert fit is not None and changed[0] == "left_arm"
+    assert after < 0.5 * before
+    assert wrist_error(fit.q) < 0.06
+    assert body.within_limits(fit.q)
+
+
+def test_the_search_changes_nothing_at_the_truth(body, rig4):
+    q = posed(body, shoulder_r_flexion=0.8, elbow_r_flexion=1.0, hip_l_flexion=0.4)
+    evidence = views(body, q, rig4)
+    fit, before, after, changed = search_limbs(FrameSolver(body, rig4), q, evidence, LimbSearchOptions(done_fraction=0))
+    assert fit is None and changed == () and after == before
+
+
+def test_the_region_of_interest_grows_to_a_limb_outside_the_predicted_box(body, rig4):
+    """A box around the model with its arm down cuts off the real raised arm; the region
+    grows where the silhouette runs into its cut border until the whole person is inside."""
+    truth = posed(body, shoulder_l_abduction=1.5)
+    cam = rig4.cameras[0]
+    r = render(body, truth, cam)
+    mask = r.mask.astype(np.uint8) * 255
+    image = np.clip(255 * r.image, 0, 255).astype(np.uint8)
+    ys, xs = np.nonzero(render(body, posed(body), cam).mask)
+    box = (float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max()))
+    fixed = build_evidence(image, mask, box, EvidenceOptions(grow_steps=0))
+    grown = build_evidence(image, mask, box)
+    assert np.count_nonzero(fixed.silhouette) < np.count_nonzero(mask)  # the arm is cut off
+    assert np.count_nonzero(grown.silhouette) == np.count_nonzero(mask)
+    assert grown.roi.width * grown.roi.height < 0.6 * mask.size  # grown where cut, not to the full image

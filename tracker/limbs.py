@@ -1,0 +1,258 @@
+"""Lost limbs: find a limb again from the silhouettes when the chamfer fit has lost it.
+
+The chamfer cost measures model to image only. An arm that falls inside the torso's silhouette
+sits on the torso's inner edges at a low cost, while the real arm's outline, outside the model,
+pulls on nothing: no local step brings it back (the tracker's "unexplained" flag sees the
+outline left over). This module searches instead: per limb, it samples the joint angles that
+shape the limb's silhouette, scores every sample by how well the body's *silhouette* then
+agrees with the observed one, and fits the best few with the frame solver. The score counts
+pixels that disagree, ``|O xor M|`` summed over the views (O the observed silhouette, M the
+model's), which charges a limb both for covering background and for leaving person pixels
+uncovered: the part-aware, two-sided measure the chamfer cost lacks.
+
+Model silhouettes are drawn in closed form: a truncated cone is convex, so its image (in front
+of a pinhole camera) is the convex hull of its two projected end ellipses, drawn with
+``cv2.fillConvexPoly`` at 1/16 pixel precision. Lens distortion is applied to the hull's
+points (the hull's edges between them are straight, a sub-pixel error on these sizes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from tracker.body import Body
+from tracker.camera import Rig
+
+#: The limbs searched, each named by the joints that shape its silhouette, root first: the
+#: first two place the upper segment (upper arm, thigh), the last two fold the rest (the axial
+#: spins of nearly round segments change the silhouette too little to search; the fit refines
+#: them).
+LIMB_JOINTS = {
+    "left_arm": ("shoulder_l_flexion", "shoulder_l_abduction", "shoulder_l_rotation", "elbow_l_flexion"),
+    "right_arm": ("shoulder_r_flexion", "shoulder_r_abduction", "shoulder_r_rotation", "elbow_r_flexion"),
+    "left_leg": ("hip_l_flexion", "hip_l_abduction", "hip_l_rotation", "knee_l_flexion"),
+    "right_leg": ("hip_r_flexion", "hip_r_abduction", "hip_r_rotation", "knee_r_flexion"),
+}
+
+_SHIFT = 4  # fillConvexPoly fractional bits: 1/16 pixel
+
+
+@dataclass(frozen=True)
+class LimbSearchOptions:
+    """Settings of the limb search.
+
+    Attributes:
+        upper_grid: grid steps over each of the first two joints (the upper segment's
+            direction), within their limits.
+        lower_grid: grid steps over each of the last two joints, for every kept upper
+            candidate.
+        upper_keep: upper-segment candidates kept for the second stage.
+        refine: best samples per limb fitted with the solver.
+        min_gain: the search's pose is kept when it lowers the disagreement by at least this
+            fraction.
+        tolerance_px: disagreement ignores pixels within this distance of the observed
+            silhouette's outline (segmentation noise and the model's rough radii disagree
+            there on every frame).
+        ellipse_points: points per projected end ellipse.
+        scale: the silhouettes are compared at this fraction of the evidence's resolution.
+        done_fraction: the search stops once the disagreement is below this fraction of the
+            observed silhouettes' area (nothing left to explain).
+        limbs: the limbs searched, keys of ``LIMB_JOINTS``.
+    """
+
+    upper_grid: int = 9
+    lower_grid: int = 7
+    upper_keep: int = 3
+    refine: int = 2
+    min_gain: float = 0.15
+    tolerance_px: int = 1
+    ellipse_points: int = 12
+    scale: float = 0.5
+    done_fraction: float = 0.02
+    limbs: tuple[str, ...] = field(default_factory=lambda: tuple(LIMB_JOINTS))
+
+
+class SilhouetteModel:
+    """Draws the body's silhouette in each view's region of interest and counts disagreement.
+
+    Disagreement of a model silhouette M with the observed O, per view: ``|M \\ dilate(O)| +
+    |erode(O) \\ M|`` (model drawn on background, person left uncovered), the dilation and
+    erosion by ``tolerance_px``, so that the outline's pixel-level noise counts nothing.
+
+    Args:
+        body: the body.
+        rig: the cameras, in the order of ``evidence``.
+        evidence: per camera an Evidence (or None / empty: the view is skipped).
+        tolerance_px: see above, pixels of the compared (scaled) masks.
+        ellipse_points: points per projected end ellipse.
+        scale: masks are drawn and compared at this fraction of the evidence's resolution.
+    """
+
+    def __init__(
+        self,
+        body: Body,
+        rig: Rig,
+        evidence: list,
+        tolerance_px: int = 1,
+        ellipse_points: int = 12,
+        scale: float = 1.0,
+    ):
+        self.body = body
+        self.rig = rig
+        self.scale = float(scale)
+        self.views = [(j, ev) for j, ev in enumerate(evidence) if ev is not None and not ev.empty]
+        self.observed = []
+        for _, ev in self.views:
+            mask = (ev.silhouette > 0).astype(np.uint8)
+            if self.scale != 1.0:
+                h, w = mask.shape
+                size = (max(1, round(w * self.scale)), max(1, round(h * self.scale)))
+                mask = (cv2.resize(mask * 255, size, interpolation=cv2.INTER_AREA) >= 128).astype(np.uint8)
+            self.observed.append(mask)
+        self.area = sum(int(cv2.countNonZero(o)) for o in self.observed)
+        size = 2 * max(int(tolerance_px), 0) + 1
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+        self._outside = [1 - cv2.dilate(o, kernel) for o in self.observed]  # surely background
+        self._inside = [cv2.erode(o, kernel, borderValue=1) for o in self.observed]  # surely person
+        theta = np.linspace(0.0, 2.0 * np.pi, ellipse_points, endpoint=False)
+        rings = []  # per cone (2 n, 3) end-ellipse points in the cone frame
+        for cone in body.cones:
+            s = cone.shape
+            rings.append(np.concatenate([s.surface(theta, np.full_like(theta, z)) for z in (s.z1, s.z2)]))
+        self._rings = np.stack(rings)  # (C, 2n, 3)
+
+    def draw(self, q: np.ndarray, cones=None, base: list[np.ndarray] | None = None) -> list[np.ndarray]:
+        """Per view, the (h, w) uint8 {0, 1} silhouette of the given cones (default: all) at q,
+        drawn over a copy of ``base`` (per view masks) when given."""
+        R, t = self.body.cone_poses(q)
+        cones = list(range(len(self.body.cones))) if cones is None else list(cones)
+        world = np.einsum("cij,ckj->cki", R[cones], self._rings[cones]) + t[cones, None, :]
+        out = []
+        for v, ((j, ev), obs) in enumerate(zip(self.views, self.observed, strict=True)):
+            cam = self.rig.cameras[j]
+            mask = np.zeros_like(obs) if base is None else base[v].copy()
+            front = cam.in_front(world).all(axis=1)  # a cone through the camera plane: no convex image
+            px = cam.project(world) - (ev.roi.x0, ev.roi.y0)
+            if self.scale != 1.0:  # pixel centres: x -> (x + 1/2) s - 1/2
+                px = (px + 0.5) * self.scale - 0.5
+            px *= 1 << _SHIFT
+            for k in np.flatnonzero(front & np.all(np.abs(px) < 1e8, axis=(1, 2))):
+                hull = cv2.convexHull(px[k].astype(np.int32))
+                cv2.fillConvexPoly(mask, hull, 1, lineType=cv2.LINE_8, shift=_SHIFT)
+            out.append(mask)
+        return out
+
+    def score(self, masks: list[np.ndarray]) -> int:
+        """Disagreement of per-view model masks with the observed silhouettes, pixels."""
+        total = 0
+        for m, outside, inside in zip(masks, self._outside, self._inside, strict=True):
+            total += int(cv2.countNonZero(cv2.bitwise_and(m, outside)))
+            total += int(cv2.countNonZero(cv2.subtract(inside, m)))
+        return total
+
+    def disagreement(self, q: np.ndarray) -> int:
+        """Disagreement of the whole body at q, pixels summed over the views."""
+        return self.score(self.draw(q))
+
+
+def limb_cones(body: Body, joints: tuple[str, ...]) -> list[int]:
+    """Indices of the cones moved by the first of ``joints`` (its kinematic subtree)."""
+    model = body.model
+    subtree = set(model.subtrees[model.getJointId(joints[0])])
+    return [i for i, c in enumerate(body.cones) if model.frames[c.frame_id].parentJoint in subtree]
+
+
+def _grid(body: Body, index: int, steps: int) -> np.ndarray:
+    """``steps`` angles spread over joint ``index``'s range (cell centres), radians."""
+    lo, hi = body.lower[index], body.upper[index]
+    return lo + (np.arange(steps) + 0.5) * (hi - lo) / steps
+
+
+def limb_candidates(model: SilhouetteModel, limb: str, q: np.ndarray, options: LimbSearchOptions):
+    """(N, nq) configurations of the limb's joints ranked by silhouette disagreement, best first,
+    with their disagreements (N,): q with the upper segment on a grid (scored alone: the rest
+    of the limb is what its other joints fold), then the lower joints on a grid for each of
+    the best upper candidates (scored with the whole limb)."""
+    body = model.body
+    joints = LIMB_JOINTS[limb]
+    index = [7 + body.joint_names.index(n) for n in joints]
+    cones = limb_cones(body, joints)
+    upper_cone = [c for c in cones if body.model.frames[body.cones[c].frame_id].parentJoint
+                  == body.model.getJointId(joints[2])]  # fmt: skip
+    rest = model.draw(q, [c for c in range(len(body.cones)) if c not in cones])
+    a, b = np.meshgrid(_grid(body, index[0], options.upper_grid), _grid(body, index[1], options.upper_grid))
+    uppers = []
+    for u, v in zip(a.ravel(), b.ravel(), strict=True):
+        qq = q.copy()
+        qq[index[0]], qq[index[1]] = u, v
+        uppers.append((model.score(model.draw(qq, upper_cone or cones, rest)), u, v))
+    uppers.sort(key=lambda x: x[0])
+    c, d = np.meshgrid(_grid(body, index[2], options.lower_grid), _grid(body, index[3], options.lower_grid))
+    qs, scores = [], []
+    for _, u, v in uppers[: options.upper_keep]:
+        for w, x in zip(c.ravel(), d.ravel(), strict=True):
+            qq = q.copy()
+            qq[index] = (u, v, w, x)
+            qs.append(qq)
+            scores.append(model.score(model.draw(qq, cones, rest)))
+    order = np.argsort(scores, kind="stable")
+    return np.array(qs)[order], np.array(scores)[order]
+
+
+def _best_for_limb(solver, model: SilhouetteModel, limb: str, q: np.ndarray, evidence, options):
+    """The limb's best refined fit from q and its disagreement (None, inf if none)."""
+    candidates, _ = limb_candidates(model, limb, q, options)
+    best, best_score = None, np.inf
+    for start in candidates[: options.refine]:
+        try:
+            with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+                fit = solver.fit(start, evidence)
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError):
+            continue
+        if not (np.all(np.isfinite(fit.q)) and np.isfinite(fit.cost)):
+            continue
+        score = model.disagreement(fit.q)
+        if score < best_score:
+            best, best_score = fit, score
+    return best, best_score
+
+
+def search_limbs(solver, q: np.ndarray, evidence: list, options: LimbSearchOptions | None = None):
+    """Re-find lost limbs: per limb, grid-sample, score by silhouette disagreement, refit the best.
+
+    Every limb is searched from the current pose and the one that lowers the disagreement most
+    is kept (a left arm may also cover a lost right arm's pixels: the best, not the first,
+    wins); then the remaining limbs are searched again from there, while one still lowers the
+    disagreement by ``min_gain``.
+
+    Args:
+        solver: a ``FrameSolver`` (its body and rig are used).
+        q: (nq,) the current fit.
+        evidence: per camera of the rig, an Evidence or None.
+        options: search settings.
+
+    Returns:
+        (fit, disagreement_before, disagreement_after, limbs_changed): ``fit`` is the best
+        ``FitResult`` found, or None when no limb improved by ``min_gain``.
+    """
+    options = options or LimbSearchOptions()
+    model = SilhouetteModel(
+        solver.body, solver.rig, evidence, options.tolerance_px, options.ellipse_points, options.scale
+    )
+    if not model.views:
+        return None, 0, 0, ()
+    current = solver.body.clip(q)
+    before = score = model.disagreement(current)
+    best_fit, changed, remaining = None, [], list(options.limbs)
+    while remaining and score > options.done_fraction * model.area:
+        found = [(_best_for_limb(solver, model, limb, current, evidence, options), limb) for limb in remaining]
+        (fit, new_score), limb = min(found, key=lambda f: f[0][1])
+        if fit is None or new_score >= (1.0 - options.min_gain) * score:
+            break
+        best_fit, score, current = fit, new_score, fit.q
+        changed.append(limb)
+        remaining.remove(limb)
+    return best_fit, before, score, tuple(changed)
