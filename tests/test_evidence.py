@@ -15,8 +15,6 @@ import pytest
 from scipy.spatial import cKDTree
 
 from tracker.errors import EvidenceError
-from tracker.evidence.chamfer import INNER_EDGE_DEPTH, signed_chamfer_from_crops
-from tracker.evidence.sampling import sample_map
 from tracker.evidence import (
     EdgeOptions,
     EvidenceBuilder,
@@ -31,6 +29,8 @@ from tracker.evidence import (
     silhouette_boundary,
     temporal_median,
 )
+from tracker.evidence.chamfer import INNER_EDGE_DEPTH, signed_chamfer_from_crops
+from tracker.evidence.sampling import sample_map
 
 WIDTH, HEIGHT = 320, 240
 NOISE = 3.0  # grey levels per channel
@@ -305,7 +305,9 @@ def test_signed_chamfer_is_zero_on_the_true_outline_where_the_paper_map_reads_on
     curve = np.column_stack(
         [cx + a * np.cos(t) * c - b * np.sin(t) * s, cy + a * np.cos(t) * s + b * np.sin(t) * c]
     )
-    signed = np.abs(sample_map(signed_chamfer_from_crops(silhouette, edges, roi).distance, (0, 0), curve).values)
+    signed = np.abs(
+        sample_map(signed_chamfer_from_crops(silhouette, edges, roi).distance, (0, 0), curve).values
+    )
     paper = sample_map(compute_chamfer(silhouette, edges).distance, (0, 0), curve).values
     assert np.median(signed) < 0.25 and np.quantile(signed, 0.95) < 0.5
     assert np.median(paper) > 0.7

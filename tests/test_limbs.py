@@ -37,7 +37,9 @@ def rig4():
 
 
 def test_limb_cones_are_the_kinematic_subtree_of_the_limb(body):
-    names = {limb: [body.cones[c].name for c in limb_cones(body, joints)] for limb, joints in LIMB_JOINTS.items()}
+    names = {
+        limb: [body.cones[c].name for c in limb_cones(body, joints)] for limb, joints in LIMB_JOINTS.items()
+    }
     assert names["left_arm"] == ["upper_arm_l", "forearm_l", "hand_l"]
     assert names["right_leg"] == ["thigh_r", "shank_r", "foot_r"]
 
@@ -99,7 +101,9 @@ def test_the_search_finds_an_arm_the_chamfer_fit_cannot(body, rig4):
 def test_the_search_changes_nothing_at_the_truth(body, rig4):
     q = posed(body, shoulder_r_flexion=0.8, elbow_r_flexion=1.0, hip_l_flexion=0.4)
     evidence = views(body, q, rig4)
-    fit, before, after, changed = search_limbs(FrameSolver(body, rig4), q, evidence, LimbSearchOptions(done_fraction=0))
+    fit, before, after, changed = search_limbs(
+        FrameSolver(body, rig4), q, evidence, LimbSearchOptions(done_fraction=0)
+    )
     assert fit is None and changed == () and after == before
 
 

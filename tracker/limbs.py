@@ -248,7 +248,9 @@ def search_limbs(solver, q: np.ndarray, evidence: list, options: LimbSearchOptio
     before = score = model.disagreement(current)
     best_fit, changed, remaining = None, [], list(options.limbs)
     while remaining and score > options.done_fraction * model.area:
-        found = [(_best_for_limb(solver, model, limb, current, evidence, options), limb) for limb in remaining]
+        found = [
+            (_best_for_limb(solver, model, limb, current, evidence, options), limb) for limb in remaining
+        ]
         (fit, new_score), limb = min(found, key=lambda f: f[0][1])
         if fit is None or new_score >= (1.0 - options.min_gain) * score:
             break
