@@ -29,6 +29,7 @@ from tracker.evidence import (
     chamfer_from_crops,
     clean_mask,
     detect_edges,
+    signed_chamfer_from_crops,
 )
 
 WIDTH, HEIGHT = 640, 480
@@ -148,9 +149,8 @@ def stage_times(cameras, options: EvidenceOptions, repeats: int) -> dict[str, fl
         stages["edges"] += median_ms(
             lambda f=frame, s=sil, r=roi: detect_edges(r.crop(f), s, options.edges), repeats
         )
-        stages["chamfer+gradients"] += median_ms(
-            lambda s=sil, e=edges, r=roi: chamfer_from_crops(s, e, r), repeats
-        )
+        chamfer = signed_chamfer_from_crops if options.subpixel else chamfer_from_crops
+        stages["chamfer+gradients"] += median_ms(lambda s=sil, e=edges, r=roi: chamfer(s, e, r), repeats)
     return stages
 
 
@@ -170,6 +170,7 @@ def main() -> None:
     serial = EvidenceBuilder(models, options)
     parallel = EvidenceBuilder(models, options, workers=args.workers)
     band3 = EvidenceBuilder(models, replace(options, edges=replace(options.edges, band=3)))
+    paper = EvidenceBuilder(models, replace(options, subpixel=False))
 
     frame_times = timings_ms(
         {
@@ -178,6 +179,7 @@ def main() -> None:
             "full_threads": lambda: parallel.frame(images),
             "roi_threads": lambda: parallel.frame(images, bboxes),
             "roi_band3": lambda: band3.frame(images, bboxes),
+            "roi_paper": lambda: paper.frame(images, bboxes),
             "roi_threads_cv1": lambda: with_cv2_threads(1, lambda: parallel.frame(images, bboxes)),
         },
         args.repeats,
@@ -204,7 +206,7 @@ def main() -> None:
         sil, truth = ev.full("silhouette") > 0, cameras[name][3]
         ious.append((sil & truth).sum() / (sil | truth).sum())
     roi_pixels = np.mean([ev.roi.width * ev.roi.height for ev in evidence.values()])
-    for builder in (serial, parallel, band3):
+    for builder in (serial, parallel, band3, paper):
         builder.close()
 
     print("Image evidence benchmark (bench/bench_evidence.py)")
@@ -232,7 +234,8 @@ def main() -> None:
             frame_times["roi_threads_cv1"],
             full_ms,
         ),
-        ("  same, ROI, edges band 3 px (two transforms)", frame_times["roi_band3"], full_ms),
+        ("  same, ROI, edges band 3 px", frame_times["roi_band3"], full_ms),
+        ("  same, ROI, the paper's map (one transform)", frame_times["roi_paper"], full_ms),
     ]
     rows += [(f"  ROI stage alone (hot cache): {name}", (ms, None), full_ms) for name, ms in stages.items()]
     rows += [

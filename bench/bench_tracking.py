@@ -2,7 +2,8 @@
 
 For every clip: a take is synthesised (6 cameras 640x480, sensor noise), the tracker runs from
 the first frame's keypoints (IK with subject scaling) on background-subtracted silhouettes,
-with and without the sliding term, and a scipy.optimize.least_squares baseline (same robust
+with and without the sliding term (and, as ablations, with the paper's chamfer map instead of
+the sub-pixel signed one and without the lost-limb search), and a scipy.optimize.least_squares baseline (same robust
 residual, finite-difference Jacobian, same bounds) fits a few frames from the same starts as
 our solver. An HD row tracks 4 cameras of 1920x1080. Everything is measured in the same run.
 
@@ -16,6 +17,7 @@ import json
 import os
 import platform
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +27,7 @@ from tracker.body import Body
 from tracker.camera import Rig
 from tracker.contours import extremal_contours
 from tracker.evaluation import evaluate_run
-from tracker.evidence.builder import EvidenceBuilder
+from tracker.evidence.builder import EvidenceBuilder, EvidenceOptions
 from tracker.evidence.frames import TakeFrames
 from tracker.io.results import read_q_csv, read_results
 from tracker.io.trc import read_trc
@@ -45,9 +47,12 @@ def clip_path(name: str) -> Path:
     raise SystemExit(f"clip {name!r} not found in {SHARED} or {LOCAL}")
 
 
-def track(take: Path, out: Path, sliding: bool) -> dict:
+def track(take: Path, out: Path, sliding: bool = True, subpixel: bool = True, limbs: bool = True) -> dict:
+    tracker = TrackerOptions(solver=SolverOptions(sliding=sliding))
+    if not limbs:
+        tracker = replace(tracker, limbs=None)
     options = RunOptions(
-        tracker=TrackerOptions(solver=SolverOptions(sliding=sliding)), use_masks=False, workers=2
+        tracker=tracker, evidence=EvidenceOptions(subpixel=subpixel), use_masks=False, workers=2
     )
     summary = track_take(take, out, init_trc=take / "truth.trc", options=options)
     ev = evaluate_run(read_results(out), read_trc(take / "truth.trc"), read_q_csv(take / "truth_q.csv"))
@@ -162,6 +167,11 @@ def main() -> None:
         on = track(take, root / clip / "sliding", sliding=True)
         off = track(take, root / clip / "no_sliding", sliding=False)
         on["memory"] = track_in_memory(take)
+        on["paper_map"] = track(take, root / clip / "paper_map", subpixel=False)
+        on["no_limbs"] = track(take, root / clip / "no_limb_search", limbs=False)
+        on["paper_no_limbs"] = track(
+            take, root / clip / "paper_map_no_limb_search", subpixel=False, limbs=False
+        )
         rows.append((clip, on, off))
         if args.scipy_frames:
             frames = list(range(2, 2 + args.scipy_frames))
@@ -176,6 +186,14 @@ def main() -> None:
               f"{on['rms']:6.2f} {on['it_median']:6.1f} {on['it_mean']:7.2f} {on['lost']:4d} {s['fps']:7.1f} "
               f"{s['fps_fit_only']:7.1f} {s['evidence_ms_per_frame']:6.1f} | {off['mpjpe']:14.1f} "
               f"{off['it_median']:6.1f} {off['it_mean']:7.2f}")  # fmt: skip
+    print()
+    print("ablations (all else as above): MPJPE mm / lost frames / RMS px / median iterations")
+    print(
+        f"{'clip':<8} {'full':>22} {'paper chamfer map':>22} {'no limb search':>22} {'paper map, no search':>22}"
+    )
+    for clip, on, _ in rows:
+        cells = [on, on["paper_map"], on["no_limbs"], on["paper_no_limbs"]]
+        print(f"{clip:<8} " + " ".join(f"{c['mpjpe']:7.1f} /{c['lost']:3d} /{c['rms']:5.2f} /{c['it_median']:3.0f}" for c in cells))  # fmt: skip
     print()
     print("frames decoded in memory beforehand (evidence + fit, no PNG decoding), median per frame:")
     print(f"{'clip':<8} {'fps':>6} {'evidence ms':>11} {'fit ms':>7}")
@@ -208,7 +226,7 @@ def main() -> None:
           f"median it {max(r['it_median'] for r in all_on):.1f}, lost {sum(r['lost'] for r in all_on)}, "
           f"fps {min(r['summary']['fps'] for r in all_on):.1f} with PNG decoding, "
           f"{min(r['memory']['fps'] for r in all_on):.1f} from memory (slowest clip)")  # fmt: skip
-    (root / "summary.json").write_text(json.dumps({c: {"on": {k: v for k, v in on.items() if k != "summary"},
+    (root / "summary.json").write_text(json.dumps({c: {"on": {k: (v if k not in ("paper_map", "no_limbs", "paper_no_limbs") else {kk: vv for kk, vv in v.items() if kk != "summary"}) for k, v in on.items() if k != "summary"},
                                                        "off": {k: v for k, v in off.items() if k != "summary"}}
                                                    for c, on, off in rows}, indent=2))  # fmt: skip
 

@@ -70,7 +70,7 @@ class SolverOptions:
     method: str = "lm"
     max_iter: int = 10
     step_tol: float = 1e-4
-    cost_tol: float = 5e-3
+    cost_tol: float = 1e-2
     damping: float = 1e-3
     loss: str = "huber"
     loss_scale: float = 3.0

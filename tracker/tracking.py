@@ -94,7 +94,7 @@ class TrackerOptions:
     jump_factor: float = 3.0
     jump_min_px: float = 2.0
     history: int = 15
-    retry_factor: float = 1.3
+    retry_factor: float = 2.0
     extra_iter: int = 20
     coast_decay: float = 0.5
     recover: bool = True

@@ -6,7 +6,8 @@ Modules, one concept each:
 - ``silhouette``: background models, shadow suppression, mask clean-up, temporal median.
 - ``edges``: Canny inside the (optionally dilated) silhouette plus the silhouette boundary.
 - ``roi``: the region of interest around the predicted body box.
-- ``chamfer``: ``D = DT(not S) + DT(not E)`` and its gradient maps.
+- ``chamfer``: the sub-pixel signed map (default) or the paper's ``D = DT(not S) + DT(not E)``,
+  and their gradient maps.
 - ``sampling``: bilinear value and exact gradient at sub-pixel points.
 - ``robust``: Huber and truncated-quadratic IRLS weights.
 - ``builder``: the ``Evidence`` of a view and the builders that make it.
@@ -25,6 +26,7 @@ from tracker.evidence.chamfer import (
     compute_chamfer,
     distance_to,
     gradient_maps,
+    signed_chamfer_from_crops,
     silhouette_boundary,
 )
 from tracker.evidence.edges import EdgeOptions, detect_edges, to_grey
@@ -73,6 +75,7 @@ __all__ = [
     "chamfer_from_crops",
     "clean_mask",
     "compute_chamfer",
+    "signed_chamfer_from_crops",
     "detect_edges",
     "distance_to",
     "gradient_maps",

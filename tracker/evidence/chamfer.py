@@ -203,13 +203,15 @@ def signed_chamfer_from_crops(silhouette: np.ndarray, edges: np.ndarray, roi: Ro
         raise EvidenceError("signed chamfer: the silhouette is empty in the region")
     # the array border is not a feature of distanceTransform: a cut crop border is no outline.
     depth = cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # 0 outside
-    outside = distance_to(inside)  # 0 inside
-    inner = cv2.compare(_as_mask(edges, "edges"), 0, cv2.CMP_GT)
-    inner[depth < INNER_EDGE_DEPTH] = 0
-    inside_value = depth - 0.5
+    distance = distance_to(inside)  # 0 inside
+    distance *= 2.0
+    distance -= 1.5
+    deep = cv2.compare(depth, INNER_EDGE_DEPTH, cv2.CMP_GE)
+    inner = cv2.bitwise_and(cv2.compare(_as_mask(edges, "edges"), 0, cv2.CMP_GT), deep)
+    depth -= 0.5
     if cv2.countNonZero(inner):
-        np.minimum(inside_value, distance_to(inner), out=inside_value)
-    distance = np.where(inside > 0, -inside_value, 2.0 * outside - 1.5).astype(np.float32)
+        np.minimum(depth, distance_to(inner), out=depth)
+    np.negative(depth, out=distance, where=inside > 0)
     gx, gy = gradient_maps(distance)
     return ChamferMap(roi=roi, distance=distance, gradient_x=gx, gradient_y=gy, signed=True)
 
