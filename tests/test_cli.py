@@ -62,3 +62,16 @@ def test_export_writes_bvh_and_mot_from_a_result(tmp_path, capsys):
         assert ("HIERARCHY" in text and "Frames: 2" in text) if fmt == "bvh" else ("endheader" in text)
     capsys.readouterr()
     assert main(["export", str(tmp_path / "nothing"), "--format", "bvh"]) == 2
+
+
+def test_track_options_switch_off_the_limb_search_and_the_signed_map():
+    from tracker.cli import _run_options, build_parser
+
+    args = build_parser().parse_args(["track", "take", "--init", "i.trc", "--out", "r"])
+    default = _run_options(args)
+    assert default.tracker.limbs is not None and default.evidence.subpixel
+    args = build_parser().parse_args(
+        ["track", "take", "--init", "i.trc", "--out", "r", "--no-limb-search", "--paper-chamfer"]
+    )
+    off = _run_options(args)
+    assert off.tracker.limbs is None and not off.evidence.subpixel

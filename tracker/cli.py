@@ -85,6 +85,10 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--loss-scale", type=float, default=3.0, help="Huber delta / truncation, px")
     g.add_argument("--prior", type=float, default=10.0, help="weight of the prior toward the prediction")
     g.add_argument("--prediction", choices=["velocity", "previous"], default="velocity")
+    g.add_argument("--no-limb-search", action="store_true",
+                   help="do not search for lost limbs by silhouette agreement (tracker.limbs)")  # fmt: skip
+    g.add_argument("--paper-chamfer", action="store_true",
+                   help="the paper's chamfer map D = DT(not S) + DT(not E) instead of the sub-pixel signed one")  # fmt: skip
     g.add_argument("--ignore-masks", action="store_true", help="background subtraction even if masks/ exist")
     g.add_argument("--workers", type=int, default=2, help="threads building the cameras' evidence")
     g.add_argument("--image-scale", default="auto", type=_image_scale,
@@ -93,6 +97,7 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
 
 
 def _run_options(args):
+    from tracker.evidence.builder import EvidenceOptions
     from tracker.run import RunOptions
     from tracker.solver import SolverOptions
     from tracker.tracking import TrackerOptions
@@ -106,8 +111,12 @@ def _run_options(args):
         loss_scale=args.loss_scale,
         prior=args.prior,
     )
+    tracker = TrackerOptions(solver=solver, prediction=args.prediction)
+    if args.no_limb_search:
+        tracker = TrackerOptions(solver=solver, prediction=args.prediction, limbs=None)
     return RunOptions(
-        tracker=TrackerOptions(solver=solver, prediction=args.prediction),
+        tracker=tracker,
+        evidence=EvidenceOptions(subpixel=not args.paper_chamfer),
         scale=not getattr(args, "no_scale", False),
         use_masks=not args.ignore_masks,
         workers=args.workers,
