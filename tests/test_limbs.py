@@ -122,3 +122,36 @@ def test_the_region_of_interest_grows_to_a_limb_outside_the_predicted_box(body, 
     assert np.count_nonzero(fixed.silhouette) < np.count_nonzero(mask)  # the arm is cut off
     assert np.count_nonzero(grown.silhouette) == np.count_nonzero(mask)
     assert grown.roi.width * grown.roi.height < 0.6 * mask.size  # grown where cut, not to the full image
+
+
+def test_unexplained_fraction_matches_exact_distances_to_the_generators(body, rig4):
+    """Tracker.unexplained draws the generators 2 x 4 px wide instead of a distance
+    transform; against exact point-to-segment distances (dense samples, k-d tree) the fraction
+    agrees within 0.02, and it separates a lost arm (raised in the images, hanging in the
+    model) from the truth."""
+    from scipy.spatial import cKDTree
+
+    from tracker.contours import extremal_contours
+    from tracker.evidence.chamfer import silhouette_boundary
+    from tracker.tracking import Tracker
+
+    truth = posed(body, shoulder_l_abduction=1.4, elbow_l_flexion=0.3)
+    evidence = views(body, truth, rig4)
+    tracker = Tracker(body, rig4, truth)
+    for q in (truth, posed(body)):
+        con = extremal_contours(body, q, rig4, samples_per_line=2, sliding=False, visibility=False)
+        seg = con.points.reshape(-1, 2, 2)
+        ends = np.stack([1.5 * seg[:, 0] - 0.5 * seg[:, 1], 1.5 * seg[:, 1] - 0.5 * seg[:, 0]], axis=1)
+        t = np.linspace(0, 1, 200)[None, :, None]
+        counts = []
+        for j, ev in enumerate(evidence):
+            dense = (ends[con.camera[::2] == j, :1] * (1 - t) + ends[con.camera[::2] == j, 1:] * t).reshape(
+                -1, 2
+            )
+            ys, xs = np.nonzero(silhouette_boundary(ev.silhouette))
+            d = cKDTree(dense).query(np.column_stack([xs + ev.roi.x0, ys + ev.roi.y0]))[0]
+            counts.append((np.count_nonzero(d > 4.0), len(xs)))
+        counts.remove(max(counts, key=lambda c: c[0] / c[1]))
+        exact = sum(c[0] for c in counts) / sum(c[1] for c in counts)
+        assert abs(tracker.unexplained(q, evidence) - exact) < 0.02
+    assert tracker.unexplained(truth, evidence) < 0.08 < 0.1 < tracker.unexplained(posed(body), evidence)
