@@ -3,12 +3,15 @@
 The chamfer cost measures model to image only. An arm that falls inside the torso's silhouette
 sits on the torso's inner edges at a low cost, while the real arm's outline, outside the model,
 pulls on nothing: no local step brings it back (the tracker's "unexplained" flag sees the
-outline left over). This module searches instead: per limb, it samples the joint angles that
-shape the limb's silhouette, scores every sample by how well the body's *silhouette* then
+outline left over). This module searches instead: per limb, it puts the joints that
+shape the limb's silhouette on a grid (first the upper segment's direction, then the rest of
+the limb for the best few), scores every sample by how well the body's *silhouette* then
 agrees with the observed one, and fits the best few with the frame solver. The score counts
-pixels that disagree, ``|O xor M|`` summed over the views (O the observed silhouette, M the
-model's), which charges a limb both for covering background and for leaving person pixels
-uncovered: the part-aware, two-sided measure the chamfer cost lacks.
+pixels that disagree, ``|M \\ dilate(O)| + |erode(O) \\ M|`` summed over the views (O the
+observed silhouette, M the model's, a pixel of tolerance for segmentation noise), which
+charges a limb both for covering background and for leaving person pixels uncovered: the
+part-aware, two-sided measure the chamfer cost lacks. The samples are a fixed grid, so a
+resumed run repeats an unbroken one exactly.
 
 Model silhouettes are drawn in closed form: a truncated cone is convex, so its image (in front
 of a pinhole camera) is the convex hull of its two projected end ellipses, drawn with
