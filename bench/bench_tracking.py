@@ -47,12 +47,18 @@ def clip_path(name: str) -> Path:
     raise SystemExit(f"clip {name!r} not found in {SHARED} or {LOCAL}")
 
 
-def track(take: Path, out: Path, sliding: bool = True, subpixel: bool = True, limbs: bool = True) -> dict:
+def track(
+    take: Path, out: Path, sliding: bool = True, subpixel: bool = True, limbs: bool = True, image_scale=1.0
+) -> dict:
     tracker = TrackerOptions(solver=SolverOptions(sliding=sliding))
     if not limbs:
         tracker = replace(tracker, limbs=None)
     options = RunOptions(
-        tracker=tracker, evidence=EvidenceOptions(subpixel=subpixel), use_masks=False, workers=2
+        tracker=tracker,
+        evidence=EvidenceOptions(subpixel=subpixel),
+        use_masks=False,
+        workers=2,
+        image_scale=image_scale,
     )
     summary = track_take(take, out, init_trc=take / "truth.trc", options=options)
     ev = evaluate_run(read_results(out), read_trc(take / "truth.trc"), read_q_csv(take / "truth_q.csv"))
@@ -211,11 +217,13 @@ def main() -> None:
         take = root / "hd" / "take"
         synthesise_take(clip_path("walk"), take, cameras=4, size=(1920, 1080), frames=args.hd_frames,
                         noise=args.noise, seed=1)  # fmt: skip
-        hd = track(take, root / "hd" / "sliding", sliding=True)
-        s = hd["summary"]
         print()
-        print(f"HD: 4 cameras 1920x1080, walk, {s['frames']} frames: MPJPE {hd['mpjpe']:.1f} mm, RMS {hd['rms']:.2f} px, "
-              f"fps {s['fps']:.1f} (fit only {s['fps_fit_only']:.1f}), evidence {s['evidence_ms_per_frame']:.1f} ms/frame")  # fmt: skip
+        for label, scale in (("full resolution", 1.0), ("image scale auto (960x540)", "auto")):
+            hd = track(take, root / "hd" / str(scale), image_scale=scale)
+            s = hd["summary"]
+            print(f"HD: 4 cameras 1920x1080, walk, {s['frames']} frames, {label}: MPJPE {hd['mpjpe']:.1f} mm, "
+                  f"RMS {hd['rms']:.2f} px, fps {s['fps']:.1f} (fit only {s['fps_fit_only']:.1f}), "
+                  f"evidence {s['evidence_ms_per_frame']:.1f} ms/frame")  # fmt: skip
     all_on = [r[1] for r in rows]
     print()
     print(

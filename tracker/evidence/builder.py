@@ -65,7 +65,8 @@ class EvidenceOptions:
             cut border (the person continues beyond it: a limb the prediction has lost, whose
             image the chamfer fit and the lost-limb search need); 0: never.
         grow_fraction: each growth moves a cut side out by this fraction of the region's
-            larger side (at least ``margin``).
+            larger side (at least ``margin``); after growing, the region is cut back to the
+            first region plus the silhouette's bounding box and ``margin``.
         grow_min_pixels: silhouette pixels on a cut side that make it "cut" (fewer are
             segmentation specks).
     """
@@ -187,6 +188,22 @@ def _grow_where_cut(roi: Roi, silhouette: np.ndarray, image_size, options: Evide
     return Roi(x0, y0, x1, y1)
 
 
+def _shrink_to_person(first: Roi, grown: Roi, silhouette: np.ndarray, margin: float) -> tuple[Roi, np.ndarray]:
+    """The smallest region inside ``grown`` holding ``first`` (where the model's contours
+    are) and the silhouette's bounding box plus ``margin``, with the silhouette cropped to it:
+    growing by whole steps overshoots, and the edges and chamfer maps need only the person."""
+    x, y, w, h = cv2.boundingRect(silhouette)
+    if w == 0 or h == 0:
+        return grown, silhouette
+    m = int(np.ceil(margin))
+    x0 = max(grown.x0, min(first.x0, grown.x0 + x - m))
+    y0 = max(grown.y0, min(first.y0, grown.y0 + y - m))
+    x1 = min(grown.x1, max(first.x1, grown.x0 + x + w + m))
+    y1 = min(grown.y1, max(first.y1, grown.y0 + y + h + m))
+    crop = silhouette[y0 - grown.y0 : y1 - grown.y0, x0 - grown.x0 : x1 - grown.x0]
+    return Roi(x0, y0, x1, y1), np.ascontiguousarray(crop)
+
+
 def build_evidence(
     image: np.ndarray,
     source: SilhouetteSource,
@@ -228,6 +245,7 @@ def build_evidence(
             f"camera {camera!r}: mask is {source.shape[1]}x{source.shape[0]}, image is "
             f"{image_size[0]}x{image_size[1]}"
         )
+    first = roi
     for attempt in range(options.grow_steps + 1):
         if isinstance(source, np.ndarray):
             silhouette = mask_silhouette(roi.crop(source))
@@ -243,6 +261,8 @@ def build_evidence(
         if grown == roi:
             break
         roi = grown
+    if roi != first:  # grown: keep only the person's extent (+ margin) and the first region
+        roi, silhouette = _shrink_to_person(first, roi, silhouette, options.margin)
     area = cv2.countNonZero(silhouette)
     if area < max(options.min_area, 1):
         return Evidence.none(
