@@ -150,7 +150,7 @@ def stage_times(cameras, options: EvidenceOptions, repeats: int) -> dict[str, fl
             lambda f=frame, s=sil, r=roi: detect_edges(r.crop(f), s, options.edges), repeats
         )
         chamfer = signed_chamfer_from_crops if options.subpixel else chamfer_from_crops
-        stages["chamfer+gradients"] += median_ms(lambda s=sil, e=edges, r=roi: chamfer(s, e, r), repeats)
+        stages["chamfer+gradients"] += median_ms(lambda s=sil, e=edges, r=roi, c=chamfer: c(s, e, r), repeats)
     return stages
 
 

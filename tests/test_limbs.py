@@ -98,13 +98,75 @@ def test_the_search_finds_an_arm_the_chamfer_fit_cannot(body, rig4):
     assert body.within_limits(fit.q)
 
 
-def test_the_search_changes_nothing_at_the_truth(body, rig4):
-    q = posed(body, shoulder_r_flexion=0.8, elbow_r_flexion=1.0, hip_l_flexion=0.4)
-    evidence = views(body, q, rig4)
-    fit, before, after, changed = search_limbs(
-        FrameSolver(body, rig4), q, evidence, LimbSearchOptions(done_fraction=0)
-    )
-    assert fit is None and changed == () and after == before
+def test_the_search_moves_no_limb_that_is_right(body, rig4):
+    """Slightly off the truth (0.05 rad at three joints), the search may refine the pose but
+    must not move any limb away: every keypoint stays within 2 cm of the truth."""
+    truth = posed(body, shoulder_r_flexion=0.8, elbow_r_flexion=1.0, hip_l_flexion=0.4)
+    near = posed(body, shoulder_r_flexion=0.85, elbow_r_flexion=0.95, hip_l_flexion=0.45)
+    evidence = views(body, truth, rig4)
+    options = LimbSearchOptions(done_fraction=-1.0)  # search even when little is left to explain
+    fit, before, after, _ = search_limbs(FrameSolver(body, rig4), near, evidence, options)
+    assert before > 0
+    q = near if fit is None else fit.q
+    assert np.linalg.norm(body.keypoints(q) - body.keypoints(truth), axis=1).max() < 0.02
+
+
+def test_drawing_in_a_cropped_region_at_half_scale_lines_up_with_the_observed(body, rig4):
+    """A region of interest off the image origin with odd sizes, compared at scale 0.5: at the
+    truth the drawn and observed masks agree (disagreement < 1% of the area with the 1 px
+    tolerance), as on the whole image, while the body moved by 6 cm (2.6 px at half scale)
+    disagrees by > 5%."""
+    q = posed(body, shoulder_l_abduction=0.6)
+    moved = q.copy()
+    moved[1] += 0.06
+    cut, full = [], []
+    for cam in rig4.cameras:
+        r = render(body, q, cam)
+        ys, xs = np.nonzero(r.mask)
+        box = (xs.min() + 0.3, ys.min() - 0.2, xs.max() - 0.1, ys.max() + 0.4)
+        image = np.clip(255 * r.image, 0, 255).astype(np.uint8)
+        mask = r.mask.astype(np.uint8) * 255
+        cut.append(build_evidence(image, mask, box, camera=cam.name))
+        full.append(build_evidence(image, mask, None, camera=cam.name))
+    assert all(ev.roi.x0 > 0 and ev.roi.y0 > 0 for ev in cut)
+    assert any(ev.roi.width % 2 or ev.roi.height % 2 for ev in cut)
+    for evidence in (cut, full):
+        model = SilhouetteModel(body, rig4, evidence, tolerance_px=1, scale=0.5)
+        assert model.disagreement(q) < 0.01 * model.area
+        assert model.disagreement(moved) > 0.05 * model.area
+
+
+def test_a_limb_drawn_past_the_regions_cut_side_counts_as_on_background(body, rig4):
+    """The region ends 20 px beyond the person; a model arm thrown out beyond that cut lies on
+    no observed pixel, and must be charged like one drawn on background inside the region."""
+    q = posed(body)
+    wide = posed(body, shoulder_l_abduction=1.6)
+    cam = rig4.cameras[0]
+    r = render(body, q, cam)
+    image = np.clip(255 * r.image, 0, 255).astype(np.uint8)
+    ys, xs = np.nonzero(r.mask)
+    box = (float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max()))
+    cut = build_evidence(image, r.mask.astype(np.uint8) * 255, box, camera=cam.name)
+    full = build_evidence(image, r.mask.astype(np.uint8) * 255, None, camera=cam.name)
+    assert cut.roi.width < full.roi.width  # the region is cut inside the image
+    in_cut = SilhouetteModel(body, Rig((cam,)), [cut], scale=1.0).disagreement(wide)
+    in_full = SilhouetteModel(body, Rig((cam,)), [full], scale=1.0).disagreement(wide)
+    assert in_cut > 0.8 * in_full
+
+
+def test_the_tracker_refinds_a_lost_arm_and_says_so(body, rig4):
+    """Tracker.step on evidence of a raised arm from a previous pose with the arm down: the
+    frame is tracked (arm found, wrist within 6 cm), noted refound:left_arm, not failed, and
+    its silhouette disagreement is reported."""
+    from tracker.tracking import Tracker
+
+    truth = posed(body, shoulder_l_abduction=1.4, shoulder_l_flexion=0.3, elbow_l_flexion=0.6)
+    evidence = {ev.camera: ev for ev in views(body, truth, rig4)}
+    out = Tracker(body, rig4, posed(body)).step(0, lambda i, boxes: evidence)
+    wrist = body.keypoint_names.index("LWrist")
+    assert "refound:left_arm" in out.flags and not out.failed
+    assert np.linalg.norm(out.keypoints[wrist] - body.keypoints(truth)[wrist]) < 0.06
+    assert 0 <= out.diagnostics()["disagreement"] < 0.03
 
 
 def test_the_region_of_interest_grows_to_a_limb_outside_the_predicted_box(body, rig4):
@@ -155,3 +217,22 @@ def test_unexplained_fraction_matches_exact_distances_to_the_generators(body, ri
         exact = sum(c[0] for c in counts) / sum(c[1] for c in counts)
         assert abs(tracker.unexplained(q, evidence) - exact) < 0.02
     assert tracker.unexplained(truth, evidence) < 0.08 < 0.1 < tracker.unexplained(posed(body), evidence)
+
+
+def test_region_growth_keeps_the_first_region_and_backs_off_when_growing_fills_it():
+    """A person filling most of a crop: growing toward the cut sides would make the region
+    "full" (no evidence); the builder keeps the region before that growth. And a grown region
+    always contains the first one (where the model's contours are)."""
+    from tracker.evidence import Roi
+
+    mask = np.zeros((300, 300), np.uint8)
+    mask[:, :200] = 255
+    image = np.dstack([mask // 2 + 40] * 3)
+    box = (100.0, 80.0, 200.0, 220.0)
+    first = Roi.from_bbox(box, 20.0, (300, 300))
+    fixed = build_evidence(image, mask, box, EvidenceOptions(grow_steps=0))
+    grown = build_evidence(image, mask, box)
+    assert not fixed.empty and not grown.empty
+    for ev in (fixed, grown):
+        assert ev.roi.x0 <= first.x0 and ev.roi.y0 <= first.y0
+        assert ev.roi.x1 >= first.x1 and ev.roi.y1 >= first.y1

@@ -58,11 +58,15 @@ class LimbSearchOptions:
             fraction.
         tolerance_px: disagreement ignores pixels within this distance of the observed
             silhouette's outline (segmentation noise and the model's rough radii disagree
-            there on every frame).
+            there on every frame), pixels of the compared (scaled) masks.
         ellipse_points: points per projected end ellipse.
         scale: the silhouettes are compared at this fraction of the evidence's resolution.
         done_fraction: the search stops once the disagreement is below this fraction of the
             observed silhouettes' area (nothing left to explain).
+        trigger: the tracker searches when a fit's disagreement exceeds this fraction of the
+            observed silhouettes' area (or its fit is "unexplained"), and flags the frame
+            "mismatch" when it still does afterwards. On the synthetic takes good fits read
+            0.3% (median; 99th percentile 2.2%) and every frame lost by more than 30 mm over 3%.
         limbs: the limbs searched, keys of ``LIMB_JOINTS``.
     """
 
@@ -75,7 +79,17 @@ class LimbSearchOptions:
     ellipse_points: int = 12
     scale: float = 0.5
     done_fraction: float = 0.02
+    trigger: float = 0.03
     limbs: tuple[str, ...] = field(default_factory=lambda: tuple(LIMB_JOINTS))
+
+    def __post_init__(self):
+        unknown = [limb for limb in self.limbs if limb not in LIMB_JOINTS]
+        if unknown:
+            raise ValueError(f"LimbSearchOptions.limbs: unknown {unknown}; known: {sorted(LIMB_JOINTS)}")
+        if min(self.upper_grid, self.lower_grid, self.upper_keep, self.refine, self.ellipse_points) < 1:
+            raise ValueError("LimbSearchOptions: grids, upper_keep, refine and ellipse_points must be >= 1")
+        if not 0 < self.scale <= 1 or self.tolerance_px < 0 or not 0 <= self.min_gain < 1:
+            raise ValueError("LimbSearchOptions: scale in (0, 1], tolerance_px >= 0, min_gain in [0, 1)")
 
 
 class SilhouetteModel:
@@ -107,14 +121,24 @@ class SilhouetteModel:
         self.rig = rig
         self.scale = float(scale)
         self.views = [(j, ev) for j, ev in enumerate(evidence) if ev is not None and not ev.empty]
-        self.observed = []
+        self.observed = []  # per view (h', w') uint8 {0, 1}: scaled, padded on cut sides
+        self._maps = []  # per view (x0, y0, sx, sy, pad_left, pad_top): image -> mask pixels
         for _, ev in self.views:
             mask = (ev.silhouette > 0).astype(np.uint8)
-            if self.scale != 1.0:
-                h, w = mask.shape
-                size = (max(1, round(w * self.scale)), max(1, round(h * self.scale)))
+            h, w = mask.shape
+            size = (max(1, round(w * self.scale)), max(1, round(h * self.scale)))
+            if size != (w, h):
                 mask = (cv2.resize(mask * 255, size, interpolation=cv2.INTER_AREA) >= 128).astype(np.uint8)
+            # A region cut inside the image (its silhouette does not reach the cut: the builder
+            # grows it until it does not) has background beyond the cut: pad those sides, so a
+            # limb drawn past them is charged as on background, not lost off the canvas.
+            pad = max(size) // 4
+            width, height = ev.image_size
+            left, top = pad * (ev.roi.x0 > 0), pad * (ev.roi.y0 > 0)
+            right, bottom = pad * (ev.roi.x1 < width), pad * (ev.roi.y1 < height)
+            mask = cv2.copyMakeBorder(mask, top, bottom, left, right, cv2.BORDER_CONSTANT, value=0)
             self.observed.append(mask)
+            self._maps.append((ev.roi.x0, ev.roi.y0, size[0] / w, size[1] / h, left, top))
         self.area = sum(int(cv2.countNonZero(o)) for o in self.observed)
         size = 2 * max(int(tolerance_px), 0) + 1
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
@@ -128,20 +152,21 @@ class SilhouetteModel:
         self._rings = np.stack(rings)  # (C, 2n, 3)
 
     def draw(self, q: np.ndarray, cones=None, base: list[np.ndarray] | None = None) -> list[np.ndarray]:
-        """Per view, the (h, w) uint8 {0, 1} silhouette of the given cones (default: all) at q,
-        drawn over a copy of ``base`` (per view masks) when given."""
+        """Per view, the uint8 {0, 1} silhouette of the given cones (default: all) at q, on the
+        canvas of ``observed``, drawn over a copy of ``base`` (per view masks) when given."""
         R, t = self.body.cone_poses(q)
         cones = list(range(len(self.body.cones))) if cones is None else list(cones)
         world = np.einsum("cij,ckj->cki", R[cones], self._rings[cones]) + t[cones, None, :]
         out = []
-        for v, ((j, ev), obs) in enumerate(zip(self.views, self.observed, strict=True)):
+        for v, ((j, _), obs) in enumerate(zip(self.views, self.observed, strict=True)):
             cam = self.rig.cameras[j]
+            x0, y0, sx, sy, left, top = self._maps[v]
             mask = np.zeros_like(obs) if base is None else base[v].copy()
             front = cam.in_front(world).all(axis=1)  # a cone through the camera plane: no convex image
-            px = cam.project(world) - (ev.roi.x0, ev.roi.y0)
-            if self.scale != 1.0:  # pixel centres: x -> (x + 1/2) s - 1/2
-                px = (px + 0.5) * self.scale - 0.5
-            px *= 1 << _SHIFT
+            px = cam.project(world) - (x0, y0)
+            # pixel centres: x -> (x + 1/2) s - 1/2, then the padding
+            px = (px + 0.5) * (sx, sy) - 0.5 + (left, top)
+            px = np.rint(px * (1 << _SHIFT))
             for k in np.flatnonzero(front & np.all(np.abs(px) < 1e8, axis=(1, 2))):
                 hull = cv2.convexHull(px[k].astype(np.int32))
                 cv2.fillConvexPoly(mask, hull, 1, lineType=cv2.LINE_8, shift=_SHIFT)
@@ -159,6 +184,11 @@ class SilhouetteModel:
     def disagreement(self, q: np.ndarray) -> int:
         """Disagreement of the whole body at q, pixels summed over the views."""
         return self.score(self.draw(q))
+
+
+def silhouette_model(body: Body, rig: Rig, evidence: list, options: LimbSearchOptions) -> SilhouetteModel:
+    """The ``SilhouetteModel`` of a frame's evidence with a search's tolerance, points and scale."""
+    return SilhouetteModel(body, rig, evidence, options.tolerance_px, options.ellipse_points, options.scale)
 
 
 def limb_cones(body: Body, joints: tuple[str, ...]) -> list[int]:
@@ -223,7 +253,13 @@ def _best_for_limb(solver, model: SilhouetteModel, limb: str, q: np.ndarray, evi
     return best, best_score
 
 
-def search_limbs(solver, q: np.ndarray, evidence: list, options: LimbSearchOptions | None = None):
+def search_limbs(
+    solver,
+    q: np.ndarray,
+    evidence: list,
+    options: LimbSearchOptions | None = None,
+    model: SilhouetteModel | None = None,
+):
     """Re-find lost limbs: per limb, grid-sample, score by silhouette disagreement, refit the best.
 
     Every limb is searched from the current pose and the one that lowers the disagreement most
@@ -236,15 +272,15 @@ def search_limbs(solver, q: np.ndarray, evidence: list, options: LimbSearchOptio
         q: (nq,) the current fit.
         evidence: per camera of the rig, an Evidence or None.
         options: search settings.
+        model: the ``SilhouetteModel`` of this evidence with the options' tolerance, points and
+            scale (``silhouette_model``), if already built.
 
     Returns:
         (fit, disagreement_before, disagreement_after, limbs_changed): ``fit`` is the best
         ``FitResult`` found, or None when no limb improved by ``min_gain``.
     """
     options = options or LimbSearchOptions()
-    model = SilhouetteModel(
-        solver.body, solver.rig, evidence, options.tolerance_px, options.ellipse_points, options.scale
-    )
+    model = model or silhouette_model(solver.body, solver.rig, evidence, options)
     if not model.views:
         return None, 0, 0, ()
     current = solver.body.clip(q)

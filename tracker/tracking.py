@@ -42,7 +42,7 @@ from tracker.camera import Rig
 from tracker.contours import extremal_contours
 from tracker.errors import TrackingError
 from tracker.evidence.chamfer import silhouette_boundary
-from tracker.limbs import LimbSearchOptions, search_limbs
+from tracker.limbs import LimbSearchOptions, search_limbs, silhouette_model
 from tracker.solver import FitResult, FrameSolver, SolverOptions
 
 EvidenceFn = Callable[[int, Mapping[str, tuple | None]], Mapping[str, object]]
@@ -122,7 +122,7 @@ class TrackerOptions:
 #: Flags that mark a frame as failed; the others are notes: "recovered", "dropped:<camera>" (its
 #: frame unreadable), "empty:<camera>" (a view predicted to show the person had no silhouette).
 FAILURE_FLAGS = (
-    "no_evidence", "few_points", "jump", "outside_volume", "limits", "unexplained", "solver_error",
+    "no_evidence", "few_points", "jump", "outside_volume", "limits", "unexplained", "mismatch", "solver_error",
 )  # fmt: skip
 #: Failure flags after which the fit is not trusted for the prediction (no velocity from it; the
 #: last good pose stays the recovery's start). "unexplained" alone is reported but trusted: the
@@ -144,6 +144,9 @@ class FrameOutcome:
         flags: why the frame is suspect (FAILURE_FLAGS) and notes ("recovered",
             "dropped:<camera>", "empty:<camera>"); empty if fine.
         retried: the frame was fitted a second time from the previous pose, and that fit kept.
+        disagreement: silhouette disagreement of the output pose (``tracker.limbs``), as a
+            fraction of the observed silhouettes' area; None without a fit or with the limb
+            search disabled.
     """
 
     frame: int
@@ -155,6 +158,7 @@ class FrameOutcome:
     evidence_s: float
     flags: tuple[str, ...]
     retried: bool = False
+    disagreement: float | None = None
 
     @property
     def failed(self) -> bool:
@@ -176,6 +180,7 @@ class FrameOutcome:
             "failed": self.failed,
             "flags": "|".join(self.flags),
             "retried": self.retried,
+            "disagreement": "" if self.disagreement is None else self.disagreement,
         }
 
 
@@ -305,7 +310,7 @@ class Tracker:
         per_camera = [evidence.get(name) for name in self.rig.names]
         n_views = sum(1 for e in per_camera if e is not None and not e.empty)
         flags: list[str] = []
-        fit, retried, q = None, False, q_pred
+        fit, retried, q, disagreement = None, False, q_pred, None
         if n_views == 0:
             flags.append("no_evidence")
         else:
@@ -317,11 +322,8 @@ class Tracker:
                     fit, problems = better, self.check(better, per_camera)
                     if not problems:
                         flags.append("recovered")
-            if "unexplained" in problems and self.options.recover and self.options.limbs is not None:
-                found, changed = self._search_limbs(fit, per_camera)
-                if found is not None:
-                    fit, problems = found, self.check(found, per_camera)
-                    flags.extend(f"refound:{limb}" for limb in changed)
+            if fit is not None and self.options.limbs is not None and "few_points" not in problems:
+                fit, problems, disagreement = self._silhouettes(fit, problems, per_camera, flags)
             flags[:0] = problems
             if fit is not None and not {"few_points", "solver_error"} & set(problems):
                 q = fit.q
@@ -333,7 +335,7 @@ class Tracker:
         else:  # fine, or "unexplained" only: reported, but the fit is the best there is
             self._advance(q, "good", fit.rms_px, fit.cost / max(fit.n_points, 1))
         kp = self.body.keypoints(q)
-        return FrameOutcome(frame, q, kp, fit, n_views, t2 - t1, t1 - t0, tuple(flags), retried)
+        return FrameOutcome(frame, q, kp, fit, n_views, t2 - t1, t1 - t0, tuple(flags), retried, disagreement)
 
     def check(self, fit: FitResult | None, evidence: list | None = None) -> list[str]:
         """Failure flags of a fit against the recent history (empty: the fit looks right).
@@ -487,14 +489,31 @@ class Tracker:
         best = min(candidates, key=unit)
         return best if unit(best) < unit(fit) else None
 
-    def _search_limbs(self, fit: FitResult, per_camera: list) -> tuple[FitResult | None, tuple]:
-        """The lost-limb search from ``fit`` (``tracker.limbs``): its fit and the limbs it
-        changed, or (None, ()) when no limb explains the silhouettes better or the new fit
-        diverges."""
-        found, _, _, changed = search_limbs(self.solver, fit.q, per_camera, self.options.limbs)
-        if found is None or set(self.check(found, per_camera)) & set(DIVERGENCE_FLAGS):
-            return None, ()
-        return found, changed
+    def _silhouettes(self, fit: FitResult, problems: list[str], per_camera: list, notes: list[str]):
+        """The silhouette test of a fit and the lost-limb search (``tracker.limbs``).
+
+        The fit's silhouette disagreement (fraction of the observed area) is measured; when it
+        exceeds ``limbs.trigger`` or the fit is "unexplained", and ``recover`` is on, the limb
+        search runs and its fit replaces this one unless it diverges (notes "refound:<limb>").
+        A disagreement still above the trigger adds the failure flag "mismatch".
+
+        Returns:
+            (fit, problems, disagreement fraction).
+        """
+        o = self.options.limbs
+        model = silhouette_model(self.body, self.rig, per_camera, o)
+        area = max(model.area, 1)
+        disagreement = model.disagreement(fit.q) / area
+        if self.options.recover and ("unexplained" in problems or disagreement > o.trigger):
+            found, _, after, changed = search_limbs(self.solver, fit.q, per_camera, o, model)
+            if found is not None:
+                found_problems = self.check(found, per_camera)
+                if not set(found_problems) & set(DIVERGENCE_FLAGS):
+                    fit, problems, disagreement = found, found_problems, after / area
+                    notes.extend(f"refound:{limb}" for limb in changed)
+        if disagreement > o.trigger and "mismatch" not in problems:
+            problems = [*problems, "mismatch"]
+        return fit, problems, disagreement
 
     def run(
         self,

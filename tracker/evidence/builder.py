@@ -115,7 +115,8 @@ class Evidence:
 
     @property
     def distance(self) -> np.ndarray | None:
-        """(h, w) float32 chamfer distance in the region, pixels (None when empty)."""
+        """(h, w) float32 chamfer map in the region, pixels (None when empty); signed,
+        negative inside the silhouette, when ``chamfer.signed`` (the default)."""
         return None if self.chamfer is None else self.chamfer.distance
 
     @property
@@ -188,7 +189,9 @@ def _grow_where_cut(roi: Roi, silhouette: np.ndarray, image_size, options: Evide
     return Roi(x0, y0, x1, y1)
 
 
-def _shrink_to_person(first: Roi, grown: Roi, silhouette: np.ndarray, margin: float) -> tuple[Roi, np.ndarray]:
+def _shrink_to_person(
+    first: Roi, grown: Roi, silhouette: np.ndarray, margin: float
+) -> tuple[Roi, np.ndarray]:
     """The smallest region inside ``grown`` holding ``first`` (where the model's contours
     are) and the silhouette's bounding box plus ``margin``, with the silhouette cropped to it:
     growing by whole steps overshoots, and the edges and chamfer maps need only the person."""
@@ -246,6 +249,7 @@ def build_evidence(
             f"{image_size[0]}x{image_size[1]}"
         )
     first = roi
+    previous = None  # (roi, silhouette) before the last growth
     for attempt in range(options.grow_steps + 1):
         if isinstance(source, np.ndarray):
             silhouette = mask_silhouette(roi.crop(source))
@@ -253,13 +257,20 @@ def build_evidence(
             foreground = source.segment(image, roi)  # checks the image size first
             _, std = cv2.meanStdDev(roi.crop(image))
             if float(std.max()) < options.blank_std:
-                return Evidence.none(camera, image_size, roi, "blank image in the region of interest")
+                if previous is None:
+                    return Evidence.none(camera, image_size, roi, "blank image in the region of interest")
+                roi, silhouette = previous
+                break
             silhouette = clean_mask(foreground, options.silhouette)
+        if previous is not None and cv2.countNonZero(silhouette) > options.max_fill * silhouette.size:
+            roi, silhouette = previous  # growing made it "full": keep the region before
+            break
         if attempt == options.grow_steps or cv2.countNonZero(silhouette) > options.max_fill * silhouette.size:
             break
         grown = _grow_where_cut(roi, silhouette, image_size, options)
         if grown == roi:
             break
+        previous = (roi, silhouette)
         roi = grown
     if roi != first:  # grown: keep only the person's extent (+ margin) and the first region
         roi, silhouette = _shrink_to_person(first, roi, silhouette, options.margin)

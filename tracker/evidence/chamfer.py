@@ -199,8 +199,11 @@ def signed_chamfer_from_crops(silhouette: np.ndarray, edges: np.ndarray, roi: Ro
             f"shape (height, width) = {roi.shape}"
         )
     inside = cv2.compare(_as_mask(silhouette, "silhouette"), 0, cv2.CMP_GT)
-    if not cv2.countNonZero(inside):
+    count = cv2.countNonZero(inside)
+    if not count:
         raise EvidenceError("signed chamfer: the silhouette is empty in the region")
+    if count == inside.size:
+        raise EvidenceError("signed chamfer: the silhouette fills the region: it has no outline")
     # the array border is not a feature of distanceTransform: a cut crop border is no outline.
     depth = cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # 0 outside
     distance = distance_to(inside)  # 0 inside

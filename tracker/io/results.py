@@ -28,7 +28,7 @@ from tracker.io.trc import TrcWriter, read_trc
 
 FRAME_FIELDS = (
     "frame", "time", "iterations", "evaluations", "rms_px", "cost_per_point", "n_points", "n_views",
-    "fit_ms", "evidence_ms", "failed", "flags", "retried",
+    "fit_ms", "evidence_ms", "failed", "flags", "retried", "disagreement",
 )  # fmt: skip
 
 
