@@ -68,14 +68,16 @@ def track(
                 it_median=float(np.median(its)), it_mean=float(np.mean(its)), max_frame_mm=float(ev.per_frame_mm.max()))  # fmt: skip
 
 
-def track_in_memory(take: Path, sliding: bool = True) -> dict:
+def track_in_memory(take: Path, sliding: bool = True, image_scale: float = 1.0) -> dict:
     """fps of the tracker on frames already decoded in memory (as from a live camera driver):
-    evidence (silhouettes, edges, chamfer maps) + fit, without PNG decoding."""
+    evidence (silhouettes, edges, chamfer maps) + fit, without PNG decoding (nor, at a reduced
+    image scale, the resizing, which a camera driver's binning would do)."""
     from tracker.run import initial_pose_from_trc
     from tracker.tracking import Tracker
 
-    rig = Rig.load(take / "calibration.toml")
-    tf = TakeFrames(take, {c.name: c.size for c in rig.cameras})
+    full_rig = Rig.load(take / "calibration.toml")
+    rig = full_rig if image_scale == 1.0 else full_rig.scaled(image_scale)
+    tf = TakeFrames(take, {c.name: c.size for c in full_rig.cameras}, scale=image_scale)
     frames = [tf.read(i) for i in range(len(tf))]
     builder = EvidenceBuilder.from_take(tf, use_masks=False, workers=2)
     body, q0 = initial_pose_from_trc(Body.from_urdf(), take / "truth.trc")
@@ -220,10 +222,11 @@ def main() -> None:
         print()
         for label, scale in (("full resolution", 1.0), ("image scale auto (960x540)", "auto")):
             hd = track(take, root / "hd" / str(scale), image_scale=scale)
+            mem = track_in_memory(take, image_scale=1.0 if scale == 1.0 else 0.5)
             s = hd["summary"]
             print(f"HD: 4 cameras 1920x1080, walk, {s['frames']} frames, {label}: MPJPE {hd['mpjpe']:.1f} mm, "
-                  f"RMS {hd['rms']:.2f} px, fps {s['fps']:.1f} (fit only {s['fps_fit_only']:.1f}), "
-                  f"evidence {s['evidence_ms_per_frame']:.1f} ms/frame")  # fmt: skip
+                  f"RMS {hd['rms']:.2f} px, fps end to end {s['fps']:.1f} (PNG decoding included); from memory "
+                  f"{mem['fps']:.1f} fps, evidence {mem['evidence_ms']:.1f} ms, fit {mem['fit_ms']:.1f} ms per frame")  # fmt: skip
     all_on = [r[1] for r in rows]
     print()
     print(
