@@ -57,6 +57,9 @@ def test_tracker_recovers_the_truth_from_a_perturbed_start(take, truth, tmp_path
     assert ev.per_frame_mm.max() < 8
     assert ev.rms_px < 1.5
     assert ev.flagged_frames == 0
+    # every frame's silhouettes agree (a good fit reads ~0.3%; > 3% would be "mismatch")
+    assert ev.disagreement is not None and 0 <= ev.disagreement < 0.02
+    assert ev.refound_frames == 0 and "disagreement" in ev.table()
 
 
 def test_tracking_from_the_init_trc_scales_the_body_and_respects_limits(take, tmp_path):

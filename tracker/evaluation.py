@@ -31,6 +31,9 @@ class Evaluation:
         median_iterations: median solver iterations per frame.
         fps: frames per second of the run (summary.json), None if unknown.
         flagged_frames: frames flagged by the tracker.
+        refound_frames: frames where the lost-limb search re-placed a limb (``refound:`` notes).
+        disagreement: median silhouette disagreement of the frames (fraction of the observed
+            area, frames.csv), None when the run has no such column.
     """
 
     frames: int
@@ -43,6 +46,8 @@ class Evaluation:
     median_iterations: float
     fps: float | None
     flagged_frames: int
+    refound_frames: int = 0
+    disagreement: float | None = None
 
     def table(self) -> str:
         """A printable report."""
@@ -57,6 +62,13 @@ class Evaluation:
             f"iterations / frame   {self.median_iterations:.1f} (median)",
             f"fps                  {self.fps:.1f}" if self.fps else "fps                  n/a",
             f"flagged frames       {self.flagged_frames}",
+            f"limbs re-found       {self.refound_frames} frames",
+        ]
+        if self.disagreement is not None:
+            lines.append(
+                f"silhouettes          {100 * self.disagreement:.2f}% disagreement (median over frames)"
+            )
+        lines += [
             "per-keypoint error (mm):",
         ]
         for name, v in self.per_joint_mm.items():
@@ -110,6 +122,8 @@ def evaluate_run(
     rms = [float(r["rms_px"]) for r in results.diagnostics if r.get("rms_px")]
     its = [float(r["iterations"]) for r in results.diagnostics if r.get("iterations")]
     flagged = sum(1 for r in results.diagnostics if r.get("failed") == "1")
+    refound = sum(1 for r in results.diagnostics if "refound:" in str(r.get("flags", "")))
+    disagreement = [float(r["disagreement"]) for r in results.diagnostics if r.get("disagreement")]
     return Evaluation(
         frames=len(frames),
         mpjpe_mm=float(np.nanmean(err)),
@@ -121,4 +135,6 @@ def evaluate_run(
         median_iterations=float(np.median(its)) if its else 0.0,
         fps=results.summary.get("fps"),
         flagged_frames=flagged,
+        refound_frames=refound,
+        disagreement=float(np.median(disagreement)) if disagreement else None,
     )
