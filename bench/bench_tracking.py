@@ -154,6 +154,7 @@ def main() -> None:
     parser.add_argument("--clips", nargs="+", default=["walk", "run", "kick", "punch", "dance_a"])
     parser.add_argument("--frames", type=int, default=None, help="frames per clip (default: all)")
     parser.add_argument("--size", default="640x480")
+    parser.add_argument("--cameras", type=int, default=6, help="cameras of the synthetic ring")
     parser.add_argument("--noise", type=float, default=3.0, help="sensor noise sigma, grey levels")
     parser.add_argument("--scipy-frames", type=int, default=3)
     parser.add_argument("--hd-frames", type=int, default=8)
@@ -164,13 +165,19 @@ def main() -> None:
     print("# bench_tracking")
     print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cpus, "
           f"python {platform.python_version()}, numpy {np.__version__}")  # fmt: skip
-    print(f"settings: 6 cameras {w}x{h}, noise sigma {args.noise}, background subtraction (no masks), "
+    print(f"settings: {args.cameras} cameras {w}x{h}, noise sigma {args.noise}, background subtraction (no masks), "
           f"init = IK on frame 0 of truth.trc with subject scaling, evidence workers 2")  # fmt: skip
     rows, baseline = [], []
     for clip in args.clips:
         take = root / clip / "take"
         synthesise_take(
-            clip_path(clip), take, cameras=6, size=(w, h), frames=args.frames, noise=args.noise, seed=1
+            clip_path(clip),
+            take,
+            cameras=args.cameras,
+            size=(w, h),
+            frames=args.frames,
+            noise=args.noise,
+            seed=1,
         )
         on = track(take, root / clip / "sliding", sliding=True)
         off = track(take, root / clip / "no_sliding", sliding=False)
