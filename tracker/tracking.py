@@ -13,11 +13,14 @@ generator of the model ("unexplained": the reverse chamfer test, which sees a li
 the torso), a non-finite result ("solver_error"). A suspect fit is redone from the last good
 pose, once with more Levenberg-Marquardt damping and once coarse to fine (a wide robust loss
 first), and from the current root with the last good joint angles; the best clean candidate is
-kept ("recovered"). A fit still "unexplained" then gets the lost-limb search
-(``tracker.limbs``): limb postures sampled and ranked by silhouette disagreement, the best
-refitted, kept when the silhouettes agree better ("refound:<limb>"). A fit that is only "unexplained" is reported but kept for the prediction
-(it converged: part of the image is just not matched); after the other flags the prediction
-does not use the flagged fit's velocity. Frames without
+kept ("recovered"). Then the fit's silhouettes (cones drawn in closed form) are compared with
+the observed ones; a fit whose disagreement exceeds 3% of the observed area, or that is still
+"unexplained", gets the lost-limb search (``tracker.limbs``): limb postures on a grid, ranked
+by silhouette disagreement, the best refitted, kept when the silhouettes agree better
+("refound:<limb>"); still above 3% afterwards, the frame is flagged "mismatch". A fit that is
+only "unexplained" or "mismatch" is reported but kept for the prediction (it converged: part of
+the image is just not matched); after the other flags the prediction does not use the flagged
+fit's velocity. Frames without
 evidence ("no_evidence", or "few_points") carry the prediction with a decaying velocity
 (``coast_decay``), so that the pose coasts to a stop instead of flying off, and tracking picks
 up from there when the evidence returns.
@@ -125,8 +128,9 @@ FAILURE_FLAGS = (
     "no_evidence", "few_points", "jump", "outside_volume", "limits", "unexplained", "mismatch", "solver_error",
 )  # fmt: skip
 #: Failure flags after which the fit is not trusted for the prediction (no velocity from it; the
-#: last good pose stays the recovery's start). "unexplained" alone is reported but trusted: the
-#: fit converged, part of the image is just not matched (a limb lost, or a garbage view).
+#: last good pose stays the recovery's start). "unexplained" and "mismatch" alone are reported
+#: but trusted: the fit converged, part of the image is just not matched (a limb lost, or a
+#: garbage view).
 DIVERGENCE_FLAGS = ("jump", "outside_volume", "limits")
 
 
