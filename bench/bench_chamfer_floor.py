@@ -16,6 +16,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+from bench_tracking import clip_path  # the shared clips, or the package's copies
 
 from tracker.body import Body
 from tracker.camera import Rig
@@ -24,8 +25,6 @@ from tracker.evidence.frames import TakeFrames
 from tracker.io.results import read_q_csv
 from tracker.solver import FrameSolver
 from tracker.synthetic import synthesise_take
-
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "motions"
 
 
 def residuals(take: Path, subpixel: bool, every: int) -> np.ndarray:
@@ -58,7 +57,7 @@ def main() -> None:
     for clip in args.clips:
         take = Path(args.work) / clip / "take"
         if not (take / "truth_q.csv").is_file():
-            synthesise_take(SHARED / f"{clip}.trc", take, cameras=6, size=(640, 480), noise=3.0, seed=1)
+            synthesise_take(clip_path(clip), take, cameras=6, size=(640, 480), noise=3.0, seed=1)
         cells = []
         for subpixel in (False, True):
             r = residuals(take, subpixel, args.every)

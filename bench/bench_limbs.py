@@ -22,6 +22,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from bench_tracking import clip_path  # the shared clips, or the package's copies
 
 from tracker.body import Body
 from tracker.camera import Rig
@@ -33,9 +34,6 @@ from tracker.solver import FrameSolver
 from tracker.synthetic import synthesise_take
 from tracker.tracking import Tracker
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "motions"
-LOCAL = Path(__file__).resolve().parents[1] / "tracker" / "data"
-
 LOST = {
     "left_arm": (0.3, 0.0, 0.0, 2.2),
     "right_arm": (0.3, 0.0, 0.0, 2.2),
@@ -43,13 +41,6 @@ LOST = {
     "right_leg": (0.0, -0.2, 0.0, 0.0),
 }
 END = {"left_arm": "LWrist", "right_arm": "RWrist", "left_leg": "LAnkle", "right_leg": "RAnkle"}
-
-
-def clip_path(name: str) -> Path:
-    for folder in (SHARED, LOCAL):
-        if (folder / f"{name}.trc").is_file():
-            return folder / f"{name}.trc"
-    raise SystemExit(f"clip {name!r} not found in {SHARED} or {LOCAL}")
 
 
 def take_for(clip: str, root: Path) -> Path:
