@@ -88,8 +88,10 @@ class TrackerOptions:
             fraction is 0.03-0.06 on the synthetic takes, a lost arm 0.12-0.17); 0 disables.
         unexplained_px: distance from the model's contour generators beyond which a
             silhouette boundary pixel is unexplained, pixels.
-        limbs: settings of the lost-limb search (``tracker.limbs``) run on fits still
-            "unexplained" after the recovery (with ``recover``); None disables it.
+        limbs: settings of the silhouette test and the lost-limb search (``tracker.limbs``):
+            the search runs (with ``recover``) on fits whose silhouette disagreement exceeds
+            ``limbs.trigger`` or that are still "unexplained" after the recovery; None disables
+            both (no "mismatch" flag, no disagreement column).
     """
 
     solver: SolverOptions = field(default_factory=SolverOptions)
@@ -336,7 +338,7 @@ class Tracker:
             self._advance(q, "coast")
         elif any(f in DIVERGENCE_FLAGS for f in flags):
             self._advance(q, "bad")
-        else:  # fine, or "unexplained" only: reported, but the fit is the best there is
+        else:  # fine, or "unexplained" / "mismatch" only: reported, but the fit is the best there is
             self._advance(q, "good", fit.rms_px, fit.cost / max(fit.n_points, 1))
         kp = self.body.keypoints(q)
         return FrameOutcome(frame, q, kp, fit, n_views, t2 - t1, t1 - t0, tuple(flags), retried, disagreement)
