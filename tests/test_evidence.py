@@ -176,6 +176,29 @@ def test_opencv_subtractors_label_shadows_as_background(scene, kind):
     assert (silhouette & scene.shadow_only).sum() < 0.005 * scene.shadow_only.sum()
 
 
+def test_a_grown_region_segments_a_whole_image_subtractor_once(scene):
+    """MOG2 runs on the whole image: when the region grows (the box cuts the person), the
+    builder segments the image once and crops, instead of once per growth step; the evidence
+    is that of the whole person."""
+    model = OpenCVBackground(scene.empty_frames, "mog2")
+
+    class Counting:
+        def __init__(self, inner):
+            self.inner, self.calls = inner, 0
+
+        def apply(self, image, learningRate=-1):  # noqa: N803 (OpenCV's keyword)
+            self.calls += 1
+            return self.inner.apply(image, learningRate=learningRate)
+
+    counting = Counting(model._subtractor)
+    model._subtractor = counting
+    cut_box = (85.0, 70.0, 150.0, 170.0)  # the left part of the ellipse only
+    ev = build_evidence(scene.frame, model, cut_box)
+    assert counting.calls == 1
+    full = build_evidence(scene.frame, model, None)
+    assert np.count_nonzero(ev.silhouette) == np.count_nonzero(full.silhouette)
+
+
 def test_small_blobs_are_removed_and_the_person_kept(scene):
     mask = (scene.person * 255).astype(np.uint8)
     speckled = mask.copy()

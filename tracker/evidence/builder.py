@@ -250,11 +250,17 @@ def build_evidence(
         )
     first = roi
     previous = None  # (roi, silhouette) before the last growth
+    whole = None  # a whole-image source's foreground, computed once
     for attempt in range(options.grow_steps + 1):
         if isinstance(source, np.ndarray):
             silhouette = mask_silhouette(roi.crop(source))
         else:
-            foreground = source.segment(image, roi)  # checks the image size first
+            if getattr(source, "whole_image", False):  # e.g. MOG2: segment once, crop each region
+                if whole is None:
+                    whole = source.segment(image, Roi.full(image_size))  # checks the image size first
+                foreground = roi.crop(whole)
+            else:
+                foreground = source.segment(image, roi)  # checks the image size first
             _, std = cv2.meanStdDev(roi.crop(image))
             if float(std.max()) < options.blank_std:
                 if previous is None:

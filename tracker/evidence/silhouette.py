@@ -267,6 +267,10 @@ class OpenCVBackground:
         for frame in frames:
             self._subtractor.apply(frame)
 
+    #: The subtractor runs on the whole image whatever the region: callers that need several
+    #: regions of one image segment the whole image once and crop (``build_evidence``).
+    whole_image = True
+
     def segment(self, image: np.ndarray, roi: Roi) -> np.ndarray:
         """Foreground mask inside ``roi`` (label 255; the shadow label 127 is background)."""
         if (image.shape[1], image.shape[0]) != self.image_size:
