@@ -26,8 +26,12 @@ else:  # pragma: no cover
 
 
 def load_cameras(path: str | os.PathLike, size: SizeArg = None) -> list[Camera]:
-    """Cameras of a ``.toml`` file, or of an EasyMocap folder / ``intri.yml`` / ``extri.yml``."""
+    """Cameras of a ``.toml`` file, a Qualisys ``.qca.txt``, or an EasyMocap folder / ``intri.yml`` / ``extri.yml``."""
     p = Path(path)
+    from tracker.io.qualisys import is_qualisys, load_qualisys
+
+    if is_qualisys(p):
+        return load_qualisys(p)
     if p.is_dir() or p.suffix.lower() in (".yml", ".yaml"):
         return _load_easymocap(p, size)
     return _load_toml(p)
