@@ -52,6 +52,60 @@ class RunOptions:
     workers: int = 1
     use_masks: bool = True
     image_scale: float | str = 1.0
+    silhouettes: str = "auto"
+    start_frames: int = 5
+
+    def __post_init__(self):
+        if self.silhouettes not in SILHOUETTE_SOURCES:
+            raise TrackingError(
+                f"silhouettes must be one of {', '.join(SILHOUETTE_SOURCES)}, got {self.silhouettes!r}"
+            )
+        if int(self.start_frames) < 1:
+            raise TrackingError(f"start_frames must be >= 1, got {self.start_frames}")
+
+
+#: Silhouette sources, "auto" first; the others in the order "auto" tries them.
+SILHOUETTE_SOURCES = ("auto", "masks", "background", "segmenter", "temporal")
+
+
+def silhouette_source(take: TakeFrames, setting: str, video: bool, use_masks: bool = True) -> str:
+    """The silhouette source a run uses (``RunOptions.silhouettes``).
+
+    Raises:
+        TrackingError: a forced source the take or the installation lacks (with what to do).
+        SegmenterUnavailable: "segmenter" asked without the ``video`` extra (install command).
+    """
+    from tracker import segmenter
+
+    names = list(take.cameras)
+    has_masks = use_masks and all(take.has_masks(n) for n in names)
+    has_background = all(take.background_frames(n) for n in names)
+    if setting == "masks" and not all(take.has_masks(n) for n in names):
+        lacking = [n for n in names if not take.has_masks(n)]
+        raise TrackingError(f"--silhouettes masks: no masks/ for camera(s) {', '.join(lacking)}")
+    if setting == "background" and not has_background:
+        lacking = [n for n in names if not take.background_frames(n)]
+        raise TrackingError(
+            f"--silhouettes background: no background/ frames for camera(s) {', '.join(lacking)}"
+        )
+    if setting == "segmenter" and not segmenter.available():
+        raise segmenter.SegmenterUnavailable()
+    if setting != "auto":
+        return setting
+    if has_masks:
+        return "masks"
+    if has_background:
+        return "background"
+    if segmenter.available():
+        return "segmenter"
+    if video:
+        warnings.warn(
+            "no masks, no empty-scene frames and no segmenter: silhouettes from a background "
+            "estimated over the take itself, which fails when the scene has no empty frame or "
+            f"other people move; for real video install the segmenter: {segmenter.INSTALL_HINT}",
+            stacklevel=3,
+        )
+    return "temporal"
 
 
 #: Image height (rows) that image_scale="auto" brings every camera down to.
@@ -72,12 +126,38 @@ def image_scale_for(rig: Rig, setting: float | str) -> float:
     return value
 
 
+def calibration_path(take_dir: Path) -> Path:
+    """The take's calibration file: ``calibration.toml``, else the one calibration file (TOML
+    or Qualisys ``.qca.txt``) in the take folder or its ``calibration/`` folder (Pose2Sim's
+    layout).
+
+    Raises:
+        FormatError: no take folder, no calibration, or several candidates.
+    """
+    take_dir = Path(take_dir)
+    if not take_dir.is_dir():
+        raise FormatError(f"{take_dir}: no such take folder")
+    if (take_dir / "calibration.toml").is_file():
+        return take_dir / "calibration.toml"
+    found = []
+    for folder in (take_dir, take_dir / "calibration"):
+        if folder.is_dir():
+            found += sorted(p for p in folder.glob("*.qca.txt") if p.is_file())
+            if folder != take_dir:
+                found += sorted(p for p in folder.glob("*.toml") if p.is_file())
+    if not found:
+        raise FormatError(
+            f"{take_dir}: no calibration.toml in the take folder (nor a .toml or Qualisys .qca.txt "
+            "in calibration/)"
+        )
+    if len(found) > 1:
+        raise FormatError(f"{take_dir}: several calibration files ({', '.join(map(str, found))}); keep one")
+    return found[0]
+
+
 def load_rig(take_dir: Path) -> Rig:
-    """The take's calibration (``calibration.toml``)."""
-    path = Path(take_dir) / "calibration.toml"
-    if not path.is_file():
-        raise FormatError(f"{take_dir}: no calibration.toml in the take folder")
-    return Rig.load(path)
+    """The take's calibration (``calibration_path``)."""
+    return Rig.load(calibration_path(take_dir))
 
 
 def initial_pose_from_trc(
@@ -174,6 +254,8 @@ def track_take(
     image_scale = image_scale_for(rig, options.image_scale)
     take = TakeFrames(take_dir, {cam.name: cam.size for cam in rig.cameras}, scale=image_scale)
     try:
+        video = (take_dir / "videos").is_dir()
+        source = silhouette_source(take, options.silhouettes, video, options.use_masks)
         n_total = len(take) if frames is None else min(int(frames), len(take))
         done = _read_done(out_dir) if resume else None
         if done is not None and len(done[0]) == 0 and (init_trc is not None or init_q is not None):
@@ -185,18 +267,18 @@ def track_take(
                 raise TrackingError(f"{out_dir}: nothing to resume (q.csv has no complete row for this body)")
             q0 = done[1][0]
         else:
-            if resume and init_trc is None and init_q is None:
+            if resume and init_trc is None and init_q is None and not (out_dir / "body.urdf").is_file():
                 raise TrackingError(f"{out_dir}: nothing to resume (no q.csv) and no initial pose given")
             body = body or Body.from_urdf()
             if init_trc is not None:
                 body, q0 = initial_pose_from_trc(body, Path(init_trc), scale=options.scale)
+            elif init_q is None:
+                body, q0 = _auto_start(take_dir, rig, body, options, len(take))
             elif init_q is not None:
                 _, qs, _ = read_q_csv(init_q)
                 if qs.shape[0] == 0 or qs.shape[1] != body.nq:
                     raise TrackingError(f"{init_q}: needs rows of {body.nq} q values, got shape {qs.shape}")
                 q0 = qs[0]
-            else:
-                raise TrackingError("track: give an initial pose (init_trc or init_q)")
             out_dir.mkdir(parents=True, exist_ok=True)
             if (out_dir / ".resume").is_dir():  # left by an older interrupted resume
                 shutil.rmtree(out_dir / ".resume")
@@ -205,20 +287,53 @@ def track_take(
             # (which can only read that file) has the very same model
             body = Body.from_urdf(out_dir / "body.urdf")
             rig.save(out_dir / "calibration.toml")
-            (out_dir / "run.json").write_text(json.dumps({"options": _options_dict(options)}, indent=2))
+            (out_dir / "run.json").write_text(
+                json.dumps({"options": _options_dict(options), "silhouettes": source}, indent=2)
+            )
         # the tracker sees the cameras at the processing resolution; the result keeps the original
         work_rig = rig if image_scale == 1.0 else rig.scaled(image_scale)
-        return _track(take, work_rig, body, q0, out_dir, options, n_total, done, progress, take_dir)
+        return _track(take, work_rig, body, q0, out_dir, options, n_total, done, progress, take_dir, source)
     finally:
         take.close()
 
 
-def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_dir) -> dict:
+def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions, n_frames: int):
+    """Body and first pose from the take's first frames' detected keypoints (no TRC)."""
+    from tracker import segmenter as seg
+    from tracker.autostart import auto_start
+
+    if not seg.available():
+        raise TrackingError(
+            "track: no initial pose given (--init TRC or --init-q q.csv), and the automatic start "
+            f"needs the person segmenter: {seg.INSTALL_HINT}"
+        )
+    count = min(int(options.start_frames), n_frames)
+    step = max(1, min(10, n_frames // max(count, 1)))
+    indices = list(range(0, min(n_frames, step * count), step))[:count]
+    full = TakeFrames(take_dir, {cam.name: cam.size for cam in rig.cameras}, scale=1.0)
+    try:
+        frames = [(i, full.read(i)) for i in indices]
+    finally:
+        full.close()
+    start = auto_start(body or Body.from_urdf(), rig, frames, seg.MediaPipeSegmenter(), scale=options.scale)
+    return start.body, start.q
+
+
+def _track(
+    take, rig, body, q0, out_dir, options, n_total, done, progress, take_dir, source="temporal"
+) -> dict:
     tracker = Tracker(body, rig, q0, options.tracker)
-    builder = EvidenceBuilder.from_take(
-        take, options.evidence, workers=options.workers, use_masks=options.use_masks
-    )
-    reader = FramePrefetcher(take, use_masks=options.use_masks)
+    if source == "segmenter":
+        from tracker.evidence.segmented import SegmenterEvidence
+        from tracker.segmenter import MediaPipeSegmenter
+
+        builder = SegmenterEvidence(MediaPipeSegmenter(), options.evidence, workers=options.workers)
+    else:
+        builder = EvidenceBuilder.from_take(
+            take, options.evidence, workers=options.workers, use_masks=source == "masks"
+        )
+    use_masks = source == "masks"
+    reader = FramePrefetcher(take, use_masks=use_masks)
     backup = out_dir / ".resume"
     writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, _rate(take_dir))
     start = 0
@@ -243,7 +358,10 @@ def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_
             good = {n: im for n, im in images.items() if n not in bad}
             # no boxes: the tracker has no prediction to trust (coasting), use the whole images
             kept_masks = masks and {n: m for n, m in masks.items() if n not in bad}
-            evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=bool(boxes))
+            if source == "segmenter":
+                evidence = builder.frame(good, boxes)
+            else:
+                evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=bool(boxes))
             for name in bad:
                 if name not in warned:
                     warned.add(name)

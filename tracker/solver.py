@@ -29,6 +29,7 @@ from tracker.body import Body
 from tracker.camera import Rig
 from tracker.contours import Contours, extremal_contours
 from tracker.errors import TrackingError
+from tracker.keypoint_term import KeypointState, KeypointTerm
 from tracker.evidence.robust import (
     huber_loss,
     huber_weights,
@@ -65,6 +66,12 @@ class SolverOptions:
             iterations (it changes little within a frame, and it is most of the contour cost),
             and recomputed only when the set of (camera, cone) pairs changes.
         min_points: fewer usable points than this: the frame is flagged.
+        keypoints: add the 2-D keypoint term (``tracker.keypoint_term``) for the views whose
+            evidence carries detected keypoints (none does on synthetic takes with masks or
+            background subtraction, so it changes nothing there).
+        keypoint_weight: relative weight of one keypoint against one contour point
+            (dimensionless; docs/results.md gives the measurement that chose it).
+        keypoint_scale: Cauchy scale of the keypoint term, pixels (at the processing scale).
     """
 
     method: str = "lm"
@@ -82,6 +89,9 @@ class SolverOptions:
     visibility: bool = True
     visibility_per_iteration: bool = False
     min_points: int = 50
+    keypoints: bool = True
+    keypoint_weight: float = 20.0
+    keypoint_scale: float = 10.0
 
     def __post_init__(self):
         if self.method not in ("lm", "gn"):
@@ -105,6 +115,7 @@ class _State:
     data_cost: float
     prior_error: np.ndarray  # (nv,) difference(q_prior, q)
     cost: float = field(default=0.0)
+    keypoints: KeypointState | None = None
 
 
 @dataclass(frozen=True)
@@ -163,14 +174,21 @@ class FrameSolver:
         self._nu = np.concatenate([np.zeros(6), np.where(spin, o.spin_rest, 0.0)])
         self._lower_v = np.concatenate([np.full(6, -np.inf), body.lower[7:]])
         self._upper_v = np.concatenate([np.full(6, np.inf), body.upper[7:]])
+        self.keypoint_term = KeypointTerm(body, rig, o.keypoint_weight, o.keypoint_scale)
 
     # --- evaluation ---------------------------------------------------------------------
     def evaluate(
-        self, q: np.ndarray, evidence: list, q_prior: np.ndarray, held: Contours | None = None
+        self,
+        q: np.ndarray,
+        evidence: list,
+        q_prior: np.ndarray,
+        held: Contours | None = None,
+        keypoints: list | None = None,
     ) -> _State:
         """Contours, residuals, weights and cost at q. ``evidence[j]`` is camera j's Evidence
         (or None / an empty Evidence: that view is skipped). With ``held``, visibility is
-        taken from those contours when they have the same point layout."""
+        taken from those contours when they have the same point layout. ``keypoints``: the
+        labelled views of the keypoint term (``KeypointTerm.choose_labels``), or None."""
         o = self.options
         recompute = o.visibility and (held is None or o.visibility_per_iteration)
         kwargs = dict(samples_per_line=o.samples_per_line, sliding=o.sliding)
@@ -202,7 +220,10 @@ class FrameSolver:
         e = pin.difference(self.body.model, q_prior, q)
         data_cost = float(losses.sum())
         cost = data_cost + 0.5 * float(self._mu @ (e * e)) + 0.5 * float(self._nu[6:] @ (q[7:] ** 2))
-        return _State(q, con, used, r, grad, weights, data_cost, e, cost)
+        kp = self.keypoint_term.evaluate(q, keypoints) if keypoints else None
+        if kp is not None:
+            cost += kp.cost
+        return _State(q, con, used, r, grad, weights, data_cost, e, cost, kp)
 
     def normal_equations(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
         """Gauss-Newton normal matrix (nv, nv) and gradient (nv,) of the cost at ``state``."""
@@ -230,6 +251,10 @@ class FrameSolver:
         H[np.diag_indices(nv)] += self._mu + self._nu
         g += self._mu * state.prior_error
         g[6:] += self._nu[6:] * state.q[7:]
+        if state.keypoints is not None and len(state.keypoints.weights):
+            Hk, gk = KeypointTerm.normal_equations(state.keypoints)
+            H += Hk
+            g += gk
         return H, g
 
     # --- the bounded step ---------------------------------------------------------------
@@ -298,7 +323,8 @@ class FrameSolver:
             raise TrackingError(f"fit: {len(evidence)} evidence maps for {len(self.rig)} cameras")
         q = self.body.clip(q0)
         q_prior = q if q_prior is None else self.body.clip(q_prior)
-        state = self.evaluate(q, evidence, q_prior)
+        labelled = self.keypoint_term.choose_labels(q, evidence) if o.keypoints else []
+        state = self.evaluate(q, evidence, q_prior, keypoints=labelled)
         costs = [state.cost]
         evaluations, iterations = 1, 0
         lam = None
@@ -314,7 +340,7 @@ class FrameSolver:
                 A = H + (lam * np.diag(np.diag(H)) if o.method == "lm" else 0)
                 dv = self.bounded_step(A, g, state.q)
                 q_new = self.body.clip(pin.integrate(self.body.model, state.q, dv))
-                trial = self.evaluate(q_new, evidence, q_prior, held=state.contours)
+                trial = self.evaluate(q_new, evidence, q_prior, held=state.contours, keypoints=labelled)
                 evaluations += 1
                 if o.method == "gn" or trial.cost < state.cost:
                     accepted = True

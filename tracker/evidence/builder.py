@@ -34,6 +34,7 @@ from tracker.evidence.silhouette import (
 )
 
 if TYPE_CHECKING:
+    from tracker.keypoint_term import Keypoints2D
     from tracker.evidence.frames import TakeFrames
 
 BBox = tuple[float, float, float, float]
@@ -98,6 +99,8 @@ class Evidence:
             and the silhouette boundary.
         chamfer: the chamfer map, or None when the view has no evidence.
         reason: why the view has no evidence ("" when it has).
+        keypoints: the view's detected 2-D keypoints (a learned segmenter's), or None; the
+            solver's keypoint term uses them (``tracker.keypoint_term``).
     """
 
     camera: str
@@ -107,6 +110,7 @@ class Evidence:
     edges: np.ndarray
     chamfer: ChamferMap | None
     reason: str = ""
+    keypoints: Keypoints2D | None = None
 
     @property
     def empty(self) -> bool:

@@ -1,0 +1,117 @@
+"""The first pose without a TRC: detect 2-D keypoints, triangulate them robustly, fit the body.
+
+Per frame of the first few: every view's people are detected (``Segmenter.detect_people``),
+the subject is triangulated across views with left/right swaps and other people rejected
+(``tracker.triangulation``), and the body is scaled to the triangulated keypoints of all these
+frames (``ik.fit_subject``, symmetric) and fitted to the first one (``ik.fit_keypoints``).
+
+The detector's keypoints map onto the body's by name; the body's "Hip" is the midpoint of RHip
+and LHip, and its "Neck" (the base of the head), which no detector gives, is left out (the
+trunk keeps the default body's proportion to the legs).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracker.body import Body
+from tracker.camera import Rig
+from tracker.errors import TrackingError
+from tracker.segmenter import Segmenter
+from tracker.triangulation import Candidate, TriangulatedPerson, triangulate_person
+
+
+@dataclass(frozen=True)
+class AutoStart:
+    """The automatic start.
+
+    Attributes:
+        body: the body scaled to the subject.
+        q: (nq,) the first frame's configuration.
+        people: the triangulation of each frame used (the first one is frame 0).
+        frames: the frame indices used.
+        residual_m: mean distance between the fitted and the triangulated keypoints at frame 0.
+    """
+
+    body: Body
+    q: np.ndarray
+    people: tuple[TriangulatedPerson, ...]
+    frames: tuple[int, ...]
+    residual_m: float
+
+
+def body_targets(body: Body, person: TriangulatedPerson) -> dict[str, np.ndarray]:
+    """The body keypoints a triangulated person gives (NaN-free), "Hip" as the hips' midpoint."""
+    points = person.as_dict()
+    out = {n: p for n, p in points.items() if n in body.keypoint_names and np.isfinite(p).all()}
+    if "Hip" in body.keypoint_names and "RHip" in out and "LHip" in out:
+        out["Hip"] = 0.5 * (out["RHip"] + out["LHip"])
+    return out
+
+
+def detect_subject(rig: Rig, images: Mapping[str, np.ndarray], segmenter: Segmenter, max_people: int = 3):
+    """The subject of one frame triangulated from every view's detected people."""
+    candidates = {}
+    for name in rig.names:
+        image = images.get(name)
+        if image is None:
+            continue
+        people = segmenter.detect_people(image, max_people)
+        candidates[name] = [Candidate(p.keypoints, p.confidence) for p in people]
+    return triangulate_person(rig, candidates)
+
+
+def auto_start(
+    body: Body,
+    rig: Rig,
+    frames: Sequence[tuple[int, Mapping[str, np.ndarray]]],
+    segmenter: Segmenter,
+    scale: bool = True,
+) -> AutoStart:
+    """Body scaled to the subject and its pose at the first of ``frames``.
+
+    Args:
+        body: the body to scale.
+        rig: the cameras, at the resolution of the images.
+        frames: (frame index, images per camera name) of the first frames; the pose is the
+            first one's, the scaling uses all of them.
+        segmenter: the 2-D detector.
+        scale: scale the body's segments to the subject.
+
+    Raises:
+        TrackingError: when no two views agree on one person in the first frame (naming the
+            views and saying how to give the start with --init), or the fit fails.
+    """
+    from tracker.ik import fit_keypoints, fit_subject
+
+    if not frames:
+        raise TrackingError("automatic start: no frame to start from")
+    people, used = [], []
+    for index, images in frames:
+        try:
+            person = detect_subject(rig, images, segmenter)
+        except TrackingError as exc:
+            if not people:
+                raise TrackingError(f"automatic start, frame {index}: {exc}") from None
+            continue
+        people.append(person)
+        used.append(index)
+    targets = [body_targets(body, p) for p in people]
+    missing = [n for n in ("RHip", "LHip") if n not in targets[0]]
+    if missing:
+        raise TrackingError(
+            f"automatic start, frame {used[0]}: the views agree on no {' or '.join(missing)}; "
+            "give the first pose with --init (a TRC) or --init-q (a q.csv)"
+        )
+    try:
+        if scale:
+            body = fit_subject(body, targets, symmetric=True)
+        result = fit_keypoints(body, targets[0], warn=False)
+    except TrackingError as exc:
+        raise TrackingError(f"automatic start, frame {used[0]}: {exc}") from None
+    fitted = dict(zip(body.keypoint_names, body.keypoints(result.q), strict=True))
+    dist = [np.linalg.norm(fitted[n] - p) for n, p in targets[0].items()]
+    return AutoStart(body, result.q, tuple(people), tuple(used), float(np.mean(dist)))

@@ -1,0 +1,157 @@
+"""Evidence from a learned person segmenter, run on the tracked person's region of each view.
+
+For real video there is no empty scene to subtract. Per camera and frame, the segmenter
+(``tracker.segmenter``) runs on a crop around the predicted body box (``context`` times its
+size), which is faster than the whole image and keeps bystanders out of it. Its detection is
+kept only when its box overlaps the predicted box (intersection over union) (a
+single-person model inside a crop can still lock onto someone else standing close); its mask
+is cut to the connected parts that overlap the predicted box (a second person in the crop is
+dropped), and then goes through the usual pipeline (``build_evidence``) with the mask as the
+silhouette. The detected keypoints ride along in ``Evidence.keypoints`` for the solver's
+keypoint term.
+
+Without a predicted box (the first frame, a lost track) the whole image is searched.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
+
+import cv2
+import numpy as np
+
+from tracker.evidence.builder import BBox, Evidence, EvidenceOptions, build_evidence
+from tracker.evidence.roi import Roi
+from tracker.keypoint_term import Keypoints2D
+from tracker.segmenter import PersonDetection, Segmenter
+
+
+def box_iou(a, b) -> float:
+    """Intersection over union of two boxes (x0, y0, x1, y1)."""
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    area = max(a[2] - a[0], 0.0) * max(a[3] - a[1], 0.0) + max(b[2] - b[0], 0.0) * max(b[3] - b[1], 0.0)
+    return inter / max(area - inter, 1e-9)
+
+
+def keep_overlapping(mask: np.ndarray, roi: Roi, box: BBox | None) -> np.ndarray:
+    """The connected parts of a crop's mask that overlap ``box`` (image pixels); all of it
+    when ``box`` is None."""
+    if box is None:
+        return mask
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n <= 2:
+        return mask
+    x0, y0 = int(np.floor(box[0])) - roi.x0, int(np.floor(box[1])) - roi.y0
+    x1, y1 = int(np.ceil(box[2])) - roi.x0, int(np.ceil(box[3])) - roi.y0
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, mask.shape[1]), min(y1, mask.shape[0])
+    if x1 <= x0 or y1 <= y0:
+        return mask
+    inside = np.unique(labels[y0:y1, x0:x1])
+    keep = np.zeros(n, bool)
+    keep[inside[inside > 0]] = True
+    return np.where(keep[labels], 255, 0).astype(np.uint8)
+
+
+class SegmenterEvidence:
+    """Evidence of every camera of a frame from a person segmenter.
+
+    Args:
+        segmenter: the model (shared by all cameras: MediaPipe runs one image at a time).
+        options: the evidence pipeline settings.
+        context: the crop given to the segmenter is the predicted box scaled by this factor
+            about its centre (the person may have moved; the detector needs some context).
+        min_iou: a detection whose box (keypoints and mask) overlaps the predicted box by
+            less than this intersection over union is someone else: they are painted over and
+            the crop searched once more; no match, and the view gets no evidence that frame.
+        workers: threads (the segmenter itself is serialised; the chamfer maps are not).
+    """
+
+    def __init__(
+        self,
+        segmenter: Segmenter,
+        options: EvidenceOptions | None = None,
+        context: float = 1.4,
+        min_iou: float = 0.3,
+        workers: int = 1,
+    ):
+        self.segmenter = segmenter
+        self.options = options or EvidenceOptions()
+        self.context = float(context)
+        self.min_iou = float(min_iou)
+        self._pool = ThreadPoolExecutor(workers) if workers > 1 else None
+
+    def crop_box(self, box: BBox, image_size: tuple[int, int]) -> Roi:
+        """The segmenter's crop around a predicted box."""
+        cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+        half = self.context * max(box[2] - box[0], box[3] - box[1]) / 2 + self.options.margin
+        return Roi.from_bbox((cx - half, cy - half, cx + half, cy + half), 0.0, image_size)
+
+    def detect(self, image: np.ndarray, box: BBox | None) -> tuple[PersonDetection | None, str]:
+        """The subject's detection in one view (None and why, when there is none)."""
+        size = (image.shape[1], image.shape[0])
+        if box is None:
+            det = self.segmenter.detect(image)
+            return (det, "") if det is not None else (None, "segmenter: nobody in the image")
+        roi = self.crop_box(box, size)
+        if roi.width < 16 or roi.height < 16:
+            return None, "region of interest is outside the image"
+        work = image
+        for _ in range(2):
+            det = self.segmenter.detect(work, roi)
+            if det is None:
+                return None, "segmenter: nobody in the predicted region"
+            found = det.box()
+            if found is not None and box_iou(found, box) >= self.min_iou:
+                return det, ""
+            if work is image:
+                work = image.copy()
+            work[det.roi.slices][det.mask > 0] = 127  # someone else: paint them over, look again
+            if found is not None:
+                x0, y0, x1, y1 = (int(round(v)) for v in found)
+                # only where they are not the predicted body's box
+                inter = (
+                    max(x0, int(box[0])),
+                    max(y0, int(box[1])),
+                    min(x1, int(box[2])),
+                    min(y1, int(box[3])),
+                )
+                if inter[2] <= inter[0] or inter[3] <= inter[1]:
+                    work[max(y0, 0) : y1, max(x0, 0) : x1] = 127
+        return None, "segmenter: the person found is not the tracked one"
+
+    def camera(self, name: str, image: np.ndarray, box: BBox | None) -> Evidence:
+        """Evidence of one camera from its image and predicted box."""
+        image = np.asarray(image)
+        if image.ndim == 2:
+            image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+        size = (image.shape[1], image.shape[0])
+        det, why = self.detect(image, box)
+        if det is None:
+            return Evidence.none(name, size, Roi(0, 0, 0, 0), f"silhouette: {why}")
+        mask = np.zeros((size[1], size[0]), np.uint8)
+        mask[det.roi.slices] = keep_overlapping(det.mask, det.roi, box)
+        ev = build_evidence(image, mask, box, self.options, name)
+        return replace(ev, keypoints=Keypoints2D(det.keypoints, det.confidence))
+
+    def frame(
+        self, images: Mapping[str, np.ndarray], boxes: Mapping[str, BBox | None] | None = None
+    ) -> dict[str, Evidence]:
+        """Evidence per camera name (the frame loop's contract: a camera without a box gets
+        its whole image searched)."""
+        boxes = boxes or {}
+        names = list(images)
+        if self._pool is None or len(names) < 2:
+            return {n: self.camera(n, images[n], boxes.get(n)) for n in names}
+        return dict(
+            zip(names, self._pool.map(lambda n: self.camera(n, images[n], boxes.get(n)), names), strict=True)
+        )
+
+    def close(self) -> None:
+        """Stop the worker threads."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
