@@ -319,10 +319,31 @@ def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions
     return start.body, start.q
 
 
+#: With a segmenter's masks the model's outline never matches the image's as closely as a
+#: rendered or subtracted silhouette (hair, clothes, shoes, a body shape that is not the
+#: default's): measured on the Pose2Sim demo's real take, the silhouette disagreement of a
+#: right fit is 0.10-0.12 and the unexplained fraction 0.10-0.20 (docs/results.md). These
+#: thresholds replace the synthetic ones there; the detected keypoints trigger the limb search.
+SEGMENTER_LIMB_TRIGGER = 0.20
+SEGMENTER_UNEXPLAINED_MAX = 0.30
+
+
+def tracker_options_for(options: TrackerOptions, source: str) -> TrackerOptions:
+    """The frame loop's settings for a silhouette source (relaxed checks for the segmenter)."""
+    if source != "segmenter":
+        return options
+    limbs = options.limbs and replace(
+        options.limbs, trigger=max(options.limbs.trigger, SEGMENTER_LIMB_TRIGGER)
+    )
+    return replace(
+        options, limbs=limbs, unexplained_max=max(options.unexplained_max, SEGMENTER_UNEXPLAINED_MAX)
+    )
+
+
 def _track(
     take, rig, body, q0, out_dir, options, n_total, done, progress, take_dir, source="temporal"
 ) -> dict:
-    tracker = Tracker(body, rig, q0, options.tracker)
+    tracker = Tracker(body, rig, q0, tracker_options_for(options.tracker, source))
     if source == "segmenter":
         from tracker.evidence.segmented import SegmenterEvidence
         from tracker.segmenter import MediaPipeSegmenter
@@ -359,7 +380,7 @@ def _track(
             # no boxes: the tracker has no prediction to trust (coasting), use the whole images
             kept_masks = masks and {n: m for n, m in masks.items() if n not in bad}
             if source == "segmenter":
-                evidence = builder.frame(good, boxes)
+                evidence = builder.frame(good, boxes, _predicted_keypoints(tracker, rig) if boxes else None)
             else:
                 evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=bool(boxes))
             for name in bad:
@@ -399,6 +420,25 @@ def _track(
         writer.close()
         builder.close()
     return summary
+
+
+def _predicted_keypoints(tracker: Tracker, rig: Rig) -> dict[str, np.ndarray]:
+    """Per camera, the predicted pose's keypoints in DETECTOR_NAMES order (NaN where the body
+    has none or the camera is behind them): the segmenter's check that it found the subject."""
+    from tracker.segmenter import DETECTOR_NAMES
+
+    body = tracker.body
+    X = tracker.body.keypoints(tracker.predict())
+    out = {}
+    for cam in rig.cameras:
+        pix = np.full((len(DETECTOR_NAMES), 2), np.nan)
+        for d, name in enumerate(DETECTOR_NAMES):
+            if name in body.keypoint_names:
+                p = X[body.keypoint_names.index(name)]
+                if cam.in_front(p[None])[0]:
+                    pix[d] = cam.project(p[None])[0]
+        out[cam.name] = pix
+    return out
 
 
 def _silhouette_fault(reason: str) -> bool:

@@ -29,13 +29,13 @@ from tracker.body import Body
 from tracker.camera import Rig
 from tracker.contours import Contours, extremal_contours
 from tracker.errors import TrackingError
-from tracker.keypoint_term import KeypointState, KeypointTerm
 from tracker.evidence.robust import (
     huber_loss,
     huber_weights,
     truncated_quadratic_loss,
     truncated_quadratic_weights,
 )
+from tracker.keypoint_term import KeypointState, KeypointTerm
 
 #: Name endings of the joints that spin a segment about its own axis (weakly observed).
 SPIN_JOINTS = ("_rotation", "_pronation")

@@ -45,6 +45,7 @@ from tracker.checks import capture_counts, unexplained_fraction
 from tracker.contours import extremal_contours
 from tracker.errors import TrackingError
 from tracker.limbs import LimbSearchOptions, search_limbs, silhouette_model
+from tracker.segmenter import DETECTOR_NAMES
 from tracker.solver import FitResult, FrameSolver, SolverOptions
 
 EvidenceFn = Callable[[int, Mapping[str, tuple | None]], Mapping[str, object]]
@@ -91,6 +92,9 @@ class TrackerOptions:
             the search runs (with ``recover``) on fits whose silhouette disagreement exceeds
             ``limbs.trigger`` or that are still "unexplained" after the recovery; None disables
             both (no "mismatch" flag, no disagreement column).
+        keypoint_far: with detected 2-D keypoints (a segmenter's), the lost-limb search also
+            runs when a detected wrist or ankle is farther than this many keypoint-term scales
+            (``SolverOptions.keypoint_scale``) from the model's in two views; 0 disables.
     """
 
     solver: SolverOptions = field(default_factory=SolverOptions)
@@ -109,6 +113,7 @@ class TrackerOptions:
     unexplained_max: float = 0.10
     unexplained_px: float = 4.0
     limbs: LimbSearchOptions | None = field(default_factory=LimbSearchOptions)
+    keypoint_far: float = 3.0
 
     def __post_init__(self):
         if self.prediction not in ("velocity", "previous"):
@@ -363,6 +368,29 @@ class Tracker:
         every contour generator of the body at q (``tracker.checks.unexplained_fraction``)."""
         return unexplained_fraction(self.body, self.rig, q, evidence, self.options.unexplained_px)
 
+    def keypoints_far(self, q: np.ndarray, per_camera: list) -> bool:
+        """True when a detected wrist or ankle (confidence >= 0.5) lies farther than
+        ``keypoint_far`` keypoint-term scales from the model's, in two views or more: a limb
+        the fit has lost, which re-seeds the lost-limb search. False without detections."""
+        factor = self.options.keypoint_far
+        term = self.solver.keypoint_term
+        if factor <= 0 or not self.options.solver.keypoints:
+            return False
+        views = term.choose_labels(q, per_camera)
+        if len(views) < 2:
+            return False
+        names = [n for n in ("RWrist", "LWrist", "RAnkle", "LAnkle") if n in self.body.keypoint_names]
+        X = self.body.keypoints(q)[[self.body.keypoint_names.index(n) for n in names]]
+        det = [DETECTOR_NAMES.index(n) for n in names]
+        far = np.zeros(len(names), int)
+        for j, kp in views:
+            cam = self.rig[j]
+            ok = (kp.confidence[det] >= 0.5) & cam.in_front(X)
+            if ok.any():
+                d = np.linalg.norm(cam.project(X[ok]) - kp.pixels[det][ok], axis=1)
+                far[np.flatnonzero(ok)] += d > factor * term.scale
+        return bool((far >= 2).any())
+
     def _at_limit(self, q: np.ndarray) -> np.ndarray:
         tol = 1e-6
         return (q[7:] <= self.body.lower[7:] + tol) | (q[7:] >= self.body.upper[7:] - tol)
@@ -462,7 +490,8 @@ class Tracker:
         model = silhouette_model(self.body, self.rig, per_camera, o)
         area = max(model.area, 1)
         disagreement = model.disagreement(fit.q) / area
-        if self.options.recover and ("unexplained" in problems or disagreement > o.trigger):
+        far = self.keypoints_far(fit.q, per_camera)
+        if self.options.recover and ("unexplained" in problems or disagreement > o.trigger or far):
             found, _, after, changed = search_limbs(self.solver, fit.q, per_camera, o, model)
             if found is not None:
                 found_problems = self.check(found, per_camera)

@@ -177,7 +177,7 @@ def triangulate_person(
     origins = {n: rig[n].center for n in views.names}
     aim = aim_point(rig)
     enough = min(3, len(views.names))  # this many views agreeing is a person, not a coincidence
-    best = None  # ((n_views, -distance to the aim point, -error), assignment)
+    hypotheses = []  # (capped views, distance to the aim point, hip, views, mean error, assignment)
     for a, b in combinations(views.names, 2):
         for ca, sa, cand_a, rays_a, wa in views.options[a]:
             if sa:  # the first view fixes the labelling; the mirror is resolved at the end
@@ -210,9 +210,10 @@ def triangulate_person(
                 # the subject: seen by the most views, then nearest the point the cameras aim at
                 hip = X[[DETECTOR_NAMES.index("RHip"), DETECTOR_NAMES.index("LHip")]].mean(0)
                 off = float(np.linalg.norm(hip - aim)) if np.isfinite(hip).all() else np.inf
-                key = (min(len(assign), enough), -off, -total)
-                if best is None or key > best[0]:
-                    best = (key, assign)
+                hypotheses.append(
+                    (min(len(assign), enough), off, hip, len(assign), total / len(assign), assign)
+                )
+    best = _choose(hypotheses)
     if best is None or len(best[1]) < 2:
         seen = ", ".join(repr(n) for n in views.names) or "none"
         raise TrackingError(
@@ -256,6 +257,26 @@ def triangulate_person(
     views_out = {n: (assign[n][0], bool(assign[n][1]) != flip) for n in used_names}
     rejected = tuple(n for n in views.names if n not in assign)
     return TriangulatedPerson(X, views_out, errors, rejected, used)
+
+
+def _choose(hypotheses: list, same_person: float = 0.3):
+    """The subject's best hypothesis: of those with the most views (capped at ``enough``), the
+    person nearest the aim point; then, among that person's hypotheses (hips within
+    ``same_person`` metres), the one with the most views and the lowest mean error."""
+    if not hypotheses:
+        return None
+    top = max(h[0] for h in hypotheses)
+    nearest = min((h for h in hypotheses if h[0] == top), key=lambda h: h[1])
+    if not np.isfinite(nearest[2]).all():
+        same = [nearest]
+    else:
+        same = [
+            h
+            for h in hypotheses
+            if np.isfinite(h[2]).all() and np.linalg.norm(h[2] - nearest[2]) < same_person
+        ]
+    chosen = max(same, key=lambda h: (h[3], -h[4]))
+    return None, chosen[5]
 
 
 def _mirrored(X: np.ndarray, up: np.ndarray) -> bool:

@@ -34,8 +34,8 @@ from tracker.evidence.silhouette import (
 )
 
 if TYPE_CHECKING:
-    from tracker.keypoint_term import Keypoints2D
     from tracker.evidence.frames import TakeFrames
+    from tracker.keypoint_term import Keypoints2D
 
 BBox = tuple[float, float, float, float]
 """Predicted body bounding box (x0, y0, x1, y1), pixels."""

@@ -67,6 +67,9 @@ class SegmenterEvidence:
         min_iou: a detection whose box (keypoints and mask) overlaps the predicted box by
             less than this intersection over union is someone else: they are painted over and
             the crop searched once more; no match, and the view gets no evidence that frame.
+        max_offset: with the predicted keypoints given, a detection whose keypoints lie
+            farther than this fraction of the predicted box's size from them (median) is
+            someone else, too (a bystander standing next to the subject overlaps his box).
         workers: threads (the segmenter itself is serialised; the chamfer maps are not).
     """
 
@@ -76,12 +79,14 @@ class SegmenterEvidence:
         options: EvidenceOptions | None = None,
         context: float = 1.4,
         min_iou: float = 0.3,
+        max_offset: float = 0.15,
         workers: int = 1,
     ):
         self.segmenter = segmenter
         self.options = options or EvidenceOptions()
         self.context = float(context)
         self.min_iou = float(min_iou)
+        self.max_offset = float(max_offset)
         self._pool = ThreadPoolExecutor(workers) if workers > 1 else None
 
     def crop_box(self, box: BBox, image_size: tuple[int, int]) -> Roi:
@@ -90,8 +95,26 @@ class SegmenterEvidence:
         half = self.context * max(box[2] - box[0], box[3] - box[1]) / 2 + self.options.margin
         return Roi.from_bbox((cx - half, cy - half, cx + half, cy + half), 0.0, image_size)
 
-    def detect(self, image: np.ndarray, box: BBox | None) -> tuple[PersonDetection | None, str]:
-        """The subject's detection in one view (None and why, when there is none)."""
+    def _is_subject(self, det: PersonDetection, box: BBox, predicted: np.ndarray | None) -> bool:
+        found = det.box()
+        if found is None or box_iou(found, box) < self.min_iou:
+            return False
+        if predicted is None:
+            return True
+        ok = (det.confidence >= 0.5) & np.isfinite(predicted).all(1)
+        if ok.sum() < 4:
+            return True
+        offset = float(np.median(np.linalg.norm(det.keypoints[ok] - predicted[ok], axis=1)))
+        return offset <= self.max_offset * max(box[3] - box[1], box[2] - box[0])
+
+    def detect(
+        self, image: np.ndarray, box: BBox | None, predicted: np.ndarray | None = None
+    ) -> tuple[PersonDetection | None, str]:
+        """The subject's detection in one view (None and why, when there is none).
+
+        ``predicted``: (K, 2) the predicted model's keypoints in this view (DETECTOR_NAMES
+        order, NaN where the body has none): a detection whose keypoints lie farther from
+        them than ``max_offset`` of the box size (median) is someone else."""
         size = (image.shape[1], image.shape[0])
         if box is None:
             det = self.segmenter.detect(image)
@@ -105,7 +128,7 @@ class SegmenterEvidence:
             if det is None:
                 return None, "segmenter: nobody in the predicted region"
             found = det.box()
-            if found is not None and box_iou(found, box) >= self.min_iou:
+            if self._is_subject(det, box, predicted):
                 return det, ""
             if work is image:
                 work = image.copy()
@@ -123,13 +146,15 @@ class SegmenterEvidence:
                     work[max(y0, 0) : y1, max(x0, 0) : x1] = 127
         return None, "segmenter: the person found is not the tracked one"
 
-    def camera(self, name: str, image: np.ndarray, box: BBox | None) -> Evidence:
-        """Evidence of one camera from its image and predicted box."""
+    def camera(
+        self, name: str, image: np.ndarray, box: BBox | None, predicted: np.ndarray | None = None
+    ) -> Evidence:
+        """Evidence of one camera from its image, predicted box and predicted keypoints."""
         image = np.asarray(image)
         if image.ndim == 2:
             image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
         size = (image.shape[1], image.shape[0])
-        det, why = self.detect(image, box)
+        det, why = self.detect(image, box, predicted)
         if det is None:
             return Evidence.none(name, size, Roi(0, 0, 0, 0), f"silhouette: {why}")
         mask = np.zeros((size[1], size[0]), np.uint8)
@@ -138,17 +163,22 @@ class SegmenterEvidence:
         return replace(ev, keypoints=Keypoints2D(det.keypoints, det.confidence))
 
     def frame(
-        self, images: Mapping[str, np.ndarray], boxes: Mapping[str, BBox | None] | None = None
+        self,
+        images: Mapping[str, np.ndarray],
+        boxes: Mapping[str, BBox | None] | None = None,
+        predicted: Mapping[str, np.ndarray] | None = None,
     ) -> dict[str, Evidence]:
         """Evidence per camera name (the frame loop's contract: a camera without a box gets
-        its whole image searched)."""
-        boxes = boxes or {}
+        its whole image searched); ``predicted``: per camera, the predicted keypoints."""
+        boxes, predicted = boxes or {}, predicted or {}
         names = list(images)
+
+        def one(n):
+            return self.camera(n, images[n], boxes.get(n), predicted.get(n))
+
         if self._pool is None or len(names) < 2:
-            return {n: self.camera(n, images[n], boxes.get(n)) for n in names}
-        return dict(
-            zip(names, self._pool.map(lambda n: self.camera(n, images[n], boxes.get(n)), names), strict=True)
-        )
+            return {n: one(n) for n in names}
+        return dict(zip(names, self._pool.map(one, names), strict=True))
 
     def close(self) -> None:
         """Stop the worker threads."""
