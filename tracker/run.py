@@ -292,7 +292,9 @@ def track_take(
             )
         # the tracker sees the cameras at the processing resolution; the result keeps the original
         work_rig = rig if image_scale == 1.0 else rig.scaled(image_scale)
-        return _track(take, work_rig, body, q0, out_dir, options, n_total, done, progress, take_dir, source)
+        return _track(
+            take, work_rig, body, q0, out_dir, options, n_total, done, progress, take_dir, source, image_scale
+        )
     finally:
         take.close()
 
@@ -341,7 +343,18 @@ def tracker_options_for(options: TrackerOptions, source: str) -> TrackerOptions:
 
 
 def _track(
-    take, rig, body, q0, out_dir, options, n_total, done, progress, take_dir, source="temporal"
+    take,
+    rig,
+    body,
+    q0,
+    out_dir,
+    options,
+    n_total,
+    done,
+    progress,
+    take_dir,
+    source="temporal",
+    image_scale=1.0,
 ) -> dict:
     tracker = Tracker(body, rig, q0, tracker_options_for(options.tracker, source))
     if source == "segmenter":
@@ -360,6 +373,8 @@ def _track(
     start = 0
     wall0 = time.perf_counter()
     warned: set[str] = set()
+    detections = _detection_writer(out_dir, done, n_total) if source == "segmenter" else None
+    accepted: dict = {}
     try:
         if done is not None:
             frames_done, qs, rows = done
@@ -400,6 +415,10 @@ def _track(
             empty.extend(
                 n for n, e in evidence.items() if n not in bad and e.empty and _silhouette_fault(e.reason)
             )
+            accepted.clear()
+            accepted.update(
+                {n: e.keypoints for n, e in evidence.items() if not e.empty and e.keypoints is not None}
+            )
             return evidence
 
         for i in range(start, n_total):
@@ -409,6 +428,11 @@ def _track(
             if notes:
                 outcome = replace(outcome, flags=outcome.flags + notes)
             writer.write(outcome.frame, outcome.q, outcome.keypoints, outcome.diagnostics())
+            if detections is not None:
+                for name in rig.names:
+                    if name in accepted:
+                        kp = accepted[name].scaled(1.0 / image_scale)
+                        detections.write(outcome.frame, name, kp.pixels, kp.confidence)
             if progress is not None:
                 progress(outcome, n_total)
             if (i + 1) % SUMMARY_EVERY == 0:
@@ -419,7 +443,23 @@ def _track(
         reader.close()
         writer.close()
         builder.close()
+        if detections is not None:
+            detections.close()
     return summary
+
+
+def _detection_writer(out_dir: Path, done, n_total: int):
+    """keypoints2d.csv's writer; on resume, the rows of the frames kept are written again."""
+    from tracker.io.detections import FILENAME, DetectionWriter, read_detections
+
+    kept = {}
+    if done is not None and (out_dir / FILENAME).is_file():
+        start = min(len(done[0]), n_total)
+        kept = {k: v for k, v in read_detections(out_dir / FILENAME).items() if k[0] < start}
+    writer = DetectionWriter(out_dir)
+    for (frame, camera), (pixels, conf) in sorted(kept.items()):
+        writer.write(frame, camera, pixels, conf)
+    return writer
 
 
 def _predicted_keypoints(tracker: Tracker, rig: Rig) -> dict[str, np.ndarray]:

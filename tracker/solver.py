@@ -69,6 +69,8 @@ class SolverOptions:
         keypoints: add the 2-D keypoint term (``tracker.keypoint_term``) for the views whose
             evidence carries detected keypoints (none does on synthetic takes with masks or
             background subtraction, so it changes nothing there).
+        chamfer: use the chamfer term (False: keypoints only, an ablation; set ``min_points``
+            to 0 with it, as no contour point is used).
         keypoint_weight: relative weight of one keypoint against one contour point
             (dimensionless; docs/results.md gives the measurement that chose it).
         keypoint_scale: Cauchy scale of the keypoint term, pixels (at the processing scale).
@@ -90,6 +92,7 @@ class SolverOptions:
     visibility_per_iteration: bool = False
     min_points: int = 50
     keypoints: bool = True
+    chamfer: bool = True
     keypoint_weight: float = 20.0
     keypoint_scale: float = 10.0
 
@@ -215,6 +218,8 @@ class FrameSolver:
             s = ev.sample(con.points[sl])
             r[sl], grad[sl], used[sl] = s.values, s.gradients, s.valid
         used &= con.visible
+        if not o.chamfer:
+            used[:] = False
         r, grad = r[used], grad[used]
         losses, weights = _loss(o, r)
         e = pin.difference(self.body.model, q_prior, q)

@@ -1,0 +1,190 @@
+"""Real video end to end: the Pose2Sim demo take from its videos and calibration alone.
+
+What it measures (no ground truth exists for this take):
+- the tracker from videos + calibration only (automatic start, segmenter silhouettes), with the
+  keypoint term (default), without it (chamfer only) and alone (keypoints only);
+- per frame, an independent reference: every view's people detected on the whole image and the
+  subject triangulated robustly (``tracker.triangulation``): the "keypoints alone" pipeline a
+  Pose2Sim user runs. Its chosen detections are the views "where the detector is on him";
+- on him: the model's pelvis within 0.25 m of the reference's (fraction of frames);
+- the median distance, in pixels of the original 1088x1920 images, between the detector's
+  keypoints in those views and (a) the model's keypoints projected, (b) the triangulated ones;
+- the median silhouette disagreement (frames.csv), flagged frames, fps end to end.
+
+Data: ``python -m pip download --no-deps pose2sim==0.10.49`` gives the wheel; pass it with
+``--wheel`` (or the extracted ``Demo_MultiPerson`` folder with ``--take``).
+
+    python bench/bench_real_video.py --wheel pose2sim-0.10.49-py3-none-any.whl [--frames 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import tempfile
+import time
+import warnings
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from tracker.body import Body
+from tracker.camera import Rig
+from tracker.errors import TrackingError
+from tracker.evidence.frames import TakeFrames
+from tracker.io.results import read_q_csv
+from tracker.run import RunOptions, load_rig, track_take
+from tracker.segmenter import DETECTOR_NAMES, MediaPipeSegmenter
+from tracker.solver import SolverOptions
+from tracker.tracking import TrackerOptions
+from tracker.triangulation import Candidate, triangulate_person
+
+DEMO = "Pose2Sim/Demo_MultiPerson"
+
+
+def demo_take(args) -> Path:
+    if args.take:
+        return Path(args.take)
+    wheel = Path(args.wheel) if args.wheel else next(Path.cwd().glob("pose2sim-*.whl"), None)
+    if wheel is None or not wheel.is_file():
+        sys.exit("no data: python -m pip download --no-deps pose2sim==0.10.49, then --wheel <the .whl>")
+    out = Path(tempfile.gettempdir()) / "tracker_pose2sim_demo"
+    if not (out / DEMO / "videos").is_dir():
+        with zipfile.ZipFile(wheel) as z:
+            z.extractall(out, [n for n in z.namelist() if n.startswith(DEMO + "/")])
+    return out / DEMO
+
+
+def reference(take: Path, rig: Rig, frames: int):
+    """Per frame: the triangulated subject (or None) from whole-image detections."""
+    seg = MediaPipeSegmenter()
+    src = TakeFrames(take, {c.name: c.size for c in rig.cameras}, scale=1.0)
+    out = []
+    try:
+        for i in range(frames):
+            images = src.read(i)
+            cands = {
+                n: [Candidate(p.keypoints, p.confidence) for p in seg.detect_people(images[n], 3)]
+                for n in rig.names
+            }
+            try:
+                person = triangulate_person(rig, cands)
+            except TrackingError:
+                out.append(None)
+                continue
+            views = {}
+            for n, (c, swapped) in person.views.items():
+                cand = cands[n][c].swapped() if swapped else cands[n][c]
+                views[n] = cand
+            out.append((person, views))
+    finally:
+        src.close()
+    return out
+
+
+def keypoint_distances(rig: Rig, body: Body, qs: np.ndarray, ref) -> dict:
+    """Median pixel distances to the reference's detections: model vs triangulated."""
+    names = [n for n in DETECTOR_NAMES if n in body.keypoint_names]
+    det_idx = [DETECTOR_NAMES.index(n) for n in names]
+    body_idx = [body.keypoint_names.index(n) for n in names]
+    model_d, tri_d, on_him = [], [], []
+    for f, r in enumerate(ref):
+        if r is None or f >= len(qs):
+            continue
+        person, views = r
+        X_model = body.keypoints(qs[f])[body_idx]
+        X_tri = person.points[det_idx]
+        hip_ref = person.points[[DETECTOR_NAMES.index("RHip"), DETECTOR_NAMES.index("LHip")]].mean(0)
+        hip_model = body.keypoints(qs[f])[body.keypoint_names.index("Hip")]
+        on_him.append(float(np.linalg.norm(hip_ref - hip_model)) < 0.25)
+        for n, cand in views.items():
+            cam = rig[n]
+            ok = cand.confidence[det_idx] >= 0.5
+            if not ok.any():
+                continue
+            u = cand.keypoints[det_idx][ok]
+            model_d += list(np.linalg.norm(cam.project(X_model[ok]) - u, axis=1))
+            good = ok & np.isfinite(X_tri).all(1)
+            if good.any():
+                tri_d += list(
+                    np.linalg.norm(cam.project(X_tri[good]) - cand.keypoints[det_idx][good], axis=1)
+                )
+    return {
+        "model_px": float(np.median(model_d)) if model_d else float("nan"),
+        "triangulated_px": float(np.median(tri_d)) if tri_d else float("nan"),
+        "on_him": float(np.mean(on_him)) if on_him else 0.0,
+        "reference_frames": len(on_him),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--take", help="the extracted Demo_MultiPerson folder")
+    ap.add_argument("--wheel", help="pose2sim-0.10.49-py3-none-any.whl")
+    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--out", default=None, help="keep the result folders here")
+    ap.add_argument("--variants", default="both,chamfer,keypoints")
+    args = ap.parse_args()
+    take = demo_take(args)
+    rig = load_rig(take)
+    out = Path(args.out or tempfile.mkdtemp(prefix="bench_real_"))
+    t0 = time.perf_counter()
+    ref = reference(take, rig, args.frames)
+    ref_s = time.perf_counter() - t0
+    base = SolverOptions()
+    variants = {
+        "both": base,
+        "chamfer": replace(base, keypoints=False),
+        "keypoints": replace(base, chamfer=False, min_points=0),
+    }
+    rows = []
+    for name in args.variants.split(","):
+        options = RunOptions(image_scale="auto", workers=1, tracker=TrackerOptions(solver=variants[name]))
+        folder = out / name
+        t = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            summary = track_take(take, folder, options=options, frames=args.frames)
+        wall = time.perf_counter() - t
+        body = Body.from_urdf(folder / "body.urdf")
+        _, qs, _ = read_q_csv(folder / "q.csv")
+        d = keypoint_distances(rig, body, qs, ref)
+        import csv
+
+        with open(folder / "frames.csv", newline="") as f:
+            dis = [float(r["disagreement"]) for r in csv.DictReader(f) if r.get("disagreement")]
+        rows.append((name, summary, d, float(np.median(dis)) if dis else float("nan"), wall))
+    print(
+        f"machine: {platform.node()} {platform.processor() or platform.machine()}, python {platform.python_version()}"
+    )
+    print(f"take: {take} ({len(rig)} cameras, {args.frames} frames), image scale auto, 1 worker")
+    print(f"reference (whole-image detection + robust triangulation per frame): {ref_s:.1f} s, "
+          f"{sum(r is not None for r in ref)} of {len(ref)} frames triangulated")  # fmt: skip
+    print()
+    print(
+        "| fit | on him | flagged | median disagreement | model kp - detector (px) | triangulated kp - detector (px) | fps |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for name, s, d, dis, wall in rows:
+        print(
+            f"| {name} | {100 * d['on_him']:.0f}% | {s['flagged_frames']} of {s['frames']} | {dis:.3f} | "
+            f"{d['model_px']:.1f} | {d['triangulated_px']:.1f} | {s['frames'] / wall:.2f} |"
+        )
+    (out / "bench_real_video.json").write_text(
+        json.dumps(
+            [
+                {"fit": n, "summary": s, "distances": d, "disagreement": dis, "wall_s": w}
+                for n, s, d, dis, w in rows
+            ],
+            indent=2,
+        )
+    )
+    print(f"\nresults in {out}")
+
+
+if __name__ == "__main__":
+    main()
