@@ -74,13 +74,20 @@ def test_subject_is_the_person_nearest_where_the_cameras_aim(scene):
     assert np.linalg.norm(aim_point(rig)[:2]) < 1e-6  # the ring aims at its axis
 
 
-def test_globally_mirrored_labels_are_fixed_by_the_nose(scene):
+def test_left_and_right_follow_most_views_and_the_nose_breaks_a_tie(scene):
     body, rig, X = scene
     rng = np.random.default_rng(4)
-    candidates = {n: [c.swapped()] for n, c in _seen(rig, X, rng).items()}  # every view swapped
-    person = triangulate_person(rig, candidates)
-    assert np.linalg.norm(person.points - X, axis=1).max() < 0.01
-    assert all(s for _, s in person.views.values())
+    seen = _seen(rig, X, rng)
+    views = ["cam0", "cam1", "cam2", "cam3"]
+    # two of four views swapped: a tie, the nose (in front of the head) decides
+    tie = {n: [seen[n].swapped() if n in ("cam0", "cam2") else seen[n]] for n in views}
+    person = triangulate_person(rig, tie)
+    assert np.linalg.norm(person.points - X, axis=1).max() < 0.015  # 4 views of 1 px noise
+    assert [person.views[n][1] for n in views] == [True, False, True, False]
+    # three of four swapped: most views' labels win, even against the nose
+    most = {n: [seen[n].swapped() if n != "cam3" else seen[n]] for n in views}
+    person = triangulate_person(rig, most)
+    assert np.linalg.norm(person.points - X[SWAP], axis=1).max() < 0.015
     assert (SWAP[SWAP] == np.arange(len(SWAP))).all()
 
 

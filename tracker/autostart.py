@@ -3,7 +3,7 @@
 Per frame of the first few: every view's people are detected (``Segmenter.detect_people``),
 the subject is triangulated across views with left/right swaps and other people rejected
 (``tracker.triangulation``), and the body is scaled to the triangulated keypoints of all these
-frames (``ik.fit_subject``, symmetric) and fitted to the first one (``ik.fit_keypoints``).
+frames (``detector_segments``: medians, bounded) and fitted to the first one (``robust_fit``).
 
 The detector's keypoints map onto the body's by name; the body's "Hip" is the midpoint of RHip
 and LHip, and its "Neck" (the base of the head), which no detector gives, is left out (the
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tracker.body import Body
+from tracker.body import Body, segment_lengths_of
 from tracker.camera import Rig
 from tracker.errors import TrackingError
 from tracker.segmenter import Segmenter
@@ -52,6 +52,62 @@ def body_targets(body: Body, person: TriangulatedPerson) -> dict[str, np.ndarray
     return out
 
 
+#: Segments a 2-D detector's keypoints measure (its hips and shoulders are skin landmarks,
+#: not joint centres, so the widths are not measured).
+DETECTOR_SEGMENTS = ("thigh", "shank", "upper_arm", "forearm", "foot")
+#: A segment's scale may differ from the median scale by this factor at most, and the median
+#: scale from the default body's by ``HEIGHT_RANGE`` (1.4 m to 2.1 m for the 1.75 m default).
+SEGMENT_SPREAD = 1.2
+HEIGHT_RANGE = (0.8, 1.2)
+
+
+def detector_segments(body: Body, frames: Sequence[Mapping[str, np.ndarray]]) -> dict[str, float]:
+    """Segment lengths (metres) for ``Body.scaled`` from detected keypoints, made robust.
+
+    Per segment, the median over frames and both sides (``DETECTOR_SEGMENTS``); each
+    segment's ratio to the default body's is clipped to ``SEGMENT_SPREAD`` of the median
+    ratio, which is clipped to ``HEIGHT_RANGE``: a detector's elbow on the torso in a few
+    frames must not double an arm. The trunk and the head (no detector gives the neck base)
+    and the widths take the median ratio.
+    """
+    default = body.segment_lengths()
+    samples: dict[str, list[float]] = {}
+    for points in frames:
+        for key, value in segment_lengths_of(dict(points)).items():
+            base = key[:-2] if key[-2:] in ("_l", "_r") else key
+            if base in DETECTOR_SEGMENTS:
+                samples.setdefault(base, []).append(value / default[key])
+    ratios = {k: float(np.median(v)) for k, v in samples.items()}
+    if not ratios:
+        return {}
+    overall = float(np.clip(np.median(list(ratios.values())), *HEIGHT_RANGE))
+    out = {}
+    for key, length in default.items():
+        base = key[:-2] if key[-2:] in ("_l", "_r") else key
+        r = ratios.get(base, overall)
+        out[key] = length * float(np.clip(r, overall / SEGMENT_SPREAD, overall * SEGMENT_SPREAD))
+    return out
+
+
+def robust_fit(body: Body, targets: Mapping[str, np.ndarray], rounds: int = 2):
+    """IK on the targets, refitted without those farther than 3 median residuals (and 5 cm)
+    from the fit: one wrong detection must not twist a limb."""
+    from tracker.ik import fit_keypoints
+
+    weights = {n: 1.0 for n in targets}
+    result = fit_keypoints(body, targets, warn=False)
+    for _ in range(rounds):
+        fitted = dict(zip(body.keypoint_names, body.keypoints(result.q), strict=True))
+        res = {n: float(np.linalg.norm(fitted[n] - p)) for n, p in targets.items() if n in fitted}
+        limit = max(0.05, 3.0 * float(np.median(list(res.values()))))
+        drop = {n for n, r in res.items() if r > limit}
+        if not drop or all(weights[n] == 0 for n in drop):
+            break
+        weights.update({n: 0.0 for n in drop})
+        result = fit_keypoints(body, targets, weights=weights, warn=False)
+    return result
+
+
 def detect_subject(rig: Rig, images: Mapping[str, np.ndarray], segmenter: Segmenter, max_people: int = 3):
     """The subject of one frame triangulated from every view's detected people."""
     candidates = {}
@@ -71,7 +127,8 @@ def auto_start(
     segmenter: Segmenter,
     scale: bool = True,
 ) -> AutoStart:
-    """Body scaled to the subject and its pose at the first of ``frames``.
+    """Body scaled to the subject (``detector_segments``) and its pose at the first of
+    ``frames`` (``robust_fit``).
 
     Args:
         body: the body to scale.
@@ -85,8 +142,6 @@ def auto_start(
         TrackingError: when no two views agree on one person in the first frame (naming the
             views and saying how to give the start with --init), or the fit fails.
     """
-    from tracker.ik import fit_keypoints, fit_subject
-
     if not frames:
         raise TrackingError("automatic start: no frame to start from")
     people, used = [], []
@@ -108,8 +163,8 @@ def auto_start(
         )
     try:
         if scale:
-            body = fit_subject(body, targets, symmetric=True)
-        result = fit_keypoints(body, targets[0], warn=False)
+            body = body.scaled(segments=detector_segments(body, targets))
+        result = robust_fit(body, targets[0])
     except TrackingError as exc:
         raise TrackingError(f"automatic start, frame {used[0]}: {exc}") from None
     fitted = dict(zip(body.keypoint_names, body.keypoints(result.q), strict=True))

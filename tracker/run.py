@@ -53,7 +53,7 @@ class RunOptions:
     use_masks: bool = True
     image_scale: float | str = 1.0
     silhouettes: str = "auto"
-    start_frames: int = 5
+    start_frames: int = 10
 
     def __post_init__(self):
         if self.silhouettes not in SILHOUETTE_SOURCES:

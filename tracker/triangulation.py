@@ -12,8 +12,9 @@ Pose2Sim does, before anything is trusted:
    hypothesis with the most views (then the lowest error) wins.
 3. Per keypoint, the views whose reprojection error exceeds ``max_error`` are dropped, worst
    first, while more than two remain.
-4. Left and right are fixed for the whole person by the nose, which is in front of the head:
-   a globally mirrored labelling (every view swapped) puts it behind.
+4. Left and right of the whole person (the choices above are relative to one view's labels)
+   are the ones most views' detector gave; on a tie, the nose decides, which is in front of
+   the head: a globally mirrored labelling puts it behind.
 
 Triangulation is the weighted least-squares intersection of the undistorted viewing rays
 (weights: the detector's confidences); errors are in pixels of each view.
@@ -242,7 +243,10 @@ def triangulate_person(
     X = intersect_rays(C, rays, W)
     E = np.stack([views.error(n, chosen[n][2], W[v], X) for v, n in enumerate(used_names)])
     # left/right of the whole person: the nose is in front of the head
-    flip = _mirrored(X, np.asarray(up, float))
+    # the labelling most views' detector gave (a view from behind swaps, but seldom most of
+    # them); on a tie, the nose, which is in front of the head
+    votes = sum(-1 if assign[n][1] else 1 for n in used_names)
+    flip = votes < 0 or (votes == 0 and _mirrored(X, np.asarray(up, float)))
     if flip:
         X = X[SWAP]
         W = W[:, SWAP]

@@ -1,0 +1,151 @@
+"""Real-video path: silhouette source order and its errors, automatic start, segmenter evidence."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+
+from tracker import segmenter
+from tracker.body import Body
+from tracker.camera import Rig
+from tracker.errors import TrackingError
+from tracker.evidence.frames import TakeFrames
+from tracker.evidence.segmented import keep_overlapping
+from tracker.evidence.roi import Roi
+from tracker.io.trc import read_trc
+from tracker.run import RunOptions, silhouette_source, track_take
+from tracker.synth.scene import SynthOptions
+from tracker.synth.writer import write_synthetic_take
+
+needs_video = pytest.mark.skipif(
+    not segmenter.available(), reason='needs the segmenter: pip install -e ".[video]" (.ci/run installs it)'
+)
+
+
+@pytest.fixture(scope="module")
+def small_take(tmp_path_factory):
+    """3 cameras 160x120, 2 frames, masks and 3 empty-scene frames."""
+    body = Body.from_urdf()
+    rig = Rig.ring(3, (160, 120))
+    qs = np.stack([body.neutral()] * 2)
+    out = tmp_path_factory.mktemp("small") / "take"
+    write_synthetic_take(out, body, qs, rig, rate=30, options=SynthOptions(background_frames=3))
+    return out
+
+
+def _source(folder, setting="auto", video=False):
+    rig = Rig.load(folder / "calibration.toml")
+    take = TakeFrames(folder, {c.name: c.size for c in rig.cameras})
+    try:
+        return silhouette_source(take, setting, video)
+    finally:
+        take.close()
+
+
+def test_source_order_masks_then_background_then_segmenter_then_temporal(small_take, tmp_path, monkeypatch):
+    take = tmp_path / "t"
+    shutil.copytree(small_take, take)
+    assert _source(take) == "masks"
+    shutil.rmtree(take / "masks")
+    assert _source(take) == "background"
+    shutil.rmtree(take / "background")
+    monkeypatch.setattr(segmenter, "available", lambda: True)
+    assert _source(take) == "segmenter"
+    monkeypatch.setattr(segmenter, "available", lambda: False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert _source(take) == "temporal"  # image folders: no warning
+    with pytest.warns(UserWarning, match=r"background estimated over the take itself.*pip install"):
+        assert _source(take, video=True) == "temporal"
+
+
+def test_forced_source_the_take_lacks_names_the_cameras(small_take, tmp_path):
+    take = tmp_path / "t"
+    shutil.copytree(small_take, take)
+    shutil.rmtree(take / "masks" / "cam1")
+    with pytest.raises(TrackingError, match=r"--silhouettes masks: no masks/ for camera\(s\) cam1"):
+        _source(take, "masks")
+    shutil.rmtree(take / "background")
+    with pytest.raises(
+        TrackingError,
+        match=r"--silhouettes background: no background/ frames for camera\(s\) cam0, cam1, cam2",
+    ):
+        _source(take, "background")
+
+
+def test_segmenter_without_the_extra_is_one_line_with_the_install_command(small_take, monkeypatch):
+    monkeypatch.setattr(segmenter, "available", lambda: False)
+    with pytest.raises(segmenter.SegmenterUnavailable, match=r'pip install -e "\.\[video\]"') as info:
+        _source(small_take, "segmenter")
+    assert "\n" not in str(info.value)
+
+
+def test_no_start_and_no_segmenter_says_how_to_start(small_take, tmp_path, monkeypatch):
+    monkeypatch.setattr(segmenter, "available", lambda: False)
+    with pytest.raises(
+        TrackingError, match=r"--init.*automatic start needs the person segmenter: pip install"
+    ):
+        track_take(small_take, tmp_path / "r", options=RunOptions(silhouettes="masks"))
+
+
+def test_run_json_records_the_source(small_take, tmp_path):
+    trc = tmp_path / "init.trc"
+    from tracker.io.trc import write_trc
+
+    body = Body.from_urdf()
+    write_trc(trc, body.keypoint_names, body.keypoints(body.neutral())[None], rate=30)
+    track_take(small_take, tmp_path / "r", init_trc=trc, frames=1)
+    assert json.loads((tmp_path / "r" / "run.json").read_text())["silhouettes"] == "masks"
+
+
+def test_mask_parts_outside_the_predicted_box_are_dropped():
+    mask = np.zeros((40, 60), np.uint8)
+    mask[5:30, 5:15] = 255  # the subject
+    mask[5:30, 40:55] = 255  # someone else in the crop
+    kept = keep_overlapping(mask, Roi(100, 200, 160, 240), (100, 200, 120, 235))
+    assert kept[10, 8] == 255 and kept[10, 45] == 0
+
+
+@needs_video
+def test_automatic_start_on_a_synthetic_take(tmp_path):
+    """No --init: the first pose comes from detected keypoints, triangulated, then IK."""
+    body = Body.from_urdf()
+    trc = read_trc(Path_walk())
+    from tracker.ik import fit_keypoints
+
+    q = fit_keypoints(body, trc.frame(0)).q
+    rig = Rig.ring(4, (640, 480))
+    take = tmp_path / "take"
+    write_synthetic_take(take, body, np.stack([q, q]), rig, rate=30, options=SynthOptions(clutter=10))
+    summary = track_take(take, tmp_path / "r", frames=2, options=RunOptions(start_frames=2))
+    assert summary["frames"] == 2
+    from tracker.io.results import read_q_csv
+
+    _, qs, _ = read_q_csv(tmp_path / "r" / "q.csv")
+    fitted = Body.from_urdf(tmp_path / "r" / "body.urdf")
+    got = fitted.keypoints(qs[0])
+    truth = body.keypoints(q)
+    names = list(body.keypoint_names)
+    mirror = [names.index(n.replace("R", "#", 1).replace("L", "R", 1).replace("#", "L", 1)) if n[0] in "RL" else i
+              for i, n in enumerate(names)]  # fmt: skip
+    # The rendered body has no face: the detector's nose, which fixes left and right for the
+    # whole person on real video, is a guess here, so the start may be the mirror-image pose.
+    err = min(np.linalg.norm(got - truth, axis=1), np.linalg.norm(got[mirror] - truth, axis=1), key=np.median)
+    # The start is the detector's keypoints, which are not our joint centres (its hips are skin
+    # landmarks; on this faceless cone body its elbows wander): measured 35-60 mm at the hips,
+    # shoulders and knees, under 20 mm at the feet, after one frame of chamfer fit on the true
+    # masks with the limb search. A wrong person, a mirrored start or no scaling bounds give
+    # 100-600 mm.
+    assert np.median(err) < 0.08, np.round(err, 3)
+    assert max(err[names.index("RAnkle")], err[names.index("LAnkle")]) < 0.04
+
+
+def Path_walk():
+    from importlib import resources
+    from pathlib import Path
+
+    return Path(str(resources.files("tracker").joinpath("data", "walk.trc")))
