@@ -14,8 +14,8 @@ from tracker.body import Body
 from tracker.camera import Rig
 from tracker.errors import TrackingError
 from tracker.evidence.frames import TakeFrames
-from tracker.evidence.segmented import keep_overlapping
 from tracker.evidence.roi import Roi
+from tracker.evidence.segmented import keep_overlapping
 from tracker.io.trc import read_trc
 from tracker.run import RunOptions, silhouette_source, track_take
 from tracker.synth.scene import SynthOptions
