@@ -157,3 +157,28 @@ def test_live_view_serves_the_page_and_stops_its_server_on_sigterm(folders):
         proc.stdout.close()
     with pytest.raises(urllib.error.URLError):  # the meshcat server went with it
         urllib.request.urlopen(match.group(1), timeout=5)
+
+
+def test_overlay_sheet_of_cameras_of_mixed_sizes(tmp_path):
+    """A portrait camera beside landscape ones (real rigs mix them): the sheet takes both."""
+    body = Body.from_urdf(None)
+    ring = Rig.ring(2, SIZE)
+    portrait = ring.cameras[1]
+    K = portrait.K.copy()
+    K[0, 2], K[1, 2] = (SIZE[1] - 1) / 2, (SIZE[0] - 1) / 2
+    from tracker.camera import Camera
+
+    rig = Rig((ring.cameras[0], Camera("tall", K, portrait.dist, portrait.R, portrait.t, (SIZE[1], SIZE[0]))))
+    qs = np.stack([body.neutral()] * 2)
+    take = tmp_path / "take"
+    write_synthetic_take(take, body, qs, rig, rate=30.0, options=SynthOptions(seed=0))
+    result = tmp_path / "result"
+    with ResultWriter(result, body.joint_names, body.keypoint_names, 30.0) as w:
+        for i, q in enumerate(qs):
+            w.write(i, q, body.keypoints(q), dict(iterations=1, rms_px=1.0, failed=False, flags=""))
+        w.write_summary({"frames": 2, "take": str(take)})
+    (result / "body.urdf").write_text(body.description.xml)
+    rig.save(result / "calibration.toml")
+    assert main(["overlay", str(result), "--frame", "0", "--sheet", str(tmp_path / "s.png")]) == 0
+    sheet = cv2.imread(str(tmp_path / "s.png"))
+    assert sheet.shape == (SIZE[0], 2 * SIZE[0] + 4, 3)  # cells of the largest width and height

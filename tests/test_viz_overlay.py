@@ -149,8 +149,18 @@ def test_contact_sheet_tiles_and_labels():
     sheet = contact_sheet(tiles, gap=2)
     assert sheet.shape == (2 * 30 + 2, 3 * 40 + 2 * 2, 3)  # 5 tiles: 3 columns, 2 rows
     assert (sheet[0:12, 0:30] == 255).any()  # the label text is white on a dark band
-    with pytest.raises(ValueError, match="differ in size"):
-        contact_sheet([np.zeros((3, 3, 3), np.uint8), np.zeros((4, 3, 3), np.uint8)])
+
+
+def test_contact_sheet_takes_mixed_sizes_without_resampling():
+    """Portrait and landscape cameras in one rig: each tile centred in the largest cell."""
+    a = np.full((30, 40, 3), 10, np.uint8)  # landscape
+    b = np.full((50, 20, 3), 200, np.uint8)  # portrait
+    sheet = contact_sheet([a, b], gap=2, background=(255, 255, 255))
+    assert sheet.shape == (50, 2 * 40 + 2, 3)
+    assert (sheet[10:40, 0:40] == 10).all()  # a, centred vertically in its 50-row cell
+    assert (sheet[0:10, 0:40] == 255).all()
+    assert (sheet[:, 42 + 10 : 42 + 30] == 200).all()  # b, centred horizontally
+    assert (sheet[:, 42 : 42 + 10] == 255).all()
 
 
 def test_write_video_round_trips_frame_count(tmp_path):

@@ -187,7 +187,10 @@ def contact_sheet(
     gap: int = 4,
     background=(255, 255, 255),
 ) -> np.ndarray:
-    """Tile images (all the same size) into one picture, each with its label.
+    """Tile images into one picture, each with its label.
+
+    Images of different sizes (cameras of mixed resolutions or orientations) each sit centred
+    in a cell of the largest width and height, on the background colour; none is resampled.
 
     Args:
         images: a mapping (its keys are the default labels) or a sequence of images.
@@ -213,9 +216,6 @@ def contact_sheet(
         texts = [] if labels is None else list(labels.values() if isinstance(labels, Mapping) else labels)
     if not tiles:
         raise ValueError("contact_sheet: no images")
-    shapes = {t.shape for t in tiles}
-    if len(shapes) > 1:
-        raise ValueError(f"contact_sheet: images differ in size: {sorted(shapes)}")
     if texts and len(texts) != len(tiles):
         raise ValueError(f"contact_sheet: {len(texts)} labels for {len(tiles)} images")
     if texts:
@@ -223,12 +223,15 @@ def contact_sheet(
     n = len(tiles)
     cols = columns or (n if n <= 3 else int(np.ceil(np.sqrt(n))))
     rows = int(np.ceil(n / cols))
-    h, w = tiles[0].shape[:2]
+    h = max(t.shape[0] for t in tiles)
+    w = max(t.shape[1] for t in tiles)
     sheet = np.empty((rows * h + (rows - 1) * gap, cols * w + (cols - 1) * gap, 3), np.uint8)
     sheet[:] = background
     for i, tile in enumerate(tiles):
         r, c = divmod(i, cols)
-        sheet[r * (h + gap) : r * (h + gap) + h, c * (w + gap) : c * (w + gap) + w] = tile
+        th, tw = tile.shape[:2]
+        y, x = r * (h + gap) + (h - th) // 2, c * (w + gap) + (w - tw) // 2
+        sheet[y : y + th, x : x + tw] = tile
     return sheet
 
 
