@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pickle
 import platform
 import sys
 import tempfile
@@ -128,14 +129,20 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--out", default=None, help="keep the result folders here")
     ap.add_argument("--variants", default="both,chamfer,keypoints")
+    ap.add_argument("--keypoint-weight", type=float, default=None, help="SolverOptions.keypoint_weight")
     args = ap.parse_args()
     take = demo_take(args)
     rig = load_rig(take)
     out = Path(args.out or tempfile.mkdtemp(prefix="bench_real_"))
     t0 = time.perf_counter()
-    ref = reference(take, rig, args.frames)
+    cache = out / f"reference_{args.frames}.pkl"
+    if cache.is_file():  # the reference depends only on the take and the detector
+        ref = pickle.loads(cache.read_bytes())
+    else:
+        ref = reference(take, rig, args.frames)
+        cache.write_bytes(pickle.dumps(ref))
     ref_s = time.perf_counter() - t0
-    base = SolverOptions()
+    base = SolverOptions() if args.keypoint_weight is None else SolverOptions(keypoint_weight=args.keypoint_weight)
     variants = {
         "both": base,
         "chamfer": replace(base, keypoints=False),
