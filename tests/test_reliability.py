@@ -351,3 +351,36 @@ def test_an_arm_lost_from_its_silhouette_is_unexplained(take):
     assert "unexplained" in tracker.check(fit, per_camera)
     frames.close()
     builder.close()
+
+
+def test_the_library_path_of_the_example_resumes_tracking_after_blank_frames(take):
+    """Every camera's images go black for two frames; the frame loop driven as
+    examples/track_synthetic.py and bench/bench_tracking.py drive it (background subtraction,
+    ``take_frame(..., skip_unboxed=True)``) coasts through them and tracks again from the
+    whole images within two frames after (the evidence contract: no boxes = no prediction)."""
+    from tracker.io.results import read_q_csv
+
+    blanks = (5, 6)
+    for f in blanks:
+        for c in range(6):
+            cv2.imwrite(str(take / "images" / f"cam{c}" / f"{f:06d}.png"), np.zeros((*SIZE[::-1], 3), np.uint8))
+    body = Body.from_urdf(take / "truth_body.urdf")
+    rig = Rig.load(take / "calibration.toml")
+    _, q_true, _ = read_q_csv(take / "truth_q.csv")
+    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
+    builder = EvidenceBuilder.from_take(frames, use_masks=False)
+    tracker = Tracker(body, rig, q_true[0])
+    outcomes = [
+        tracker.step(i, lambda f, boxes: builder.take_frame(frames, f, boxes, skip_unboxed=True))
+        for i in range(N_FRAMES)
+    ]
+    frames.close()
+    builder.close()
+    without = [o.frame for o in outcomes if "no_evidence" in o.flags]
+    assert without[:2] == list(blanks)
+    # the first or second frame after the blanks has evidence again, and every later one
+    back = next((i for i in range(blanks[-1] + 1, N_FRAMES) if "no_evidence" not in outcomes[i].flags), None)
+    assert back is not None and back <= blanks[-1] + 2, f"no evidence in frames {without}"
+    assert all(outcomes[i].n_views > 0 for i in range(back, N_FRAMES))
+    err_mm = [1e3 * np.linalg.norm(o.keypoints - body.keypoints(q_true[o.frame]), axis=1).mean() for o in outcomes]
+    assert max(err_mm[back + 1 :]) < TRACKED_MM
