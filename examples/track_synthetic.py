@@ -42,8 +42,9 @@ def main() -> None:
     builder = EvidenceBuilder.from_take(frames, use_masks=False)
     tracker = Tracker(body, rig, q0)
     truth = read_trc(take / "truth.trc").points
+    evidence_fn = builder.evidence_fn(frames)  # reads frame i, builds its evidence around the boxes
     for i in range(len(frames)):
-        outcome = tracker.step(i, lambda f, boxes: builder.take_frame(frames, f, boxes, skip_unboxed=True))
+        outcome = tracker.step(i, evidence_fn)
         error_mm = 1e3 * np.linalg.norm(outcome.keypoints - truth[i], axis=1).mean()
         fit = outcome.fit
         print(f"frame {i:3d}: {fit.iterations} iterations, RMS {fit.rms_px:.2f} px, "

@@ -241,9 +241,8 @@ def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_
             problems.clear()
             problems.update(bad)
             good = {n: im for n, im in images.items() if n not in bad}
-            # no boxes: the tracker has no prediction to trust (coasting), use the whole images
             kept_masks = masks and {n: m for n, m in masks.items() if n not in bad}
-            evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=bool(boxes))
+            evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=True)  # tracking.EvidenceFn
             for name in bad:
                 if name not in warned:
                     warned.add(name)

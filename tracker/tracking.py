@@ -47,11 +47,22 @@ from tracker.errors import TrackingError
 from tracker.limbs import LimbSearchOptions, search_limbs, silhouette_model
 from tracker.solver import FitResult, FrameSolver, SolverOptions
 
-EvidenceFn = Callable[[int, Mapping[str, tuple | None]], Mapping[str, object]]
-"""(frame index, predicted box per camera name) -> Evidence per camera name. A camera whose box
-is None has nobody predicted in it (no evidence needed); an empty mapping means there is no
-prediction to trust (the previous frame had no evidence): build every camera's evidence from
-its whole image."""
+EvidenceFn = Callable[[int, Mapping[str, tuple | None] | None], Mapping[str, object]]
+"""The evidence callback of the frame loop: ``evidence_fn(frame, boxes) -> {camera: Evidence}``.
+
+This is the one statement of its contract; ``EvidenceBuilder.frame(..., skip_unboxed=True)`` and
+``EvidenceBuilder.evidence_fn`` follow it, and so does ``tracker.run``.
+
+Args:
+    frame: the frame index.
+    boxes: None when the loop has no prediction to trust (the previous frame had no evidence):
+        build every camera's evidence from its whole image. Otherwise the predicted body box
+        (x0, y0, x1, y1) pixels per camera name; a camera whose box is None has nobody
+        predicted in it, and gets "no evidence" (``Evidence.none``) at no cost.
+
+Returns:
+    Evidence per camera name; a camera left out is a view without evidence.
+"""
 
 
 @dataclass(frozen=True)
@@ -291,10 +302,10 @@ class Tracker:
 
     # --- the frame ----------------------------------------------------------------------
     def step(self, frame: int, evidence_fn: EvidenceFn) -> FrameOutcome:
-        """Track one frame; ``evidence_fn(frame, boxes)`` builds its evidence."""
+        """Track one frame; ``evidence_fn(frame, boxes)`` builds its evidence (``EvidenceFn``)."""
         q_pred = self.predict()
         t0 = time.perf_counter()
-        evidence = evidence_fn(frame, {} if self._coasting else self.predicted_boxes(q_pred))
+        evidence = evidence_fn(frame, None if self._coasting else self.predicted_boxes(q_pred))
         t1 = time.perf_counter()
         per_camera = [evidence.get(name) for name in self.rig.names]
         n_views = sum(1 for e in per_camera if e is not None and not e.empty)

@@ -35,6 +35,7 @@ from tracker.evidence.silhouette import (
 
 if TYPE_CHECKING:
     from tracker.evidence.frames import TakeFrames
+    from tracker.tracking import EvidenceFn
 
 BBox = tuple[float, float, float, float]
 """Predicted body bounding box (x0, y0, x1, y1), pixels."""
@@ -396,9 +397,12 @@ class EvidenceBuilder:
             images: image per camera name.
             bboxes: predicted body box per camera, (x0, y0, x1, y1) pixels.
             masks: mask per camera (cameras without one use their background model).
-            skip_unboxed: what a camera without a box (missing or None) gets. False: evidence
-                from the whole image (a first frame, a lost track). True: "no evidence" at no
-                cost (the prediction puts nobody in front of that camera).
+            skip_unboxed: what a camera without a box (missing or None) gets when other
+                cameras have boxes. False: evidence from the whole image. True: "no evidence"
+                at no cost (the prediction puts nobody in front of that camera): the contract
+                of the frame loop's callback (``tracker.tracking.EvidenceFn``). Without any box
+                (``bboxes`` None or empty: no prediction to trust) every camera gets evidence
+                from its whole image either way.
 
         Returns:
             Evidence per camera, in the order of ``images``.
@@ -406,6 +410,7 @@ class EvidenceBuilder:
         bboxes = bboxes or {}
         masks = masks or {}
         names = list(images)
+        skip_unboxed = skip_unboxed and bool(bboxes)  # no box at all: no prediction to trust
 
         def one(name: str) -> Evidence:
             bbox = bboxes.get(name)
@@ -428,12 +433,21 @@ class EvidenceBuilder:
     ) -> dict[str, Evidence]:
         """Read frame ``index`` of a ``TakeFrames`` (and its masks) and build its evidence.
 
-        ``EvidenceBuilder.take_frame`` with a take bound (``functools.partial``) is the
-        ``evidence_fn(frame, boxes)`` the frame loop expects; pass ``skip_unboxed=True`` there.
+        For the frame loop, use ``evidence_fn(take)``, which follows its contract.
         """
         use = self.use_masks and any(take.has_masks(n) for n in take.cameras)
         masks = take.read_masks(index) if use else None
         return self.frame(take.read(index), bboxes, masks, skip_unboxed)
+
+    def evidence_fn(self, take: TakeFrames) -> EvidenceFn:
+        """The frame loop's evidence callback on a take (``tracker.tracking.EvidenceFn``):
+        ``Tracker.step(i, builder.evidence_fn(frames))``. Frames are read strictly (an
+        unreadable frame raises); ``tracker.run`` reads them tolerantly instead."""
+
+        def evidence(index: int, boxes: Mapping[str, BBox | None] | None) -> dict[str, Evidence]:
+            return self.take_frame(take, index, boxes, skip_unboxed=True)
+
+        return evidence
 
     def close(self) -> None:
         """Stop the worker threads."""
