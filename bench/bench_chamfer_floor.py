@@ -19,19 +19,18 @@ import numpy as np
 from bench_tracking import clip_path  # the shared clips, or the package's copies
 
 from tracker.body import Body
-from tracker.camera import Rig
 from tracker.evidence.builder import EvidenceBuilder, EvidenceOptions
-from tracker.evidence.frames import TakeFrames
-from tracker.io.results import read_q_csv
+from tracker.io.qcsv import read_q_csv
+from tracker.io.take import open_take
 from tracker.solver import FrameSolver
-from tracker.synthetic import synthesise_take
+from tracker.synth.clip import synthesise_take
 
 
 def residuals(take: Path, subpixel: bool, every: int) -> np.ndarray:
     body = Body.from_urdf(take / "truth_body.urdf")
-    rig = Rig.load(take / "calibration.toml")
+    opened = open_take(take)
+    rig, frames = opened.rig, opened.frames
     _, qt, _ = read_q_csv(take / "truth_q.csv")
-    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
     builder = EvidenceBuilder.from_take(frames, options=EvidenceOptions(subpixel=subpixel), use_masks=False)
     solver = FrameSolver(body, rig)
     out = []

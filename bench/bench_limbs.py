@@ -25,13 +25,12 @@ import numpy as np
 from bench_tracking import clip_path  # the shared clips, or the package's copies
 
 from tracker.body import Body
-from tracker.camera import Rig
 from tracker.evidence.builder import EvidenceBuilder
-from tracker.evidence.frames import TakeFrames
-from tracker.io.results import read_q_csv
+from tracker.io.qcsv import read_q_csv
+from tracker.io.take import open_take
 from tracker.limbs import LIMB_JOINTS, LimbSearchOptions, SilhouetteModel, search_limbs
 from tracker.solver import FrameSolver
-from tracker.synthetic import synthesise_take
+from tracker.synth.clip import synthesise_take
 from tracker.tracking import Tracker
 
 LOST = {
@@ -97,9 +96,9 @@ def main() -> None:
     for clip in args.clips:
         take = take_for(clip, root)
         body = Body.from_urdf(take / "truth_body.urdf")
-        rig = Rig.load(take / "calibration.toml")
+        opened = open_take(take)
+        rig, tf = opened.rig, opened.frames
         _, qt, _ = read_q_csv(take / "truth_q.csv")
-        tf = TakeFrames(take, {c.name: c.size for c in rig.cameras})
         builder = EvidenceBuilder.from_take(tf, use_masks=False)
         solver = FrameSolver(body, rig)
         boxes_of = Tracker(body, rig, qt[0]).predicted_boxes

@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from tracker.body import Body
-from tracker.camera import Rig
 from tracker.evaluation import evaluate_run
 from tracker.evidence.builder import EvidenceBuilder
-from tracker.evidence.frames import TakeFrames
-from tracker.io.results import read_q_csv, read_results
+from tracker.io.qcsv import read_q_csv
+from tracker.io.results import read_results
+from tracker.io.take import open_take
 from tracker.io.trc import read_trc
 from tracker.limbs import LimbSearchOptions, silhouette_model
 from tracker.tracking import Tracker
@@ -35,9 +35,9 @@ def measure(take: Path, out: Path, every: int) -> list[tuple[float, float, float
     res = read_results(out)
     ev = evaluate_run(res, read_trc(take / "truth.trc"), read_q_csv(take / "truth_q.csv"))
     body = Body.from_urdf(out / "body.urdf")
-    rig = Rig.load(take / "calibration.toml")
+    opened = open_take(take)
+    rig, frames = opened.rig, opened.frames
     _, qs, _ = read_q_csv(out / "q.csv")
-    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
     builder = EvidenceBuilder.from_take(frames, use_masks=False)
     tracker = Tracker(body, rig, qs[0])
     options = LimbSearchOptions()

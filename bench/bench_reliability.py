@@ -36,11 +36,13 @@ import numpy as np
 from tracker.body import Body
 from tracker.camera import Camera, Rig
 from tracker.evaluation import evaluate_run
-from tracker.evidence import EvidenceBuilder, TakeFrames
-from tracker.io.results import read_q_csv, read_results
+from tracker.evidence import EvidenceBuilder
+from tracker.io.qcsv import read_q_csv
+from tracker.io.results import read_results
+from tracker.io.take import open_take
 from tracker.io.trc import Trc, read_trc
 from tracker.run import RunOptions, track_take
-from tracker.synthetic import synthesise_take
+from tracker.synth.clip import synthesise_take
 from tracker.tracking import FAILURE_FLAGS, Tracker, TrackerOptions, capture_counts
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "motions"
@@ -212,9 +214,9 @@ def knocked_row(take: Path, threshold: float) -> str:
     """The loop knocked off at frame 12 (previous pose 0.5 m away, arms thrown up), with and
     without the recovery."""
     body = Body.from_urdf(take / "truth_body.urdf")
-    rig = Rig.load(take / "calibration.toml")
+    opened = open_take(take)
+    rig, frames = opened.rig, opened.frames
     _, q_true, _ = read_q_csv(take / "truth_q.csv")
-    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
     builder = EvidenceBuilder.from_take(frames)
 
     def evidence(i, boxes):
@@ -280,7 +282,7 @@ def walk_out_row(work: Path, size, threshold: float) -> str:
 
 
 def _looped(name: str, loops: int) -> Trc:
-    from tracker.synthetic import loop_clip
+    from tracker.synth.clip import loop_clip
 
     return loop_clip(read_trc(clip_path(name)), loops)
 

@@ -23,12 +23,11 @@ import casadi as ca
 import numpy as np
 
 from tracker.body import Body
-from tracker.camera import Rig
 from tracker.evidence.builder import EvidenceBuilder
-from tracker.evidence.frames import TakeFrames
-from tracker.io.results import read_q_csv
+from tracker.io.qcsv import read_q_csv
+from tracker.io.take import open_take
 from tracker.solver import FrameSolver
-from tracker.synthetic import shipped_clip, synthesise_take
+from tracker.synth.clip import shipped_clip, synthesise_take
 
 
 def main() -> None:
@@ -38,9 +37,9 @@ def main() -> None:
     take = Path(tempfile.mkdtemp()) / "take"
     synthesise_take(shipped_clip("walk"), take, cameras=6, size=(320, 240), frames=3, seed=0)
     body = Body.from_urdf(take / "truth_body.urdf")
-    rig = Rig.load(take / "calibration.toml")
+    opened = open_take(take)
+    rig, tf = opened.rig, opened.frames
     _, qt, _ = read_q_csv(take / "truth_q.csv")
-    tf = TakeFrames(take, {c.name: c.size for c in rig.cameras})
     ev = EvidenceBuilder.from_take(tf, use_masks=False).take_frame(tf, 1)
     solver = FrameSolver(body, rig)
     rng = np.random.default_rng(0)

@@ -24,16 +24,16 @@ import numpy as np
 import pinocchio as pin
 
 from tracker.body import Body
-from tracker.camera import Rig
 from tracker.contours import extremal_contours
 from tracker.evaluation import evaluate_run
 from tracker.evidence.builder import EvidenceBuilder, EvidenceOptions
-from tracker.evidence.frames import TakeFrames
-from tracker.io.results import read_q_csv, read_results
+from tracker.io.qcsv import read_q_csv
+from tracker.io.results import read_results
+from tracker.io.take import open_take
 from tracker.io.trc import read_trc
 from tracker.run import RunOptions, track_take
 from tracker.solver import FrameSolver, SolverOptions
-from tracker.synthetic import synthesise_take
+from tracker.synth.clip import synthesise_take
 from tracker.tracking import TrackerOptions
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "motions"
@@ -72,12 +72,11 @@ def track_in_memory(take: Path, sliding: bool = True, image_scale: float = 1.0) 
     """fps of the tracker on frames already decoded in memory (as from a live camera driver):
     evidence (silhouettes, edges, chamfer maps) + fit, without PNG decoding (nor, at a reduced
     image scale, the resizing, which a camera driver's binning would do)."""
-    from tracker.run import initial_pose_from_trc
+    from tracker.ik import initial_pose_from_trc
     from tracker.tracking import Tracker
 
-    full_rig = Rig.load(take / "calibration.toml")
-    rig = full_rig if image_scale == 1.0 else full_rig.scaled(image_scale)
-    tf = TakeFrames(take, {c.name: c.size for c in full_rig.cameras}, scale=image_scale)
+    opened = open_take(take, image_scale)
+    rig, tf = opened.rig, opened.frames
     frames = [tf.read(i) for i in range(len(tf))]
     builder = EvidenceBuilder.from_take(tf, use_masks=False, workers=2)
     body, q0 = initial_pose_from_trc(Body.from_urdf(), take / "truth.trc")
@@ -99,9 +98,9 @@ def scipy_baseline(take: Path, frames: list[int]) -> dict:
     from scipy.optimize import least_squares
 
     body = Body.from_urdf(take / "truth_body.urdf")
-    rig = Rig.load(take / "calibration.toml")
+    opened = open_take(take)
+    rig, tf = opened.rig, opened.frames
     _, qt, _ = read_q_csv(take / "truth_q.csv")
-    tf = TakeFrames(take, {c.name: c.size for c in rig.cameras})
     builder = EvidenceBuilder.from_take(tf, use_masks=False)
     options = SolverOptions()
     solver = FrameSolver(body, rig, options)

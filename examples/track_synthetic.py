@@ -14,12 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from tracker.body import Body
-from tracker.camera import Rig
 from tracker.evidence.builder import EvidenceBuilder
-from tracker.evidence.frames import TakeFrames
+from tracker.ik import initial_pose_from_trc
+from tracker.io.take import open_take
 from tracker.io.trc import read_trc
-from tracker.run import initial_pose_from_trc
-from tracker.synthetic import shipped_clip, synthesise_take
+from tracker.synth.clip import shipped_clip, synthesise_take
 from tracker.tracking import Tracker
 
 
@@ -32,8 +31,8 @@ def main() -> None:
 
     # 1. a 6-camera 640x480 take of the shipped walk (IK retargeting, ray-cast rendering, noise)
     synthesise_take(shipped_clip("walk"), take, cameras=6, size=(640, 480), frames=args.frames)
-    rig = Rig.load(take / "calibration.toml")
-    frames = TakeFrames(take, {cam.name: cam.size for cam in rig.cameras})
+    opened = open_take(take)
+    rig, frames = opened.rig, opened.frames
 
     # 2. the body scaled to the subject and its first pose, by IK on the first TRC frame
     body, q0 = initial_pose_from_trc(Body.from_urdf(), take / "truth.trc")

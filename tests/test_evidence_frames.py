@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from tracker.errors import EvidenceError, FrameCountMismatch, ImageReadError, ImageSizeMismatch
-from tracker.evidence import EvidenceBuilder, GaussianBackground, TakeFrames, read_image
+from tracker.evidence import EvidenceBuilder, GaussianBackground
+from tracker.io.frames import TakeFrames, read_image
 
 WIDTH, HEIGHT = 160, 120
 N_FRAMES = 5

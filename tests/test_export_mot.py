@@ -10,7 +10,8 @@ from tracker.body import Body
 from tracker.errors import FormatError
 from tracker.io.export import export_result
 from tracker.io.mot import ROOT_MOT_NAMES, read_mot, write_mot
-from tracker.io.results import ResultWriter, q_names
+from tracker.io.qcsv import q_names
+from tracker.io.results import ResultWriter
 
 
 @pytest.fixture(scope="module")

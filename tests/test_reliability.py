@@ -17,12 +17,13 @@ import pytest
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.evaluation import evaluate_run
-from tracker.evidence import EvidenceBuilder, TakeFrames
+from tracker.evidence import EvidenceBuilder
 from tracker.evidence.builder import build_evidence
 from tracker.io.results import read_results
+from tracker.io.take import open_take
 from tracker.io.trc import read_trc
 from tracker.run import RunOptions, track_take
-from tracker.synthetic import shipped_clip, synthesise_take
+from tracker.synth.clip import shipped_clip, synthesise_take
 from tracker.tracking import FAILURE_FLAGS, Tracker, TrackerOptions
 
 N_FRAMES = 12
@@ -109,7 +110,7 @@ def test_a_truncated_video_mid_take_drops_its_last_frames(take, tmp_path):
     shutil.rmtree(take / "images" / "cam0")
     data = video.read_bytes()
     video.write_bytes(data[: int(len(data) * 0.7)])
-    frames = TakeFrames(take, {c.name: c.size for c in Rig.load(take / "calibration.toml")})
+    frames = open_take(take).frames
     claimed = len(frames)
     frames.close()
     if claimed != N_FRAMES:
@@ -134,8 +135,7 @@ def test_a_corrupt_first_frame_is_an_error_naming_the_file(take, tmp_path):
 
 
 def test_blank_and_noise_frames_give_no_evidence_with_background_subtraction(take):
-    rig = Rig.load(take / "calibration.toml")
-    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
+    frames = open_take(take).frames
     builder = EvidenceBuilder.from_take(frames, use_masks=False)
     model = builder.backgrounds["cam0"]
     image = frames.read(3)["cam0"]
@@ -191,11 +191,11 @@ def test_a_diverged_fit_is_detected_and_recovered_from_the_last_good_pose(take):
     with the arms thrown up, as a run of bad fits would leave it. The fit from there is
     flagged and the recovery from the last good pose gets the frame back."""
     body = Body.from_urdf(take / "truth_body.urdf")
-    rig = Rig.load(take / "calibration.toml")
-    from tracker.io.results import read_q_csv
+    opened = open_take(take)
+    rig, frames = opened.rig, opened.frames
+    from tracker.io.qcsv import read_q_csv
 
     _, q_true, _ = read_q_csv(take / "truth_q.csv")
-    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
     builder = EvidenceBuilder.from_take(frames)
 
     def evidence(i, boxes):
@@ -227,7 +227,7 @@ def test_a_diverged_fit_is_detected_and_recovered_from_the_last_good_pose(take):
 def test_keypoints_leaving_the_capture_volume_are_flagged(take):
     body = Body.from_urdf(take / "truth_body.urdf")
     rig = Rig.load(take / "calibration.toml")
-    from tracker.io.results import read_q_csv
+    from tracker.io.qcsv import read_q_csv
 
     _, q_true, _ = read_q_csv(take / "truth_q.csv")
     tracker = Tracker(body, rig, q_true[0], TrackerOptions(recover=False))
@@ -331,11 +331,11 @@ def test_an_arm_lost_from_its_silhouette_is_unexplained(take):
     """The reverse chamfer test: with both arms raised forward in the model while the image's
     arms hang down, the image arms' outline is far from every contour generator."""
     body = Body.from_urdf(take / "truth_body.urdf")
-    rig = Rig.load(take / "calibration.toml")
-    from tracker.io.results import read_q_csv
+    opened = open_take(take)
+    rig, frames = opened.rig, opened.frames
+    from tracker.io.qcsv import read_q_csv
 
     _, q_true, _ = read_q_csv(take / "truth_q.csv")
-    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
     builder = EvidenceBuilder.from_take(frames)
     tracker = Tracker(body, rig, q_true[4])
     evidence = builder.take_frame(frames, 4, tracker.predicted_boxes(q_true[4]), skip_unboxed=True)
@@ -358,16 +358,16 @@ def test_the_library_path_of_the_example_resumes_tracking_after_blank_frames(tak
     examples/track_synthetic.py and bench/bench_tracking.py drive it (background subtraction,
     ``take_frame(..., skip_unboxed=True)``) coasts through them and tracks again from the
     whole images within two frames after (the evidence contract: no boxes = no prediction)."""
-    from tracker.io.results import read_q_csv
+    from tracker.io.qcsv import read_q_csv
 
     blanks = (5, 6)
     for f in blanks:
         for c in range(6):
             cv2.imwrite(str(take / "images" / f"cam{c}" / f"{f:06d}.png"), np.zeros((*SIZE[::-1], 3), np.uint8))
     body = Body.from_urdf(take / "truth_body.urdf")
-    rig = Rig.load(take / "calibration.toml")
+    opened = open_take(take)
+    rig, frames = opened.rig, opened.frames
     _, q_true, _ = read_q_csv(take / "truth_q.csv")
-    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
     builder = EvidenceBuilder.from_take(frames, use_masks=False)
     tracker = Tracker(body, rig, q_true[0])
     outcomes = [

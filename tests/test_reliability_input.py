@@ -13,7 +13,7 @@ import pytest
 
 from tracker.cli import main
 from tracker.io.trc import read_trc, write_trc
-from tracker.synthetic import shipped_clip, synthesise_take
+from tracker.synth.clip import shipped_clip, synthesise_take
 
 SIZE = (240, 180)
 
@@ -203,7 +203,7 @@ def test_a_urdf_joint_without_limits_names_the_joint(take, capsys, tmp_path):
 
 def test_a_camera_folder_not_in_the_calibration_is_ignored_with_a_warning(take):
     from tracker.camera import Rig
-    from tracker.evidence import TakeFrames
+    from tracker.io.frames import TakeFrames
 
     shutil.copytree(take / "images" / "cam3", take / "images" / "spare")
     rig = Rig.load(take / "calibration.toml")

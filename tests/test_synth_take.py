@@ -10,11 +10,19 @@ import cv2
 import numpy as np
 import pytest
 
-from tracker.errors import CalibrationError, EvidenceError, FormatError, FrameCountMismatch, ImageSizeMismatch
+from tracker.errors import (
+    CalibrationError,
+    EvidenceError,
+    FormatError,
+    FrameCountMismatch,
+    ImageReadError,
+    ImageSizeMismatch,
+)
+from tracker.io.qcsv import q_names, read_q_csv, write_q_csv
+from tracker.io.take import open_take, read_take
 from tracker.io.trc import read_trc
 from tracker.synth.render import PosedCones, render
 from tracker.synth.scene import Scene, SynthOptions
-from tracker.synth.take import q_names, read_q_csv, read_take, write_q_csv
 from tracker.synth.writer import write_synthetic_take
 
 OPTIONS = SynthOptions(noise_sigma=3.0, clutter=3, illumination=0.1, background_frames=2, seed=11)
@@ -86,7 +94,7 @@ def test_take_read_back_is_identical_to_what_was_written(written, body, qs, rig)
             np.testing.assert_array_equal(frame, scene.background_frame(j, i))
     # truth: q exact (repr), keypoints to the 1e-10 m of the TRC's 10 decimals
     np.testing.assert_array_equal(take.truth_q, qs)
-    assert take.truth_q_names == q_names(body)
+    assert take.truth_q_names == q_names(body.joint_names)
     assert take.truth_q_names[:7] == (
         "root_x",
         "root_y",
@@ -107,7 +115,7 @@ def test_grey_take_without_masks_or_background(tmp_path, body, qs, rig):
     opts = SynthOptions(colour=False, masks=False, noise_sigma=0.0)
     take = write_synthetic_take(tmp_path / "grey", body, qs[:2], rig, rate=30, options=opts)
     assert not take.masks and not take.background and not take.has_masks
-    assert take.image("cam0", 1, colour=False).shape == (120, 160)
+    assert take.image("cam0", 1, color=False).shape == (120, 160)
     assert not (tmp_path / "grey" / "masks").exists()
 
 
@@ -172,10 +180,28 @@ def test_differing_frame_counts_raise_naming_the_folders(written, tmp_path):
 
 
 def test_mask_count_mismatch_raises(written, tmp_path):
+    # frames are counted by number (docs/formats.md): the last mask missing is one mask fewer
     take = copy_take(written, tmp_path)
-    (take / "masks" / "cam0" / "000001.png").unlink()
+    (take / "masks" / "cam0" / "000002.png").unlink()
     with pytest.raises(FrameCountMismatch, match="masks/cam0"):
         read_take(take)
+
+
+def test_a_gap_in_the_numbering_is_an_error_naming_the_missing_file_when_read(written, tmp_path):
+    take = copy_take(written, tmp_path)
+    (take / "images" / "cam1" / "000001.png").unlink()
+    (take / "masks" / "cam0" / "000001.png").unlink()
+    with open_take(take) as opened:
+        assert opened.take.n_frames == 3  # first to last number, the same in every camera
+        with pytest.raises(ImageReadError, match=r"images[/\\]cam1[/\\]000001\.png: frame 1 is missing"):
+            opened.frames.read(1)
+        with pytest.raises(ImageReadError, match=r"masks[/\\]cam0[/\\]000001\.png: frame 1 is missing"):
+            opened.frames.read_masks(1)
+        # read tolerantly (as the tracker does), the gap is a missing view of that frame
+        available = opened.frames.read_available(1, masks=True)
+        assert available.images["cam1"] is None and available.masks["cam0"] is None
+        assert set(available.problems) == {"cam0", "cam1"} and "000001.png" in available.problems["cam1"]
+        assert all(image is not None for image in opened.frames.read(2).values())
 
 
 def test_take_json_disagreeing_with_the_folder_raises(written, tmp_path):
@@ -227,8 +253,9 @@ def test_real_take_without_metadata_or_truth_reads(written, tmp_path):
 def test_q_csv_round_trips_bit_exact(tmp_path):
     rng = np.random.default_rng(2)
     qs = rng.normal(size=(5, 4)) * 10.0 ** rng.integers(-8, 8, (5, 4))
-    write_q_csv(tmp_path / "q.csv", ["a", "b", "c", "d"], qs)
-    names, back = read_q_csv(tmp_path / "q.csv")
+    write_q_csv(tmp_path / "q.csv", qs, ["a", "b", "c", "d"])
+    frames, back, names = read_q_csv(tmp_path / "q.csv")
+    np.testing.assert_array_equal(frames, np.arange(5))
     assert names == ("a", "b", "c", "d")
     np.testing.assert_array_equal(back, qs)
 

@@ -9,12 +9,13 @@ from tracker.camera import Rig
 from tracker.errors import TrackingError
 from tracker.evaluation import evaluate_run
 from tracker.evidence.builder import EvidenceBuilder
-from tracker.evidence.frames import TakeFrames
-from tracker.io.results import q_names, read_q_csv, read_results, write_q_csv
+from tracker.io.qcsv import q_names, read_q_csv, write_q_csv
+from tracker.io.results import read_results
+from tracker.io.take import open_take
 from tracker.io.trc import read_trc
 from tracker.run import RunOptions, track_take
 from tracker.solver import FrameSolver, SolverOptions
-from tracker.synthetic import shipped_clip, synthesise_take
+from tracker.synth.clip import shipped_clip, synthesise_take
 
 N_FRAMES = 6
 
@@ -93,8 +94,8 @@ def test_an_interrupted_run_leaves_complete_rows_for_every_finished_frame(take, 
 
 
 def _frame_solver(take, body, frame, options):
-    rig = Rig.load(take / "calibration.toml")
-    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
+    opened = open_take(take)
+    rig, frames = opened.rig, opened.frames
     builder = EvidenceBuilder.from_take(frames, use_masks=False)
     ev = builder.take_frame(frames, frame)
     return FrameSolver(body, rig, options), [ev[n] for n in rig.names]

@@ -113,7 +113,7 @@ def test_overlay_without_a_known_take_says_to_give_one(tmp_path, folders, capsys
 
 def test_plot_run_writes_a_labelled_figure(tmp_path, folders):
     take, result = folders
-    from tracker.io.results import read_q_csv
+    from tracker.io.qcsv import read_q_csv
     from tracker.io.trc import read_trc
 
     results = read_results(result)

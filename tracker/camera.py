@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from tracker.errors import CalibrationError
+from tracker.io.calibration import load_cameras, save_toml
 
 if sys.version_info >= (3, 11):
     pass
@@ -480,9 +481,7 @@ class Rig:
         Raises:
             CalibrationError: naming the file, the camera and the field.
         """
-        from tracker.io.calibration import load_cameras
-
-        return cls(tuple(load_cameras(path, size)))
+        return cls(tuple(load_cameras(path, Camera, size)))
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the rig as a Pose2Sim/anipose TOML file (atomically; floats as ``repr``).
@@ -491,8 +490,6 @@ class Rig:
         gives cameras equal to these ones (bit for bit when each camera's ``rvec`` produced its R,
         as for cameras read from TOML, EasyMocap ``R_`` or :meth:`ring`).
         """
-        from tracker.io.calibration import save_toml
-
         save_toml(self.cameras, path)
 
     @classmethod

@@ -20,18 +20,8 @@ import time
 import warnings
 from pathlib import Path
 
+from tracker.argtypes import parse_size
 from tracker.errors import TrackerError
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """argparse type of an image size written WIDTHxHEIGHT, e.g. 640x480."""
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must look like 640x480, got {text!r}") from None
-    if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError(f"size must be positive, got {text!r}")
-    return w, h
 
 
 class Progress:
@@ -132,7 +122,7 @@ def cmd_body(args) -> int:
 
 
 def cmd_synth(args) -> int:
-    from tracker.synthetic import synthesise_take
+    from tracker.synth.clip import synthesise_take
 
     info = synthesise_take(
         args.motion,
@@ -174,7 +164,8 @@ def cmd_track(args) -> int:
 
 def cmd_eval(args) -> int:
     from tracker.evaluation import evaluate_run
-    from tracker.io.results import read_q_csv, read_results
+    from tracker.io.qcsv import read_q_csv
+    from tracker.io.results import read_results
     from tracker.io.trc import read_trc
 
     results = read_results(args.result)
@@ -197,10 +188,11 @@ def cmd_eval(args) -> int:
 
 def cmd_demo(args) -> int:
     from tracker.evaluation import evaluate_run
-    from tracker.io.results import read_q_csv, read_results
+    from tracker.io.qcsv import read_q_csv
+    from tracker.io.results import read_results
     from tracker.io.trc import read_trc
     from tracker.run import track_take
-    from tracker.synthetic import shipped_clip, synthesise_take
+    from tracker.synth.clip import shipped_clip, synthesise_take
 
     out = Path(args.out)
     take, result = out / "take", out / "result"

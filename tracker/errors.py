@@ -87,9 +87,24 @@ class FrameCountMismatch(EvidenceError):
     Args:
         counts: frame count per source, e.g. ``{"cam1": 100, "cam2": 98}``.
         what: what is counted ("frames", "masks").
+        folders: the folders or files counted, named in the message.
     """
 
-    def __init__(self, counts: dict[str, int], what: str = "frames"):
+    def __init__(self, counts: dict[str, int], what: str = "frames", folders: list[str] | None = None):
         self.counts = dict(counts)
         listing = ", ".join(f"{name!r}: {n}" for name, n in self.counts.items())
-        super().__init__(f"cameras disagree on the number of {what}: {listing}")
+        where = f" (in {', '.join(folders)})" if folders else ""
+        super().__init__(f"cameras disagree on the number of {what}: {listing}{where}")
+
+
+class MissingCameraFrames(FormatError, EvidenceError):
+    """A camera of the calibration has no frames in the take folder (no image folder, no video).
+
+    Args:
+        camera: the camera name.
+        message: names the folder and the video files looked for.
+    """
+
+    def __init__(self, camera: str, message: str):
+        self.camera = camera
+        super().__init__(message)

@@ -6,9 +6,7 @@ The result folder also keeps ``body.urdf`` (the subject-scaled body the run used
 
 from __future__ import annotations
 
-import csv
 import json
-import os
 import shutil
 import time
 import warnings
@@ -17,16 +15,16 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
-
 from tracker.body import Body
 from tracker.camera import Rig
-from tracker.errors import FormatError, TrackingError
+from tracker.errors import TrackingError
 from tracker.evidence.builder import Evidence, EvidenceBuilder, EvidenceOptions
-from tracker.evidence.frames import TakeFrames
 from tracker.evidence.roi import Roi
-from tracker.io.results import ResultWriter, read_q_csv
-from tracker.io.trc import read_trc
+from tracker.ik.start import initial_pose_from_trc
+from tracker.io.frames import TakeFrames
+from tracker.io.qcsv import read_q_csv
+from tracker.io.results import ResultWriter, read_resumable, row_values
+from tracker.io.take import open_take
 from tracker.tracking import FrameOutcome, Tracker, TrackerOptions, summarise
 
 
@@ -42,8 +40,8 @@ class RunOptions:
         use_masks: use the take's masks/ when present; False: background subtraction always.
         image_scale: process the images at this fraction of their resolution (the cameras are
             scaled to match, ``Rig.scaled``); "auto": the largest of 1, 1/2, 1/3, ... that
-            brings every image to at most ``AUTO_MAX_HEIGHT`` rows, which keeps HD takes
-            near the cost of VGA ones.
+            brings every image to at most ``tracker.io.take.AUTO_MAX_HEIGHT`` rows, which
+            keeps HD takes near the cost of VGA ones (``tracker.io.take.resolve_image_scale``).
     """
 
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
@@ -52,83 +50,6 @@ class RunOptions:
     workers: int = 1
     use_masks: bool = True
     image_scale: float | str = 1.0
-
-
-#: Image height (rows) that image_scale="auto" brings every camera down to.
-AUTO_MAX_HEIGHT = 600
-
-
-def image_scale_for(rig: Rig, setting: float | str) -> float:
-    """The processing scale of a rig for a RunOptions.image_scale setting."""
-    if setting == "auto":
-        tallest = max(cam.height for cam in rig.cameras)
-        return 1.0 / max(1, int(np.ceil(tallest / AUTO_MAX_HEIGHT)))
-    try:
-        value = float(setting)
-    except (TypeError, ValueError):
-        raise TrackingError(f"image_scale must be a number in (0, 1] or 'auto', got {setting!r}") from None
-    if not 0 < value <= 1:
-        raise TrackingError(f"image_scale must be in (0, 1], got {value}")
-    return value
-
-
-def load_rig(take_dir: Path) -> Rig:
-    """The take's calibration (``calibration.toml``)."""
-    path = Path(take_dir) / "calibration.toml"
-    if not path.is_file():
-        raise FormatError(f"{take_dir}: no calibration.toml in the take folder")
-    return Rig.load(path)
-
-
-def initial_pose_from_trc(
-    body: Body, trc_path: Path, scale: bool = True, frame: int = 0
-) -> tuple[Body, np.ndarray]:
-    """Body (scaled to the subject when ``scale``) and its q fitted to one TRC frame.
-
-    Every body keypoint must be a marker of the file (a missing column is a wrong marker set:
-    the error names the missing ones); markers that are not body keypoints are ignored. A
-    keypoint without a position (NaN, a blank cell) at ``frame`` is an occlusion: a warning
-    names it and the frame, and the pose is fitted without it, as long as the pelvis (RHip,
-    LHip) and at least 3 keypoints remain. Scaling uses every frame, each without its NaNs.
-
-    Raises:
-        TrackingError: missing markers, a frame out of range, too few keypoints at ``frame``.
-        FormatError: an infinite coordinate (names marker and frame), or a malformed file.
-    """
-    from tracker.ik import fit_keypoints, fit_subject
-
-    trc = read_trc(trc_path)
-    if not 0 <= frame < trc.points.shape[0]:
-        raise TrackingError(f"{trc_path}: has {trc.points.shape[0]} frames, frame {frame} asked")
-    missing = [n for n in body.keypoint_names if n not in trc.names]
-    if missing:
-        raise TrackingError(
-            f"{trc_path}: lacks required marker(s) {', '.join(missing)} "
-            f"(the body's keypoints are {', '.join(body.keypoint_names)})"
-        )
-    infinite = np.argwhere(np.isinf(trc.points))
-    if len(infinite):
-        f, k, _ = infinite[0]
-        raise FormatError(
-            f"{trc_path}: frame {f} (Frame# {trc.frame_numbers[f]}): marker {trc.names[k]!r} has an "
-            "infinite coordinate (leave the cells blank for a missing marker)"
-        )
-    points = trc.frame(frame)
-    targets = {n: points[n] for n in body.keypoint_names}
-    absent = [n for n, p in targets.items() if not np.all(np.isfinite(p))]
-    if absent:
-        warnings.warn(
-            f"{trc_path}: frame {frame} (Frame# {trc.frame_numbers[frame]}): no position for "
-            f"{', '.join(absent)}; the initial pose is fitted without them",
-            stacklevel=2,
-        )
-    try:
-        if scale:
-            body = fit_subject(body, trc)
-        result = fit_keypoints(body, targets, warn=False)
-    except TrackingError as exc:
-        raise TrackingError(f"{trc_path}: frame {frame}: {exc}") from None
-    return body, result.q
 
 
 def _options_dict(options: RunOptions) -> dict:
@@ -170,12 +91,11 @@ def track_take(
     """
     options = options or RunOptions()
     take_dir, out_dir = Path(take_dir), Path(out_dir)
-    rig = load_rig(take_dir)
-    image_scale = image_scale_for(rig, options.image_scale)
-    take = TakeFrames(take_dir, {cam.name: cam.size for cam in rig.cameras}, scale=image_scale)
+    opened = open_take(take_dir, options.image_scale)
+    take, rig = opened.take, opened.take.rig
     try:
-        n_total = len(take) if frames is None else min(int(frames), len(take))
-        done = _read_done(out_dir) if resume else None
+        n_total = take.n_frames if frames is None else min(int(frames), take.n_frames)
+        done = read_resumable(out_dir) if resume else None
         if done is not None and len(done[0]) == 0 and (init_trc is not None or init_q is not None):
             done = None  # stopped before its first frame was written: start again
         if done is not None:
@@ -207,20 +127,24 @@ def track_take(
             rig.save(out_dir / "calibration.toml")
             (out_dir / "run.json").write_text(json.dumps({"options": _options_dict(options)}, indent=2))
         # the tracker sees the cameras at the processing resolution; the result keeps the original
-        work_rig = rig if image_scale == 1.0 else rig.scaled(image_scale)
-        return _track(take, work_rig, body, q0, out_dir, options, n_total, done, progress, take_dir)
+        rate = take.rate or DEFAULT_RATE
+        return _track(opened.frames, opened.rig, body, q0, out_dir, options, n_total, done, progress, take_dir, rate)
     finally:
-        take.close()
+        opened.close()
 
 
-def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_dir) -> dict:
+#: Frame rate (Hz) of the results of a take that states none (no take.json).
+DEFAULT_RATE = 30.0
+
+
+def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_dir, rate) -> dict:
     tracker = Tracker(body, rig, q0, options.tracker)
     builder = EvidenceBuilder.from_take(
         take, options.evidence, workers=options.workers, use_masks=options.use_masks
     )
     reader = FramePrefetcher(take, use_masks=options.use_masks)
     backup = out_dir / ".resume"
-    writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, _rate(take_dir))
+    writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, rate)
     start = 0
     wall0 = time.perf_counter()
     warned: set[str] = set()
@@ -229,7 +153,7 @@ def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_
             frames_done, qs, rows = done
             start = min(len(frames_done), n_total)
             for i in range(start):
-                writer.write(int(frames_done[i]), qs[i], body.keypoints(qs[i]), _row_values(rows[i]))
+                writer.write(int(frames_done[i]), qs[i], body.keypoints(qs[i]), row_values(rows[i]))
             tracker.restore(qs[:start], rows[:start])
             if backup.is_dir():
                 shutil.rmtree(backup)
@@ -302,69 +226,6 @@ def _summary(writer: ResultWriter, wall_s: float, take_dir, rig: Rig, start: int
     return summary
 
 
-def _row_values(row: dict) -> dict:
-    """A frames.csv row read back, as written again (the text of every field kept)."""
-    return {k: v for k, v in row.items() if k not in ("frame", "time")}
-
-
-def _complete_lines(path: Path) -> list[str]:
-    """The lines of a text file that were completely written (ended by a newline)."""
-    if not path.is_file():
-        return []
-    text = path.read_text(encoding="utf-8", errors="replace")
-    lines = text.splitlines(keepends=True)
-    return [ln for ln in lines if ln.endswith("\n")]
-
-
-def _read_done(out_dir: Path):
-    """The complete frames of an interrupted run: (frames (F,), q (F, nq), frames.csv rows).
-
-    Only rows written to the end (a newline) in both q.csv and frames.csv count; keypoints
-    are recomputed from q. The files are moved to ``out_dir/.resume/`` before they are
-    written again, so an interruption while resuming loses nothing either. None when there is
-    no run to resume.
-    """
-    backup = out_dir / ".resume"
-    names = ("q.csv", "frames.csv", "keypoints.trc", "summary.json")
-
-    def load(folder: Path):
-        q_lines = _complete_lines(folder / "q.csv")
-        f_lines = _complete_lines(folder / "frames.csv")
-        if len(q_lines) < 1:
-            return None
-        header = next(csv.reader(q_lines[:1]))
-        frames, qs = [], []
-        for i, row in enumerate(csv.reader(q_lines[1:])):
-            if len(row) != len(header):
-                break
-            try:
-                values = [float(v) for v in row[2:]]
-                frame = int(row[0])
-            except ValueError:
-                break
-            if frame != i or not all(np.isfinite(values)):
-                raise FormatError(f"{folder / 'q.csv'}: line {i + 2}: expected frame {i}, finite q")
-            frames.append(frame)
-            qs.append(values)
-        rows = [r for r in csv.DictReader(f_lines) if r.get("flags") is not None and None not in r]
-        n = min(len(qs), len(rows))
-        return np.array(frames[:n], int), np.array(qs[:n], float).reshape(n, len(header) - 2), rows[:n]
-
-    current = load(out_dir) if (out_dir / "q.csv").is_file() else None
-    saved = load(backup) if backup.is_dir() else None
-    if current is None and saved is None:
-        return None
-    if saved is not None and (current is None or len(saved[0]) >= len(current[0])):
-        return saved  # a previous resume stopped while writing the frames again
-    if backup.is_dir():
-        shutil.rmtree(backup)
-    backup.mkdir()
-    for name in names:
-        if (out_dir / name).is_file():
-            os.replace(out_dir / name, backup / name)
-    return current
-
-
 def _check_resume(out_dir: Path, options: RunOptions) -> None:
     if not (out_dir / "body.urdf").is_file():
         raise TrackingError(f"{out_dir}: cannot resume, body.urdf is missing from the result folder")
@@ -416,10 +277,3 @@ class FramePrefetcher:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _rate(take_dir: Path) -> float:
-    meta = Path(take_dir) / "take.json"
-    if meta.is_file():
-        return float(json.loads(meta.read_text()).get("rate", 30.0))
-    return 30.0

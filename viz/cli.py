@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from tracker.cli import parse_size
+from tracker.argtypes import parse_size
 from tracker.errors import TrackerError
 
 VIDEO_EXTENSIONS = (".mp4", ".m4v", ".mov", ".avi")
@@ -137,7 +137,7 @@ def _frame_range(text: str | None, tracked) -> list[int]:
 
 
 def cmd_overlay(args) -> int:
-    from tracker.evidence.frames import TakeFrames
+    from tracker.io.take import open_take
     from viz.overlay import contact_sheet, label_image, overlay_images, write_video
     from viz.result import load_result
 
@@ -148,7 +148,7 @@ def cmd_overlay(args) -> int:
     rig = view.rig
     if args.camera is not None and args.camera not in rig.names:
         raise TrackerError(f"overlay: no camera {args.camera!r}; cameras: {', '.join(rig.names)}")
-    frames = TakeFrames(take, {cam.name: cam.size for cam in rig.cameras})
+    frames = open_take(take).frames  # the result's cameras are the take's (same calibration)
     options = dict(samples_per_line=args.samples, show_hidden=args.hidden, crop=args.crop)
     try:
 

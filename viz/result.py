@@ -16,7 +16,8 @@ import numpy as np
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.errors import FormatError
-from tracker.io.results import Results, q_names, read_q_csv, read_results
+from tracker.io.qcsv import q_names, read_q_csv
+from tracker.io.results import Results, read_results
 from tracker.io.trc import read_trc
 
 

@@ -1,8 +1,8 @@
 """Image evidence: silhouettes, edges, chamfer maps and their sampling (the paper's section 3).
 
-Modules, one concept each:
+It turns images into maps and reads no files: a take's frames are decoded by
+``tracker.io.frames`` (``tracker.io.take.open_take``). Modules, one concept each:
 
-- ``frames``: reading the cameras of a take in step (image folders or videos).
 - ``silhouette``: background models, shadow suppression, mask clean-up, temporal median.
 - ``edges``: Canny inside the (optionally dilated) silhouette plus the silhouette boundary.
 - ``roi``: the region of interest around the predicted body box.
@@ -30,7 +30,6 @@ from tracker.evidence.chamfer import (
     silhouette_boundary,
 )
 from tracker.evidence.edges import EdgeOptions, detect_edges, to_grey
-from tracker.evidence.frames import TakeFrames, read_image
 from tracker.evidence.robust import (
     huber_loss,
     huber_weights,
@@ -70,7 +69,6 @@ __all__ = [
     "OpenCVBackground",
     "Roi",
     "SilhouetteOptions",
-    "TakeFrames",
     "build_evidence",
     "chamfer_from_crops",
     "clean_mask",
@@ -83,7 +81,6 @@ __all__ = [
     "huber_weights",
     "inside_image",
     "mask_silhouette",
-    "read_image",
     "remove_small_blobs",
     "sample",
     "sample_map",

@@ -34,7 +34,7 @@ from tracker.evidence.silhouette import (
 )
 
 if TYPE_CHECKING:
-    from tracker.evidence.frames import TakeFrames
+    from tracker.io.frames import TakeFrames
     from tracker.tracking import EvidenceFn
 
 BBox = tuple[float, float, float, float]

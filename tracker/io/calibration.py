@@ -9,15 +9,18 @@ from __future__ import annotations
 import os
 import re
 import sys
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
-from tracker.camera import Camera, SizeArg
 from tracker.errors import CalibrationError
+from tracker.io.atomic import write_text_atomic
+
+if TYPE_CHECKING:
+    from tracker.camera import Camera, SizeArg
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -25,12 +28,19 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 
-def load_cameras(path: str | os.PathLike, size: SizeArg = None) -> list[Camera]:
-    """Cameras of a ``.toml`` file, or of an EasyMocap folder / ``intri.yml`` / ``extri.yml``."""
+def load_cameras(path: str | os.PathLike, camera: type[Camera], size: SizeArg = None) -> list[Camera]:
+    """Cameras of a ``.toml`` file, or of an EasyMocap folder / ``intri.yml`` / ``extri.yml``.
+
+    Args:
+        path: the file or folder.
+        camera: the camera class (``tracker.camera.Camera``; ``Rig.load`` passes it, so that
+            this module does not import ``tracker.camera``, which imports it).
+        size: image size(s) for the formats that store none (``Rig.load``).
+    """
     p = Path(path)
     if p.is_dir() or p.suffix.lower() in (".yml", ".yaml"):
-        return _load_easymocap(p, size)
-    return _load_toml(p)
+        return _load_easymocap(p, size, camera)
+    return _load_toml(p, camera)
 
 
 def save_toml(cameras, path: str | os.PathLike) -> None:
@@ -53,15 +63,7 @@ def save_toml(cameras, path: str | os.PathLike) -> None:
         ]
     lines += ["[metadata]", "adjusted = false", "error = 0.0", ""]
     p = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write("\n".join(lines))
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, p)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    write_text_atomic(p, "\n".join(lines))
 
 
 # --- TOML (Pose2Sim / anipose) ---------------------------------------------------------------
@@ -93,7 +95,7 @@ def _toml_list(values) -> str:
     return "[" + ", ".join(repr(float(v)) for v in values) + "]"
 
 
-def _load_toml(path: Path) -> list[Camera]:
+def _load_toml(path: Path, Camera: type[Camera]) -> list[Camera]:  # noqa: N803
     try:
         with open(path, "rb") as f:
             data = tomllib.load(f)
@@ -157,7 +159,7 @@ def _node_mat(fs: cv2.FileStorage, path: Path, key: str, required: bool = True):
     return mat
 
 
-def _load_easymocap(path: Path, size: SizeArg) -> list[Camera]:
+def _load_easymocap(path: Path, size: SizeArg, Camera: type[Camera]) -> list[Camera]:  # noqa: N803
     folder, intri = (path, path / "intri.yml") if path.is_dir() else (path.parent, path)
     if path.is_dir() and not intri.exists() and (folder / "intri.yaml").exists():
         intri = folder / "intri.yaml"

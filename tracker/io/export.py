@@ -73,7 +73,7 @@ def export_result(
 
 def _q_in_body_order(results, body, where: Path) -> np.ndarray:
     """results.q with its columns in the body's q order (matched by name)."""
-    from tracker.io.results import q_names
+    from tracker.io.qcsv import q_names
 
     want = q_names(body.joint_names)
     missing = [n for n in want if n not in results.q_names]

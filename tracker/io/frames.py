@@ -1,19 +1,20 @@
-"""Reading the cameras of a take in step, from image folders or video files.
+"""Decoding the frames of a take's cameras in step, from image folders or video files.
 
-Take folder layout (one entry per camera name of the calibration):
+Take folder layout (one entry per camera name of the calibration; docs/formats.md):
 
     <take>/images/<camera>/000000.png ...   frames as images (png, jpg, bmp, tif), or
     <take>/videos/<camera>.mp4              one video per camera (mp4, avi, mov, mkv)
     <take>/background/<camera>/*.png        optional: frames of the empty scene
     <take>/masks/<camera>/000000.png ...    optional: silhouettes, nonzero = person
 
-Image files are ordered by their numeric name when every name is a number, else by name. When
-every name is a number, frame i of a camera is the file numbered (its first number + i): a gap
-in the numbering is a frame that camera dropped, which ``read`` reports as an ``ImageReadError``
-naming the missing file (``read_available`` as a missing view). Every camera (and every
-camera's masks) must have the same number of frames (first to last number), its first frame
-must decode, and every image must have the size the calibration gives: otherwise a typed error
-names the camera and the file.
+Counting frames (the one rule, also used by ``tracker.io.take``): when every file name of a
+folder is a number, frame i is the file numbered (first number + i) and the folder holds
+(last - first + 1) frames; a gap in the numbering is a frame that camera dropped: reading it
+raises an ``ImageReadError`` naming the missing file (``read_available`` reports it as a
+missing view). Otherwise the files, in name order, are the frames. A video holds the frames
+its container reports. Every camera (and every camera's masks) must have the same number of
+frames, its first frame must decode, and every image must have the size the calibration
+gives: otherwise a typed error names the camera and the file.
 """
 
 from __future__ import annotations
@@ -26,7 +27,14 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-from tracker.errors import EvidenceError, FrameCountMismatch, ImageReadError, ImageSizeMismatch
+from tracker.errors import (
+    EvidenceError,
+    FrameCountMismatch,
+    ImageReadError,
+    ImageSizeMismatch,
+    MissingCameraFrames,
+    TrackerError,
+)
 from tracker.evidence.roi import check_size
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -152,6 +160,29 @@ class VideoSource:
         self._capture.release()
 
 
+def camera_source(take_dir: Path, name: str, color: bool = True) -> ImageFolderSource | VideoSource | None:
+    """The frames of camera ``name``: ``images/<name>/``, else ``videos/<name>.<ext>``, else None."""
+    folder = Path(take_dir) / "images" / name
+    if folder.is_dir():
+        return ImageFolderSource(folder, color)
+    for ext in VIDEO_EXTENSIONS:
+        path = Path(take_dir) / "videos" / f"{name}{ext}"
+        if path.is_file():
+            return VideoSource(path, color)
+    return None
+
+
+def check_image_scale(scale, where: str, error: type[TrackerError] = EvidenceError) -> float:
+    """An image scale in (0, 1] as a float; ``error`` naming ``where`` otherwise."""
+    try:
+        value = float(scale)
+    except (TypeError, ValueError):
+        raise error(f"{where} must be a number in (0, 1] or 'auto', got {scale!r}") from None
+    if not (np.isfinite(value) and 0 < value <= 1):
+        raise error(f"{where} must be in (0, 1], got {value}")
+    return value
+
+
 class TakeFrames:
     """Every camera of a take, read in step.
 
@@ -176,8 +207,7 @@ class TakeFrames:
         scale: float = 1.0,
     ):
         self.take_dir = Path(take_dir)
-        if not (np.isfinite(scale) and 0 < scale <= 1):
-            raise EvidenceError(f"take {take_dir}: image scale must be in (0, 1], got {scale!r}")
+        check_image_scale(scale, f"take {take_dir}: image scale")
         #: images, masks and empty-scene frames are returned resized by this factor (cv2.resize,
         #: area for images, nearest for masks), to match ``Camera.scaled(scale)``
         self.scale = float(scale)
@@ -208,7 +238,7 @@ class TakeFrames:
             )
         counts = {name: src.n_frames for name, src in self._sources.items()}
         if len(set(counts.values())) > 1:
-            raise FrameCountMismatch(counts, "frames")
+            raise FrameCountMismatch(counts, "frames", [str(src.path) for src in self._sources.values()])
         self.n_frames = next(iter(counts.values()))
         if self.n_frames == 0:
             raise EvidenceError(f"take {self.take_dir} has no frames")
@@ -218,7 +248,9 @@ class TakeFrames:
                 masks = ImageFolderSource(folder, color=False)
                 if masks.n_frames != self.n_frames:
                     raise FrameCountMismatch(
-                        {name: self.n_frames, f"{name} masks": masks.n_frames}, "frames and masks"
+                        {name: self.n_frames, f"{name} masks": masks.n_frames},
+                        "frames and masks",
+                        [str(self._sources[name].path), str(folder)],
                     )
                 self._masks[name] = masks
         for name in self.cameras:  # one decode per camera catches wrong sizes early
@@ -227,15 +259,13 @@ class TakeFrames:
                 self._checked(name, self._masks[name], 0, mask=True)
 
     def _open(self, name: str) -> ImageFolderSource | VideoSource:
+        source = camera_source(self.take_dir, name, self.color)
+        if source is not None:
+            return source
         folder = self.take_dir / "images" / name
-        if folder.is_dir():
-            return ImageFolderSource(folder, self.color)
-        for ext in VIDEO_EXTENSIONS:
-            path = self.take_dir / "videos" / f"{name}{ext}"
-            if path.is_file():
-                return VideoSource(path, self.color)
         found = self._camera_folders()
-        raise EvidenceError(
+        raise MissingCameraFrames(
+            name,
             f"camera {name!r}: neither {folder}/ nor {self.take_dir / 'videos' / name}"
             f"{{{','.join(VIDEO_EXTENSIONS)}}} exists; the calibration names cameras "
             f"{', '.join(self.cameras)}, the take folder has {', '.join(found) or 'no camera'}"
@@ -250,6 +280,7 @@ class TakeFrames:
         return sorted(images | videos)
 
     def _checked(self, name: str, source, index: int, mask: bool = False) -> np.ndarray:
+        # the one size check of every image, mask and empty-scene frame read from a take
         image = source.read(index)
         got = (image.shape[1], image.shape[0])
         if got != self.sizes[name]:
@@ -312,6 +343,10 @@ class TakeFrames:
     def __iter__(self) -> Iterator[dict[str, np.ndarray]]:
         for index in range(self.n_frames):
             yield self.read(index)
+
+    def source(self, name: str) -> ImageFolderSource | VideoSource:
+        """The frame source of camera ``name`` (its image folder or its video)."""
+        return self._sources[name]
 
     def has_masks(self, name: str) -> bool:
         """True when ``masks/<name>/`` exists."""

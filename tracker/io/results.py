@@ -8,8 +8,8 @@ result/
   summary.json    totals, written at the end of the run (and after every frame: never stale)
 ```
 Every row is flushed as soon as its frame is solved, so a crash at frame 500 loses nothing
-before it; ``read_results`` reads a folder back, and ``last_complete_frame`` tells where an
-interrupted run can resume.
+before it; ``read_results`` reads a folder back, and ``read_resumable`` gives the complete
+frames an interrupted run resumes from. q.csv is written and read by ``tracker.io.qcsv``.
 """
 
 from __future__ import annotations
@@ -18,23 +18,21 @@ import csv
 import json
 import math
 import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from tracker.errors import FormatError
+from tracker.io.atomic import write_text_atomic
+from tracker.io.qcsv import q_header, q_names, q_row, read_q_csv
 from tracker.io.trc import TrcWriter, read_trc
 
 FRAME_FIELDS = (
     "frame", "time", "iterations", "evaluations", "rms_px", "cost_per_point", "n_points", "n_views",
     "fit_ms", "evidence_ms", "failed", "flags", "retried", "disagreement",
 )  # fmt: skip
-
-
-def q_names(joint_names) -> list[str]:
-    """Column names of q: the free-flyer (x, y, z, qx, qy, qz, qw) then the joint angles."""
-    return ["root_x", "root_y", "root_z", "root_qx", "root_qy", "root_qz", "root_qw", *joint_names]
 
 
 class ResultWriter:
@@ -56,9 +54,8 @@ class ResultWriter:
         self.rate = float(rate)
         self._q = open(self.dir / "q.csv", "w", newline="")
         self._frames = open(self.dir / "frames.csv", "w", newline="")
-        self._qw = csv.writer(self._q)
         self._fw = csv.writer(self._frames)
-        self._qw.writerow(["frame", "time", *q_names(joint_names)])
+        self._q.write(q_header(q_names(joint_names), time=True))
         self._fw.writerow(FRAME_FIELDS)
         self._trc = TrcWriter(self.dir / "keypoints.trc", list(keypoint_names), rate)
         self.records: list[dict] = []
@@ -66,7 +63,7 @@ class ResultWriter:
     def write(self, frame: int, q: np.ndarray, keypoints: np.ndarray, diagnostics: dict) -> None:
         """Append one frame (q (nq,), keypoints (K, 3) metres, diagnostics per FRAME_FIELDS)."""
         time = frame / self.rate
-        self._qw.writerow([frame, f"{time:.6f}", *(repr(float(v)) for v in q)])
+        self._q.write(q_row(frame, q, time))
         row = {"frame": frame, "time": time, **diagnostics}
         self._fw.writerow([_fmt(row.get(k, "")) for k in FRAME_FIELDS])
         self._trc.append(keypoints, time=time, frame_number=frame + 1)
@@ -77,9 +74,7 @@ class ResultWriter:
 
     def write_summary(self, summary: dict) -> None:
         """Write summary.json atomically."""
-        tmp = self.dir / ".summary.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
-        os.replace(tmp, self.dir / "summary.json")
+        write_text_atomic(self.dir / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
 
     def close(self) -> None:
         """Close every file."""
@@ -133,56 +128,6 @@ class Results:
     summary: dict
 
 
-def write_q_csv(path, qs: np.ndarray, names) -> None:
-    """Write configurations (F, nq) as a q.csv (header "frame,<names>"), e.g. for --init-q."""
-    qs = np.atleast_2d(np.asarray(qs, float))
-    names = list(names)
-    if qs.shape[1] != len(names):
-        raise FormatError(f"{path}: {qs.shape[1]} q values per row but {len(names)} column names")
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["frame", *names])
-        for i, q in enumerate(qs):
-            w.writerow([i, *(repr(float(v)) for v in q)])
-
-
-def read_q_csv(path) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
-    """Read a q.csv (ours, or a truth_q.csv): frames (F,), q (F, nq), column names.
-
-    The "frame" and "time" columns are optional (frames then count from 0).
-
-    A last row cut short by a crash is ignored. Raises FormatError naming the file and line.
-    """
-    path = Path(path)
-    try:
-        with open(path, newline="") as f:
-            rows = list(csv.reader(f))
-    except OSError as exc:
-        raise FormatError(f"{path}: cannot read ({exc.strerror})") from None
-    if not rows:
-        raise FormatError(f"{path}: empty file, expected a header line")
-    header = rows[0]
-    has_frame = header[0] == "frame"
-    has_time = has_frame and len(header) > 1 and header[1] == "time"
-    first = 2 if has_time else int(has_frame)
-    frames, qs = [], []
-    for i, row in enumerate(rows[1:], start=2):
-        if len(row) != len(header):
-            if i == len(rows):  # an interrupted last line
-                break
-            raise FormatError(f"{path}: line {i} has {len(row)} fields, header has {len(header)}")
-        try:
-            frames.append(int(row[0]) if has_frame else i - 2)
-            qs.append([float(v) for v in row[first:]])
-        except ValueError:
-            raise FormatError(f"{path}: line {i}: non-numeric value") from None
-    q = np.array(qs, float).reshape(len(qs), len(header) - first)
-    if not np.all(np.isfinite(q)):
-        bad = int(np.argwhere(~np.isfinite(q))[0, 0]) + 2
-        raise FormatError(f"{path}: line {bad}: NaN or infinite value in q")
-    return np.array(frames, int), q, tuple(header[first:])
-
-
 def read_results(out_dir) -> Results:
     """Read a result folder (complete or interrupted)."""
     d = Path(out_dir)
@@ -195,3 +140,70 @@ def read_results(out_dir) -> Results:
             diag = [row for row in csv.DictReader(f) if row.get("flags") is not None][:n]
     summary = json.loads((d / "summary.json").read_text()) if (d / "summary.json").is_file() else {}
     return Results(frames[:n], q[:n], names, tuple(trc.names), trc.points[:n], diag, summary)
+
+
+# --- resuming an interrupted run ------------------------------------------------------------
+
+
+def row_values(row: dict) -> dict:
+    """A frames.csv row read back, as written again (the text of every field kept)."""
+    return {k: v for k, v in row.items() if k not in ("frame", "time")}
+
+
+def _complete_lines(path: Path) -> list[str]:
+    """The lines of a text file that were completely written (ended by a newline)."""
+    if not path.is_file():
+        return []
+    text = path.read_text(encoding="utf-8", errors="replace")
+    lines = text.splitlines(keepends=True)
+    return [ln for ln in lines if ln.endswith("\n")]
+
+
+def read_resumable(out_dir: Path):
+    """The complete frames of an interrupted run in ``out_dir``, for ``track_take(resume=True)``:
+    (frames (F,), q (F, nq), frames.csv rows).
+
+    Only rows written to the end (a newline) in both q.csv and frames.csv count; keypoints
+    are recomputed from q. The files are moved to ``out_dir/.resume/`` before they are
+    written again, so an interruption while resuming loses nothing either. None when there is
+    no run to resume.
+    """
+    backup = out_dir / ".resume"
+    names = ("q.csv", "frames.csv", "keypoints.trc", "summary.json")
+
+    def load(folder: Path):
+        q_lines = _complete_lines(folder / "q.csv")
+        f_lines = _complete_lines(folder / "frames.csv")
+        if len(q_lines) < 1:
+            return None
+        header = next(csv.reader(q_lines[:1]))
+        frames, qs = [], []
+        for i, row in enumerate(csv.reader(q_lines[1:])):
+            if len(row) != len(header):
+                break
+            try:
+                values = [float(v) for v in row[2:]]
+                frame = int(row[0])
+            except ValueError:
+                break
+            if frame != i or not all(np.isfinite(values)):
+                raise FormatError(f"{folder / 'q.csv'}: line {i + 2}: expected frame {i}, finite q")
+            frames.append(frame)
+            qs.append(values)
+        rows = [r for r in csv.DictReader(f_lines) if r.get("flags") is not None and None not in r]
+        n = min(len(qs), len(rows))
+        return np.array(frames[:n], int), np.array(qs[:n], float).reshape(n, len(header) - 2), rows[:n]
+
+    current = load(out_dir) if (out_dir / "q.csv").is_file() else None
+    saved = load(backup) if backup.is_dir() else None
+    if current is None and saved is None:
+        return None
+    if saved is not None and (current is None or len(saved[0]) >= len(current[0])):
+        return saved  # a previous resume stopped while writing the frames again
+    if backup.is_dir():
+        shutil.rmtree(backup)
+    backup.mkdir()
+    for name in names:
+        if (out_dir / name).is_file():
+            os.replace(out_dir / name, backup / name)
+    return current

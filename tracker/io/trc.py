@@ -18,7 +18,6 @@ and written with ``up="y"``: ``(x, y, z)_zup = (X, -Z, Y)``.
 from __future__ import annotations
 
 import os
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from types import TracebackType
 import numpy as np
 
 from tracker.errors import FormatError
+from tracker.io.atomic import write_text_atomic
 
 #: Metres per file unit.
 UNITS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}
@@ -372,12 +372,4 @@ def write_trc(
     p = Path(path)
     text = _header(p.name, names, rate, units, F)[0]
     body = "".join(_row(int(frames[i]), float(times[i]), P[i], decimals) for i in range(F))
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text + body)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, p)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    write_text_atomic(p, text + body)

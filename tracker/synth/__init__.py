@@ -3,14 +3,15 @@
 - :mod:`tracker.synth.render`: exact ray casting of the cones (part labels, depth, shading).
 - :mod:`tracker.synth.scene`: the textured room, clutter, illumination drift and sensor noise
   (:class:`SynthOptions`).
-- :mod:`tracker.synth.take`: the take folder (:class:`Take`, :func:`read_take`);
-  :mod:`tracker.synth.writer`: :func:`write_synthetic_take`;
-  the layout is documented in docs/formats.md.
+- :mod:`tracker.synth.writer`: :func:`write_synthetic_take`, a take folder of a motion
+  (read back by :mod:`tracker.io.take`; the layout is documented in docs/formats.md).
+- :mod:`tracker.synth.clip`: :func:`synthesise_take`, a motion-capture clip retargeted by IK
+  and rendered into a ring of cameras (what ``tracker synth`` runs).
 """
 
+from tracker.synth.clip import shipped_clip, synthesise_take
 from tracker.synth.render import PosedCones, Render, render, render_cones, render_pixels
 from tracker.synth.scene import Scene, SynthOptions
-from tracker.synth.take import Take, read_take
 from tracker.synth.writer import write_synthetic_take
 
 __all__ = [
@@ -18,10 +19,10 @@ __all__ = [
     "Render",
     "Scene",
     "SynthOptions",
-    "Take",
-    "read_take",
     "render",
     "render_cones",
     "render_pixels",
+    "shipped_clip",
+    "synthesise_take",
     "write_synthetic_take",
 ]

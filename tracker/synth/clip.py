@@ -16,7 +16,10 @@ import numpy as np
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.errors import FormatError
+from tracker.ik import fit_sequence
 from tracker.io.trc import Trc, read_trc
+from tracker.synth.scene import SynthOptions
+from tracker.synth.writer import write_synthetic_take
 
 
 def shipped_clip(name: str) -> Path:
@@ -87,9 +90,6 @@ def synthesise_take(
         body: the body (default: the shipped model), scaled to the clip by IK.
         progress: print a progress line on stderr.
     """
-    from tracker.ik import fit_sequence
-    from tracker.synth import SynthOptions, write_synthetic_take
-
     trc = motion if isinstance(motion, Trc) else read_trc(motion)
     trc = centred(loop_clip(trc, loop))
     if frames is not None:

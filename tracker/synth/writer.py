@@ -1,6 +1,6 @@
 """Writing synthetic takes: render a motion into every camera of a rig as a take folder.
 
-The layout is the one :func:`tracker.synth.take.read_take` reads (docs/formats.md).
+The layout is the one :func:`tracker.io.take.open_take` reads (docs/formats.md).
 """
 
 from __future__ import annotations
@@ -20,18 +20,12 @@ import numpy as np
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.errors import EvidenceError, FormatError
+from tracker.io.atomic import write_text_atomic
+from tracker.io.qcsv import q_names, write_q_csv
+from tracker.io.take import TAKE_FORMAT_VERSION, Take, frame_name, read_take
 from tracker.io.trc import Trc, write_trc
 from tracker.synth.render import PosedCones, render
 from tracker.synth.scene import Scene, SynthOptions
-from tracker.synth.take import (
-    TAKE_FORMAT_VERSION,
-    Take,
-    frame_name,
-    q_names,
-    read_take,
-    write_q_csv,
-    write_text,
-)
 
 #: What write_synthetic_take(overwrite=True) removes from an existing folder (and nothing else).
 _TAKE_ENTRIES = ("images", "masks", "background", "calibration.toml", "truth.trc", "truth_q.csv", "take.json")
@@ -183,7 +177,7 @@ def write_synthetic_take(
         drain(0)
 
     write_trc(out / "truth.trc", names, points, rate, decimals=TRC_DECIMALS)
-    write_q_csv(out / "truth_q.csv", q_names(body), qs)
+    write_q_csv(out / "truth_q.csv", qs, q_names(body.joint_names))
     meta = {
         "format": "tracker-take",
         "version": TAKE_FORMAT_VERSION,
@@ -199,5 +193,5 @@ def write_synthetic_take(
             "cones": [c.name for c in body.cones],
         },
     }
-    write_text(out / "take.json", json.dumps(meta, indent=2) + "\n")
+    write_text_atomic(out / "take.json", json.dumps(meta, indent=2) + "\n")
     return read_take(out)
