@@ -43,7 +43,7 @@ from tracker.io.take import open_take
 from tracker.io.trc import Trc, read_trc
 from tracker.run import RunOptions, track_take
 from tracker.synth.clip import synthesise_take
-from tracker.tracking import FAILURE_FLAGS, Tracker, TrackerOptions, capture_counts
+from tracker.tracking import FAILURE_FLAGS, FrameRecord, Tracker, TrackerOptions, capture_counts
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "motions"
 LOCAL = Path(__file__).resolve().parents[1] / "tracker" / "data"
@@ -232,7 +232,7 @@ def knocked_row(take: Path, threshold: float) -> str:
                 knocked[:2] += [0.4, 0.3]
                 for name in ("shoulder_r_flexion", "shoulder_l_flexion"):
                     knocked[7 + body.joint_names.index(name)] = 2.5
-                tracker.restore(knocked[None], [{"flags": "jump"}])
+                tracker.restore(knocked[None], [FrameRecord(flags=("jump",))])
             o = tracker.step(i, evidence)
             previous = o.q
             errs.append(1e3 * np.linalg.norm(o.keypoints - body.keypoints(q_true[i]), axis=1).mean())

@@ -24,7 +24,7 @@ from tracker.io.take import open_take
 from tracker.io.trc import read_trc
 from tracker.run import RunOptions, track_take
 from tracker.synth.clip import shipped_clip, synthesise_take
-from tracker.tracking import FAILURE_FLAGS, Tracker, TrackerOptions
+from tracker.tracking import FAILURE_FLAGS, FrameRecord, Tracker, TrackerOptions
 
 N_FRAMES = 12
 SIZE = (320, 240)
@@ -212,9 +212,9 @@ def test_a_diverged_fit_is_detected_and_recovered_from_the_last_good_pose(take):
     knocked[:2] += [0.4, 0.3]
     for name in ("shoulder_r_flexion", "shoulder_l_flexion"):
         knocked[7 + body.joint_names.index(name)] = 2.5
-    tracker.restore(knocked[None], [{"flags": "jump", "rms_px": "", "cost_per_point": ""}])
+    tracker.restore(knocked[None], [FrameRecord(flags=("jump",))])
     plain = Tracker(body, rig, q_true[0], TrackerOptions(recover=False))
-    plain.restore(np.array([q_true[2], knocked]), [{"flags": ""}, {"flags": "jump"}])
+    plain.restore(np.array([q_true[2], knocked]), [FrameRecord(), FrameRecord(flags=("jump",))])
     lost = plain.step(4, evidence)
     out = tracker.step(4, evidence)
     assert err_mm(lost.q, 4) > 3 * TRACKED_MM  # without recovery the frame is lost ...
@@ -318,7 +318,7 @@ def test_velocity_coasting_decays(take):
     q0[2] = 1.0
     q1 = pin.integrate(body.model, q0, np.r_[0.1, np.zeros(body.nv - 1)])
     tracker = Tracker(body, rig, q0)
-    tracker.restore(np.array([q0, q1]), [{"flags": ""}, {"flags": ""}])
+    tracker.restore(np.array([q0, q1]), [FrameRecord(), FrameRecord()])
     xs = [q1[0]]
     for i in range(3):
         out = tracker.step(i, lambda i, boxes: {})

@@ -154,7 +154,7 @@ def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_
             start = min(len(frames_done), n_total)
             for i in range(start):
                 writer.write(int(frames_done[i]), qs[i], body.keypoints(qs[i]), row_values(rows[i]))
-            tracker.restore(qs[:start], rows[:start])
+            tracker.restore(qs[:start], writer.records[:start])
             if backup.is_dir():
                 shutil.rmtree(backup)
         problems: dict[str, str] = {}
@@ -216,9 +216,9 @@ SUMMARY_EVERY = 50
 
 
 def _summary(writer: ResultWriter, wall_s: float, take_dir, rig: Rig, start: int) -> dict:
-    rows = writer.records
-    summary = summarise(rows[start:], wall_s)  # timings and fps: this session's frames
-    totals = summarise(rows)
+    records = writer.records
+    summary = summarise(records[start:], wall_s)  # timings and fps: this session's frames
+    totals = summarise(records)
     for key in ("frames", "flagged_frames", "flags", "flag_counts", "median_iterations",
                 "mean_iterations", "rms_px_mean", "rms_px_median"):  # fmt: skip
         summary[key] = totals[key]

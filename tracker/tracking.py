@@ -33,8 +33,9 @@ continues exactly as an unbroken one.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -181,6 +182,18 @@ class FrameOutcome:
         """True when the frame carries a failure flag (FAILURE_FLAGS)."""
         return any(f in FAILURE_FLAGS for f in self.flags)
 
+    def record(self) -> FrameRecord:
+        """The frame as the loop's history keeps it."""
+        f = self.fit
+        return FrameRecord(
+            self.flags,
+            _finite(f.rms_px) if f else None,
+            _finite(f.cost / max(f.n_points, 1)) if f else None,
+            f.iterations if f else 0,
+            1e3 * self.fit_s,
+            1e3 * self.evidence_s,
+        )
+
     def diagnostics(self) -> dict:
         """The frames.csv fields of this frame (blank, never NaN, where there was no fit)."""
         f = self.fit
@@ -198,6 +211,28 @@ class FrameOutcome:
             "retried": self.retried,
             "disagreement": "" if self.disagreement is None else self.disagreement,
         }
+
+
+class FrameRecord(NamedTuple):
+    """What the frame loop keeps of a tracked frame: enough to restore its state (``restore``)
+    and to total a run (``summarise``). ``FrameOutcome.record`` makes one;
+    ``tracker.io.results.frame_record`` reads one back from a frames.csv row.
+
+    Attributes:
+        flags: the frame's flags (FAILURE_FLAGS and notes).
+        rms_px: RMS chamfer distance of the fit, pixels; None without a fit.
+        cost_per_point: the fit's cost per contour point; None without a fit.
+        iterations: the fit's iterations (0 without a fit).
+        fit_ms: milliseconds spent fitting; None when unknown.
+        evidence_ms: milliseconds spent building the evidence; None when unknown.
+    """
+
+    flags: tuple[str, ...] = ()
+    rms_px: float | None = None
+    cost_per_point: float | None = None
+    iterations: int = 0
+    fit_ms: float | None = None
+    evidence_ms: float | None = None
 
 
 class Tracker:
@@ -261,28 +296,21 @@ class Tracker:
         self._last = q
         self._first = False
 
-    def restore(self, qs: np.ndarray, diagnostics: list[dict]) -> None:
+    def restore(self, qs: np.ndarray, records: Sequence[FrameRecord]) -> None:
         """Continue after frames already tracked (``--resume``): their q (F, nq) and their
-        frames.csv rows (dicts of strings), replayed so that the prediction, the checks and
-        the recovery continue exactly as in an unbroken run."""
-        for q, row in zip(qs, diagnostics, strict=True):
-            flags = set(filter(None, str(row.get("flags", "")).split("|")))
+        records (``tracker.io.results.frame_record`` reads them from frames.csv), replayed so
+        that the prediction, the checks and the recovery continue exactly as in an unbroken run."""
+        for q, record in zip(qs, records, strict=True):
+            flags = set(record.flags)
             if flags & {"no_evidence", "few_points", "solver_error"}:
                 kind = "coast"
             elif flags & set(DIVERGENCE_FLAGS):
                 kind = "bad"
             else:
                 kind = "good"
-            rms = row.get("rms_px") or None
-            unit = row.get("cost_per_point") or None
             # a fresh copy: a row of a 2-D array can sit off the 16-byte alignment that fresh
             # arrays have, and Eigen's unaligned code paths round differently (1e-12)
-            self._advance(
-                np.array(q, dtype=float, copy=True),
-                kind,
-                None if rms is None else float(rms),
-                None if unit is None else float(unit),
-            )
+            self._advance(np.array(q, dtype=float, copy=True), kind, record.rms_px, record.cost_per_point)
 
     def predict(self) -> np.ndarray:
         """The predicted configuration of the next frame, within the joint limits."""
@@ -500,29 +528,27 @@ class Tracker:
         return out
 
 
-def _number(value) -> float | None:
-    if value is None or value == "":
-        return None
+def _finite(value: float) -> float | None:
     v = float(value)
     return v if np.isfinite(v) else None
 
 
-def summarise(outcomes: list, wall_s: float | None = None) -> dict:
+def summarise(outcomes: Sequence[FrameOutcome | FrameRecord], wall_s: float | None = None) -> dict:
     """Totals of a run: frames, flagged frames, iterations, RMS px, timings and fps.
 
     Args:
-        outcomes: FrameOutcome objects, or frames.csv rows (dicts, e.g. a resumed run's).
+        outcomes: FrameOutcome objects, or FrameRecords (e.g. a resumed run's).
         wall_s: wall-clock seconds of the run (default: fit plus evidence time).
     """
-    rows = [o.diagnostics() if isinstance(o, FrameOutcome) else o for o in outcomes]
-    fitted = [r for r in rows if _number(r.get("rms_px")) is not None]
-    its = [float(r["iterations"]) for r in fitted]
-    rms = [_number(r["rms_px"]) for r in fitted]
-    fit_s = sum(_number(r.get("fit_ms")) or 0.0 for r in rows) / 1e3
-    ev_s = sum(_number(r.get("evidence_ms")) or 0.0 for r in rows) / 1e3
-    n = len(rows)
+    records = [o.record() if isinstance(o, FrameOutcome) else o for o in outcomes]
+    fitted = [r for r in records if r.rms_px is not None]
+    its = [float(r.iterations) for r in fitted]
+    rms = [r.rms_px for r in fitted]
+    fit_s = sum(r.fit_ms or 0.0 for r in records) / 1e3
+    ev_s = sum(r.evidence_ms or 0.0 for r in records) / 1e3
+    n = len(records)
     total = wall_s if wall_s is not None else fit_s + ev_s
-    flags = [set(filter(None, str(r.get("flags", "")).split("|"))) for r in rows]
+    flags = [set(r.flags) for r in records]
     failed = [bool(f & set(FAILURE_FLAGS)) for f in flags]
     return {
         "frames": n,

@@ -19,6 +19,7 @@ import json
 import math
 import os
 import shutil
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from tracker.errors import FormatError
 from tracker.io.atomic import write_text_atomic
 from tracker.io.qcsv import q_header, q_names, q_row, read_q_csv
 from tracker.io.trc import TrcWriter, read_trc
+from tracker.tracking import FrameRecord
 
 FRAME_FIELDS = (
     "frame", "time", "iterations", "evaluations", "rms_px", "cost_per_point", "n_points", "n_views",
@@ -58,7 +60,8 @@ class ResultWriter:
         self._q.write(q_header(q_names(joint_names), time=True))
         self._fw.writerow(FRAME_FIELDS)
         self._trc = TrcWriter(self.dir / "keypoints.trc", list(keypoint_names), rate)
-        self.records: list[dict] = []
+        #: the FrameRecord of every frame written (as frames.csv reads back)
+        self.records: list[FrameRecord] = []
 
     def write(self, frame: int, q: np.ndarray, keypoints: np.ndarray, diagnostics: dict) -> None:
         """Append one frame (q (nq,), keypoints (K, 3) metres, diagnostics per FRAME_FIELDS)."""
@@ -70,7 +73,7 @@ class ResultWriter:
         for f in (self._q, self._frames):
             f.flush()
             os.fsync(f.fileno())
-        self.records.append(row)
+        self.records.append(frame_record(row))
 
     def write_summary(self, summary: dict) -> None:
         """Write summary.json atomically."""
@@ -95,6 +98,26 @@ def _fmt(v) -> str:
     if isinstance(v, float | np.floating):
         return repr(float(v)) if math.isfinite(v) else ""
     return str(v)
+
+
+def frame_record(row: Mapping[str, object]) -> FrameRecord:
+    """A frames.csv row (strings, as ``csv.DictReader`` gives them, or the values written) as the
+    frame loop's record of that frame; blank cells are None."""
+    return FrameRecord(
+        tuple(filter(None, str(row.get("flags") or "").split("|"))),
+        _number(row.get("rms_px")),
+        _number(row.get("cost_per_point")),
+        int(float(row.get("iterations") or 0)),
+        _number(row.get("fit_ms")),
+        _number(row.get("evidence_ms")),
+    )
+
+
+def _number(value) -> float | None:
+    if value is None or value == "":
+        return None
+    v = float(value)
+    return v if math.isfinite(v) else None
 
 
 def _json_default(v):
