@@ -27,9 +27,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from tracker.errors import FormatError
+from tracker.io.qcsv import ROOT_Q_NAMES
 
-#: q's free-flyer column names (tracker.io.results.q_names).
-ROOT_Q_NAMES = ("root_x", "root_y", "root_z", "root_qx", "root_qy", "root_qz", "root_qw")
 #: The .mot columns that replace them.
 ROOT_MOT_NAMES = ("root_tx", "root_ty", "root_tz", "root_rot_z", "root_rot_y", "root_rot_x")
 
