@@ -46,8 +46,8 @@ def main() -> None:
         outcome = tracker.step(i, evidence_fn)
         error_mm = 1e3 * np.linalg.norm(outcome.keypoints - truth[i], axis=1).mean()
         fit = outcome.fit
-        print(f"frame {i:3d}: {fit.iterations} iterations, RMS {fit.rms_px:.2f} px, "
-              f"MPJPE {error_mm:.1f} mm {' '.join(outcome.flags)}")  # fmt: skip
+        fitted = f"{fit.iterations} iterations, RMS {fit.rms_px:.2f} px" if fit else "no fit (coasting)"
+        print(f"frame {i:3d}: {fitted}, MPJPE {error_mm:.1f} mm {' '.join(outcome.flags)}")
 
 
 if __name__ == "__main__":
