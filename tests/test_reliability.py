@@ -363,7 +363,9 @@ def test_the_library_path_of_the_example_resumes_tracking_after_blank_frames(tak
     blanks = (5, 6)
     for f in blanks:
         for c in range(6):
-            cv2.imwrite(str(take / "images" / f"cam{c}" / f"{f:06d}.png"), np.zeros((*SIZE[::-1], 3), np.uint8))
+            cv2.imwrite(
+                str(take / "images" / f"cam{c}" / f"{f:06d}.png"), np.zeros((*SIZE[::-1], 3), np.uint8)
+            )
     body = Body.from_urdf(take / "truth_body.urdf")
     opened = open_take(take)
     rig, frames = opened.rig, opened.frames
@@ -382,5 +384,7 @@ def test_the_library_path_of_the_example_resumes_tracking_after_blank_frames(tak
     back = next((i for i in range(blanks[-1] + 1, N_FRAMES) if "no_evidence" not in outcomes[i].flags), None)
     assert back is not None and back <= blanks[-1] + 2, f"no evidence in frames {without}"
     assert all(outcomes[i].n_views > 0 for i in range(back, N_FRAMES))
-    err_mm = [1e3 * np.linalg.norm(o.keypoints - body.keypoints(q_true[o.frame]), axis=1).mean() for o in outcomes]
+    err_mm = [
+        1e3 * np.linalg.norm(o.keypoints - body.keypoints(q_true[o.frame]), axis=1).mean() for o in outcomes
+    ]
     assert max(err_mm[back + 1 :]) < TRACKED_MM

@@ -128,7 +128,9 @@ def track_take(
             (out_dir / "run.json").write_text(json.dumps({"options": _options_dict(options)}, indent=2))
         # the tracker sees the cameras at the processing resolution; the result keeps the original
         rate = take.rate or DEFAULT_RATE
-        return _track(opened.frames, opened.rig, body, q0, out_dir, options, n_total, done, progress, take_dir, rate)
+        return _track(
+            opened.frames, opened.rig, body, q0, out_dir, options, n_total, done, progress, take_dir, rate
+        )
     finally:
         opened.close()
 

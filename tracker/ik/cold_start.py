@@ -24,7 +24,6 @@ _GRID = {1: 13, 2: 13, 3: 9, 4: 9}
 GRID_REST_WEIGHT = 1e-4
 
 
-
 def initial_configuration(
     body: Body, targets: Mapping[str, np.ndarray], joints: np.ndarray | None = None
 ) -> np.ndarray:
@@ -84,7 +83,6 @@ def initial_configuration(
     q[3:7] = pin.Quaternion(R).coeffs()
     q[:3] = c_target - R @ c_model
     return q
-
 
 
 class _Structure(NamedTuple):

@@ -14,7 +14,6 @@ pelvis keypoints and searches each limb on a grid of its joint angles before the
 The descent is ``tracker.ik.solver``, the cold start ``tracker.ik.cold_start``.
 """
 
-
 from __future__ import annotations
 
 import warnings
@@ -63,7 +62,6 @@ class IkResult(NamedTuple):
         """(name, metres) of the keypoint with the largest residual."""
         name = max(self.residuals, key=self.residuals.__getitem__)
         return name, self.residuals[name]
-
 
 
 def fit_keypoints(

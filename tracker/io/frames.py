@@ -268,7 +268,7 @@ class TakeFrames:
             name,
             f"camera {name!r}: neither {folder}/ nor {self.take_dir / 'videos' / name}"
             f"{{{','.join(VIDEO_EXTENSIONS)}}} exists; the calibration names cameras "
-            f"{', '.join(self.cameras)}, the take folder has {', '.join(found) or 'no camera'}"
+            f"{', '.join(self.cameras)}, the take folder has {', '.join(found) or 'no camera'}",
         )
 
     def _camera_folders(self) -> list[str]:

@@ -77,7 +77,9 @@ class ResultWriter:
 
     def write_summary(self, summary: dict) -> None:
         """Write summary.json atomically."""
-        write_text_atomic(self.dir / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
+        write_text_atomic(
+            self.dir / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n"
+        )
 
     def close(self) -> None:
         """Close every file."""
