@@ -280,11 +280,15 @@ class TakeFrames:
         return sorted(images | videos)
 
     def _checked(self, name: str, source, index: int, mask: bool = False) -> np.ndarray:
-        # the one size check of every image, mask and empty-scene frame read from a take
-        image = source.read(index)
+        return self._fitted(name, source.read(index), source.file(index), mask)
+
+    def _fitted(self, name: str, image: np.ndarray, path: Path, mask: bool = False) -> np.ndarray:
+        """An image, mask or empty-scene frame of camera ``name`` as read from ``path``, checked
+        against the calibrated size and brought to the processing scale: the one place every
+        decoded frame of a take goes through."""
         got = (image.shape[1], image.shape[0])
         if got != self.sizes[name]:
-            raise ImageSizeMismatch(name, source.file(index), self.sizes[name], got)
+            raise ImageSizeMismatch(name, path, self.sizes[name], got)
         return self._scaled(image, mask)
 
     def _scaled(self, image: np.ndarray, mask: bool = False) -> np.ndarray:
@@ -362,14 +366,7 @@ class TakeFrames:
         folder = self.take_dir / "background" / name
         if not folder.is_dir():
             return []
-        frames = []
-        for path in list_images(folder):
-            image = read_image(path, self.color)
-            got = (image.shape[1], image.shape[0])
-            if got != self.sizes[name]:
-                raise ImageSizeMismatch(name, path, self.sizes[name], got)
-            frames.append(self._scaled(image))
-        return frames
+        return [self._fitted(name, read_image(path, self.color), path) for path in list_images(folder)]
 
     def camera_frames(self, name: str, max_frames: int) -> list[np.ndarray]:
         """Up to ``max_frames`` frames of one camera, evenly spread over the take."""
