@@ -15,6 +15,8 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
+
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.errors import TrackingError
@@ -50,6 +52,60 @@ class RunOptions:
     workers: int = 1
     use_masks: bool = True
     image_scale: float | str = 1.0
+    silhouettes: str = "auto"
+    start_frames: int = 5
+
+    def __post_init__(self):
+        if self.silhouettes not in SILHOUETTE_SOURCES:
+            raise TrackingError(
+                f"silhouettes must be one of {', '.join(SILHOUETTE_SOURCES)}, got {self.silhouettes!r}"
+            )
+        if int(self.start_frames) < 1:
+            raise TrackingError(f"start_frames must be >= 1, got {self.start_frames}")
+
+
+#: Silhouette sources, "auto" first; the others in the order "auto" tries them.
+SILHOUETTE_SOURCES = ("auto", "masks", "background", "segmenter", "temporal")
+
+
+def silhouette_source(take: TakeFrames, setting: str, video: bool, use_masks: bool = True) -> str:
+    """The silhouette source a run uses (``RunOptions.silhouettes``).
+
+    Raises:
+        TrackingError: a forced source the take or the installation lacks (with what to do).
+        SegmenterUnavailable: "segmenter" asked without the ``video`` extra (install command).
+    """
+    from tracker import segmenter
+
+    names = list(take.cameras)
+    has_masks = use_masks and all(take.has_masks(n) for n in names)
+    has_background = all(take.background_frames(n) for n in names)
+    if setting == "masks" and not all(take.has_masks(n) for n in names):
+        lacking = [n for n in names if not take.has_masks(n)]
+        raise TrackingError(f"--silhouettes masks: no masks/ for camera(s) {', '.join(lacking)}")
+    if setting == "background" and not has_background:
+        lacking = [n for n in names if not take.background_frames(n)]
+        raise TrackingError(
+            f"--silhouettes background: no background/ frames for camera(s) {', '.join(lacking)}"
+        )
+    if setting == "segmenter" and not segmenter.available():
+        raise segmenter.SegmenterUnavailable()
+    if setting != "auto":
+        return setting
+    if has_masks:
+        return "masks"
+    if has_background:
+        return "background"
+    if segmenter.available():
+        return "segmenter"
+    if video:
+        warnings.warn(
+            "no masks, no empty-scene frames and no segmenter: silhouettes from a background "
+            "estimated over the take itself, which fails when the scene has no empty frame or "
+            f"other people move; for real video install the segmenter: {segmenter.INSTALL_HINT}",
+            stacklevel=3,
+        )
+    return "temporal"
 
 
 def _options_dict(options: RunOptions) -> dict:
@@ -94,6 +150,9 @@ def track_take(
     opened = open_take(take_dir, options.image_scale)
     take, rig = opened.take, opened.take.rig
     try:
+        frames_source = opened.frames
+        video = (take_dir / "videos").is_dir()
+        source = silhouette_source(frames_source, options.silhouettes, video, options.use_masks)
         n_total = take.n_frames if frames is None else min(int(frames), take.n_frames)
         done = read_resumable(out_dir) if resume else None
         if done is not None and len(done[0]) == 0 and (init_trc is not None or init_q is not None):
@@ -105,18 +164,18 @@ def track_take(
                 raise TrackingError(f"{out_dir}: nothing to resume (q.csv has no complete row for this body)")
             q0 = done[1][0]
         else:
-            if resume and init_trc is None and init_q is None:
+            if resume and init_trc is None and init_q is None and not (out_dir / "body.urdf").is_file():
                 raise TrackingError(f"{out_dir}: nothing to resume (no q.csv) and no initial pose given")
             body = body or Body.from_urdf()
             if init_trc is not None:
                 body, q0 = initial_pose_from_trc(body, Path(init_trc), scale=options.scale)
+            elif init_q is None:
+                body, q0 = _auto_start(take_dir, rig, body, options, take.n_frames)
             elif init_q is not None:
                 _, qs, _ = read_q_csv(init_q)
                 if qs.shape[0] == 0 or qs.shape[1] != body.nq:
                     raise TrackingError(f"{init_q}: needs rows of {body.nq} q values, got shape {qs.shape}")
                 q0 = qs[0]
-            else:
-                raise TrackingError("track: give an initial pose (init_trc or init_q)")
             out_dir.mkdir(parents=True, exist_ok=True)
             if (out_dir / ".resume").is_dir():  # left by an older interrupted resume
                 shutil.rmtree(out_dir / ".resume")
@@ -125,11 +184,25 @@ def track_take(
             # (which can only read that file) has the very same model
             body = Body.from_urdf(out_dir / "body.urdf")
             rig.save(out_dir / "calibration.toml")
-            (out_dir / "run.json").write_text(json.dumps({"options": _options_dict(options)}, indent=2))
+            (out_dir / "run.json").write_text(
+                json.dumps({"options": _options_dict(options), "silhouettes": source}, indent=2)
+            )
         # the tracker sees the cameras at the processing resolution; the result keeps the original
         rate = take.rate or DEFAULT_RATE
         return _track(
-            opened.frames, opened.rig, body, q0, out_dir, options, n_total, done, progress, take_dir, rate
+            frames_source,
+            opened.rig,
+            body,
+            q0,
+            out_dir,
+            options,
+            n_total,
+            done,
+            progress,
+            take_dir,
+            rate,
+            source,
+            opened.scale,
         )
     finally:
         opened.close()
@@ -139,17 +212,80 @@ def track_take(
 DEFAULT_RATE = 30.0
 
 
-def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_dir, rate) -> dict:
-    tracker = Tracker(body, rig, q0, options.tracker)
-    builder = EvidenceBuilder.from_take(
-        take, options.evidence, workers=options.workers, use_masks=options.use_masks
+def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions, n_frames: int):
+    """Body and first pose from the take's first frames' detected keypoints (no TRC)."""
+    from tracker import segmenter as seg
+    from tracker.autostart import auto_start
+
+    if not seg.available():
+        raise TrackingError(
+            "track: no initial pose given (--init TRC or --init-q q.csv), and the automatic start "
+            f"needs the person segmenter: {seg.INSTALL_HINT}"
+        )
+    count = min(int(options.start_frames), n_frames)
+    step = max(1, min(10, n_frames // max(count, 1)))
+    indices = list(range(0, min(n_frames, step * count), step))[:count]
+    with open_take(take_dir) as full:  # the detector sees the images at full resolution
+        frames = [(i, full.frames.read(i)) for i in indices]
+    start = auto_start(body or Body.from_urdf(), rig, frames, seg.MediaPipeSegmenter(), scale=options.scale)
+    return start.body, start.q
+
+
+#: With a segmenter's masks the model's outline never matches the image's as closely as a
+#: rendered or subtracted silhouette (hair, clothes, shoes, a body shape that is not the
+#: default's): measured on the Pose2Sim demo's real take, the silhouette disagreement of a
+#: right fit is 0.10-0.12 and the unexplained fraction 0.10-0.20 (docs/results.md). These
+#: thresholds replace the synthetic ones there; the detected keypoints trigger the limb search.
+SEGMENTER_LIMB_TRIGGER = 0.20
+SEGMENTER_UNEXPLAINED_MAX = 0.30
+
+
+def tracker_options_for(options: TrackerOptions, source: str) -> TrackerOptions:
+    """The frame loop's settings for a silhouette source (relaxed checks for the segmenter)."""
+    if source != "segmenter":
+        return options
+    limbs = options.limbs and replace(
+        options.limbs, trigger=max(options.limbs.trigger, SEGMENTER_LIMB_TRIGGER)
     )
-    reader = FramePrefetcher(take, use_masks=options.use_masks)
+    return replace(
+        options, limbs=limbs, unexplained_max=max(options.unexplained_max, SEGMENTER_UNEXPLAINED_MAX)
+    )
+
+
+def _track(
+    take,
+    rig,
+    body,
+    q0,
+    out_dir,
+    options,
+    n_total,
+    done,
+    progress,
+    take_dir,
+    rate,
+    source="temporal",
+    image_scale=1.0,
+) -> dict:
+    tracker = Tracker(body, rig, q0, tracker_options_for(options.tracker, source))
+    if source == "segmenter":
+        from tracker.evidence.segmented import SegmenterEvidence
+        from tracker.segmenter import MediaPipeSegmenter
+
+        builder = SegmenterEvidence(MediaPipeSegmenter(), options.evidence, workers=options.workers)
+    else:
+        builder = EvidenceBuilder.from_take(
+            take, options.evidence, workers=options.workers, use_masks=source == "masks"
+        )
+    use_masks = source == "masks"
+    reader = FramePrefetcher(take, use_masks=use_masks)
     backup = out_dir / ".resume"
     writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, rate)
     start = 0
     wall0 = time.perf_counter()
     warned: set[str] = set()
+    detections = _detection_writer(out_dir, done, n_total) if source == "segmenter" else None
+    accepted: dict = {}
     try:
         if done is not None:
             frames_done, qs, rows = done
@@ -168,7 +304,10 @@ def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_
             problems.update(bad)
             good = {n: im for n, im in images.items() if n not in bad}
             kept_masks = masks and {n: m for n, m in masks.items() if n not in bad}
-            evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=True)  # tracking.EvidenceFn
+            if source == "segmenter":
+                evidence = builder.frame(good, boxes, _predicted_keypoints(tracker, rig) if boxes else None)
+            else:  # tracking.EvidenceFn: boxes None = no prediction, every camera's whole image
+                evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=True)
             for name in bad:
                 if name not in warned:
                     warned.add(name)
@@ -186,6 +325,10 @@ def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_
             empty.extend(
                 n for n, e in evidence.items() if n not in bad and e.empty and _silhouette_fault(e.reason)
             )
+            accepted.clear()
+            accepted.update(
+                {n: e.keypoints for n, e in evidence.items() if not e.empty and e.keypoints is not None}
+            )
             return evidence
 
         for i in range(start, n_total):
@@ -195,6 +338,11 @@ def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_
             if notes:
                 outcome = replace(outcome, flags=outcome.flags + notes)
             writer.write(outcome.frame, outcome.q, outcome.keypoints, outcome.diagnostics())
+            if detections is not None:
+                for name in rig.names:
+                    if name in accepted:
+                        kp = accepted[name].scaled(1.0 / image_scale)
+                        detections.write(outcome.frame, name, kp.pixels, kp.confidence)
             if progress is not None:
                 progress(outcome, n_total)
             if (i + 1) % SUMMARY_EVERY == 0:
@@ -205,7 +353,42 @@ def _track(take, rig, body, q0, out_dir, options, n_total, done, progress, take_
         reader.close()
         writer.close()
         builder.close()
+        if detections is not None:
+            detections.close()
     return summary
+
+
+def _detection_writer(out_dir: Path, done, n_total: int):
+    """keypoints2d.csv's writer; on resume, the rows of the frames kept are written again."""
+    from tracker.io.detections import FILENAME, DetectionWriter, read_detections
+
+    kept = {}
+    if done is not None and (out_dir / FILENAME).is_file():
+        start = min(len(done[0]), n_total)
+        kept = {k: v for k, v in read_detections(out_dir / FILENAME).items() if k[0] < start}
+    writer = DetectionWriter(out_dir)
+    for (frame, camera), (pixels, conf) in sorted(kept.items()):
+        writer.write(frame, camera, pixels, conf)
+    return writer
+
+
+def _predicted_keypoints(tracker: Tracker, rig: Rig) -> dict[str, np.ndarray]:
+    """Per camera, the predicted pose's keypoints in DETECTOR_NAMES order (NaN where the body
+    has none or the camera is behind them): the segmenter's check that it found the subject."""
+    from tracker.segmenter import DETECTOR_NAMES
+
+    body = tracker.body
+    X = tracker.body.keypoints(tracker.predict())
+    out = {}
+    for cam in rig.cameras:
+        pix = np.full((len(DETECTOR_NAMES), 2), np.nan)
+        for d, name in enumerate(DETECTOR_NAMES):
+            if name in body.keypoint_names:
+                p = X[body.keypoint_names.index(name)]
+                if cam.in_front(p[None])[0]:
+                    pix[d] = cam.project(p[None])[0]
+        out[cam.name] = pix
+    return out
 
 
 def _silhouette_fault(reason: str) -> bool:

@@ -46,20 +46,23 @@ from tracker.checks import capture_counts, unexplained_fraction
 from tracker.contours import extremal_contours
 from tracker.errors import TrackingError
 from tracker.limbs import LimbSearchOptions, search_limbs, silhouette_model
+from tracker.segmenter import DETECTOR_NAMES
 from tracker.solver import FitResult, FrameSolver, SolverOptions
 
 EvidenceFn = Callable[[int, Mapping[str, tuple | None] | None], Mapping[str, object]]
 """The evidence callback of the frame loop: ``evidence_fn(frame, boxes) -> {camera: Evidence}``.
 
-This is the one statement of its contract; ``EvidenceBuilder.frame(..., skip_unboxed=True)`` and
-``EvidenceBuilder.evidence_fn`` follow it, and so does ``tracker.run``.
+This is the one statement of its contract; ``EvidenceBuilder.frame(..., skip_unboxed=True)``,
+``EvidenceBuilder.evidence_fn`` and ``SegmenterEvidence.frame`` follow it, and so does
+``tracker.run``.
 
 Args:
     frame: the frame index.
     boxes: None when the loop has no prediction to trust (the previous frame had no evidence):
         build every camera's evidence from its whole image. Otherwise the predicted body box
         (x0, y0, x1, y1) pixels per camera name; a camera whose box is None has nobody
-        predicted in it, and gets "no evidence" (``Evidence.none``) at no cost.
+        predicted in it: ``EvidenceBuilder`` gives it "no evidence" (``Evidence.none``) at no
+        cost, a learned segmenter (``SegmenterEvidence``) searches its whole image.
 
 Returns:
     Evidence per camera name; a camera left out is a view without evidence.
@@ -103,6 +106,9 @@ class TrackerOptions:
             the search runs (with ``recover``) on fits whose silhouette disagreement exceeds
             ``limbs.trigger`` or that are still "unexplained" after the recovery; None disables
             both (no "mismatch" flag, no disagreement column).
+        keypoint_far: with detected 2-D keypoints (a segmenter's), the lost-limb search also
+            runs when a detected wrist or ankle is farther than this many keypoint-term scales
+            (``SolverOptions.keypoint_scale``) from the model's in two views; 0 disables.
     """
 
     solver: SolverOptions = field(default_factory=SolverOptions)
@@ -121,6 +127,7 @@ class TrackerOptions:
     unexplained_max: float = 0.10
     unexplained_px: float = 4.0
     limbs: LimbSearchOptions | None = field(default_factory=LimbSearchOptions)
+    keypoint_far: float = 3.0
 
     def __post_init__(self):
         if self.prediction not in ("velocity", "previous"):
@@ -402,6 +409,29 @@ class Tracker:
         every contour generator of the body at q (``tracker.checks.unexplained_fraction``)."""
         return unexplained_fraction(self.body, self.rig, q, evidence, self.options.unexplained_px)
 
+    def keypoints_far(self, q: np.ndarray, per_camera: list) -> bool:
+        """True when a detected wrist or ankle (confidence >= 0.5) lies farther than
+        ``keypoint_far`` keypoint-term scales from the model's, in two views or more: a limb
+        the fit has lost, which re-seeds the lost-limb search. False without detections."""
+        factor = self.options.keypoint_far
+        term = self.solver.keypoint_term
+        if factor <= 0 or not self.options.solver.keypoints:
+            return False
+        views = term.choose_labels(q, per_camera)
+        if len(views) < 2:
+            return False
+        names = [n for n in ("RWrist", "LWrist", "RAnkle", "LAnkle") if n in self.body.keypoint_names]
+        X = self.body.keypoints(q)[[self.body.keypoint_names.index(n) for n in names]]
+        det = [DETECTOR_NAMES.index(n) for n in names]
+        far = np.zeros(len(names), int)
+        for j, kp in views:
+            cam = self.rig[j]
+            ok = (kp.confidence[det] >= 0.5) & cam.in_front(X)
+            if ok.any():
+                d = np.linalg.norm(cam.project(X[ok]) - kp.pixels[det][ok], axis=1)
+                far[np.flatnonzero(ok)] += d > factor * term.scale
+        return bool((far >= 2).any())
+
     def _at_limit(self, q: np.ndarray) -> np.ndarray:
         tol = 1e-6
         return (q[7:] <= self.body.lower[7:] + tol) | (q[7:] >= self.body.upper[7:] - tol)
@@ -501,7 +531,8 @@ class Tracker:
         model = silhouette_model(self.body, self.rig, per_camera, o)
         area = max(model.area, 1)
         disagreement = model.disagreement(fit.q) / area
-        if self.options.recover and ("unexplained" in problems or disagreement > o.trigger):
+        far = self.keypoints_far(fit.q, per_camera)
+        if self.options.recover and ("unexplained" in problems or disagreement > o.trigger or far):
             found, _, after, changed = search_limbs(self.solver, fit.q, per_camera, o, model)
             if found is not None:
                 found_problems = self.check(found, per_camera)

@@ -35,6 +35,7 @@ from tracker.evidence.silhouette import (
 
 if TYPE_CHECKING:
     from tracker.io.frames import TakeFrames
+    from tracker.keypoint_term import Keypoints2D
     from tracker.tracking import EvidenceFn
 
 BBox = tuple[float, float, float, float]
@@ -99,6 +100,8 @@ class Evidence:
             and the silhouette boundary.
         chamfer: the chamfer map, or None when the view has no evidence.
         reason: why the view has no evidence ("" when it has).
+        keypoints: the view's detected 2-D keypoints (a learned segmenter's), or None; the
+            solver's keypoint term uses them (``tracker.keypoint_term``).
     """
 
     camera: str
@@ -108,6 +111,7 @@ class Evidence:
     edges: np.ndarray
     chamfer: ChamferMap | None
     reason: str = ""
+    keypoints: Keypoints2D | None = None
 
     @property
     def empty(self) -> bool:

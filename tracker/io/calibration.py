@@ -18,6 +18,7 @@ import numpy as np
 
 from tracker.errors import CalibrationError
 from tracker.io.atomic import write_text_atomic
+from tracker.io.qualisys import is_qualisys, load_qualisys
 
 if TYPE_CHECKING:
     from tracker.camera import Camera, SizeArg
@@ -29,15 +30,18 @@ else:  # pragma: no cover
 
 
 def load_cameras(path: str | os.PathLike, camera: type[Camera], size: SizeArg = None) -> list[Camera]:
-    """Cameras of a ``.toml`` file, or of an EasyMocap folder / ``intri.yml`` / ``extri.yml``.
+    """Cameras of a ``.toml`` file, a Qualisys ``.qca.txt``, or an EasyMocap folder / ``intri.yml``
+    / ``extri.yml``.
 
     Args:
         path: the file or folder.
         camera: the camera class (``tracker.camera.Camera``; ``Rig.load`` passes it, so that
-            this module does not import ``tracker.camera``, which imports it).
+            the readers do not import ``tracker.camera``, which imports them).
         size: image size(s) for the formats that store none (``Rig.load``).
     """
     p = Path(path)
+    if is_qualisys(p):
+        return load_qualisys(p, camera)
     if p.is_dir() or p.suffix.lower() in (".yml", ".yaml"):
         return _load_easymocap(p, size, camera)
     return _load_toml(p, camera)

@@ -1,7 +1,8 @@
 """The take folder: the one reader of a take (layout and frame counting in docs/formats.md).
 
     take/
-      calibration.toml              Pose2Sim / anipose TOML (Rig.save)
+      calibration.toml              Pose2Sim / anipose TOML (Rig.save); or one .toml / Qualisys
+                                    .qca.txt in calibration/ (calibration_path)
       images/<camera>/000000.png    frames, 0-based, 6 digits (or videos/<camera>.mp4)
       background/<camera>/000000.png  optional frames of the empty scene
       masks/<camera>/000000.png     optional silhouettes (255 = person, 0 = background)
@@ -192,6 +193,35 @@ class OpenTake(NamedTuple):
         self.close()
 
 
+def calibration_path(take_dir: Path) -> Path:
+    """The take's calibration file: ``calibration.toml``, else the one calibration file (TOML
+    or Qualisys ``.qca.txt``) in the take folder or its ``calibration/`` folder (Pose2Sim's
+    layout).
+
+    Raises:
+        FormatError: no take folder, no calibration, or several candidates.
+    """
+    take_dir = Path(take_dir)
+    if not take_dir.is_dir():
+        raise FormatError(f"{take_dir}: no such take folder")
+    if (take_dir / "calibration.toml").is_file():
+        return take_dir / "calibration.toml"
+    found = []
+    for folder in (take_dir, take_dir / "calibration"):
+        if folder.is_dir():
+            found += sorted(p for p in folder.glob("*.qca.txt") if p.is_file())
+            if folder != take_dir:
+                found += sorted(p for p in folder.glob("*.toml") if p.is_file())
+    if not found:
+        raise FormatError(
+            f"{take_dir}: no calibration.toml in the take folder (nor a .toml or Qualisys .qca.txt "
+            "in calibration/)"
+        )
+    if len(found) > 1:
+        raise FormatError(f"{take_dir}: several calibration files ({', '.join(map(str, found))}); keep one")
+    return found[0]
+
+
 def resolve_image_scale(rig: Rig, setting: float | str) -> float:
     """The processing scale of a rig: ``setting`` in (0, 1], or "auto": the largest of 1, 1/2,
     1/3, ... that brings every image to at most :data:`AUTO_MAX_HEIGHT` rows (an HD take then
@@ -216,8 +246,8 @@ def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bo
         color: (H, W, 3) BGR frames; False: (H, W) grey.
 
     Raises:
-        FormatError: calibration.toml is missing, take.json is malformed or disagrees with
-            the folder (each names the file).
+        FormatError: no take folder, no calibration (``calibration_path``), take.json is
+            malformed or disagrees with the folder (each names the file).
         CalibrationError: calibration.toml is malformed (names the file, camera and field).
         MissingCameraFrames: a camera has neither ``images/<camera>/`` nor a video.
         FrameCountMismatch: cameras (or a camera's masks) differ in frame count.
@@ -226,9 +256,7 @@ def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bo
             ImageReadError for a first frame of the wrong size or that cannot be decoded.
     """
     folder = Path(path)
-    calib = folder / "calibration.toml"
-    if not calib.is_file():
-        raise FormatError(f"{folder}: no calibration.toml in the take folder")
+    calib = calibration_path(folder)
     rig = Rig.load(calib)
     meta_path = folder / "take.json"
     meta = _read_metadata(meta_path) if meta_path.is_file() else {}
