@@ -36,9 +36,9 @@ import numpy as np
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.errors import TrackingError
-from tracker.evidence.frames import TakeFrames
-from tracker.io.results import read_q_csv
-from tracker.run import RunOptions, load_rig, track_take
+from tracker.io.qcsv import read_q_csv
+from tracker.io.take import open_take
+from tracker.run import RunOptions, track_take
 from tracker.segmenter import DETECTOR_NAMES, MediaPipeSegmenter
 from tracker.solver import SolverOptions
 from tracker.tracking import TrackerOptions
@@ -63,7 +63,7 @@ def demo_take(args) -> Path:
 def reference(take: Path, rig: Rig, frames: int):
     """Per frame: the triangulated subject (or None) from whole-image detections."""
     seg = MediaPipeSegmenter()
-    src = TakeFrames(take, {c.name: c.size for c in rig.cameras}, scale=1.0)
+    src = open_take(take).frames
     out = []
     try:
         for i in range(frames):
@@ -132,7 +132,8 @@ def main() -> None:
     ap.add_argument("--keypoint-weight", type=float, default=None, help="SolverOptions.keypoint_weight")
     args = ap.parse_args()
     take = demo_take(args)
-    rig = load_rig(take)
+    with open_take(take) as opened:
+        rig = opened.rig
     out = Path(args.out or tempfile.mkdtemp(prefix="bench_real_"))
     t0 = time.perf_counter()
     cache = out / f"reference_{args.frames}.pkl"

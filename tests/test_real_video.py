@@ -13,9 +13,9 @@ from tracker import segmenter
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.errors import TrackingError
-from tracker.evidence.frames import TakeFrames
 from tracker.evidence.roi import Roi
 from tracker.evidence.segmented import keep_overlapping
+from tracker.io.take import open_take
 from tracker.io.trc import read_trc
 from tracker.run import RunOptions, silhouette_source, track_take
 from tracker.synth.scene import SynthOptions
@@ -38,12 +38,8 @@ def small_take(tmp_path_factory):
 
 
 def _source(folder, setting="auto", video=False):
-    rig = Rig.load(folder / "calibration.toml")
-    take = TakeFrames(folder, {c.name: c.size for c in rig.cameras})
-    try:
-        return silhouette_source(take, setting, video)
-    finally:
-        take.close()
+    with open_take(folder) as opened:
+        return silhouette_source(opened.frames, setting, video)
 
 
 def test_source_order_masks_then_background_then_segmenter_then_temporal(small_take, tmp_path, monkeypatch):
@@ -123,7 +119,7 @@ def test_automatic_start_on_a_synthetic_take(tmp_path):
     write_synthetic_take(take, body, np.stack([q, q]), rig, rate=30, options=SynthOptions(clutter=10))
     summary = track_take(take, tmp_path / "r", frames=2, options=RunOptions(start_frames=2))
     assert summary["frames"] == 2
-    from tracker.io.results import read_q_csv
+    from tracker.io.qcsv import read_q_csv
 
     _, qs, _ = read_q_csv(tmp_path / "r" / "q.csv")
     fitted = Body.from_urdf(tmp_path / "r" / "body.urdf")

@@ -17,13 +17,14 @@ import pytest
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.evaluation import evaluate_run
-from tracker.evidence import EvidenceBuilder, TakeFrames
+from tracker.evidence import EvidenceBuilder
 from tracker.evidence.builder import build_evidence
 from tracker.io.results import read_results
+from tracker.io.take import open_take
 from tracker.io.trc import read_trc
 from tracker.run import RunOptions, track_take
-from tracker.synthetic import shipped_clip, synthesise_take
-from tracker.tracking import FAILURE_FLAGS, Tracker, TrackerOptions
+from tracker.synth.clip import shipped_clip, synthesise_take
+from tracker.tracking import FAILURE_FLAGS, FrameRecord, Tracker, TrackerOptions
 
 N_FRAMES = 12
 SIZE = (320, 240)
@@ -109,7 +110,7 @@ def test_a_truncated_video_mid_take_drops_its_last_frames(take, tmp_path):
     shutil.rmtree(take / "images" / "cam0")
     data = video.read_bytes()
     video.write_bytes(data[: int(len(data) * 0.7)])
-    frames = TakeFrames(take, {c.name: c.size for c in Rig.load(take / "calibration.toml")})
+    frames = open_take(take).frames
     claimed = len(frames)
     frames.close()
     if claimed != N_FRAMES:
@@ -134,8 +135,7 @@ def test_a_corrupt_first_frame_is_an_error_naming_the_file(take, tmp_path):
 
 
 def test_blank_and_noise_frames_give_no_evidence_with_background_subtraction(take):
-    rig = Rig.load(take / "calibration.toml")
-    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
+    frames = open_take(take).frames
     builder = EvidenceBuilder.from_take(frames, use_masks=False)
     model = builder.backgrounds["cam0"]
     image = frames.read(3)["cam0"]
@@ -191,11 +191,11 @@ def test_a_diverged_fit_is_detected_and_recovered_from_the_last_good_pose(take):
     with the arms thrown up, as a run of bad fits would leave it. The fit from there is
     flagged and the recovery from the last good pose gets the frame back."""
     body = Body.from_urdf(take / "truth_body.urdf")
-    rig = Rig.load(take / "calibration.toml")
-    from tracker.io.results import read_q_csv
+    opened = open_take(take)
+    rig, frames = opened.rig, opened.frames
+    from tracker.io.qcsv import read_q_csv
 
     _, q_true, _ = read_q_csv(take / "truth_q.csv")
-    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
     builder = EvidenceBuilder.from_take(frames)
 
     def evidence(i, boxes):
@@ -212,9 +212,9 @@ def test_a_diverged_fit_is_detected_and_recovered_from_the_last_good_pose(take):
     knocked[:2] += [0.4, 0.3]
     for name in ("shoulder_r_flexion", "shoulder_l_flexion"):
         knocked[7 + body.joint_names.index(name)] = 2.5
-    tracker.restore(knocked[None], [{"flags": "jump", "rms_px": "", "cost_per_point": ""}])
+    tracker.restore(knocked[None], [FrameRecord(flags=("jump",))])
     plain = Tracker(body, rig, q_true[0], TrackerOptions(recover=False))
-    plain.restore(np.array([q_true[2], knocked]), [{"flags": ""}, {"flags": "jump"}])
+    plain.restore(np.array([q_true[2], knocked]), [FrameRecord(), FrameRecord(flags=("jump",))])
     lost = plain.step(4, evidence)
     out = tracker.step(4, evidence)
     assert err_mm(lost.q, 4) > 3 * TRACKED_MM  # without recovery the frame is lost ...
@@ -227,7 +227,7 @@ def test_a_diverged_fit_is_detected_and_recovered_from_the_last_good_pose(take):
 def test_keypoints_leaving_the_capture_volume_are_flagged(take):
     body = Body.from_urdf(take / "truth_body.urdf")
     rig = Rig.load(take / "calibration.toml")
-    from tracker.io.results import read_q_csv
+    from tracker.io.qcsv import read_q_csv
 
     _, q_true, _ = read_q_csv(take / "truth_q.csv")
     tracker = Tracker(body, rig, q_true[0], TrackerOptions(recover=False))
@@ -318,7 +318,7 @@ def test_velocity_coasting_decays(take):
     q0[2] = 1.0
     q1 = pin.integrate(body.model, q0, np.r_[0.1, np.zeros(body.nv - 1)])
     tracker = Tracker(body, rig, q0)
-    tracker.restore(np.array([q0, q1]), [{"flags": ""}, {"flags": ""}])
+    tracker.restore(np.array([q0, q1]), [FrameRecord(), FrameRecord()])
     xs = [q1[0]]
     for i in range(3):
         out = tracker.step(i, lambda i, boxes: {})
@@ -331,11 +331,11 @@ def test_an_arm_lost_from_its_silhouette_is_unexplained(take):
     """The reverse chamfer test: with both arms raised forward in the model while the image's
     arms hang down, the image arms' outline is far from every contour generator."""
     body = Body.from_urdf(take / "truth_body.urdf")
-    rig = Rig.load(take / "calibration.toml")
-    from tracker.io.results import read_q_csv
+    opened = open_take(take)
+    rig, frames = opened.rig, opened.frames
+    from tracker.io.qcsv import read_q_csv
 
     _, q_true, _ = read_q_csv(take / "truth_q.csv")
-    frames = TakeFrames(take, {c.name: c.size for c in rig.cameras})
     builder = EvidenceBuilder.from_take(frames)
     tracker = Tracker(body, rig, q_true[4])
     evidence = builder.take_frame(frames, 4, tracker.predicted_boxes(q_true[4]), skip_unboxed=True)
@@ -351,3 +351,40 @@ def test_an_arm_lost_from_its_silhouette_is_unexplained(take):
     assert "unexplained" in tracker.check(fit, per_camera)
     frames.close()
     builder.close()
+
+
+def test_the_library_path_of_the_example_resumes_tracking_after_blank_frames(take):
+    """Every camera's images go black for two frames; the frame loop driven as
+    examples/track_synthetic.py and bench/bench_tracking.py drive it (background subtraction,
+    ``take_frame(..., skip_unboxed=True)``) coasts through them and tracks again from the
+    whole images within two frames after (the evidence contract: no boxes = no prediction)."""
+    from tracker.io.qcsv import read_q_csv
+
+    blanks = (5, 6)
+    for f in blanks:
+        for c in range(6):
+            cv2.imwrite(
+                str(take / "images" / f"cam{c}" / f"{f:06d}.png"), np.zeros((*SIZE[::-1], 3), np.uint8)
+            )
+    body = Body.from_urdf(take / "truth_body.urdf")
+    opened = open_take(take)
+    rig, frames = opened.rig, opened.frames
+    _, q_true, _ = read_q_csv(take / "truth_q.csv")
+    builder = EvidenceBuilder.from_take(frames, use_masks=False)
+    tracker = Tracker(body, rig, q_true[0])
+    outcomes = [
+        tracker.step(i, lambda f, boxes: builder.take_frame(frames, f, boxes, skip_unboxed=True))
+        for i in range(N_FRAMES)
+    ]
+    frames.close()
+    builder.close()
+    without = [o.frame for o in outcomes if "no_evidence" in o.flags]
+    assert without[:2] == list(blanks)
+    # the first or second frame after the blanks has evidence again, and every later one
+    back = next((i for i in range(blanks[-1] + 1, N_FRAMES) if "no_evidence" not in outcomes[i].flags), None)
+    assert back is not None and back <= blanks[-1] + 2, f"no evidence in frames {without}"
+    assert all(outcomes[i].n_views > 0 for i in range(back, N_FRAMES))
+    err_mm = [
+        1e3 * np.linalg.norm(o.keypoints - body.keypoints(q_true[o.frame]), axis=1).mean() for o in outcomes
+    ]
+    assert max(err_mm[back + 1 :]) < TRACKED_MM

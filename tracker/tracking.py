@@ -33,8 +33,9 @@ continues exactly as an unbroken one.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -48,11 +49,24 @@ from tracker.limbs import LimbSearchOptions, search_limbs, silhouette_model
 from tracker.segmenter import DETECTOR_NAMES
 from tracker.solver import FitResult, FrameSolver, SolverOptions
 
-EvidenceFn = Callable[[int, Mapping[str, tuple | None]], Mapping[str, object]]
-"""(frame index, predicted box per camera name) -> Evidence per camera name. A camera whose box
-is None has nobody predicted in it (no evidence needed); an empty mapping means there is no
-prediction to trust (the previous frame had no evidence): build every camera's evidence from
-its whole image."""
+EvidenceFn = Callable[[int, Mapping[str, tuple | None] | None], Mapping[str, object]]
+"""The evidence callback of the frame loop: ``evidence_fn(frame, boxes) -> {camera: Evidence}``.
+
+This is the one statement of its contract; ``EvidenceBuilder.frame(..., skip_unboxed=True)``,
+``EvidenceBuilder.evidence_fn`` and ``SegmenterEvidence.frame`` follow it, and so does
+``tracker.run``.
+
+Args:
+    frame: the frame index.
+    boxes: None when the loop has no prediction to trust (the previous frame had no evidence):
+        build every camera's evidence from its whole image. Otherwise the predicted body box
+        (x0, y0, x1, y1) pixels per camera name; a camera whose box is None has nobody
+        predicted in it: ``EvidenceBuilder`` gives it "no evidence" (``Evidence.none``) at no
+        cost, a learned segmenter (``SegmenterEvidence``) searches its whole image.
+
+Returns:
+    Evidence per camera name; a camera left out is a view without evidence.
+"""
 
 
 @dataclass(frozen=True)
@@ -175,6 +189,18 @@ class FrameOutcome:
         """True when the frame carries a failure flag (FAILURE_FLAGS)."""
         return any(f in FAILURE_FLAGS for f in self.flags)
 
+    def record(self) -> FrameRecord:
+        """The frame as the loop's history keeps it."""
+        f = self.fit
+        return FrameRecord(
+            self.flags,
+            _finite(f.rms_px) if f else None,
+            _finite(f.cost / max(f.n_points, 1)) if f else None,
+            f.iterations if f else 0,
+            1e3 * self.fit_s,
+            1e3 * self.evidence_s,
+        )
+
     def diagnostics(self) -> dict:
         """The frames.csv fields of this frame (blank, never NaN, where there was no fit)."""
         f = self.fit
@@ -192,6 +218,28 @@ class FrameOutcome:
             "retried": self.retried,
             "disagreement": "" if self.disagreement is None else self.disagreement,
         }
+
+
+class FrameRecord(NamedTuple):
+    """What the frame loop keeps of a tracked frame: enough to restore its state (``restore``)
+    and to total a run (``summarise``). ``FrameOutcome.record`` makes one;
+    ``tracker.io.results.frame_record`` reads one back from a frames.csv row.
+
+    Attributes:
+        flags: the frame's flags (FAILURE_FLAGS and notes).
+        rms_px: RMS chamfer distance of the fit, pixels; None without a fit.
+        cost_per_point: the fit's cost per contour point; None without a fit.
+        iterations: the fit's iterations (0 without a fit).
+        fit_ms: milliseconds spent fitting; None when unknown.
+        evidence_ms: milliseconds spent building the evidence; None when unknown.
+    """
+
+    flags: tuple[str, ...] = ()
+    rms_px: float | None = None
+    cost_per_point: float | None = None
+    iterations: int = 0
+    fit_ms: float | None = None
+    evidence_ms: float | None = None
 
 
 class Tracker:
@@ -255,28 +303,21 @@ class Tracker:
         self._last = q
         self._first = False
 
-    def restore(self, qs: np.ndarray, diagnostics: list[dict]) -> None:
+    def restore(self, qs: np.ndarray, records: Sequence[FrameRecord]) -> None:
         """Continue after frames already tracked (``--resume``): their q (F, nq) and their
-        frames.csv rows (dicts of strings), replayed so that the prediction, the checks and
-        the recovery continue exactly as in an unbroken run."""
-        for q, row in zip(qs, diagnostics, strict=True):
-            flags = set(filter(None, str(row.get("flags", "")).split("|")))
+        records (``tracker.io.results.frame_record`` reads them from frames.csv), replayed so
+        that the prediction, the checks and the recovery continue exactly as in an unbroken run."""
+        for q, record in zip(qs, records, strict=True):
+            flags = set(record.flags)
             if flags & {"no_evidence", "few_points", "solver_error"}:
                 kind = "coast"
             elif flags & set(DIVERGENCE_FLAGS):
                 kind = "bad"
             else:
                 kind = "good"
-            rms = row.get("rms_px") or None
-            unit = row.get("cost_per_point") or None
             # a fresh copy: a row of a 2-D array can sit off the 16-byte alignment that fresh
             # arrays have, and Eigen's unaligned code paths round differently (1e-12)
-            self._advance(
-                np.array(q, dtype=float, copy=True),
-                kind,
-                None if rms is None else float(rms),
-                None if unit is None else float(unit),
-            )
+            self._advance(np.array(q, dtype=float, copy=True), kind, record.rms_px, record.cost_per_point)
 
     def predict(self) -> np.ndarray:
         """The predicted configuration of the next frame, within the joint limits."""
@@ -296,10 +337,10 @@ class Tracker:
 
     # --- the frame ----------------------------------------------------------------------
     def step(self, frame: int, evidence_fn: EvidenceFn) -> FrameOutcome:
-        """Track one frame; ``evidence_fn(frame, boxes)`` builds its evidence."""
+        """Track one frame; ``evidence_fn(frame, boxes)`` builds its evidence (``EvidenceFn``)."""
         q_pred = self.predict()
         t0 = time.perf_counter()
-        evidence = evidence_fn(frame, {} if self._coasting else self.predicted_boxes(q_pred))
+        evidence = evidence_fn(frame, None if self._coasting else self.predicted_boxes(q_pred))
         t1 = time.perf_counter()
         per_camera = [evidence.get(name) for name in self.rig.names]
         n_views = sum(1 for e in per_camera if e is not None and not e.empty)
@@ -518,29 +559,27 @@ class Tracker:
         return out
 
 
-def _number(value) -> float | None:
-    if value is None or value == "":
-        return None
+def _finite(value: float) -> float | None:
     v = float(value)
     return v if np.isfinite(v) else None
 
 
-def summarise(outcomes: list, wall_s: float | None = None) -> dict:
+def summarise(outcomes: Sequence[FrameOutcome | FrameRecord], wall_s: float | None = None) -> dict:
     """Totals of a run: frames, flagged frames, iterations, RMS px, timings and fps.
 
     Args:
-        outcomes: FrameOutcome objects, or frames.csv rows (dicts, e.g. a resumed run's).
+        outcomes: FrameOutcome objects, or FrameRecords (e.g. a resumed run's).
         wall_s: wall-clock seconds of the run (default: fit plus evidence time).
     """
-    rows = [o.diagnostics() if isinstance(o, FrameOutcome) else o for o in outcomes]
-    fitted = [r for r in rows if _number(r.get("rms_px")) is not None]
-    its = [float(r["iterations"]) for r in fitted]
-    rms = [_number(r["rms_px"]) for r in fitted]
-    fit_s = sum(_number(r.get("fit_ms")) or 0.0 for r in rows) / 1e3
-    ev_s = sum(_number(r.get("evidence_ms")) or 0.0 for r in rows) / 1e3
-    n = len(rows)
+    records = [o.record() if isinstance(o, FrameOutcome) else o for o in outcomes]
+    fitted = [r for r in records if r.rms_px is not None]
+    its = [float(r.iterations) for r in fitted]
+    rms = [r.rms_px for r in fitted]
+    fit_s = sum(r.fit_ms or 0.0 for r in records) / 1e3
+    ev_s = sum(r.evidence_ms or 0.0 for r in records) / 1e3
+    n = len(records)
     total = wall_s if wall_s is not None else fit_s + ev_s
-    flags = [set(filter(None, str(r.get("flags", "")).split("|"))) for r in rows]
+    flags = [set(r.flags) for r in records]
     failed = [bool(f & set(FAILURE_FLAGS)) for f in flags]
     return {
         "frames": n,

@@ -168,8 +168,9 @@ class SegmenterEvidence:
         boxes: Mapping[str, BBox | None] | None = None,
         predicted: Mapping[str, np.ndarray] | None = None,
     ) -> dict[str, Evidence]:
-        """Evidence per camera name (the frame loop's contract: a camera without a box gets
-        its whole image searched); ``predicted``: per camera, the predicted keypoints."""
+        """Evidence per camera name (the frame loop's contract, ``tracker.tracking.EvidenceFn``;
+        a camera without a box gets its whole image searched); ``predicted``: per camera, the
+        predicted keypoints."""
         boxes, predicted = boxes or {}, predicted or {}
         names = list(images)
 

@@ -20,11 +20,14 @@ from __future__ import annotations
 import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tracker.camera import Camera
 from tracker.errors import CalibrationError
+
+if TYPE_CHECKING:
+    from tracker.camera import Camera
 
 #: Qualisys stores intrinsics in units of 1/64 pixel.
 SUBPIXEL = 64.0
@@ -53,8 +56,9 @@ def _number(path: Path, camera: str, element: ET.Element | None, tag: str, key: 
     return value
 
 
-def load_qualisys(path: str | os.PathLike) -> list[Camera]:
-    """Cameras of a Qualisys ``.qca.txt`` calibration, in file order.
+def load_qualisys(path: str | os.PathLike, Camera: type[Camera]) -> list[Camera]:  # noqa: N803
+    """Cameras of a Qualisys ``.qca.txt`` calibration, in file order (``Camera``: the camera
+    class, passed by ``Rig.load`` through ``tracker.io.calibration.load_cameras``).
 
     Raises:
         CalibrationError: naming the file, the camera and the element or attribute, for a file

@@ -1,0 +1,331 @@
+"""The take folder: the one reader of a take (layout and frame counting in docs/formats.md).
+
+    take/
+      calibration.toml              Pose2Sim / anipose TOML (Rig.save); or one .toml / Qualisys
+                                    .qca.txt in calibration/ (calibration_path)
+      images/<camera>/000000.png    frames, 0-based, 6 digits (or videos/<camera>.mp4)
+      background/<camera>/000000.png  optional frames of the empty scene
+      masks/<camera>/000000.png     optional silhouettes (255 = person, 0 = background)
+      truth.trc, truth_q.csv        synthetic takes only: ground-truth keypoints and q
+      take.json                     metadata: n_frames, rate, cameras, generator options, seed
+
+Camera names are the ``name`` fields of the calibration, in its order. Frames are counted
+and decoded by :class:`tracker.io.frames.TakeFrames` (one rule: see its module). Tracking,
+synthesis, viewing, benchmarks and tests open a take with :func:`open_take`, which gives the
+take's description, its rig at the processing scale and its frame source at that scale.
+Synthetic takes are written by :func:`tracker.synth.writer.write_synthetic_take`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from types import MappingProxyType
+from typing import NamedTuple
+
+import numpy as np
+
+from tracker.camera import Rig
+from tracker.errors import EvidenceError, FormatError, TrackingError
+from tracker.io.frames import (
+    ImageFolderSource,
+    TakeFrames,
+    camera_source,
+    check_image_scale,
+    list_images,
+    read_image,
+)
+from tracker.io.qcsv import ROOT_Q_NAMES, read_q_csv
+from tracker.io.trc import Trc, read_trc
+
+#: Version of the take.json layout written here.
+TAKE_FORMAT_VERSION = 1
+#: Image height (rows) that image_scale="auto" brings every camera down to.
+AUTO_MAX_HEIGHT = 600
+
+
+def frame_name(index: int) -> str:
+    """File name of frame ``index`` (0-based): ``000000.png``."""
+    return f"{index:06d}.png"
+
+
+@dataclass(frozen=True, eq=False)
+class Take:
+    """A take folder, described (frames are decoded by the ``TakeFrames`` of ``open_take``).
+
+    Attributes:
+        path: the take folder.
+        rig: the calibration (calibration.toml), at the images' full resolution.
+        n_frames: number of frames F, the same for every camera (docs/formats.md).
+        images: per camera name recorded as images, its ``images/<camera>/`` folder.
+        videos: per camera name recorded as a video, the video file.
+        masks: per camera name that has ``masks/<camera>/``, that folder.
+        background: per camera name that has ``background/<camera>/``, its empty-scene frames.
+        metadata: the contents of take.json ({} when absent).
+    """
+
+    path: Path
+    rig: Rig
+    n_frames: int
+    images: Mapping[str, Path] = field(default_factory=dict)
+    videos: Mapping[str, Path] = field(default_factory=dict)
+    masks: Mapping[str, Path] = field(default_factory=dict)
+    background: Mapping[str, tuple[Path, ...]] = field(default_factory=dict)
+    metadata: Mapping = field(default_factory=dict)
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        """Camera names, in calibration order."""
+        return self.rig.names
+
+    @property
+    def has_masks(self) -> bool:
+        """True when every camera has masks."""
+        return all(name in self.masks for name in self.cameras)
+
+    @property
+    def rate(self) -> float | None:
+        """Frame rate in Hz: take.json's "rate", else truth.trc's, else None.
+
+        The one place that decides a take's frame rate (a video's own rate and a command-line
+        override belong here too).
+        """
+        rate = self.metadata.get("rate")
+        if rate is None and self.truth_keypoints is not None:
+            rate = self.truth_keypoints.rate
+        return None if rate is None else float(rate)
+
+    @cached_property
+    def truth_keypoints(self) -> Trc | None:
+        """truth.trc (F frames, metres, world Z-up), or None; read on first use."""
+        path = self.path / "truth.trc"
+        if not path.is_file():
+            return None
+        trc = read_trc(path)
+        if trc.n_frames != self.n_frames:
+            raise FormatError(f"{path}: {trc.n_frames} frames, the take has {self.n_frames}")
+        return trc
+
+    @cached_property
+    def _truth_q(self) -> tuple[np.ndarray, tuple[str, ...]] | None:
+        path = self.path / "truth_q.csv"
+        if not path.is_file():
+            return None
+        _, q, names = read_q_csv(path)
+        if len(q) != self.n_frames:
+            raise FormatError(f"{path}: {len(q)} rows, the take has {self.n_frames} frames")
+        if names[: len(ROOT_Q_NAMES)] != ROOT_Q_NAMES:
+            raise FormatError(f"{path}: line 1: the header must start with {','.join(ROOT_Q_NAMES)}")
+        q.flags.writeable = False
+        return q, names
+
+    @property
+    def truth_q(self) -> np.ndarray | None:
+        """(F, nq) ground-truth configurations from truth_q.csv, or None."""
+        return None if self._truth_q is None else self._truth_q[0]
+
+    @property
+    def truth_q_names(self) -> tuple[str, ...] | None:
+        """The q column names of truth_q.csv, or None."""
+        return None if self._truth_q is None else self._truth_q[1]
+
+    def image(self, camera: str, index: int, color: bool = True) -> np.ndarray:
+        """Frame ``index`` of one camera at full resolution: (H, W, 3) BGR or (H, W) grey uint8."""
+        self._camera(camera)
+        source = camera_source(self.path, camera, color)
+        try:
+            return source.read(self._index(index))
+        finally:
+            source.close()
+
+    def mask(self, camera: str, index: int) -> np.ndarray:
+        """(H, W) bool silhouette of frame ``index`` (nonzero pixels = person)."""
+        self._camera(camera)
+        if camera not in self.masks:
+            raise EvidenceError(f"{self.path}: camera {camera!r} has no masks/{camera}/ frames")
+        return ImageFolderSource(self.masks[camera], color=False).read(self._index(index)) > 0
+
+    def background_frames(self, camera: str, color: bool = True) -> list[np.ndarray]:
+        """The empty-scene frames of a camera (an empty list when it has none)."""
+        return [read_image(p, color) for p in self.background.get(self._camera(camera), ())]
+
+    def _camera(self, camera: str) -> str:
+        if camera not in self.cameras:
+            raise EvidenceError(f"{self.path}: no camera {camera!r}; cameras: {', '.join(self.cameras)}")
+        return camera
+
+    def _index(self, index: int) -> int:
+        if not isinstance(index, (int, np.integer)) or not 0 <= index < self.n_frames:
+            raise EvidenceError(
+                f"{self.path}: frame {index!r} out of range (the take has {self.n_frames} frames)"
+            )
+        return int(index)
+
+
+class OpenTake(NamedTuple):
+    """A take opened for processing (:func:`open_take`); close it (or use ``with``) to release
+    its video files.
+
+    Attributes:
+        take: the take's description (full-resolution calibration, frame count, rate, files).
+        rig: the cameras at the processing scale (``take.rig.scaled(scale)``).
+        frames: the frame source, images and masks resized to the processing scale.
+        scale: the processing scale in (0, 1].
+    """
+
+    take: Take
+    rig: Rig
+    frames: TakeFrames
+    scale: float
+
+    def close(self) -> None:
+        self.frames.close()
+
+    def __enter__(self) -> OpenTake:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def calibration_path(take_dir: Path) -> Path:
+    """The take's calibration file: ``calibration.toml``, else the one calibration file (TOML
+    or Qualisys ``.qca.txt``) in the take folder or its ``calibration/`` folder (Pose2Sim's
+    layout).
+
+    Raises:
+        FormatError: no take folder, no calibration, or several candidates.
+    """
+    take_dir = Path(take_dir)
+    if not take_dir.is_dir():
+        raise FormatError(f"{take_dir}: no such take folder")
+    if (take_dir / "calibration.toml").is_file():
+        return take_dir / "calibration.toml"
+    found = []
+    for folder in (take_dir, take_dir / "calibration"):
+        if folder.is_dir():
+            found += sorted(p for p in folder.glob("*.qca.txt") if p.is_file())
+            if folder != take_dir:
+                found += sorted(p for p in folder.glob("*.toml") if p.is_file())
+    if not found:
+        raise FormatError(
+            f"{take_dir}: no calibration.toml in the take folder (nor a .toml or Qualisys .qca.txt "
+            "in calibration/)"
+        )
+    if len(found) > 1:
+        raise FormatError(f"{take_dir}: several calibration files ({', '.join(map(str, found))}); keep one")
+    return found[0]
+
+
+def resolve_image_scale(rig: Rig, setting: float | str) -> float:
+    """The processing scale of a rig: ``setting`` in (0, 1], or "auto": the largest of 1, 1/2,
+    1/3, ... that brings every image to at most :data:`AUTO_MAX_HEIGHT` rows (an HD take then
+    costs about what a VGA one does).
+
+    Raises:
+        TrackingError: a setting that is neither "auto" nor a number in (0, 1].
+    """
+    if setting == "auto":
+        tallest = max(cam.height for cam in rig.cameras)
+        return 1.0 / max(1, int(np.ceil(tallest / AUTO_MAX_HEIGHT)))
+    return check_image_scale(setting, "image_scale", TrackingError)
+
+
+def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bool = True) -> OpenTake:
+    """Open a take folder: its description, its rig and its frames at one processing scale.
+
+    Args:
+        path: the take folder (docs/formats.md).
+        image_scale: process the images at this fraction of their size, or "auto"
+            (:func:`resolve_image_scale`); the rig is scaled to match.
+        color: (H, W, 3) BGR frames; False: (H, W) grey.
+
+    Raises:
+        FormatError: no take folder, no calibration (``calibration_path``), take.json is
+            malformed or disagrees with the folder (each names the file).
+        CalibrationError: calibration.toml is malformed (names the file, camera and field).
+        MissingCameraFrames: a camera has neither ``images/<camera>/`` nor a video.
+        FrameCountMismatch: cameras (or a camera's masks) differ in frame count.
+        TrackingError: a bad image scale.
+        EvidenceError: the take has no frames; ImageSizeMismatch /
+            ImageReadError for a first frame of the wrong size or that cannot be decoded.
+    """
+    folder = Path(path)
+    calib = calibration_path(folder)
+    rig = Rig.load(calib)
+    meta_path = folder / "take.json"
+    meta = _read_metadata(meta_path) if meta_path.is_file() else {}
+    if meta.get("cameras") is not None and tuple(meta["cameras"]) != rig.names:
+        raise FormatError(
+            f"{meta_path}: cameras {meta['cameras']} disagree with {calib.name} ({list(rig.names)})"
+        )
+    scale = resolve_image_scale(rig, image_scale)
+    frames = TakeFrames(folder, {cam.name: cam.size for cam in rig.cameras}, color=color, scale=scale)
+    try:
+        n_frames = len(frames)
+        if meta.get("n_frames") is not None and meta["n_frames"] != n_frames:
+            raise FormatError(
+                f"{meta_path}: n_frames = {meta['n_frames']} but the camera folders hold {n_frames} frames"
+            )
+        images = {n: folder / "images" / n for n in rig.names if (folder / "images" / n).is_dir()}
+        videos = {n: frames.source(n).path for n in rig.names if n not in images}
+        masks = {n: folder / "masks" / n for n in rig.names if frames.has_masks(n)}
+        background = {
+            n: tuple(list_images(folder / "background" / n))
+            for n in rig.names
+            if (folder / "background" / n).is_dir()
+        }
+        take = Take(
+            path=folder,
+            rig=rig,
+            n_frames=n_frames,
+            images=MappingProxyType(images),
+            videos=MappingProxyType(videos),
+            masks=MappingProxyType(masks),
+            background=MappingProxyType(background),
+            metadata=MappingProxyType(meta),
+        )
+    except BaseException:
+        frames.close()
+        raise
+    return OpenTake(take, rig if scale == 1.0 else rig.scaled(scale), frames, scale)
+
+
+def read_take(path: str | os.PathLike) -> Take:
+    """Describe a take folder and read its truth files (when present), checking them.
+
+    Raises: as :func:`open_take`, and FormatError when truth.trc or truth_q.csv is malformed
+    or disagrees with the frame count (names the file).
+    """
+    with open_take(path) as opened:
+        take = opened.take
+    take.truth_keypoints, take.truth_q  # noqa: B018 -- read now: a bad truth file raises here
+    return take
+
+
+def _read_metadata(path: Path) -> dict:
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise FormatError(f"{path}: cannot read ({e.strerror or e})") from None
+    except json.JSONDecodeError as e:
+        raise FormatError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(meta, dict):
+        raise FormatError(f"{path}: expected a JSON object")
+    n = meta.get("n_frames")
+    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 0):
+        raise FormatError(f"{path}: field 'n_frames' must be a non-negative integer, got {n!r}")
+    rate = meta.get("rate")
+    if rate is not None and (
+        isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0
+    ):
+        raise FormatError(f"{path}: field 'rate' must be a positive number of Hz, got {rate!r}")
+    cams = meta.get("cameras")
+    if cams is not None and (not isinstance(cams, list) or not all(isinstance(c, str) for c in cams)):
+        raise FormatError(f"{path}: field 'cameras' must be a list of camera names")
+    return meta
