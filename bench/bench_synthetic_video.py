@@ -39,7 +39,7 @@ from tracker.body import Body  # noqa: E402
 from tracker.camera import Rig  # noqa: E402
 from tracker.errors import TrackerError  # noqa: E402
 from tracker.ik import fit_sequence  # noqa: E402
-from tracker.io.results import read_q_csv  # noqa: E402
+from tracker.io.qcsv import read_q_csv  # noqa: E402
 from tracker.io.trc import read_trc, write_trc  # noqa: E402
 from tracker.run import RunOptions, track_take  # noqa: E402
 from tracker.solver import SolverOptions  # noqa: E402
