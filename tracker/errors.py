@@ -93,3 +93,21 @@ class FrameCountMismatch(EvidenceError):
         self.counts = dict(counts)
         listing = ", ".join(f"{name!r}: {n}" for name, n in self.counts.items())
         super().__init__(f"cameras disagree on the number of {what}: {listing}")
+
+
+class OptionError(TrackerError, ValueError):
+    """A setting (an option class field, a command-line option) has a value out of its range.
+
+    Also a ``ValueError``, as these checks raised before there was a typed error for them.
+
+    Args:
+        option: the option's name as the user gave it (``SolverOptions.max_iter``, ``--frames``).
+        expected: what it must be ("an integer >= 1").
+        got: the value given.
+    """
+
+    def __init__(self, option: str, expected: str, got: object):
+        self.option = option
+        self.expected = expected
+        self.got = got
+        super().__init__(f"{option} must be {expected}, got {got!r}")

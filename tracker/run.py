@@ -21,7 +21,7 @@ import numpy as np
 
 from tracker.body import Body
 from tracker.camera import Rig
-from tracker.errors import FormatError, TrackingError
+from tracker.errors import FormatError, OptionError, TrackingError
 from tracker.evidence.builder import Evidence, EvidenceBuilder, EvidenceOptions
 from tracker.evidence.frames import TakeFrames
 from tracker.evidence.roi import Roi
@@ -38,7 +38,8 @@ class RunOptions:
         tracker: frame loop and solver settings.
         evidence: image evidence settings.
         scale: scale the body's segments to the subject from the init TRC (IK) first.
-        workers: threads building the cameras' evidence in parallel.
+        workers: threads building the cameras' evidence in parallel (the result does not depend
+            on it).
         use_masks: use the take's masks/ when present; False: background subtraction always.
         image_scale: process the images at this fraction of their resolution (the cameras are
             scaled to match, ``Rig.scaled``); "auto": the largest of 1, 1/2, 1/3, ... that
@@ -49,9 +50,9 @@ class RunOptions:
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     evidence: EvidenceOptions = field(default_factory=EvidenceOptions)
     scale: bool = True
-    workers: int = 1
+    workers: int = 2
     use_masks: bool = True
-    image_scale: float | str = 1.0
+    image_scale: float | str = "auto"
     silhouettes: str = "auto"
     start_frames: int = 5
 
@@ -62,6 +63,9 @@ class RunOptions:
             )
         if int(self.start_frames) < 1:
             raise TrackingError(f"start_frames must be >= 1, got {self.start_frames}")
+        if not (isinstance(self.workers, int) and self.workers >= 1):
+            raise OptionError("RunOptions.workers", "an integer >= 1 (threads)", self.workers)
+        # image_scale is checked by image_scale_for, against the rig
 
 
 #: Silhouette sources, "auto" first; the others in the order "auto" tries them.
@@ -249,6 +253,8 @@ def track_take(
         the run's summary (also written to summary.json).
     """
     options = options or RunOptions()
+    if frames is not None and not (int(frames) == frames and frames >= 1):
+        raise OptionError("frames", "an integer >= 1 (or None: every frame)", frames)
     take_dir, out_dir = Path(take_dir), Path(out_dir)
     rig = load_rig(take_dir)
     image_scale = image_scale_for(rig, options.image_scale)

@@ -28,7 +28,7 @@ import pinocchio as pin
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.contours import Contours, extremal_contours
-from tracker.errors import TrackingError
+from tracker.errors import OptionError, TrackingError
 from tracker.keypoint_term import KeypointState, KeypointTerm
 from tracker.evidence.robust import (
     huber_loss,
@@ -95,11 +95,22 @@ class SolverOptions:
 
     def __post_init__(self):
         if self.method not in ("lm", "gn"):
-            raise ValueError(f"SolverOptions.method must be 'lm' or 'gn', got {self.method!r}")
+            raise OptionError("SolverOptions.method", "'lm' or 'gn'", self.method)
         if self.loss not in ("huber", "truncated", "l2"):
-            raise ValueError(f"SolverOptions.loss must be 'huber', 'truncated' or 'l2', got {self.loss!r}")
-        if self.max_iter < 1 or self.loss_scale <= 0 or min(self.prior, self.spin_prior, self.spin_rest) < 0:
-            raise ValueError("SolverOptions: need max_iter >= 1, loss_scale > 0, priors >= 0")
+            raise OptionError("SolverOptions.loss", "'huber', 'truncated' or 'l2'", self.loss)
+        for name in ("max_iter", "samples_per_line"):
+            if not getattr(self, name) >= 1:
+                raise OptionError(f"SolverOptions.{name}", "an integer >= 1", getattr(self, name))
+        if self.min_points < 0:
+            raise OptionError("SolverOptions.min_points", "an integer >= 0", self.min_points)
+        if not self.loss_scale > 0 or not np.isfinite(self.loss_scale):  # `not >` also refuses NaN
+            raise OptionError("SolverOptions.loss_scale", "a number of pixels > 0", self.loss_scale)
+        if not (self.keypoint_scale > 0 and np.isfinite(self.keypoint_scale)):
+            raise OptionError("SolverOptions.keypoint_scale", "a number of pixels > 0", self.keypoint_scale)
+        for name in ("prior", "spin_prior", "spin_rest", "damping", "step_tol", "cost_tol", "keypoint_weight"):
+            value = getattr(self, name)
+            if not (value >= 0 and np.isfinite(value)):
+                raise OptionError(f"SolverOptions.{name}", "a finite number >= 0", value)
 
 
 @dataclass

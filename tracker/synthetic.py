@@ -15,19 +15,26 @@ import numpy as np
 
 from tracker.body import Body
 from tracker.camera import Rig
-from tracker.errors import FormatError
+from tracker.errors import FormatError, OptionError
 from tracker.io.trc import Trc, read_trc
 
 
-def shipped_clip(name: str) -> Path:
-    """Path of a motion clip shipped with the package ("walk" or "kick", or a TRC path)."""
-    if Path(name).suffix == ".trc" and Path(name).is_file():
-        return Path(name)
-    path = Path(str(resources.files("tracker").joinpath("data", f"{name}.trc")))
-    if not path.is_file():
-        shipped = sorted(p.stem for p in path.parent.glob("*.trc"))
-        raise FormatError(f"no shipped clip {name!r}; shipped clips: {', '.join(shipped)}")
-    return path
+def shipped_clip(name) -> Path:
+    """Path of a motion clip: an existing TRC file, else a clip shipped with the package, named
+    with or without ".trc" ("walk", "walk.trc", "kick").
+
+    Raises:
+        FormatError: neither a file nor a shipped clip (the message lists the shipped clips).
+    """
+    given = Path(name)
+    if given.is_file():
+        return given
+    stem = given.stem if given.suffix.lower() == ".trc" else given.name
+    path = Path(str(resources.files("tracker").joinpath("data", f"{stem}.trc")))
+    if given.parent == Path(".") and path.is_file():
+        return path
+    shipped = ", ".join(sorted(p.stem for p in path.parent.glob("*.trc")))
+    raise FormatError(f"{name}: no such TRC file, nor a shipped clip (shipped clips: {shipped})")
 
 
 def loop_clip(trc: Trc, loops: int) -> Trc:
@@ -74,7 +81,7 @@ def synthesise_take(
     """Write a synthetic take of a motion clip; returns a small description of it.
 
     Args:
-        motion: TRC path (or a Trc).
+        motion: TRC path, a shipped clip's name ("walk", ``shipped_clip``), or a Trc.
         out_dir: the take folder (overwritten if it is a previous take).
         cameras: ring size when no rig is given.
         size: image size (width, height) of the ring.
@@ -90,7 +97,10 @@ def synthesise_take(
     from tracker.ik import fit_sequence
     from tracker.synth import SynthOptions, write_synthetic_take
 
-    trc = motion if isinstance(motion, Trc) else read_trc(motion)
+    for option, value, low in (("cameras", cameras, 1), ("loop", loop, 1), ("frames", frames, 1)):
+        if value is not None and not value >= low:
+            raise OptionError(option, f"an integer >= {low}", value)
+    trc = motion if isinstance(motion, Trc) else read_trc(shipped_clip(motion))
     trc = centred(loop_clip(trc, loop))
     if frames is not None:
         n = min(int(frames), trc.points.shape[0])

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from tracker.errors import OptionError
 from tracker.camera import Camera, Rig
 from tracker.synth.render import LIGHT, PosedCones, Render
 
@@ -64,8 +65,8 @@ class SynthOptions:
     masks: bool = True
 
     def __post_init__(self) -> None:
-        def bad(field: str, want: str) -> ValueError:
-            return ValueError(f"SynthOptions.{field}: expected {want}, got {getattr(self, field)!r}")
+        def bad(field: str, want: str) -> OptionError:
+            return OptionError(f"SynthOptions.{field}", want, getattr(self, field))
 
         if not (math.isfinite(self.noise_sigma) and self.noise_sigma >= 0):
             raise bad("noise_sigma", "a finite number >= 0 (grey levels)")
