@@ -28,6 +28,7 @@ import numpy as np
 
 from tracker.body import Body
 from tracker.camera import Rig
+from tracker.errors import OptionError
 
 #: The limbs searched, each named by the joints that shape its silhouette, root first: the
 #: first two place the upper segment (upper arm, thigh), the last two fold the rest (the axial
@@ -61,12 +62,20 @@ class LimbSearchOptions:
             there on every frame), pixels of the compared (scaled) masks.
         ellipse_points: points per projected end ellipse.
         scale: the silhouettes are compared at this fraction of the evidence's resolution.
+        min_rows: but never with fewer than this many rows for the whole image (at most the
+            evidence's resolution): below it the tolerance band swallows a forearm, and a lost
+            one no longer counts (at 320x240 and scale 0.5 a lost wrist read 0.8-2.4%, under the
+            trigger). 240 leaves 640x480 and larger images at ``scale``.
         done_fraction: the search stops once the disagreement is below this fraction of the
             observed silhouettes' area (nothing left to explain).
         trigger: the tracker searches when a fit's disagreement exceeds this fraction of the
             observed silhouettes' area (or its fit is "unexplained"), and flags the frame
             "mismatch" when it still does afterwards. On the synthetic takes good fits read
             0.3% (median; 99th percentile 2.2%) and every frame lost by more than 30 mm over 3%.
+        trigger_rows: on smaller images the trigger is scaled down in proportion to their rows
+            (the tallest camera's, as processed): a lost limb covers fewer pixels beyond the
+            tolerance band. At 320x240 (trigger 1.5%) good fits read 0.04-0.26% and a lost
+            forearm 1.9-2.8%; 640x480 and larger keep ``trigger``.
         limbs: the limbs searched, keys of ``LIMB_JOINTS``.
     """
 
@@ -78,18 +87,34 @@ class LimbSearchOptions:
     tolerance_px: int = 1
     ellipse_points: int = 12
     scale: float = 0.5
+    min_rows: int = 240
     done_fraction: float = 0.02
     trigger: float = 0.03
+    trigger_rows: int = 480
     limbs: tuple[str, ...] = field(default_factory=lambda: tuple(LIMB_JOINTS))
 
     def __post_init__(self):
         unknown = [limb for limb in self.limbs if limb not in LIMB_JOINTS]
         if unknown:
-            raise ValueError(f"LimbSearchOptions.limbs: unknown {unknown}; known: {sorted(LIMB_JOINTS)}")
-        if min(self.upper_grid, self.lower_grid, self.upper_keep, self.refine, self.ellipse_points) < 1:
-            raise ValueError("LimbSearchOptions: grids, upper_keep, refine and ellipse_points must be >= 1")
-        if not 0 < self.scale <= 1 or self.tolerance_px < 0 or not 0 <= self.min_gain < 1:
-            raise ValueError("LimbSearchOptions: scale in (0, 1], tolerance_px >= 0, min_gain in [0, 1)")
+            raise OptionError("LimbSearchOptions.limbs", f"names among {sorted(LIMB_JOINTS)}", unknown)
+        for name in ("upper_grid", "lower_grid", "upper_keep", "refine", "ellipse_points"):
+            if getattr(self, name) < 1:
+                raise OptionError(f"LimbSearchOptions.{name}", "an integer >= 1", getattr(self, name))
+        if not 0 < self.scale <= 1:
+            raise OptionError("LimbSearchOptions.scale", "in (0, 1]", self.scale)
+        if self.tolerance_px < 0 or self.min_rows < 0:
+            raise OptionError("LimbSearchOptions.tolerance_px / min_rows", "integers >= 0",
+                              (self.tolerance_px, self.min_rows))  # fmt: skip
+        if not 0 <= self.min_gain < 1:
+            raise OptionError("LimbSearchOptions.min_gain", "in [0, 1)", self.min_gain)
+        if not self.trigger >= 0:
+            raise OptionError("LimbSearchOptions.trigger", "a fraction >= 0", self.trigger)
+        if not self.trigger_rows >= 1:
+            raise OptionError("LimbSearchOptions.trigger_rows", "an integer >= 1", self.trigger_rows)
+
+    def trigger_for(self, rows: int) -> float:
+        """The disagreement trigger for images of ``rows`` rows (fraction of the observed area)."""
+        return self.trigger * min(1.0, rows / self.trigger_rows)
 
 
 class SilhouetteModel:
@@ -106,6 +131,8 @@ class SilhouetteModel:
         tolerance_px: see above, pixels of the compared (scaled) masks.
         ellipse_points: points per projected end ellipse.
         scale: masks are drawn and compared at this fraction of the evidence's resolution.
+        min_rows: per view, the scale is raised (up to 1) so that the whole image would have at
+            least this many rows.
     """
 
     def __init__(
@@ -116,6 +143,7 @@ class SilhouetteModel:
         tolerance_px: int = 1,
         ellipse_points: int = 12,
         scale: float = 1.0,
+        min_rows: int = 0,
     ):
         self.body = body
         self.rig = rig
@@ -126,7 +154,8 @@ class SilhouetteModel:
         for _, ev in self.views:
             mask = (ev.silhouette > 0).astype(np.uint8)
             h, w = mask.shape
-            size = (max(1, round(w * self.scale)), max(1, round(h * self.scale)))
+            scale = min(1.0, max(self.scale, min_rows / ev.image_size[1]))
+            size = (max(1, round(w * scale)), max(1, round(h * scale)))
             if size != (w, h):
                 mask = (cv2.resize(mask * 255, size, interpolation=cv2.INTER_AREA) >= 128).astype(np.uint8)
             # A region cut inside the image (its silhouette does not reach the cut: the builder
@@ -188,7 +217,8 @@ class SilhouetteModel:
 
 def silhouette_model(body: Body, rig: Rig, evidence: list, options: LimbSearchOptions) -> SilhouetteModel:
     """The ``SilhouetteModel`` of a frame's evidence with a search's tolerance, points and scale."""
-    return SilhouetteModel(body, rig, evidence, options.tolerance_px, options.ellipse_points, options.scale)
+    return SilhouetteModel(body, rig, evidence, options.tolerance_px, options.ellipse_points, options.scale,
+                           options.min_rows)  # fmt: skip
 
 
 def limb_cones(body: Body, joints: tuple[str, ...]) -> list[int]:

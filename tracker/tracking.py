@@ -43,7 +43,7 @@ from tracker.body import Body
 from tracker.camera import Rig
 from tracker.checks import capture_counts, unexplained_fraction
 from tracker.contours import extremal_contours
-from tracker.errors import TrackingError
+from tracker.errors import OptionError, TrackingError
 from tracker.limbs import LimbSearchOptions, search_limbs, silhouette_model
 from tracker.solver import FitResult, FrameSolver, SolverOptions
 
@@ -112,15 +112,16 @@ class TrackerOptions:
 
     def __post_init__(self):
         if self.prediction not in ("velocity", "previous"):
-            raise ValueError(
-                f"TrackerOptions.prediction must be 'velocity' or 'previous', got {self.prediction!r}"
-            )
+            raise OptionError("TrackerOptions.prediction", "'velocity' or 'previous'", self.prediction)
         if not 0.0 <= self.coast_decay <= 1.0:
-            raise ValueError(f"TrackerOptions.coast_decay must be in [0, 1], got {self.coast_decay}")
-        if min(self.extra_iter, self.volume_views, self.limit_jump) < 0 or self.coarse_scale <= 0:
-            raise ValueError("TrackerOptions: extra_iter, volume_views, limit_jump >= 0, coarse_scale > 0")
+            raise OptionError("TrackerOptions.coast_decay", "in [0, 1]", self.coast_decay)
+        for name in ("extra_iter", "volume_views", "limit_jump"):
+            if getattr(self, name) < 0:
+                raise OptionError(f"TrackerOptions.{name}", "an integer >= 0", getattr(self, name))
+        if not self.coarse_scale > 0:
+            raise OptionError("TrackerOptions.coarse_scale", "a number > 0", self.coarse_scale)
         if self.history < 1:
-            raise ValueError(f"TrackerOptions.history must be >= 1 frame, got {self.history}")
+            raise OptionError("TrackerOptions.history", "an integer >= 1 (frames)", self.history)
 
 
 #: Flags that mark a frame as failed; the others are notes: "recovered", "dropped:<camera>" (its
@@ -451,7 +452,7 @@ class Tracker:
         """The silhouette test of a fit and the lost-limb search (``tracker.limbs``).
 
         The fit's silhouette disagreement (fraction of the observed area) is measured; when it
-        exceeds ``limbs.trigger`` or the fit is "unexplained", and ``recover`` is on, the limb
+        exceeds ``limbs.trigger_for`` the image's rows or the fit is "unexplained", and ``recover`` is on, the limb
         search runs and its fit replaces this one unless it diverges (notes "refound:<limb>").
         A disagreement still above the trigger adds the failure flag "mismatch".
 
@@ -459,17 +460,18 @@ class Tracker:
             (fit, problems, disagreement fraction).
         """
         o = self.options.limbs
+        trigger = o.trigger_for(max(cam.height for cam in self.rig.cameras))
         model = silhouette_model(self.body, self.rig, per_camera, o)
         area = max(model.area, 1)
         disagreement = model.disagreement(fit.q) / area
-        if self.options.recover and ("unexplained" in problems or disagreement > o.trigger):
+        if self.options.recover and ("unexplained" in problems or disagreement > trigger):
             found, _, after, changed = search_limbs(self.solver, fit.q, per_camera, o, model)
             if found is not None:
                 found_problems = self.check(found, per_camera)
                 if not set(found_problems) & set(DIVERGENCE_FLAGS):
                     fit, problems, disagreement = found, found_problems, after / area
                     notes.extend(f"refound:{limb}" for limb in changed)
-        if disagreement > o.trigger and "mismatch" not in problems:
+        if disagreement > trigger and "mismatch" not in problems:
             problems = [*problems, "mismatch"]
         return fit, problems, disagreement
 
