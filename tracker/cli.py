@@ -2,13 +2,15 @@
 
     tracker demo                                   synthesise a take, track it, evaluate
     tracker body [--urdf FILE]                     print the body model's summary
-    tracker synth --motion walk.trc --out take/    render a synthetic take from a TRC clip
+    tracker synth --motion walk --out take/        render a synthetic take (a shipped clip or a TRC)
     tracker track take/ --init init.trc --out result/
     tracker eval result/ --truth take/truth.trc
     tracker export result/ --format bvh|mot        BVH animation or OpenSim joint angles
     tracker view / overlay                         (optional extra ``viz``)
 
-Errors on bad input print one line naming the file or field and exit with status 2.
+Errors on bad input print one line naming the file, field or option and exit with status 2;
+warnings print as ``warning: ...``. Defaults of the tracking options are read from the option
+classes (SolverOptions, TrackerOptions, RunOptions), never retyped here.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import time
 import warnings
 from pathlib import Path
 
-from tracker.errors import TrackerError
+from tracker.errors import OptionError, TrackerError
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -35,30 +37,27 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 class Progress:
-    """A one-line progress bar on stderr with live fps and RMS chamfer distance."""
+    """A progress bar (tqdm, on a terminal only) with the RMS chamfer distance and flags."""
 
     def __init__(self, label: str, enabled: bool = True):
         self.label = label
-        self.enabled = enabled and sys.stderr.isatty() or enabled == "always"
-        self.t0 = time.perf_counter()
+        self.enabled = enabled
         self.n = 0
+        self._bar = None
 
     def __call__(self, outcome, total: int) -> None:
+        from tracker.progress import progress_bar
+
         self.n += 1
-        if not self.enabled:
-            return
-        elapsed = time.perf_counter() - self.t0
-        fps = self.n / elapsed if elapsed > 0 else 0.0
         done = min(outcome.frame + 1, total)
-        bar = "#" * int(30 * done / max(total, 1))
+        if self._bar is None:
+            self._bar = progress_bar(self.label, total, self.enabled)
         rms = outcome.fit.rms_px if outcome.fit else float("nan")
         flag = f" [{'|'.join(outcome.flags)}]" if outcome.flags else ""
-        sys.stderr.write(
-            f"\r{self.label} [{bar:<30}] {done}/{total} {fps:5.1f} fps  RMS {rms:4.2f} px{flag}   "
-        )
+        self._bar.set_postfix_str(f"RMS {rms:4.2f} px{flag}", refresh=False)
+        self._bar.update(done - self._bar.n)
         if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+            self._bar.close()
 
 
 def _image_scale(text: str) -> float | str:
@@ -76,24 +75,35 @@ def _image_scale(text: str) -> float | str:
 
 
 def _solver_args(p: argparse.ArgumentParser) -> None:
+    from tracker.run import RunOptions
+
+    run = RunOptions()  # the defaults, written once in the option classes
+    so, to = run.tracker.solver, run.tracker
     g = p.add_argument_group("solver")
-    g.add_argument("--method", choices=["lm", "gn"], default="lm", help="Levenberg-Marquardt or Gauss-Newton")
-    g.add_argument("--max-iter", type=int, default=10, help="iterations per frame (default 10)")
+    g.add_argument("--method", choices=["lm", "gn"], default=so.method,
+                   help="Levenberg-Marquardt or Gauss-Newton (default %(default)s)")  # fmt: skip
+    g.add_argument("--max-iter", type=int, default=so.max_iter, help="iterations per frame (default %(default)s)")
     g.add_argument("--no-sliding", action="store_true", help="drop the contour-generator sliding term B")
-    g.add_argument("--samples", type=int, default=12, help="contour points per generator line")
-    g.add_argument("--loss", choices=["huber", "truncated", "l2"], default="huber")
-    g.add_argument("--loss-scale", type=float, default=3.0, help="Huber delta / truncation, px")
-    g.add_argument("--prior", type=float, default=10.0, help="weight of the prior toward the prediction")
-    g.add_argument("--prediction", choices=["velocity", "previous"], default="velocity")
+    g.add_argument("--samples", type=int, default=so.samples_per_line,
+                   help="contour points per generator line (default %(default)s)")  # fmt: skip
+    g.add_argument("--loss", choices=["huber", "truncated", "l2"], default=so.loss,
+                   help="robust loss on the chamfer distances (default %(default)s)")  # fmt: skip
+    g.add_argument("--loss-scale", type=float, default=so.loss_scale,
+                   help="Huber delta / truncation, px (default %(default)s)")  # fmt: skip
+    g.add_argument("--prior", type=float, default=so.prior,
+                   help="weight of the prior toward the prediction (default %(default)s)")  # fmt: skip
+    g.add_argument("--prediction", choices=["velocity", "previous"], default=to.prediction,
+                   help="constant velocity or the previous pose (default %(default)s)")  # fmt: skip
     g.add_argument("--no-limb-search", action="store_true",
                    help="do not search for lost limbs by silhouette agreement (tracker.limbs)")  # fmt: skip
     g.add_argument("--paper-chamfer", action="store_true",
                    help="the paper's chamfer map D = DT(not S) + DT(not E) instead of the sub-pixel signed one")  # fmt: skip
     g.add_argument("--ignore-masks", action="store_true", help="background subtraction even if masks/ exist")
-    g.add_argument("--workers", type=int, default=2, help="threads building the cameras' evidence")
-    g.add_argument("--image-scale", default="auto", type=_image_scale,
-                   help="process images at this fraction of their size, or 'auto' (default): "
-                        "at most 600 rows, e.g. 1920x1080 -> 960x540")  # fmt: skip
+    g.add_argument("--workers", type=int, default=run.workers,
+                   help="threads building the cameras' evidence (default %(default)s)")  # fmt: skip
+    g.add_argument("--image-scale", default=run.image_scale, type=_image_scale,
+                   help="process images at this fraction of their size, or 'auto': at most 600 rows, "
+                        "e.g. 1920x1080 -> 960x540 (default %(default)s)")  # fmt: skip
 
 
 def _run_options(args):
@@ -132,10 +142,10 @@ def cmd_body(args) -> int:
 
 
 def cmd_synth(args) -> int:
-    from tracker.synthetic import synthesise_take
+    from tracker.synthetic import shipped_clip, synthesise_take
 
     info = synthesise_take(
-        args.motion,
+        shipped_clip(args.motion),
         args.out,
         cameras=args.cameras,
         size=args.size,
@@ -147,8 +157,38 @@ def cmd_synth(args) -> int:
         clutter=args.clutter,
         progress=not args.quiet,
     )
-    print(json.dumps(info, indent=2))
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    ik = info["ik_mean_residual_mm"]
+    print(f"synth: wrote {info['frames']} frames at {info['rate']:g} Hz from {len(info['cameras'])} cameras "
+          f"({', '.join(info['cameras'])}) into {info['take']}; the motion was fitted to the body "
+          f"within {ik['mean']:.1f} mm on average (max {ik['max']:.1f} mm)")  # fmt: skip
+    take = Path(info["take"])
+    print(f"next: tracker track {take} --init {take / 'truth.trc'} --out result/")
     return 0
+
+
+def _track_report(summary: dict, out: Path) -> list[str]:
+    """A few lines saying what a run did (summary.json holds the numbers)."""
+    from tracker.tracking import FAILURE_FLAGS
+
+    counts = summary.get("flag_counts", {})
+    failures = ", ".join(f"{k} {v}" for k, v in counts.items() if k in FAILURE_FLAGS)
+    notes = ", ".join(f"{k} {v}" for k, v in counts.items() if k not in FAILURE_FLAGS)
+    lines = [
+        f"track: {summary['frames']} frames at {summary['fps']:.1f} fps, median "
+        f"{summary['median_iterations']:g} iterations per frame, RMS chamfer {summary['rms_px_mean']:.2f} px "
+        "(mean distance of the model's contours to the image's edges; about 1 px is a good fit)",
+        f"track: flagged frames {summary['flagged_frames']} (frames the checks doubt"
+        + (f": {failures})" if failures else ")")
+        + (f"; notes (not failures), in frames: {notes}" if notes else ""),
+        f"track: results in {out} (q.csv, keypoints.trc, frames.csv, summary.json, run.json, body.urdf, "
+        "calibration.toml)",
+        f"next: tracker overlay {out} --frame 0 --sheet sheet.png   (or tracker eval {out} --truth "
+        "TRUTH.trc on a synthetic take)",
+    ]
+    return lines
 
 
 def cmd_track(args) -> int:
@@ -157,6 +197,12 @@ def cmd_track(args) -> int:
 
     if not args.resume and args.init is None and args.init_q is None:
         raise TrackerError("track: give --init TRC or --init-q CSV (or --resume)")
+    out = Path(args.out)
+    if not args.resume and not args.force and (out / "q.csv").is_file():
+        raise TrackerError(
+            f"{out} already holds a result (q.csv): --resume continues it, --force overwrites it, "
+            "or give another --out"
+        )
     summary = track_take(
         args.take,
         args.out,
@@ -168,8 +214,27 @@ def cmd_track(args) -> int:
         resume=args.resume,
         progress=Progress("track", not args.quiet),
     )
-    print(json.dumps(summary, indent=2))
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print("\n".join(_track_report(summary, out)))
     return 0
+
+
+#: One line per figure of the evaluation: what it is and what is good.
+LEGEND = (
+    "MPJPE: mean distance between the tracked and the true 3-D joint centres; a few mm is good, "
+    "a frame over 30 mm is lost.",
+    "RMS chamfer: mean distance, in pixels, of the model's predicted contours to the image's edges; "
+    "about 1 px is a good fit.",
+    "silhouettes: share of the person's silhouette the model covers wrongly or misses; under 1% "
+    "is good, over 3% (less on small images) makes the tracker search for a lost limb.",
+)
+
+
+def _next_line(result: Path) -> str:
+    return (f"next: tracker overlay {result} --frame 0 --sheet sheet.png (the fit drawn on every view), "
+            f"tracker view {result} --html viewer.html (3-D)")  # fmt: skip
 
 
 def cmd_eval(args) -> int:
@@ -184,15 +249,24 @@ def cmd_eval(args) -> int:
         truth_q = read_q_csv(guess) if guess.is_file() else None
     ev = evaluate_run(results, read_trc(args.truth), truth_q)
     print(ev.table())
+    print("\n".join(LEGEND))
     if args.plots:
         try:
             from viz.plots import plot_run
-        except ImportError as exc:
-            print(f"plots skipped: {exc} (pip install 'tracker[viz]')", file=sys.stderr)
+
+            paths = plot_run(results, ev, Path(args.result))
+        except ImportError:
+            print('eval: plots skipped: they need matplotlib (pip install -e ".[viz]"); '
+                  "--no-plots hides this line", file=sys.stderr)  # fmt: skip
         else:
-            for path in plot_run(results, ev, Path(args.result)):
+            for path in paths:
                 print(f"wrote {path}")
+    print(_next_line(Path(args.result)))
     return 0
+
+
+def _folder_mb(path: Path) -> float:
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) / 1e6
 
 
 def cmd_demo(args) -> int:
@@ -202,24 +276,30 @@ def cmd_demo(args) -> int:
     from tracker.run import track_take
     from tracker.synthetic import shipped_clip, synthesise_take
 
+    say = (lambda *a: None) if args.quiet else print
     out = Path(args.out)
     take, result = out / "take", out / "result"
     t0 = time.perf_counter()
     clip = shipped_clip(args.clip)
-    print(
+    say(f"demo: writing the take and the result into {out.resolve()} (--out to change)")
+    say(
         f"demo: synthesising a {args.cameras}-camera take of {clip.name} ({args.size[0]}x{args.size[1]}) ..."
     )
     synthesise_take(clip, take, cameras=args.cameras, size=args.size, frames=args.frames, seed=0,
                     progress=not args.quiet)  # fmt: skip
     t1 = time.perf_counter()
-    print(f"demo: tracking from the first frame's keypoints (IK on {take / 'truth.trc'}) ...")
+    say(f"demo: tracking from the first frame's keypoints (IK on {take / 'truth.trc'}) ...")
     summary = track_take(take, result, init_trc=take / "truth.trc", options=_run_options(args),
                          progress=Progress("track", not args.quiet))  # fmt: skip
     t2 = time.perf_counter()
     ev = evaluate_run(read_results(result), read_trc(take / "truth.trc"), read_q_csv(take / "truth_q.csv"))
     print(ev.table())
+    if args.quiet:
+        return 0
+    print("\n".join(LEGEND))
     print(f"demo: synthesis {t1 - t0:.1f} s, tracking {t2 - t1:.1f} s ({summary['fps']:.1f} fps); "
-          f"results in {result}")  # fmt: skip
+          f"results in {result}; {out} holds {_folder_mb(out):.0f} MB (delete it when done)")  # fmt: skip
+    print(_next_line(result))
     return 0
 
 
@@ -234,15 +314,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="tracker", description="Markerless multi-camera tracking from extremal contours"
     )
+    from tracker import __version__
+
+    p.add_argument("--version", action="version", version=f"tracker {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("demo", help="synthesise a take from a shipped clip, track it and evaluate")
     s.add_argument("--clip", default="walk", help="shipped clip: walk or kick (default walk)")
-    s.add_argument("--cameras", type=int, default=6)
-    s.add_argument("--size", type=parse_size, default=(640, 480))
+    s.add_argument("--cameras", type=int, default=6, help="ring of N cameras (default 6)")
+    s.add_argument("--size", type=parse_size, default=(640, 480), help="image size WxH (default 640x480)")
     s.add_argument("--frames", type=int, default=None, help="frames to use (default: the whole clip)")
-    s.add_argument("--out", default="demo_out", help="folder for the take and the result")
-    s.add_argument("--quiet", action="store_true")
+    s.add_argument("--out", default="demo_out",
+                   help="folder for the take and the result (default ./demo_out, about 130 MB)")  # fmt: skip
+    s.add_argument("--quiet", action="store_true",
+                   help="print only the evaluation (no progress, no stage messages)")  # fmt: skip
     _solver_args(s)
     s.add_argument("--use-masks", dest="ignore_masks", action="store_false",
                    help="use the rendered masks instead of background subtraction")  # fmt: skip
@@ -253,7 +338,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_body)
 
     s = sub.add_parser("synth", help="render a synthetic multi-camera take from a TRC motion")
-    s.add_argument("--motion", required=True, help="TRC clip (Z-up, body keypoint names)")
+    s.add_argument("--motion", required=True,
+                   help="TRC clip (Z-up, body keypoint names), or a shipped clip: walk, kick")  # fmt: skip
     s.add_argument("--out", required=True, help="take folder to write")
     s.add_argument("--cameras", type=int, default=6, help="ring of N cameras (default 6)")
     s.add_argument("--size", type=parse_size, default=(640, 480), help="image size, e.g. 640x480")
@@ -262,10 +348,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--loop", type=int, default=1, help="repeat a looping clip N times, carrying the root forward"
     )
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0, help="seed of the scene and the noise (default 0)")
     s.add_argument("--noise", type=float, default=3.0, help="sensor noise sigma, grey levels")
     s.add_argument("--clutter", type=int, default=0, help="random shapes in the background")
-    s.add_argument("--quiet", action="store_true")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--json", action="store_true", help="print the take's description as JSON")
     s.set_defaults(func=cmd_synth)
 
     s = sub.add_parser("track", help="track a take folder")
@@ -281,7 +368,9 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="continue an interrupted run in --out from its last complete frame (same result as an unbroken run)",
     )
-    s.add_argument("--quiet", action="store_true")
+    s.add_argument("--force", action="store_true", help="overwrite a result already in --out")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--json", action="store_true", help="print summary.json instead of the short report")
     _solver_args(s)
     s.set_defaults(func=cmd_track)
 
@@ -296,7 +385,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("export", help="write the tracked motion as BVH (animation) or OpenSim .mot")
     s.add_argument("result", help="result folder")
-    s.add_argument("--format", choices=["bvh", "mot"], required=True)
+    s.add_argument("--format", choices=["bvh", "mot"], required=True,
+                   help="bvh: animation for Blender/MotionBuilder; mot: OpenSim joint angles")  # fmt: skip
     s.add_argument("--out", default=None, help="file to write (default result/motion.<format>)")
     s.add_argument("--units", choices=["cm", "m"], default="cm", help="BVH offsets and positions")
     s.add_argument("--up", choices=["y", "z"], default="y", help="BVH up axis")
@@ -311,12 +401,41 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: Command-line spelling of the option fields the CLI sets, for error messages.
+OPTION_FLAGS = {
+    "SolverOptions.method": "--method",
+    "SolverOptions.max_iter": "--max-iter",
+    "SolverOptions.samples_per_line": "--samples",
+    "SolverOptions.loss": "--loss",
+    "SolverOptions.loss_scale": "--loss-scale",
+    "SolverOptions.prior": "--prior",
+    "TrackerOptions.prediction": "--prediction",
+    "RunOptions.workers": "--workers",
+    "SynthOptions.noise_sigma": "--noise",
+    "SynthOptions.clutter": "--clutter",
+    "SynthOptions.seed": "--seed",
+    "frames": "--frames",
+    "cameras": "--cameras",
+    "loop": "--loop",
+}
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings as one ``warning: ...`` line (no source file, no echoed code)."""
+    print(f"warning: {message}", file=file or sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings():  # restores showwarning on the way out
             warnings.simplefilter("default")
+            warnings.showwarning = _show_warning
             return int(args.func(args) or 0)
+    except OptionError as exc:
+        flag = OPTION_FLAGS.get(exc.option, exc.option)
+        print(f"tracker {args.command}: error: {flag} must be {exc.expected}, got {exc.got!r}", file=sys.stderr)
+        return 2
     except TrackerError as exc:
         print(f"tracker {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -2,11 +2,13 @@
 
 MPJPE: mean per-joint position error, the mean over frames and keypoints of the 3-D distance
 between tracked and true keypoints (matched by name), millimetres. Joint-angle RMS: over the
-revolute joints (matched by name) and frames, degrees.
+revolute joints (matched by name) and frames, degrees. Lost frames: MPJPE over 30 mm. A run
+keypoint the truth has no marker for is left out, with a warning naming it.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +16,9 @@ import numpy as np
 from tracker.errors import FormatError
 from tracker.io.results import Results
 from tracker.io.trc import Trc
+
+#: A frame farther than this from the truth (MPJPE, mm) is lost.
+LOST_MM = 30.0
 
 
 @dataclass(frozen=True)
@@ -34,6 +39,11 @@ class Evaluation:
         refound_frames: frames where the lost-limb search re-placed a limb (``refound:`` notes).
         disagreement: median silhouette disagreement of the frames (fraction of the observed
             area, frames.csv), None when the run has no such column.
+        lost_frames: frames whose MPJPE exceeds ``LOST_MM`` (the README's "lost frames").
+        keypoint_lost_frames: frames where at least one keypoint is farther than ``LOST_MM``
+            from the truth (a lost hand barely moves a frame's MPJPE).
+        unmatched: the run's keypoints without a truth marker of the same name (left out).
+        truth_unmatched: the truth's markers that are not keypoints of the run.
     """
 
     frames: int
@@ -48,6 +58,10 @@ class Evaluation:
     flagged_frames: int
     refound_frames: int = 0
     disagreement: float | None = None
+    lost_frames: int = 0
+    keypoint_lost_frames: int = 0
+    unmatched: tuple[str, ...] = ()
+    truth_unmatched: tuple[str, ...] = ()
 
     def table(self) -> str:
         """A printable report."""
@@ -61,6 +75,8 @@ class Evaluation:
             f"RMS chamfer          {self.rms_px:.2f} px (mean over frames)",
             f"iterations / frame   {self.median_iterations:.1f} (median)",
             f"fps                  {self.fps:.1f}" if self.fps else "fps                  n/a",
+            f"lost frames          {self.lost_frames} of {self.frames} (MPJPE > {LOST_MM:.0f} mm); "
+            f"{self.keypoint_lost_frames} with a keypoint > {LOST_MM:.0f} mm off",
             f"flagged frames       {self.flagged_frames}",
             f"limbs re-found       {self.refound_frames} frames",
         ]
@@ -95,6 +111,14 @@ def evaluate_run(
         FormatError: no keypoint name in common, or the truth has fewer frames than the run.
     """
     names = [n for n in results.keypoint_names if n in truth.names]
+    unmatched = tuple(n for n in results.keypoint_names if n not in truth.names)
+    truth_unmatched = tuple(n for n in truth.names if n not in results.keypoint_names)
+    if names and unmatched:
+        warnings.warn(
+            f"truth has no marker for keypoint(s) {', '.join(unmatched)}: left out of MPJPE"
+            + (f" (truth markers not matched: {', '.join(truth_unmatched)})" if truth_unmatched else ""),
+            stacklevel=2,
+        )
     if not names:
         raise FormatError(
             f"truth has no keypoint in common with the run: run {results.keypoint_names}, truth {truth.names}"
@@ -137,4 +161,8 @@ def evaluate_run(
         flagged_frames=flagged,
         refound_frames=refound,
         disagreement=float(np.median(disagreement)) if disagreement else None,
+        lost_frames=int(np.sum(per_frame > LOST_MM)),
+        keypoint_lost_frames=int(np.sum(np.nanmax(np.where(np.isnan(err), -1.0, err), axis=1) > LOST_MM)),
+        unmatched=unmatched,
+        truth_unmatched=truth_unmatched,
     )

@@ -73,9 +73,10 @@ class LimbSearchOptions:
             "mismatch" when it still does afterwards. On the synthetic takes good fits read
             0.3% (median; 99th percentile 2.2%) and every frame lost by more than 30 mm over 3%.
         trigger_rows: on smaller images the trigger is scaled down in proportion to their rows
-            (the tallest camera's, as processed): a lost limb covers fewer pixels beyond the
-            tolerance band. At 320x240 (trigger 1.5%) good fits read 0.04-0.26% and a lost
-            forearm 1.9-2.8%; 640x480 and larger keep ``trigger``.
+            (the tallest camera's, as processed), to half of it at half these rows and below: a
+            lost limb covers fewer pixels beyond the tolerance band. At 320x240 (trigger 1.5%)
+            good fits read 0.04-0.26% and a lost forearm 1.9-2.8%; at 160x120 good fits reach
+            0.8%; 640x480 and larger keep ``trigger``.
         limbs: the limbs searched, keys of ``LIMB_JOINTS``.
     """
 
@@ -114,7 +115,7 @@ class LimbSearchOptions:
 
     def trigger_for(self, rows: int) -> float:
         """The disagreement trigger for images of ``rows`` rows (fraction of the observed area)."""
-        return self.trigger * min(1.0, rows / self.trigger_rows)
+        return self.trigger * float(np.clip(rows / self.trigger_rows, 0.5, 1.0))
 
 
 class SilhouetteModel:

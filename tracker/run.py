@@ -254,11 +254,13 @@ def track_take(
     """
     options = options or RunOptions()
     if frames is not None and not (int(frames) == frames and frames >= 1):
-        raise OptionError("frames", "an integer >= 1 (or None: every frame)", frames)
+        raise OptionError("frames", "an integer >= 1", frames)
     take_dir, out_dir = Path(take_dir), Path(out_dir)
     rig = load_rig(take_dir)
     image_scale = image_scale_for(rig, options.image_scale)
     take = TakeFrames(take_dir, {cam.name: cam.size for cam in rig.cameras}, scale=image_scale)
+    if take.cameras != rig.names:  # cameras without any frame were left out
+        rig = Rig(tuple(rig[name] for name in take.cameras))
     try:
         video = (take_dir / "videos").is_dir()
         source = silhouette_source(take, options.silhouettes, video, options.use_masks)

@@ -7,7 +7,6 @@ the synthetic scene of tracker.synth. The clip is centred horizontally on the ri
 
 from __future__ import annotations
 
-import sys
 from importlib import resources
 from pathlib import Path
 
@@ -17,6 +16,7 @@ from tracker.body import Body
 from tracker.camera import Rig
 from tracker.errors import FormatError, OptionError
 from tracker.io.trc import Trc, read_trc
+from tracker.progress import FrameProgress
 
 
 def shipped_clip(name) -> Path:
@@ -92,7 +92,7 @@ def synthesise_take(
         noise: sensor noise sigma, grey levels.
         clutter: number of random shapes in the background.
         body: the body (default: the shipped model), scaled to the clip by IK.
-        progress: print a progress line on stderr.
+        progress: draw a progress bar on stderr (when it is a terminal).
     """
     from tracker.ik import fit_sequence
     from tracker.synth import SynthOptions, write_synthetic_take
@@ -112,14 +112,7 @@ def synthesise_take(
     ik_mm = [1e3 * r.mean for r in results]
     options = SynthOptions(noise_sigma=noise, clutter=clutter, seed=seed, background_frames=5)
 
-    def report(done: int, total: int) -> None:
-        if progress:
-            bar = "#" * int(30 * done / max(total, 1))
-            sys.stderr.write(f"\rsynth [{bar:<30}] {done}/{total}")
-            if done == total:
-                sys.stderr.write("\n")
-            sys.stderr.flush()
-
+    report = FrameProgress("synth", bool(progress))
     write_synthetic_take(
         out_dir, body, qs, rig, rate=trc.rate, options=options, progress=report, overwrite=True
     )

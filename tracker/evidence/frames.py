@@ -162,7 +162,9 @@ class TakeFrames:
         color: True: (H, W, 3) BGR frames; False: (H, W) grey frames.
 
     Raises:
-        EvidenceError: a camera has neither an image folder nor a video, or frames are missing.
+        EvidenceError: a camera has neither an image folder nor a video, or frames are missing,
+            or fewer than two cameras are left after those without any frame (left out with a
+            warning; ``cameras`` lists the others).
         FrameCountMismatch: cameras (or a camera's masks) differ in frame count.
         ImageSizeMismatch: a camera's first frame or mask is not its calibrated size.
         ImageReadError: a camera's first frame cannot be decoded.
@@ -207,6 +209,23 @@ class TakeFrames:
                 stacklevel=3,
             )
         counts = {name: src.n_frames for name, src in self._sources.items()}
+        empty = [name for name, n in counts.items() if n == 0]
+        if empty and len(empty) < len(counts):  # a camera that recorded nothing: left out
+            kept = [name for name in self.cameras if name not in empty]
+            if len(kept) < 2:
+                raise EvidenceError(
+                    f"take {self.take_dir}: camera(s) {', '.join(empty)} have no frames, which leaves "
+                    f"{len(kept)} camera ({', '.join(kept)}); tracking needs at least two"
+                )
+            warnings.warn(
+                f"take {self.take_dir}: camera(s) {', '.join(empty)} have no frames: left out, "
+                f"tracking with {', '.join(kept)}",
+                stacklevel=3,
+            )
+            for name in empty:
+                self._sources.pop(name).close()
+                del self.sizes[name], counts[name]
+            self.cameras = tuple(kept)
         if len(set(counts.values())) > 1:
             raise FrameCountMismatch(counts, "frames")
         self.n_frames = next(iter(counts.values()))
