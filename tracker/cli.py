@@ -420,17 +420,19 @@ OPTION_FLAGS = {
 }
 
 
-def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+def _format_warning(message, category, filename, lineno, line=None) -> str:
     """Warnings as one ``warning: ...`` line (no source file, no echoed code)."""
-    print(f"warning: {message}", file=file or sys.stderr)
+    return f"warning: {message}\n"
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    formatwarning = warnings.formatwarning
     try:
-        with warnings.catch_warnings():  # restores showwarning on the way out
+        with warnings.catch_warnings():
             warnings.simplefilter("default")
-            warnings.showwarning = _show_warning
+            # formatting, not showing: whoever records warnings (pytest.warns) still sees them
+            warnings.formatwarning = _format_warning
             return int(args.func(args) or 0)
     except OptionError as exc:
         flag = OPTION_FLAGS.get(exc.option, exc.option)
@@ -446,6 +448,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"tracker {args.command}: interrupted (outputs so far are complete)", file=sys.stderr)
         return 130
+    finally:
+        warnings.formatwarning = formatwarning
 
 
 if __name__ == "__main__":
