@@ -7,6 +7,11 @@ the sub-pixel signed one and without the lost-limb search), and a scipy.optimize
 residual, finite-difference Jacobian, same bounds) fits a few frames from the same starts as
 our solver. An HD row tracks 4 cameras of 1920x1080. Everything is measured in the same run.
 
+The clips are the shared ones (../shared/data/motions: walk run kick punch dance_a) when that
+folder is there, else the shipped ones (tracker/data: walk kick). The scipy comparison runs once
+per BLAS thread setting (``--blas-threads``, default 1 and the library's default), both solvers
+under the same limit (threadpoolctl, of the dev extra): scipy's ratio moves several-fold with it.
+
     python bench/bench_tracking.py [--clips walk run ...] [--frames N] [--scipy-frames 3] [--hd-frames 8]
 """
 
@@ -38,6 +43,24 @@ from tracker.tracking import TrackerOptions
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "motions"
 LOCAL = Path(__file__).resolve().parents[1] / "tracker" / "data"
+SHARED_CLIPS = ("walk", "run", "kick", "punch", "dance_a")
+
+
+def default_clips() -> list[str]:
+    """The shared clips when ../shared/data/motions has them, else the shipped ones."""
+    shared = [c for c in SHARED_CLIPS if (SHARED / f"{c}.trc").is_file()]
+    return shared or sorted(p.stem for p in LOCAL.glob("*.trc"))
+
+
+def thread_limit(threads: str):
+    """A context limiting the BLAS/OpenMP threads to ``threads`` ("default": no limit)."""
+    from contextlib import nullcontext
+
+    if threads == "default":
+        return nullcontext()
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=int(threads))
 
 
 def clip_path(name: str) -> Path:
@@ -151,12 +174,15 @@ def scipy_baseline(take: Path, frames: list[int]) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--clips", nargs="+", default=["walk", "run", "kick", "punch", "dance_a"])
+    parser.add_argument("--clips", nargs="+", default=default_clips(),
+                        help="clip names (default: the shared clips if present, else the shipped ones)")  # fmt: skip
     parser.add_argument("--frames", type=int, default=None, help="frames per clip (default: all)")
     parser.add_argument("--size", default="640x480")
     parser.add_argument("--cameras", type=int, default=6, help="cameras of the synthetic ring")
     parser.add_argument("--noise", type=float, default=3.0, help="sensor noise sigma, grey levels")
     parser.add_argument("--scipy-frames", type=int, default=3)
+    parser.add_argument("--blas-threads", nargs="+", default=["1", "default"],
+                        help="BLAS thread limits of the scipy comparison, each run in turn")  # fmt: skip
     parser.add_argument("--hd-frames", type=int, default=8)
     parser.add_argument("--out", default="bench_out/tracking")
     args = parser.parse_args()
@@ -167,6 +193,12 @@ def main() -> None:
           f"python {platform.python_version()}, numpy {np.__version__}")  # fmt: skip
     print(f"settings: {args.cameras} cameras {w}x{h}, noise sigma {args.noise}, background subtraction (no masks), "
           f"init = IK on frame 0 of truth.trc with subject scaling, evidence workers 2")  # fmt: skip
+    try:
+        import threadpoolctl  # noqa: F401
+    except ImportError:
+        print("note: threadpoolctl is missing (pip install -e '.[dev]'): the scipy comparison runs "
+              "with the default BLAS threads only")  # fmt: skip
+        args.blas_threads = ["default"]
     rows, baseline = [], []
     for clip in args.clips:
         take = root / clip / "take"
@@ -190,7 +222,9 @@ def main() -> None:
         rows.append((clip, on, off))
         if args.scipy_frames:
             frames = list(range(2, 2 + args.scipy_frames))
-            baseline.append((clip, scipy_baseline(take, frames)))
+            for threads in args.blas_threads:
+                with thread_limit(threads):
+                    baseline.append((clip, threads, scipy_baseline(take, frames)))
     print()
     print(f"{'clip':<8} {'frames':>6} {'MPJPE mm':>8} {'max mm':>7} {'angle deg':>9} {'RMS px':>6} {'it med':>6} "
           f"{'it mean':>7} {'lost':>4} {'fps all':>7} {'fps fit':>7} {'ev ms':>6} | {'no-slide MPJPE':>14} "
@@ -217,10 +251,10 @@ def main() -> None:
         print(f"{clip:<8} {m['fps']:6.1f} {m['evidence_ms']:11.1f} {m['fit_ms']:7.1f}")
     if baseline:
         print()
-        print(f"{'clip':<8} {'start mm':>8} {'ours ms':>8} {'ours mm':>8} {'scipy ms':>9} {'scipy mm':>9} "
-              f"{'scipy nfev':>10} {'speed-up':>8}   (median over frames)")  # fmt: skip
-        for clip, b in baseline:
-            print(f"{clip:<8} {b['start_mm']:8.1f} {1e3 * b['ours_s']:8.1f} {b['ours_mm']:8.1f} "
+        print(f"{'clip':<8} {'BLAS thr':>8} {'start mm':>8} {'ours ms':>8} {'ours mm':>8} {'scipy ms':>9} {'scipy mm':>9} "
+              f"{'scipy nfev':>10} {'speed-up':>8}   (median over frames; both solvers under the same thread limit)")  # fmt: skip
+        for clip, threads, b in baseline:
+            print(f"{clip:<8} {threads:>8} {b['start_mm']:8.1f} {1e3 * b['ours_s']:8.1f} {b['ours_mm']:8.1f} "
                   f"{1e3 * b['scipy_s']:9.0f} {b['scipy_mm']:9.1f} {b['nfev']:10.0f} {b['scipy_s'] / b['ours_s']:8.1f}x")  # fmt: skip
     if args.hd_frames:
         take = root / "hd" / "take"
