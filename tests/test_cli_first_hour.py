@@ -40,7 +40,12 @@ def take(clean_take, tmp_path):
 @pytest.fixture(scope="module")
 def clean_result(clean_take, tmp_path_factory):
     out = tmp_path_factory.mktemp("result") / "result"
-    assert main(["track", str(clean_take), "--init", str(clean_take / "truth.trc"), "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            ["track", str(clean_take), "--init", str(clean_take / "truth.trc"), "--out", str(out), "--quiet"]
+        )
+        == 0
+    )
     return out
 
 
@@ -78,7 +83,9 @@ def test_synth_with_an_unknown_motion_lists_the_shipped_clips(tmp_path, capsys):
 
 
 # 2 ---------------------------------------------------------------------------------------------
-def test_eval_without_matplotlib_prints_the_metrics_and_one_hint(clean_take, clean_result, monkeypatch, capsys):
+def test_eval_without_matplotlib_prints_the_metrics_and_one_hint(
+    clean_take, clean_result, monkeypatch, capsys
+):
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
     for name in [m for m in sys.modules if m.startswith("matplotlib.") or m == "viz.plots"]:
         monkeypatch.delitem(sys.modules, name)
@@ -166,7 +173,14 @@ def test_empty_camera_folders_leaving_one_camera_are_an_error(take, capsys):
 
 # 7 ---------------------------------------------------------------------------------------------
 def test_a_missing_take_folder_says_it_does_not_exist(clean_take, tmp_path, capsys):
-    args = ["track", str(tmp_path / "nope"), "--init", str(clean_take / "truth.trc"), "--out", str(tmp_path / "r")]
+    args = [
+        "track",
+        str(tmp_path / "nope"),
+        "--init",
+        str(clean_take / "truth.trc"),
+        "--out",
+        str(tmp_path / "r"),
+    ]
     assert main(args) == 2
     line = _one_error_line(capsys.readouterr().err, "track")
     assert "does not exist" in line and "calibration.toml" not in line
@@ -189,7 +203,23 @@ def test_a_lost_wrist_at_320x240_is_flagged_and_eval_counts_lost_frames(tmp_path
     from frame 20 on. Every frame with a keypoint more than 30 mm off must be flagged (or the
     limb re-found there), and eval must print the lost-frame counts."""
     take, out = tmp_path / "take", tmp_path / "result"
-    assert main(["synth", "--motion", "walk", "--size", "320x240", "--frames", "30", "--out", str(take), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "synth",
+                "--motion",
+                "walk",
+                "--size",
+                "320x240",
+                "--frames",
+                "30",
+                "--out",
+                str(take),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert main(["track", str(take), "--init", str(take / "truth.trc"), "--out", str(out), "--quiet"]) == 0
     capsys.readouterr()
     assert main(["eval", str(out), "--truth", str(take / "truth.trc"), "--no-plots"]) == 0
@@ -262,7 +292,15 @@ def test_synth_draws_no_progress_bar_into_a_pipe(tmp_path, capsys):
 
 def test_track_refuses_to_overwrite_a_result_without_resume_or_force(clean_take, clean_result, capsys):
     before = (clean_result / "q.csv").read_text()
-    args = ["track", str(clean_take), "--init", str(clean_take / "truth.trc"), "--out", str(clean_result), "--quiet"]
+    args = [
+        "track",
+        str(clean_take),
+        "--init",
+        str(clean_take / "truth.trc"),
+        "--out",
+        str(clean_result),
+        "--quiet",
+    ]
     assert main(args) == 2
     line = _one_error_line(capsys.readouterr().err, "track")
     assert "--resume" in line and "--force" in line

@@ -82,7 +82,9 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("solver")
     g.add_argument("--method", choices=["lm", "gn"], default=so.method,
                    help="Levenberg-Marquardt or Gauss-Newton (default %(default)s)")  # fmt: skip
-    g.add_argument("--max-iter", type=int, default=so.max_iter, help="iterations per frame (default %(default)s)")
+    g.add_argument(
+        "--max-iter", type=int, default=so.max_iter, help="iterations per frame (default %(default)s)"
+    )
     g.add_argument("--no-sliding", action="store_true", help="drop the contour-generator sliding term B")
     g.add_argument("--samples", type=int, default=so.samples_per_line,
                    help="contour points per generator line (default %(default)s)")  # fmt: skip
@@ -282,9 +284,7 @@ def cmd_demo(args) -> int:
     t0 = time.perf_counter()
     clip = shipped_clip(args.clip)
     say(f"demo: writing the take and the result into {out.resolve()} (--out to change)")
-    say(
-        f"demo: synthesising a {args.cameras}-camera take of {clip.name} ({args.size[0]}x{args.size[1]}) ..."
-    )
+    say(f"demo: synthesising a {args.cameras}-camera take of {clip.name} ({args.size[0]}x{args.size[1]}) ...")
     synthesise_take(clip, take, cameras=args.cameras, size=args.size, frames=args.frames, seed=0,
                     progress=not args.quiet)  # fmt: skip
     t1 = time.perf_counter()
@@ -436,7 +436,9 @@ def main(argv: list[str] | None = None) -> int:
             return int(args.func(args) or 0)
     except OptionError as exc:
         flag = OPTION_FLAGS.get(exc.option, exc.option)
-        print(f"tracker {args.command}: error: {flag} must be {exc.expected}, got {exc.got!r}", file=sys.stderr)
+        print(
+            f"tracker {args.command}: error: {flag} must be {exc.expected}, got {exc.got!r}", file=sys.stderr
+        )
         return 2
     except TrackerError as exc:
         print(f"tracker {args.command}: error: {exc}", file=sys.stderr)

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from tracker.errors import OptionError
 from tracker.camera import Camera, Rig
+from tracker.errors import OptionError
 from tracker.synth.render import LIGHT, PosedCones, Render
 
 #: Luma weights (ITU-R BT.601) for grey frames, RGB order.
