@@ -171,7 +171,7 @@ def cmd_synth(args) -> int:
     return 0
 
 
-def _track_report(summary: dict, out: Path) -> list[str]:
+def _track_report(summary: dict, out: Path, take: Path) -> list[str]:
     """A few lines saying what a run did (summary.json holds the numbers)."""
     from tracker.tracking import FAILURE_FLAGS
 
@@ -187,8 +187,8 @@ def _track_report(summary: dict, out: Path) -> list[str]:
         + (f"; notes (not failures), in frames: {notes}" if notes else ""),
         f"track: results in {out} (q.csv, keypoints.trc, frames.csv, summary.json, run.json, body.urdf, "
         "calibration.toml)",
-        f"next: tracker overlay {out} --frame 0 --sheet sheet.png   (or tracker eval {out} --truth "
-        "TRUTH.trc on a synthetic take)",
+        f"next: tracker overlay {out} --frame 0 --sheet sheet.png (the fit drawn on every view)"
+        + (f", tracker eval {out} --truth {take / 'truth.trc'}" if (take / "truth.trc").is_file() else ""),
     ]
     return lines
 
@@ -219,7 +219,7 @@ def cmd_track(args) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        print("\n".join(_track_report(summary, out)))
+        print("\n".join(_track_report(summary, out, Path(args.take))))
     return 0
 
 
