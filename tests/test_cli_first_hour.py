@@ -117,6 +117,18 @@ def test_synth_bad_values_are_one_line_naming_the_option(option, value, tmp_path
     assert f"{option} must be" in _one_error_line(capsys.readouterr().err, "synth")
 
 
+def test_demo_and_track_refuse_a_single_camera(clean_take, tmp_path, capsys):
+    assert main(["demo", "--cameras", "1", "--out", str(tmp_path / "d")]) == 2
+    assert "--cameras must be an integer >= 2" in _one_error_line(capsys.readouterr().err, "demo")
+    take = shutil.copytree(clean_take, tmp_path / "take")
+    from tracker.camera import Rig
+
+    Rig(Rig.load(take / "calibration.toml").cameras[:1]).save(take / "calibration.toml")
+    args = ["track", str(take), "--init", str(take / "truth.trc"), "--out", str(tmp_path / "r"), "--quiet"]
+    assert main(args) == 2
+    assert "at least two cameras" in _one_error_line(capsys.readouterr().err, "track")
+
+
 # 4 ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("command", ["track", "demo"])
 def test_cli_defaults_are_the_option_classes_defaults(command):

@@ -281,6 +281,8 @@ def cmd_demo(args) -> int:
     say = (lambda *a: None) if args.quiet else print
     out = Path(args.out)
     take, result = out / "take", out / "result"
+    if args.cameras < 2:
+        raise OptionError("cameras", "an integer >= 2 (tracking needs two views at least)", args.cameras)
     t0 = time.perf_counter()
     clip = shipped_clip(args.clip)
     say(f"demo: writing the take and the result into {out.resolve()} (--out to change)")

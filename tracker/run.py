@@ -261,6 +261,11 @@ def track_take(
     take = TakeFrames(take_dir, {cam.name: cam.size for cam in rig.cameras}, scale=image_scale)
     if take.cameras != rig.names:  # cameras without any frame were left out
         rig = Rig(tuple(rig[name] for name in take.cameras))
+    if len(rig) < 2:
+        take.close()
+        raise TrackingError(
+            f"{take_dir}: tracking needs at least two cameras, the calibration has {len(rig)} ({', '.join(rig.names)})"
+        )
     try:
         video = (take_dir / "videos").is_dir()
         source = silhouette_source(take, options.silhouettes, video, options.use_masks)
