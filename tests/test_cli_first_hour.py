@@ -195,7 +195,7 @@ def test_a_missing_take_folder_says_it_does_not_exist(clean_take, tmp_path, caps
     ]
     assert main(args) == 2
     line = _one_error_line(capsys.readouterr().err, "track")
-    assert "does not exist" in line and "calibration.toml" not in line
+    assert "no such take folder" in line and "calibration.toml" not in line
 
 
 # 8 ---------------------------------------------------------------------------------------------
