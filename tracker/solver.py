@@ -107,7 +107,15 @@ class SolverOptions:
             raise OptionError("SolverOptions.loss_scale", "a number of pixels > 0", self.loss_scale)
         if not (self.keypoint_scale > 0 and np.isfinite(self.keypoint_scale)):
             raise OptionError("SolverOptions.keypoint_scale", "a number of pixels > 0", self.keypoint_scale)
-        nonnegative = ("prior", "spin_prior", "spin_rest", "damping", "step_tol", "cost_tol", "keypoint_weight")
+        nonnegative = (
+            "prior",
+            "spin_prior",
+            "spin_rest",
+            "damping",
+            "step_tol",
+            "cost_tol",
+            "keypoint_weight",
+        )
         for name in nonnegative:
             value = getattr(self, name)
             if not (value >= 0 and np.isfinite(value)):
