@@ -124,6 +124,8 @@ def test_demo_and_track_refuse_a_single_camera(clean_take, tmp_path, capsys):
     from tracker.camera import Rig
 
     Rig(Rig.load(take / "calibration.toml").cameras[:1]).save(take / "calibration.toml")
+    for name in ("cam1", "cam2", "cam3"):  # no frames of cameras the calibration lacks
+        shutil.rmtree(take / "images" / name)
     args = ["track", str(take), "--init", str(take / "truth.trc"), "--out", str(tmp_path / "r"), "--quiet"]
     assert main(args) == 2
     assert "at least two cameras" in _one_error_line(capsys.readouterr().err, "track")
