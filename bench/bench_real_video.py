@@ -143,7 +143,11 @@ def main() -> None:
         ref = reference(take, rig, args.frames)
         cache.write_bytes(pickle.dumps(ref))
     ref_s = time.perf_counter() - t0
-    base = SolverOptions() if args.keypoint_weight is None else SolverOptions(keypoint_weight=args.keypoint_weight)
+    base = (
+        SolverOptions()
+        if args.keypoint_weight is None
+        else SolverOptions(keypoint_weight=args.keypoint_weight)
+    )
     variants = {
         "both": base,
         "chamfer": replace(base, keypoints=False),

@@ -108,3 +108,21 @@ class MissingCameraFrames(FormatError, EvidenceError):
     def __init__(self, camera: str, message: str):
         self.camera = camera
         super().__init__(message)
+
+
+class OptionError(TrackerError, ValueError):
+    """A setting (an option class field, a command-line option) has a value out of its range.
+
+    Also a ``ValueError``, as these checks raised before there was a typed error for them.
+
+    Args:
+        option: the option's name as the user gave it (``SolverOptions.max_iter``, ``--frames``).
+        expected: what it must be ("an integer >= 1").
+        got: the value given.
+    """
+
+    def __init__(self, option: str, expected: str, got: object):
+        self.option = option
+        self.expected = expected
+        self.got = got
+        super().__init__(f"{option} must be {expected}, got {got!r}")

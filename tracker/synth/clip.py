@@ -7,7 +7,6 @@ the synthetic scene of tracker.synth. The clip is centred horizontally on the ri
 
 from __future__ import annotations
 
-import sys
 from importlib import resources
 from pathlib import Path
 
@@ -15,22 +14,30 @@ import numpy as np
 
 from tracker.body import Body
 from tracker.camera import Rig
-from tracker.errors import FormatError
+from tracker.errors import FormatError, OptionError
 from tracker.ik import fit_sequence
 from tracker.io.trc import Trc, read_trc
+from tracker.progress import FrameProgress
 from tracker.synth.scene import SynthOptions
 from tracker.synth.writer import write_synthetic_take
 
 
-def shipped_clip(name: str) -> Path:
-    """Path of a motion clip shipped with the package ("walk" or "kick", or a TRC path)."""
-    if Path(name).suffix == ".trc" and Path(name).is_file():
-        return Path(name)
-    path = Path(str(resources.files("tracker").joinpath("data", f"{name}.trc")))
-    if not path.is_file():
-        shipped = sorted(p.stem for p in path.parent.glob("*.trc"))
-        raise FormatError(f"no shipped clip {name!r}; shipped clips: {', '.join(shipped)}")
-    return path
+def shipped_clip(name) -> Path:
+    """Path of a motion clip: an existing TRC file, else a clip shipped with the package, named
+    with or without ".trc" ("walk", "walk.trc", "kick").
+
+    Raises:
+        FormatError: neither a file nor a shipped clip (the message lists the shipped clips).
+    """
+    given = Path(name)
+    if given.is_file():
+        return given
+    stem = given.stem if given.suffix.lower() == ".trc" else given.name
+    path = Path(str(resources.files("tracker").joinpath("data", f"{stem}.trc")))
+    if given.parent == Path(".") and path.is_file():
+        return path
+    shipped = ", ".join(sorted(p.stem for p in path.parent.glob("*.trc")))
+    raise FormatError(f"{name}: no such TRC file, nor a shipped clip (shipped clips: {shipped})")
 
 
 def loop_clip(trc: Trc, loops: int) -> Trc:
@@ -77,7 +84,7 @@ def synthesise_take(
     """Write a synthetic take of a motion clip; returns a small description of it.
 
     Args:
-        motion: TRC path (or a Trc).
+        motion: TRC path, a shipped clip's name ("walk", ``shipped_clip``), or a Trc.
         out_dir: the take folder (overwritten if it is a previous take).
         cameras: ring size when no rig is given.
         size: image size (width, height) of the ring.
@@ -88,9 +95,12 @@ def synthesise_take(
         noise: sensor noise sigma, grey levels.
         clutter: number of random shapes in the background.
         body: the body (default: the shipped model), scaled to the clip by IK.
-        progress: print a progress line on stderr.
+        progress: draw a progress bar on stderr (when it is a terminal).
     """
-    trc = motion if isinstance(motion, Trc) else read_trc(motion)
+    for option, value, low in (("cameras", cameras, 1), ("loop", loop, 1), ("frames", frames, 1)):
+        if value is not None and not value >= low:
+            raise OptionError(option, f"an integer >= {low}", value)
+    trc = motion if isinstance(motion, Trc) else read_trc(shipped_clip(motion))
     trc = centred(loop_clip(trc, loop))
     if frames is not None:
         n = min(int(frames), trc.points.shape[0])
@@ -102,14 +112,7 @@ def synthesise_take(
     ik_mm = [1e3 * r.mean for r in results]
     options = SynthOptions(noise_sigma=noise, clutter=clutter, seed=seed, background_frames=5)
 
-    def report(done: int, total: int) -> None:
-        if progress:
-            bar = "#" * int(30 * done / max(total, 1))
-            sys.stderr.write(f"\rsynth [{bar:<30}] {done}/{total}")
-            if done == total:
-                sys.stderr.write("\n")
-            sys.stderr.flush()
-
+    report = FrameProgress("synth", bool(progress))
     write_synthetic_take(
         out_dir, body, qs, rig, rate=trc.rate, options=options, progress=report, overwrite=True
     )
