@@ -25,11 +25,21 @@ def test_demo_synthesises_tracks_and_evaluates(tmp_path, capsys):
     assert (tmp_path / "take" / "truth.trc").is_file()
 
 
-def test_track_without_an_initial_pose_is_a_one_line_error(tmp_path, capsys):
-    status = main(["track", str(tmp_path), "--out", str(tmp_path / "r")])
+def test_track_without_an_initial_pose_or_segmenter_is_a_one_line_error(tmp_path, capsys, monkeypatch):
+    """No --init: the automatic start needs the segmenter; without the extra, one line saying
+    both ways out."""
+    from tracker import segmenter
+    from tracker.body import Body
+    from tracker.camera import Rig
+    from tracker.synth import write_synthetic_take
+
+    body = Body.from_urdf()
+    write_synthetic_take(tmp_path / "take", body, body.neutral()[None], Rig.ring(2, (80, 60)), rate=30)
+    monkeypatch.setattr(segmenter, "available", lambda: False)
+    status = main(["track", str(tmp_path / "take"), "--out", str(tmp_path / "r")])
     err = capsys.readouterr().err
     assert status == 2
-    assert err.count("\n") == 1 and "--init" in err
+    assert err.count("\n") == 1 and "--init" in err and 'pip install -e ".[video]"' in err
 
 
 def test_track_on_a_folder_without_calibration_names_the_file(tmp_path, capsys):

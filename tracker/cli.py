@@ -91,6 +91,14 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--paper-chamfer", action="store_true",
                    help="the paper's chamfer map D = DT(not S) + DT(not E) instead of the sub-pixel signed one")  # fmt: skip
     g.add_argument("--ignore-masks", action="store_true", help="background subtraction even if masks/ exist")
+    from tracker.run import SILHOUETTE_SOURCES
+
+    g.add_argument("--silhouettes", choices=SILHOUETTE_SOURCES, default=run.silhouettes,
+                   help="silhouette source: the take's masks/, its empty-scene background/, a learned "
+                        "person segmenter (extra video), the take's own temporal median, or auto: the "
+                        "first available in that order (default %(default)s)")  # fmt: skip
+    g.add_argument("--no-keypoints", action="store_true",
+                   help="leave the segmenter's 2-D keypoints out of the fit (chamfer term only)")  # fmt: skip
     g.add_argument("--workers", type=int, default=run.workers,
                    help="threads building the cameras' evidence (default %(default)s)")  # fmt: skip
     g.add_argument("--image-scale", default=run.image_scale, type=_image_scale,
@@ -112,6 +120,7 @@ def _run_options(args):
         loss=args.loss,
         loss_scale=args.loss_scale,
         prior=args.prior,
+        keypoints=not args.no_keypoints,
     )
     tracker = TrackerOptions(solver=solver, prediction=args.prediction)
     if args.no_limb_search:
@@ -123,6 +132,7 @@ def _run_options(args):
         use_masks=not args.ignore_masks,
         workers=args.workers,
         image_scale=args.image_scale,
+        silhouettes=args.silhouettes,
     )
 
 
@@ -187,8 +197,6 @@ def cmd_track(args) -> int:
     from tracker.body import Body
     from tracker.run import track_take
 
-    if not args.resume and args.init is None and args.init_q is None:
-        raise TrackerError("track: give --init TRC or --init-q CSV (or --resume)")
     out = Path(args.out)
     if not args.resume and not args.force and (out / "q.csv").is_file():
         raise TrackerError(
@@ -351,7 +359,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("track", help="track a take folder")
     s.add_argument("take", help="take folder")
-    s.add_argument("--init", default=None, help="TRC whose first frame initialises the pose (IK)")
+    s.add_argument("--init", default=None,
+                   help="TRC whose first frame initialises the pose (IK); default: the automatic start, "
+                        "2-D keypoints detected in the first frames and triangulated (extra video)")  # fmt: skip
     s.add_argument("--init-q", default=None, help="q.csv whose first row is the initial configuration")
     s.add_argument("--no-scale", action="store_true", help="keep the model's segment lengths")
     s.add_argument("--urdf", default=None, help="body URDF (default: the shipped humanoid)")
