@@ -4,8 +4,9 @@ What it measures (no ground truth exists for this take):
 - the tracker from videos + calibration only (automatic start, segmenter silhouettes), with the
   keypoint term (default), without it (chamfer only) and alone (keypoints only);
 - per frame, an independent reference: every view's people detected on the whole image and the
-  subject triangulated robustly (``tracker.triangulation``): the "keypoints alone" pipeline a
-  Pose2Sim user runs. Its chosen detections are the views "where the detector is on him";
+  subject triangulated robustly (``tracker.triangulation``), followed from frame to frame by
+  proximity: the "keypoints alone" pipeline a Pose2Sim user runs. Its chosen detections are the
+  views "where the detector is on him";
 - on him: the model's pelvis within 0.25 m of the reference's (fraction of frames);
 - the median distance, in pixels of the original 1088x1920 images, between the detector's
   keypoints in those views and (a) the model's keypoints projected, (b) the triangulated ones;
@@ -60,30 +61,41 @@ def demo_take(args) -> Path:
     return out / DEMO
 
 
-def reference(take: Path, rig: Rig, frames: int):
-    """Per frame: the triangulated subject (or None) from whole-image detections."""
+def detections(take: Path, rig: Rig, frames: int) -> list[dict[str, list[Candidate]]]:
+    """Per frame and camera, the people detected on the whole image (up to 3)."""
     seg = MediaPipeSegmenter()
     src = open_take(take).frames
-    out = []
     try:
-        for i in range(frames):
-            images = src.read(i)
-            cands = {
-                n: [Candidate(p.keypoints, p.confidence) for p in seg.detect_people(images[n], 3)]
+        return [
+            {
+                n: [Candidate(p.keypoints, p.confidence) for p in seg.detect_people(src.read(i)[n], 3)]
                 for n in rig.names
             }
-            try:
-                person = triangulate_person(rig, cands)
-            except TrackingError:
-                out.append(None)
-                continue
-            views = {}
-            for n, (c, swapped) in person.views.items():
-                cand = cands[n][c].swapped() if swapped else cands[n][c]
-                views[n] = cand
-            out.append((person, views))
+            for i in range(frames)
+        ]
     finally:
         src.close()
+
+
+def reference(rig: Rig, per_frame: list[dict[str, list[Candidate]]]):
+    """Per frame: the subject triangulated robustly from the whole-image detections, followed
+    through the take as Pose2Sim's tracking does (frame 0: the person nearest where the cameras
+    aim; then the person nearest the previous frame's pelvis), and the detections it used."""
+    out, near = [], None
+    hips = [DETECTOR_NAMES.index("RHip"), DETECTOR_NAMES.index("LHip")]
+    for cands in per_frame:
+        try:
+            person = triangulate_person(rig, cands, near=near)
+        except TrackingError:
+            out.append(None)
+            continue
+        hip = person.points[hips].mean(0)
+        if np.isfinite(hip).all():
+            near = hip
+        views = {
+            n: cands[n][c].swapped() if swapped else cands[n][c] for n, (c, swapped) in person.views.items()
+        }
+        out.append((person, views))
     return out
 
 
@@ -136,12 +148,13 @@ def main() -> None:
         rig = opened.rig
     out = Path(args.out or tempfile.mkdtemp(prefix="bench_real_"))
     t0 = time.perf_counter()
-    cache = out / f"reference_{args.frames}.pkl"
-    if cache.is_file():  # the reference depends only on the take and the detector
-        ref = pickle.loads(cache.read_bytes())
+    cache = out / f"detections_{args.frames}.pkl"
+    if cache.is_file():  # the detections depend only on the take and the detector
+        found = pickle.loads(cache.read_bytes())
     else:
-        ref = reference(take, rig, args.frames)
-        cache.write_bytes(pickle.dumps(ref))
+        found = detections(take, rig, args.frames)
+        cache.write_bytes(pickle.dumps(found))
+    ref = reference(rig, found)
     ref_s = time.perf_counter() - t0
     base = (
         SolverOptions()

@@ -156,6 +156,7 @@ def triangulate_person(
     max_error: float = 0.06,
     min_confidence: float = 0.3,
     up: np.ndarray = (0.0, 0.0, 1.0),
+    near: np.ndarray | None = None,
 ) -> TriangulatedPerson:
     """The subject, triangulated robustly (see the module docstring): of the people seen by
     three views or more (by two when no one is), the one nearest the point the cameras aim
@@ -169,6 +170,8 @@ def triangulate_person(
             when its own error is below it).
         min_confidence: keypoints below this confidence are not used.
         up: the world's up direction (Z-up by convention).
+        near: (3,) metres: pick the person nearest this point instead of the aim point (the
+            subject's pelvis in the previous frame, to follow one person through a take).
 
     Raises:
         TrackingError: when fewer than two views agree on one person, naming the views.
@@ -176,7 +179,7 @@ def triangulate_person(
     views = _Views(rig, candidates, min_confidence)
     K = len(DETECTOR_NAMES)
     origins = {n: rig[n].center for n in views.names}
-    aim = aim_point(rig)
+    aim = aim_point(rig) if near is None else np.asarray(near, float)
     enough = min(3, len(views.names))  # this many views agreeing is a person, not a coincidence
     hypotheses = []  # (capped views, distance to the aim point, hip, views, mean error, assignment)
     for a, b in combinations(views.names, 2):
@@ -214,7 +217,7 @@ def triangulate_person(
                 hypotheses.append(
                     (min(len(assign), enough), off, hip, len(assign), total / len(assign), assign)
                 )
-    best = _choose(hypotheses)
+    best = _choose(hypotheses, follow=near is not None)
     if best is None or len(best[1]) < 2:
         seen = ", ".join(repr(n) for n in views.names) or "none"
         raise TrackingError(
@@ -263,12 +266,16 @@ def triangulate_person(
     return TriangulatedPerson(X, views_out, errors, rejected, used)
 
 
-def _choose(hypotheses: list, same_person: float = 0.3):
+def _choose(hypotheses: list, same_person: float = 0.3, follow: bool = False, radius: float = 0.5):
     """The subject's best hypothesis: of those with the most views (capped at ``enough``), the
     person nearest the aim point; then, among that person's hypotheses (hips within
-    ``same_person`` metres), the one with the most views and the lowest mean error."""
+    ``same_person`` metres), the one with the most views and the lowest mean error. With
+    ``follow`` (the point is the previous frame's pelvis), a person within ``radius`` metres of
+    it comes first, however few views agree on them: one person is followed through the take."""
     if not hypotheses:
         return None
+    if follow and any(h[1] < radius for h in hypotheses):
+        hypotheses = [h for h in hypotheses if h[1] < radius]
     top = max(h[0] for h in hypotheses)
     nearest = min((h for h in hypotheses if h[0] == top), key=lambda h: h[1])
     if not np.isfinite(nearest[2]).all():
