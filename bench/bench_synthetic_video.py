@@ -92,6 +92,8 @@ def main() -> None:
     ap.add_argument("--cameras", type=int, default=4)
     ap.add_argument("--girth", type=float, default=1.2)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--weights", default="", help="also these keypoint weights, e.g. 2,5,50 (segmenter rows)")
+    ap.add_argument("--only-weights", action="store_true", help="only the keypoint-weight rows")
     args = ap.parse_args()
     out = Path(args.out or tempfile.mkdtemp(prefix="bench_synvid_"))
     t = time.perf_counter()
@@ -101,27 +103,33 @@ def main() -> None:
     init = out / "init.trc"
     write_trc(init, truth.names, truth.points[:1], rate=truth.rate)
     base = SolverOptions()
-    rows = [("masks", "truth", True), ("temporal", "truth", True)]
+    w0 = base.keypoint_weight
+    rows = [] if args.only_weights else [("masks", "truth", True, w0), ("temporal", "truth", True, w0)]
     if segmenter.available():
-        rows += [("segmenter", "truth", True), ("segmenter", "truth", False), ("segmenter", "auto", True)]
+        if not args.only_weights:
+            rows += [
+                ("segmenter", "truth", True, w0),
+                ("segmenter", "truth", False, w0),
+                ("segmenter", "auto", True, w0),
+            ]
+        rows += [("segmenter", "truth", True, float(w)) for w in args.weights.split(",") if w]
     else:
         print('segmenter rows skipped: pip install -e ".[video]"')
     table = []
-    for source, start, keypoints in rows:
-        name = f"{source}-{start}-{'kp' if keypoints else 'nokp'}"
-        options = RunOptions(
-            silhouettes=source, tracker=TrackerOptions(solver=replace(base, keypoints=keypoints)), workers=1
-        )
+    for source, start, keypoints, weight in rows:
+        name = f"{source}-{start}-{'kp' if keypoints else 'nokp'}-w{weight:g}"
+        solver = replace(base, keypoints=keypoints, keypoint_weight=weight)
+        options = RunOptions(silhouettes=source, tracker=TrackerOptions(solver=solver), workers=1)
         t = time.perf_counter()
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 s = track_take(take, out / name, init_trc=init if start == "truth" else None, options=options)
         except TrackerError as exc:
-            table.append((source, start, keypoints, None, str(exc)))
+            table.append((source, start, keypoints, weight, None, str(exc)))
             continue
         wall = time.perf_counter() - t
-        table.append((source, start, keypoints, (mpjpe(out / name, truth), s, wall), ""))
+        table.append((source, start, keypoints, weight, (mpjpe(out / name, truth), s, wall), ""))
     print(
         f"machine: {platform.node()} {platform.processor() or platform.machine()}, python {platform.python_version()}"
     )
@@ -132,8 +140,8 @@ def main() -> None:
         "| silhouettes | start | keypoint term | MPJPE limbs (mm) | MPJPE all (mm) | frames > 30 mm | flagged | fps |"
     )
     print("|---|---|---|---|---|---|---|---|")
-    for source, start, keypoints, res, err in table:
-        kp = "on" if keypoints else "off"
+    for source, start, keypoints, weight, res, err in table:
+        kp = f"weight {weight:g}" if keypoints else "off"
         if res is None:
             print(f"| {source} | {start} | {kp} | failed: {err} | | | | |")
             continue
