@@ -286,7 +286,8 @@ def _track(
         from tracker.evidence.segmented import SegmenterEvidence
         from tracker.segmenter import MediaPipeSegmenter
 
-        builder = SegmenterEvidence(MediaPipeSegmenter(), options.evidence, workers=options.workers)
+        models = [MediaPipeSegmenter() for _ in range(max(1, options.workers))]
+        builder = SegmenterEvidence(models, options.evidence, workers=options.workers)
     else:
         builder = EvidenceBuilder.from_take(
             take, options.evidence, workers=options.workers, use_masks=source == "masks"

@@ -15,6 +15,7 @@ Without a predicted box (the first frame, a lost track) the whole image is searc
 
 from __future__ import annotations
 
+import queue
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
@@ -25,7 +26,7 @@ import numpy as np
 from tracker.evidence.builder import BBox, Evidence, EvidenceOptions, build_evidence
 from tracker.evidence.roi import Roi
 from tracker.keypoint_term import Keypoints2D
-from tracker.segmenter import PersonDetection, Segmenter
+from tracker.segmenter import SWAP, PersonDetection, Segmenter
 
 
 def box_iou(a, b) -> float:
@@ -60,7 +61,10 @@ class SegmenterEvidence:
     """Evidence of every camera of a frame from a person segmenter.
 
     Args:
-        segmenter: the model (shared by all cameras: MediaPipe runs one image at a time).
+        segmenter: the model, or a sequence of identical models (one per worker thread:
+            MediaPipe runs one image at a time per model, and releases the GIL while it runs,
+            so two models on two cores segment two views at once). Stateless models give the
+            same result whichever runs a view.
         options: the evidence pipeline settings.
         context: the crop given to the segmenter is the predicted box scaled by this factor
             about its centre (the person may have moved; the detector needs some context).
@@ -68,9 +72,11 @@ class SegmenterEvidence:
             less than this intersection over union is someone else: they are painted over and
             the crop searched once more; no match, and the view gets no evidence that frame.
         max_offset: with the predicted keypoints given, a detection whose keypoints lie
-            farther than this fraction of the predicted box's size from them (median) is
-            someone else, too (a bystander standing next to the subject overlaps his box).
-        workers: threads (the segmenter itself is serialised; the chamfer maps are not).
+            farther than this fraction of the predicted box's size from them (median, with its
+            left and right as given or swapped, the closer) is someone else, too (a bystander
+            standing next to the subject overlaps his box; at the true pose the median is
+            0.01-0.11 of the box on synthetic renders).
+        workers: threads over the cameras (at most one model each).
     """
 
     def __init__(
@@ -79,10 +85,14 @@ class SegmenterEvidence:
         options: EvidenceOptions | None = None,
         context: float = 1.4,
         min_iou: float = 0.3,
-        max_offset: float = 0.15,
+        max_offset: float = 0.25,
         workers: int = 1,
     ):
-        self.segmenter = segmenter
+        models = list(segmenter) if isinstance(segmenter, (list, tuple)) else [segmenter]
+        self.segmenter = models[0]
+        self._free: queue.SimpleQueue = queue.SimpleQueue()
+        for m in models:
+            self._free.put(m)
         self.options = options or EvidenceOptions()
         self.context = float(context)
         self.min_iou = float(min_iou)
@@ -95,17 +105,27 @@ class SegmenterEvidence:
         half = self.context * max(box[2] - box[0], box[3] - box[1]) / 2 + self.options.margin
         return Roi.from_bbox((cx - half, cy - half, cx + half, cy + half), 0.0, image_size)
 
+    def _detect(self, image: np.ndarray, roi: Roi | None) -> PersonDetection | None:
+        model = self._free.get()  # blocks while every model is busy
+        try:
+            return model.detect(image, roi)
+        finally:
+            self._free.put(model)
+
     def _is_subject(self, det: PersonDetection, box: BBox, predicted: np.ndarray | None) -> bool:
         found = det.box()
         if found is None or box_iou(found, box) < self.min_iou:
             return False
         if predicted is None:
             return True
-        ok = (det.confidence >= 0.5) & np.isfinite(predicted).all(1)
-        if ok.sum() < 4:
-            return True
-        offset = float(np.median(np.linalg.norm(det.keypoints[ok] - predicted[ok], axis=1)))
-        return offset <= self.max_offset * max(box[3] - box[1], box[2] - box[0])
+        offsets = []
+        for order in (np.arange(len(SWAP)), SWAP):  # a view from behind may swap left and right
+            kp, conf = det.keypoints[order], det.confidence[order]
+            ok = (conf >= 0.5) & np.isfinite(predicted).all(1)
+            if ok.sum() < 4:
+                return True
+            offsets.append(float(np.median(np.linalg.norm(kp[ok] - predicted[ok], axis=1))))
+        return min(offsets) <= self.max_offset * max(box[3] - box[1], box[2] - box[0])
 
     def detect(
         self, image: np.ndarray, box: BBox | None, predicted: np.ndarray | None = None
@@ -117,14 +137,14 @@ class SegmenterEvidence:
         them than ``max_offset`` of the box size (median) is someone else."""
         size = (image.shape[1], image.shape[0])
         if box is None:
-            det = self.segmenter.detect(image)
+            det = self._detect(image, None)
             return (det, "") if det is not None else (None, "segmenter: nobody in the image")
         roi = self.crop_box(box, size)
         if roi.width < 16 or roi.height < 16:
             return None, "region of interest is outside the image"
         work = image
         for _ in range(2):
-            det = self.segmenter.detect(work, roi)
+            det = self._detect(work, roi)
             if det is None:
                 return None, "segmenter: nobody in the predicted region"
             found = det.box()
