@@ -242,7 +242,9 @@ def test_real_take_without_metadata_or_truth_reads(written, tmp_path):
         (take / name).unlink()
     shutil.rmtree(take / "masks")
     t = read_take(take)
-    assert t.rate is None and t.truth_q is None and t.truth_keypoints is None and t.metadata == {}
+    assert t.truth_q is None and t.truth_keypoints is None and t.metadata == {}
+    with pytest.warns(UserWarning, match=r"assuming 30 Hz .* --rate HZ"):
+        assert t.frame_rate == (30.0, "assumed")
     assert t.n_frames == 3 and not t.masks
     with pytest.raises(EvidenceError, match="frame 3 out of range"):
         t.image("cam0", 3)

@@ -133,6 +133,7 @@ def _run_options(args):
         workers=args.workers,
         image_scale=args.image_scale,
         silhouettes=args.silhouettes,
+        rate=getattr(args, "rate", None),
     )
 
 
@@ -367,6 +368,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--urdf", default=None, help="body URDF (default: the shipped humanoid)")
     s.add_argument("--out", required=True, help="result folder")
     s.add_argument("--frames", type=int, default=None, help="track only the first N frames")
+    s.add_argument("--rate", type=float, default=None, metavar="HZ",
+                   help="the take's frame rate, for the results' times (default: take.json's, else "
+                        "the videos' own; image folders without either: 30, with a warning)")  # fmt: skip
     s.add_argument(
         "--resume",
         action="store_true",

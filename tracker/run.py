@@ -45,6 +45,9 @@ class RunOptions:
             scaled to match, ``Rig.scaled``); "auto": the largest of 1, 1/2, 1/3, ... that
             brings every image to at most ``tracker.io.take.AUTO_MAX_HEIGHT`` rows, which
             keeps HD takes near the cost of VGA ones (``tracker.io.take.resolve_image_scale``).
+        rate: the take's frame rate, Hz (``--rate``), for a take that states none or whose
+            videos state a wrong one; None: take.json's, else the videos' own
+            (``tracker.io.take.Take.frame_rate``; run.json records the rate used and its source).
     """
 
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
@@ -55,6 +58,7 @@ class RunOptions:
     image_scale: float | str = "auto"
     silhouettes: str = "auto"
     start_frames: int = 10
+    rate: float | None = None
 
     def __post_init__(self):
         if self.silhouettes not in SILHOUETTE_SOURCES:
@@ -65,6 +69,12 @@ class RunOptions:
             raise TrackingError(f"start_frames must be >= 1, got {self.start_frames}")
         if not (isinstance(self.workers, int) and self.workers >= 1):
             raise OptionError("RunOptions.workers", "an integer >= 1 (threads)", self.workers)
+        if self.rate is not None and (
+            isinstance(self.rate, bool)
+            or not isinstance(self.rate, (int, float))
+            or not (np.isfinite(self.rate) and self.rate > 0)
+        ):
+            raise OptionError("RunOptions.rate", "a positive number of Hz", self.rate)
         # image_scale is checked by image_scale_for, against the rig
 
 
@@ -153,7 +163,7 @@ def track_take(
     if frames is not None and not (int(frames) == frames and frames >= 1):
         raise OptionError("frames", "an integer >= 1", frames)
     take_dir, out_dir = Path(take_dir), Path(out_dir)
-    opened = open_take(take_dir, options.image_scale)
+    opened = open_take(take_dir, options.image_scale, rate=options.rate)
     take, rig, work_rig = opened.take, opened.take.rig, opened.rig
     if opened.frames.cameras != rig.names:  # cameras without any frame were left out
         rig = Rig(tuple(rig[name] for name in opened.frames.cameras))
@@ -164,6 +174,7 @@ def track_take(
             f"{take_dir}: tracking needs at least two cameras, the calibration has {len(rig)} ({', '.join(rig.names)})"
         )
     try:
+        rate = take.frame_rate  # decided (or refused) before any work
         frames_source = opened.frames
         video = (take_dir / "videos").is_dir()
         source = silhouette_source(frames_source, options.silhouettes, video, options.use_masks)
@@ -199,10 +210,17 @@ def track_take(
             body = Body.from_urdf(out_dir / "body.urdf")
             rig.save(out_dir / "calibration.toml")
             (out_dir / "run.json").write_text(
-                json.dumps({"options": _options_dict(options), "silhouettes": source}, indent=2)
+                json.dumps(
+                    {
+                        "options": _options_dict(options),
+                        "silhouettes": source,
+                        "rate": rate.hz,
+                        "rate_source": rate.source,
+                    },
+                    indent=2,
+                )
             )
         # the tracker sees the cameras at the processing resolution; the result keeps the original
-        rate = take.rate or DEFAULT_RATE
         return _track(
             frames_source,
             work_rig,
@@ -214,16 +232,12 @@ def track_take(
             done,
             progress,
             take_dir,
-            rate,
+            rate.hz,
             source,
             opened.scale,
         )
     finally:
         opened.close()
-
-
-#: Frame rate (Hz) of the results of a take that states none (no take.json).
-DEFAULT_RATE = 30.0
 
 
 def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions, n_frames: int):

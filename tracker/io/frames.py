@@ -136,6 +136,9 @@ class VideoSource:
             self._capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
         self._count = count
         self._next = 0
+        fps = float(self._capture.get(cv2.CAP_PROP_FPS))
+        #: frames per second the container states (CAP_PROP_FPS), None when it states none (0, NaN)
+        self.rate: float | None = fps if np.isfinite(fps) and fps > 0 else None
 
     @property
     def n_frames(self) -> int:

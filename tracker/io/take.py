@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -47,6 +48,27 @@ from tracker.io.trc import Trc, read_trc
 TAKE_FORMAT_VERSION = 1
 #: Image height (rows) that image_scale="auto" brings every camera down to.
 AUTO_MAX_HEIGHT = 600
+#: Frame rate, Hz, assumed (with a warning) for a take that states none: image folders without
+#: take.json nor ``rate``, videos whose containers state none.
+ASSUMED_RATE = 30.0
+#: Videos whose frame rates differ by more than this fraction are an error (59.94 / 60 is 0.1 %).
+RATE_TOLERANCE = 0.005
+#: Where a take's frame rate came from (``FrameRate.source``), in the order they are tried.
+RATE_SOURCES = ("take.json", "--rate", "video", "truth.trc", "assumed")
+
+
+class FrameRate(NamedTuple):
+    """A take's frame rate and where it came from (:attr:`Take.frame_rate`).
+
+    Attributes:
+        hz: frames per second.
+        source: one of :data:`RATE_SOURCES`: take.json's "rate", the ``rate`` given to
+            ``open_take`` (``tracker track --rate``), the videos' own rate, truth.trc's
+            DataRate, or :data:`ASSUMED_RATE` (said in a warning).
+    """
+
+    hz: float
+    source: str
 
 
 def frame_name(index: int) -> str:
@@ -67,6 +89,9 @@ class Take:
         masks: per camera name that has ``masks/<camera>/``, that folder.
         background: per camera name that has ``background/<camera>/``, its empty-scene frames.
         metadata: the contents of take.json ({} when absent).
+        video_rates: per camera recorded as a video, the frame rate its container states
+            (Hz), None when it states none.
+        rate_override: the frame rate given to ``open_take`` (``--rate``), Hz, or None.
     """
 
     path: Path
@@ -77,6 +102,8 @@ class Take:
     masks: Mapping[str, Path] = field(default_factory=dict)
     background: Mapping[str, tuple[Path, ...]] = field(default_factory=dict)
     metadata: Mapping = field(default_factory=dict)
+    video_rates: Mapping[str, float | None] = field(default_factory=dict)
+    rate_override: float | None = None
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -89,16 +116,59 @@ class Take:
         return all(name in self.masks for name in self.cameras)
 
     @property
-    def rate(self) -> float | None:
-        """Frame rate in Hz: take.json's "rate", else truth.trc's, else None.
+    def rate(self) -> float:
+        """Frame rate in Hz (``frame_rate.hz``)."""
+        return self.frame_rate.hz
 
-        The one place that decides a take's frame rate (a video's own rate and a command-line
-        override belong here too).
+    @cached_property
+    def frame_rate(self) -> FrameRate:
+        """The take's frame rate and its source, decided on first use; the one place that
+        decides it.
+
+        In order: take.json's "rate"; else the rate given to ``open_take`` (``--rate``); else
+        the videos' own rate (that of the first camera in calibration order; videos that
+        state none are named in a warning); else truth.trc's DataRate; else
+        :data:`ASSUMED_RATE`, with one warning that says how to give the rate. (take.json
+        and a given rate that disagree are refused by ``open_take``.)
+
+        Raises:
+            FormatError: videos whose rates differ by more than :data:`RATE_TOLERANCE` (names
+                each camera and its rate).
         """
-        rate = self.metadata.get("rate")
-        if rate is None and self.truth_keypoints is not None:
-            rate = self.truth_keypoints.rate
-        return None if rate is None else float(rate)
+        if self.metadata.get("rate") is not None:
+            return FrameRate(float(self.metadata["rate"]), "take.json")
+        if self.rate_override is not None:
+            return FrameRate(float(self.rate_override), "--rate")
+        stated = {n: r for n, r in self.video_rates.items() if r is not None}
+        silent = [f"{n} ({self.videos[n].name})" for n, r in self.video_rates.items() if r is None]
+        if stated and max(stated.values()) > min(stated.values()) * (1 + RATE_TOLERANCE):
+            listing = ", ".join(f"{n} {r:g} Hz" for n, r in stated.items())
+            raise FormatError(
+                f"{self.path}: the videos disagree on the frame rate ({listing}); give the take's "
+                'rate with --rate HZ (or "rate" in take.json)'
+            )
+        if stated:
+            camera, hz = next(iter(stated.items()))
+            if silent:
+                warnings.warn(
+                    f"{self.path}: video(s) of {', '.join(silent)} state no frame rate: using "
+                    f"{hz:g} Hz, the rate of {camera}'s video",
+                    stacklevel=3,  # the caller of the (cached) property
+                )
+            return FrameRate(hz, "video")
+        if self.truth_keypoints is not None:
+            return FrameRate(self.truth_keypoints.rate, "truth.trc")
+        what = (
+            f"video(s) of {', '.join(silent)} state no frame rate"
+            if silent
+            else "no take.json states the frame rate of its image folders"
+        )
+        warnings.warn(
+            f"{self.path}: {what}: assuming {ASSUMED_RATE:g} Hz for the times of the results; "
+            'give the take\'s rate with --rate HZ (or "rate" in take.json)',
+            stacklevel=3,
+        )
+        return FrameRate(ASSUMED_RATE, "assumed")
 
     @cached_property
     def truth_keypoints(self) -> Trc | None:
@@ -236,7 +306,12 @@ def resolve_image_scale(rig: Rig, setting: float | str) -> float:
     return check_image_scale(setting, "image_scale", TrackingError)
 
 
-def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bool = True) -> OpenTake:
+def open_take(
+    path: str | os.PathLike,
+    image_scale: float | str = 1.0,
+    color: bool = True,
+    rate: float | None = None,
+) -> OpenTake:
     """Open a take folder: its description, its rig and its frames at one processing scale.
 
     Args:
@@ -244,14 +319,16 @@ def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bo
         image_scale: process the images at this fraction of their size, or "auto"
             (:func:`resolve_image_scale`); the rig is scaled to match.
         color: (H, W, 3) BGR frames; False: (H, W) grey.
+        rate: the take's frame rate in Hz (``tracker track --rate``), used before the
+            videos' own; None: take.json's, else the videos' (``Take.frame_rate``).
 
     Raises:
         FormatError: no take folder, no calibration (``calibration_path``), take.json is
-            malformed or disagrees with the folder (each names the file).
+            malformed or disagrees with the folder or with ``rate`` (each names the file).
         CalibrationError: calibration.toml is malformed (names the file, camera and field).
         MissingCameraFrames: a camera has neither ``images/<camera>/`` nor a video.
         FrameCountMismatch: cameras (or a camera's masks) differ in frame count.
-        TrackingError: a bad image scale.
+        TrackingError: a bad image scale or rate.
         EvidenceError: the take has no frames; ImageSizeMismatch /
             ImageReadError for a first frame of the wrong size or that cannot be decoded.
     """
@@ -264,6 +341,7 @@ def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bo
         raise FormatError(
             f"{meta_path}: cameras {meta['cameras']} disagree with {calib.name} ({list(rig.names)})"
         )
+    rate = _check_rate(rate, meta, meta_path)
     scale = resolve_image_scale(rig, image_scale)
     frames = TakeFrames(folder, {cam.name: cam.size for cam in rig.cameras}, color=color, scale=scale)
     try:
@@ -273,7 +351,7 @@ def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bo
                 f"{meta_path}: n_frames = {meta['n_frames']} but the camera folders hold {n_frames} frames"
             )
         images = {n: folder / "images" / n for n in rig.names if (folder / "images" / n).is_dir()}
-        videos = {n: frames.source(n).path for n in rig.names if n not in images}
+        videos = {n: frames.source(n).path for n in frames.cameras if n not in images}
         masks = {n: folder / "masks" / n for n in rig.names if frames.has_masks(n)}
         background = {
             n: tuple(list_images(folder / "background" / n))
@@ -289,6 +367,8 @@ def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bo
             masks=MappingProxyType(masks),
             background=MappingProxyType(background),
             metadata=MappingProxyType(meta),
+            video_rates=MappingProxyType({n: frames.source(n).rate for n in videos}),
+            rate_override=rate,
         )
     except BaseException:
         frames.close()
@@ -306,6 +386,25 @@ def read_take(path: str | os.PathLike) -> Take:
         take = opened.take
     take.truth_keypoints, take.truth_q  # noqa: B018 -- read now: a bad truth file raises here
     return take
+
+
+def _check_rate(rate, meta: Mapping, meta_path: Path) -> float | None:
+    """A given frame rate as a float (None stays None), checked against take.json's."""
+    if rate is None:
+        return None
+    if (
+        isinstance(rate, bool)
+        or not isinstance(rate, (int, float, np.floating, np.integer))
+        or not (math.isfinite(rate) and rate > 0)
+    ):
+        raise TrackingError(f"rate must be a positive number of Hz, got {rate!r}")
+    stated = meta.get("rate")
+    if stated is not None and not math.isclose(float(stated), float(rate), rel_tol=1e-9):
+        raise FormatError(
+            f"{meta_path}: rate = {stated:g} Hz, but --rate {float(rate):g} was given; "
+            "drop --rate or correct take.json"
+        )
+    return float(rate)
 
 
 def _read_metadata(path: Path) -> dict:
