@@ -15,6 +15,17 @@ missing view). Otherwise the files, in name order, are the frames. A video holds
 its container reports. Every camera (and every camera's masks) must have the same number of
 frames, its first frame must decode, and every image must have the size the calibration
 gives: otherwise a typed error names the camera and the file.
+
+Sizes (the one rule, ``TakeFrames._fitted``): a frame, mask or empty-scene frame may be up to
+:data:`MAX_SIZE_PADDING` pixels narrower and/or shorter than the calibrated size, as codecs
+pad a video to a multiple of 16 (a Qualisys calibration of 1088x1920 for a 1080x1920 video).
+It is taken as the top-left part of the calibrated image (pixel coordinates unchanged) and
+padded at the right and bottom to the calibrated size by repeating its last column and row,
+with one warning per camera; everything downstream sees the calibrated size. Repeating, for
+images, adds no edge of its own at the band; for masks it keeps the band person only where
+the person runs off the frame, which is the chamfer's convention for a silhouette cut by the
+image border (a band of 0 would put a false outline along the frame's edge). Any other size
+is an ``ImageSizeMismatch``.
 """
 
 from __future__ import annotations
@@ -39,6 +50,9 @@ from tracker.evidence.roi import check_size
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv")
+#: Pixels by which a frame may be narrower and/or shorter than its calibrated size (padded at the
+#: right/bottom, see the module docstring): codecs round sizes up to a multiple of 16.
+MAX_SIZE_PADDING = 16
 
 
 def read_image(path: str | Path, color: bool = True) -> np.ndarray:
@@ -200,7 +214,8 @@ class TakeFrames:
             or fewer than two cameras are left after those without any frame (left out with a
             warning; ``cameras`` lists the others).
         FrameCountMismatch: cameras (or a camera's masks) differ in frame count.
-        ImageSizeMismatch: a camera's first frame or mask is not its calibrated size.
+        ImageSizeMismatch: a camera's first frame or mask is not its calibrated size (nor up
+            to MAX_SIZE_PADDING px smaller: padded, module docstring).
         ImageReadError: a camera's first frame cannot be decoded.
     """
 
@@ -225,6 +240,7 @@ class TakeFrames:
         self.color = color
         self._sources = {}
         self._masks: dict[str, ImageFolderSource] = {}
+        self._padded: set[str] = set()  # cameras warned about a padded size
         try:
             self._validate()
         except Exception:
@@ -306,11 +322,25 @@ class TakeFrames:
 
     def _fitted(self, name: str, image: np.ndarray, path: Path, mask: bool = False) -> np.ndarray:
         """An image, mask or empty-scene frame of camera ``name`` as read from ``path``, checked
-        against the calibrated size and brought to the processing scale: the one place every
-        decoded frame of a take goes through."""
+        against the calibrated size (padded to it when up to MAX_SIZE_PADDING px smaller) and
+        brought to the processing scale: the one place every decoded frame of a take goes
+        through."""
         got = (image.shape[1], image.shape[0])
-        if got != self.sizes[name]:
-            raise ImageSizeMismatch(name, path, self.sizes[name], got)
+        expected = self.sizes[name]
+        if got != expected:
+            right, bottom = expected[0] - got[0], expected[1] - got[1]
+            if not (0 <= right <= MAX_SIZE_PADDING and 0 <= bottom <= MAX_SIZE_PADDING):
+                raise ImageSizeMismatch(name, path, expected, got)
+            if name not in self._padded:
+                self._padded.add(name)
+                warnings.warn(
+                    f"camera {name!r}: {path} is {got[0]}x{got[1]} px, the calibration gives "
+                    f"{expected[0]}x{expected[1]}: taken as the top-left part of the calibrated "
+                    f"image (codec padding) and padded by {right} px at the right and {bottom} px "
+                    "at the bottom, repeating its last column and row",
+                    stacklevel=4,
+                )
+            image = cv2.copyMakeBorder(image, 0, bottom, 0, right, cv2.BORDER_REPLICATE)
         return self._scaled(image, mask)
 
     def _scaled(self, image: np.ndarray, mask: bool = False) -> np.ndarray:
