@@ -99,14 +99,25 @@ def test_a_calibration_missing_a_field_names_camera_and_field(take, capsys):
 # --- the initial pose -------------------------------------------------------------------------
 
 
-def test_an_init_trc_without_some_body_markers_names_them(take, capsys, tmp_path):
+def _dropping(*markers):
     def drop(names, points):
-        keep = [i for i, n in enumerate(names) if n not in ("LElbow", "LWrist")]
+        keep = [i for i, n in enumerate(names) if n not in markers]
         return [names[i] for i in keep], points[:, keep]
 
-    init = _trc_with(take, tmp_path / "partial.trc", drop)
+    return drop
+
+
+def test_an_init_trc_without_some_body_markers_warns_naming_them_and_tracking_goes_on(take, capsys, tmp_path):
+    init = _trc_with(take, tmp_path / "partial.trc", _dropping("Neck", "Head"))
+    with pytest.warns(UserWarning, match=r"partial\.trc: no marker for the body keypoint\(s\) Neck, Head"):
+        status, _ = _track(take, capsys, init=init)
+    assert status == 0
+
+
+def test_an_init_trc_without_a_pelvis_marker_names_it(take, capsys, tmp_path):
+    init = _trc_with(take, tmp_path / "partial.trc", _dropping("RHip"))
     line = _one_line_error(*_track(take, capsys, init=init))
-    assert "partial.trc" in line and "LElbow, LWrist" in line and "lacks required marker" in line
+    assert "partial.trc" in line and "lacks required marker(s) RHip" in line
 
 
 def test_nan_markers_in_the_init_frame_warn_naming_marker_and_frame_and_tracking_goes_on(

@@ -7,11 +7,19 @@ from pathlib import Path
 
 import numpy as np
 
-from tracker.body import Body
+from tracker.body import Body, segment_lengths_of
 from tracker.errors import FormatError, TrackingError
 from tracker.ik.keypoints import fit_keypoints
 from tracker.ik.subject import fit_subject
-from tracker.io.trc import read_trc
+from tracker.io.trc import Trc, read_trc
+
+#: The pelvis keypoints a TRC must have: they place the pelvis of the cold start.
+PELVIS_MARKERS = ("RHip", "LHip")
+#: A TRC with fewer of the body's keypoints (after deriving) cannot start a track.
+MIN_TRC_KEYPOINTS = 6
+#: Keypoints derived when a TRC lacks them: name -> the two markers it is the midpoint of
+#: (Pose2Sim's older output has no Hip; the shipped body's Hip is the RHip-LHip midpoint).
+DERIVED_MARKERS = {"Hip": ("RHip", "LHip")}
 
 
 def initial_pose_from_trc(
@@ -19,25 +27,23 @@ def initial_pose_from_trc(
 ) -> tuple[Body, np.ndarray]:
     """Body (scaled to the subject when ``scale``) and its q fitted to one TRC frame.
 
-    Every body keypoint must be a marker of the file (a missing column is a wrong marker set:
-    the error names the missing ones); markers that are not body keypoints are ignored. A
-    keypoint without a position (NaN, a blank cell) at ``frame`` is an occlusion: a warning
-    names it and the frame, and the pose is fitted without it, as long as the pelvis (RHip,
-    LHip) and at least 3 keypoints remain. Scaling uses every frame, each without its NaNs.
+    The file may lack some of the body's keypoints. Those of :data:`DERIVED_MARKERS` are
+    derived (Hip, the midpoint of RHip and LHip, silently); the others still missing are left
+    out of the fit and of the scaling (their segments keep the model's lengths), named in one
+    warning. Markers that are not body keypoints are ignored. A keypoint without a position
+    (NaN, a blank cell) at ``frame`` is an occlusion: a warning names it and the frame, and
+    the pose is fitted without it, as long as the pelvis (RHip, LHip) and at least 3
+    keypoints remain. Scaling uses every frame, each without its NaNs.
 
     Raises:
-        TrackingError: missing markers, a frame out of range, too few keypoints at ``frame``.
+        TrackingError: the file lacks RHip or LHip, or has fewer than
+            :data:`MIN_TRC_KEYPOINTS` of the body's keypoints (names the missing ones); a
+            frame out of range; too few keypoints at ``frame``.
         FormatError: an infinite coordinate (names marker and frame), or a malformed file.
     """
     trc = read_trc(trc_path)
     if not 0 <= frame < trc.points.shape[0]:
         raise TrackingError(f"{trc_path}: has {trc.points.shape[0]} frames, frame {frame} asked")
-    missing = [n for n in body.keypoint_names if n not in trc.names]
-    if missing:
-        raise TrackingError(
-            f"{trc_path}: lacks required marker(s) {', '.join(missing)} "
-            f"(the body's keypoints are {', '.join(body.keypoint_names)})"
-        )
     infinite = np.argwhere(np.isinf(trc.points))
     if len(infinite):
         f, k, _ = infinite[0]
@@ -45,8 +51,30 @@ def initial_pose_from_trc(
             f"{trc_path}: frame {f} (Frame# {trc.frame_numbers[f]}): marker {trc.names[k]!r} has an "
             "infinite coordinate (leave the cells blank for a missing marker)"
         )
+    trc = _with_derived_markers(trc, body)
+    missing = [n for n in body.keypoint_names if n not in trc.names]
+    present = [n for n in body.keypoint_names if n in trc.names]
+    lacking = [n for n in PELVIS_MARKERS if n not in trc.names]
+    if lacking or len(present) < MIN_TRC_KEYPOINTS:
+        need = (
+            f"the pelvis markers {' and '.join(PELVIS_MARKERS)}"
+            if lacking
+            else f"at least {MIN_TRC_KEYPOINTS} of the body's keypoints, it has {len(present)}"
+        )
+        raise TrackingError(
+            f"{trc_path}: lacks required marker(s) {', '.join(lacking or missing)}: a start pose "
+            f"needs {need} (the body's keypoints are {', '.join(body.keypoint_names)})"
+        )
+    if missing:
+        unscaled = sorted(set(_segments(body.keypoint_names)) - set(_segments(present)))
+        keep = f"; segment(s) {', '.join(unscaled)} keep the model's lengths" if scale and unscaled else ""
+        warnings.warn(
+            f"{trc_path}: no marker for the body keypoint(s) {', '.join(missing)}: the start pose "
+            f"is fitted to the other {len(present)}{keep}",
+            stacklevel=2,
+        )
     points = trc.frame(frame)
-    targets = {n: points[n] for n in body.keypoint_names}
+    targets = {n: points[n] for n in present}
     absent = [n for n, p in targets.items() if not np.all(np.isfinite(p))]
     if absent:
         warnings.warn(
@@ -61,3 +89,22 @@ def initial_pose_from_trc(
     except TrackingError as exc:
         raise TrackingError(f"{trc_path}: frame {frame}: {exc}") from None
     return body, result.q
+
+
+def _with_derived_markers(trc: Trc, body: Body) -> Trc:
+    """The TRC with the body keypoints of DERIVED_MARKERS it lacks and can derive (NaN in the
+    frames where a source marker is NaN)."""
+    derived = {
+        name: 0.5 * (trc.marker(a) + trc.marker(b))
+        for name, (a, b) in DERIVED_MARKERS.items()
+        if name in body.keypoint_names and name not in trc.names and a in trc.names and b in trc.names
+    }
+    if not derived:
+        return trc
+    points = np.concatenate([trc.points, np.stack(list(derived.values()), axis=1)], axis=1)
+    return Trc(trc.names + tuple(derived), points, trc.times, trc.frame_numbers, trc.rate, trc.units)
+
+
+def _segments(names) -> list[str]:
+    """The segments (``tracker.body.SEGMENTS`` keys, sided) measurable from these keypoints."""
+    return list(segment_lengths_of({n: np.zeros(3) for n in names}))
