@@ -135,7 +135,8 @@ def test_a_video_16_px_smaller_is_padded_with_one_warning(tmp_path):
 
 @pytest.mark.parametrize(
     ("calibrated", "video"),
-    [((81, 61), (64, 44)), ((80, 60), (82, 62))],  # 17 px smaller; larger (codecs keep even sizes)
+    # 17 px smaller; 1 px larger; 2 px larger (the codec keeps even sizes: odd ones are calibrated)
+    [((81, 61), (64, 44)), ((79, 59), (80, 60)), ((80, 60), (82, 62))],
 )
 def test_a_video_of_any_other_size_is_refused(tmp_path, calibrated, video):
     write_video(tmp_path, "a", video)

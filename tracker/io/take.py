@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -42,33 +41,13 @@ from tracker.io.frames import (
     read_image,
 )
 from tracker.io.qcsv import ROOT_Q_NAMES, read_q_csv
+from tracker.io.rate import FrameRate, check_rate_option, decide_rate
 from tracker.io.trc import Trc, read_trc
 
 #: Version of the take.json layout written here.
 TAKE_FORMAT_VERSION = 1
 #: Image height (rows) that image_scale="auto" brings every camera down to.
 AUTO_MAX_HEIGHT = 600
-#: Frame rate, Hz, assumed (with a warning) for a take that states none: image folders without
-#: take.json nor ``rate``, videos whose containers state none.
-ASSUMED_RATE = 30.0
-#: Videos whose frame rates differ by more than this fraction are an error (59.94 / 60 is 0.1 %).
-RATE_TOLERANCE = 0.005
-#: Where a take's frame rate came from (``FrameRate.source``), in the order they are tried.
-RATE_SOURCES = ("take.json", "--rate", "video", "truth.trc", "assumed")
-
-
-class FrameRate(NamedTuple):
-    """A take's frame rate and where it came from (:attr:`Take.frame_rate`).
-
-    Attributes:
-        hz: frames per second.
-        source: one of :data:`RATE_SOURCES`: take.json's "rate", the ``rate`` given to
-            ``open_take`` (``tracker track --rate``), the videos' own rate, truth.trc's
-            DataRate, or :data:`ASSUMED_RATE` (said in a warning).
-    """
-
-    hz: float
-    source: str
 
 
 def frame_name(index: int) -> str:
@@ -122,53 +101,24 @@ class Take:
 
     @cached_property
     def frame_rate(self) -> FrameRate:
-        """The take's frame rate and its source, decided on first use; the one place that
-        decides it.
-
-        In order: take.json's "rate"; else the rate given to ``open_take`` (``--rate``); else
-        the videos' own rate (that of the first camera in calibration order; videos that
-        state none are named in a warning); else truth.trc's DataRate; else
-        :data:`ASSUMED_RATE`, with one warning that says how to give the rate. (take.json
-        and a given rate that disagree are refused by ``open_take``.)
+        """The take's frame rate and its source (``tracker.io.rate.decide_rate``), decided on
+        first use: take.json's "rate", else ``rate_override`` (``--rate``), else the videos'
+        own, else truth.trc's, else 30 Hz with a warning. (take.json and a given rate that
+        disagree are refused by ``open_take``.)
 
         Raises:
-            FormatError: videos whose rates differ by more than :data:`RATE_TOLERANCE` (names
-                each camera and its rate).
+            FormatError: videos whose rates differ by more than 0.5 % (names each camera and
+                its rate).
         """
-        if self.metadata.get("rate") is not None:
-            return FrameRate(float(self.metadata["rate"]), "take.json")
-        if self.rate_override is not None:
-            return FrameRate(float(self.rate_override), "--rate")
-        stated = {n: r for n, r in self.video_rates.items() if r is not None}
-        silent = [f"{n} ({self.videos[n].name})" for n, r in self.video_rates.items() if r is None]
-        if stated and max(stated.values()) > min(stated.values()) * (1 + RATE_TOLERANCE):
-            listing = ", ".join(f"{n} {r:g} Hz" for n, r in stated.items())
-            raise FormatError(
-                f"{self.path}: the videos disagree on the frame rate ({listing}); give the take's "
-                'rate with --rate HZ (or "rate" in take.json)'
-            )
-        if stated:
-            camera, hz = next(iter(stated.items()))
-            if silent:
-                warnings.warn(
-                    f"{self.path}: video(s) of {', '.join(silent)} state no frame rate: using "
-                    f"{hz:g} Hz, the rate of {camera}'s video",
-                    stacklevel=3,  # the caller of the (cached) property
-                )
-            return FrameRate(hz, "video")
-        if self.truth_keypoints is not None:
-            return FrameRate(self.truth_keypoints.rate, "truth.trc")
-        what = (
-            f"video(s) of {', '.join(silent)} state no frame rate"
-            if silent
-            else "no take.json states the frame rate of its image folders"
+        return decide_rate(
+            self.path,
+            self.metadata.get("rate"),
+            self.rate_override,
+            self.video_rates,
+            self.videos,
+            lambda: None if self.truth_keypoints is None else self.truth_keypoints.rate,
+            stacklevel=3,  # the caller of the (cached) property
         )
-        warnings.warn(
-            f"{self.path}: {what}: assuming {ASSUMED_RATE:g} Hz for the times of the results; "
-            'give the take\'s rate with --rate HZ (or "rate" in take.json)',
-            stacklevel=3,
-        )
-        return FrameRate(ASSUMED_RATE, "assumed")
 
     @cached_property
     def truth_keypoints(self) -> Trc | None:
@@ -341,7 +291,7 @@ def open_take(
         raise FormatError(
             f"{meta_path}: cameras {meta['cameras']} disagree with {calib.name} ({list(rig.names)})"
         )
-    rate = _check_rate(rate, meta, meta_path)
+    rate = check_rate_option(rate, meta.get("rate"), meta_path)
     scale = resolve_image_scale(rig, image_scale)
     frames = TakeFrames(folder, {cam.name: cam.size for cam in rig.cameras}, color=color, scale=scale)
     try:
@@ -386,25 +336,6 @@ def read_take(path: str | os.PathLike) -> Take:
         take = opened.take
     take.truth_keypoints, take.truth_q  # noqa: B018 -- read now: a bad truth file raises here
     return take
-
-
-def _check_rate(rate, meta: Mapping, meta_path: Path) -> float | None:
-    """A given frame rate as a float (None stays None), checked against take.json's."""
-    if rate is None:
-        return None
-    if (
-        isinstance(rate, bool)
-        or not isinstance(rate, (int, float, np.floating, np.integer))
-        or not (math.isfinite(rate) and rate > 0)
-    ):
-        raise TrackingError(f"rate must be a positive number of Hz, got {rate!r}")
-    stated = meta.get("rate")
-    if stated is not None and not math.isclose(float(stated), float(rate), rel_tol=1e-9):
-        raise FormatError(
-            f"{meta_path}: rate = {stated:g} Hz, but --rate {float(rate):g} was given; "
-            "drop --rate or correct take.json"
-        )
-    return float(rate)
 
 
 def _read_metadata(path: Path) -> dict:
