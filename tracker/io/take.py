@@ -41,6 +41,7 @@ from tracker.io.frames import (
     read_image,
 )
 from tracker.io.qcsv import ROOT_Q_NAMES, read_q_csv
+from tracker.io.rate import FrameRate, check_rate_option, decide_rate
 from tracker.io.trc import Trc, read_trc
 
 #: Version of the take.json layout written here.
@@ -67,6 +68,9 @@ class Take:
         masks: per camera name that has ``masks/<camera>/``, that folder.
         background: per camera name that has ``background/<camera>/``, its empty-scene frames.
         metadata: the contents of take.json ({} when absent).
+        video_rates: per camera recorded as a video, the frame rate its container states
+            (Hz), None when it states none.
+        rate_override: the frame rate given to ``open_take`` (``--rate``), Hz, or None.
     """
 
     path: Path
@@ -77,6 +81,8 @@ class Take:
     masks: Mapping[str, Path] = field(default_factory=dict)
     background: Mapping[str, tuple[Path, ...]] = field(default_factory=dict)
     metadata: Mapping = field(default_factory=dict)
+    video_rates: Mapping[str, float | None] = field(default_factory=dict)
+    rate_override: float | None = None
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -89,16 +95,30 @@ class Take:
         return all(name in self.masks for name in self.cameras)
 
     @property
-    def rate(self) -> float | None:
-        """Frame rate in Hz: take.json's "rate", else truth.trc's, else None.
+    def rate(self) -> float:
+        """Frame rate in Hz (``frame_rate.hz``)."""
+        return self.frame_rate.hz
 
-        The one place that decides a take's frame rate (a video's own rate and a command-line
-        override belong here too).
+    @cached_property
+    def frame_rate(self) -> FrameRate:
+        """The take's frame rate and its source (``tracker.io.rate.decide_rate``), decided on
+        first use: take.json's "rate", else ``rate_override`` (``--rate``), else the videos'
+        own, else truth.trc's, else 30 Hz with a warning. (take.json and a given rate that
+        disagree are refused by ``open_take``.)
+
+        Raises:
+            FormatError: videos whose rates differ by more than 0.5 % (names each camera and
+                its rate).
         """
-        rate = self.metadata.get("rate")
-        if rate is None and self.truth_keypoints is not None:
-            rate = self.truth_keypoints.rate
-        return None if rate is None else float(rate)
+        return decide_rate(
+            self.path,
+            self.metadata.get("rate"),
+            self.rate_override,
+            self.video_rates,
+            self.videos,
+            lambda: None if self.truth_keypoints is None else self.truth_keypoints.rate,
+            stacklevel=3,  # the caller of the (cached) property
+        )
 
     @cached_property
     def truth_keypoints(self) -> Trc | None:
@@ -236,7 +256,12 @@ def resolve_image_scale(rig: Rig, setting: float | str) -> float:
     return check_image_scale(setting, "image_scale", TrackingError)
 
 
-def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bool = True) -> OpenTake:
+def open_take(
+    path: str | os.PathLike,
+    image_scale: float | str = 1.0,
+    color: bool = True,
+    rate: float | None = None,
+) -> OpenTake:
     """Open a take folder: its description, its rig and its frames at one processing scale.
 
     Args:
@@ -244,14 +269,16 @@ def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bo
         image_scale: process the images at this fraction of their size, or "auto"
             (:func:`resolve_image_scale`); the rig is scaled to match.
         color: (H, W, 3) BGR frames; False: (H, W) grey.
+        rate: the take's frame rate in Hz (``tracker track --rate``), used before the
+            videos' own; None: take.json's, else the videos' (``Take.frame_rate``).
 
     Raises:
         FormatError: no take folder, no calibration (``calibration_path``), take.json is
-            malformed or disagrees with the folder (each names the file).
+            malformed or disagrees with the folder or with ``rate`` (each names the file).
         CalibrationError: calibration.toml is malformed (names the file, camera and field).
         MissingCameraFrames: a camera has neither ``images/<camera>/`` nor a video.
         FrameCountMismatch: cameras (or a camera's masks) differ in frame count.
-        TrackingError: a bad image scale.
+        TrackingError: a bad image scale or rate.
         EvidenceError: the take has no frames; ImageSizeMismatch /
             ImageReadError for a first frame of the wrong size or that cannot be decoded.
     """
@@ -264,6 +291,7 @@ def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bo
         raise FormatError(
             f"{meta_path}: cameras {meta['cameras']} disagree with {calib.name} ({list(rig.names)})"
         )
+    rate = check_rate_option(rate, meta.get("rate"), meta_path)
     scale = resolve_image_scale(rig, image_scale)
     frames = TakeFrames(folder, {cam.name: cam.size for cam in rig.cameras}, color=color, scale=scale)
     try:
@@ -273,7 +301,7 @@ def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bo
                 f"{meta_path}: n_frames = {meta['n_frames']} but the camera folders hold {n_frames} frames"
             )
         images = {n: folder / "images" / n for n in rig.names if (folder / "images" / n).is_dir()}
-        videos = {n: frames.source(n).path for n in rig.names if n not in images}
+        videos = {n: frames.source(n).path for n in frames.cameras if n not in images}
         masks = {n: folder / "masks" / n for n in rig.names if frames.has_masks(n)}
         background = {
             n: tuple(list_images(folder / "background" / n))
@@ -289,6 +317,8 @@ def open_take(path: str | os.PathLike, image_scale: float | str = 1.0, color: bo
             masks=MappingProxyType(masks),
             background=MappingProxyType(background),
             metadata=MappingProxyType(meta),
+            video_rates=MappingProxyType({n: frames.source(n).rate for n in videos}),
+            rate_override=rate,
         )
     except BaseException:
         frames.close()
