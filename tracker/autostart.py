@@ -1,7 +1,8 @@
 """The first pose without a TRC: detect 2-D keypoints, triangulate them robustly, fit the body.
 
-Per frame of the first few: every view's people are detected (``Segmenter.detect_people``),
-the subject is triangulated across views with left/right swaps and other people rejected
+On the first frame every view's people are detected (``Segmenter.detect_people``), on the
+next ones only the subject, near where he was (``follow_subject``); the subject is
+triangulated across views with left/right swaps and other people rejected
 (``tracker.triangulation``), and the body is scaled to the triangulated keypoints of all these
 frames (``detector_segments``: medians, bounded) and fitted to the first one (``robust_fit``).
 
@@ -20,7 +21,7 @@ import numpy as np
 from tracker.body import Body, segment_lengths_of
 from tracker.camera import Rig
 from tracker.errors import TrackingError
-from tracker.segmenter import Segmenter
+from tracker.segmenter import DETECTOR_NAMES, Segmenter
 from tracker.triangulation import Candidate, TriangulatedPerson, triangulate_person
 
 
@@ -120,6 +121,37 @@ def detect_subject(rig: Rig, images: Mapping[str, np.ndarray], segmenter: Segmen
     return triangulate_person(rig, candidates)
 
 
+def follow_subject(
+    rig: Rig, images: Mapping[str, np.ndarray], segmenter: Segmenter, previous: TriangulatedPerson
+) -> TriangulatedPerson:
+    """The subject of a later frame: one detection per view, on a crop around where the
+    previous frame's triangulated subject projects (a quarter of the cost of searching the
+    whole image for everyone), triangulated near the previous pelvis; the full search when
+    that fails."""
+    from tracker.evidence.roi import Roi
+
+    points = previous.points[np.isfinite(previous.points).all(1)]
+    hip = previous.points[[DETECTOR_NAMES.index("RHip"), DETECTOR_NAMES.index("LHip")]].mean(0)
+    candidates = {}
+    for cam in rig.cameras:
+        image = images.get(cam.name)
+        front = cam.in_front(points)
+        if image is None or front.sum() < 4:
+            continue
+        p = cam.project(points[front])
+        (x0, y0), (x1, y1) = p.min(0), p.max(0)
+        half = 0.7 * max(x1 - x0, y1 - y0)
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        roi = Roi.from_bbox((cx - half, cy - half, cx + half, cy + half), 0.0, cam.size)
+        det = segmenter.detect(image, roi) if roi.width >= 16 and roi.height >= 16 else None
+        if det is not None:
+            candidates[cam.name] = [Candidate(det.keypoints, det.confidence)]
+    try:
+        return triangulate_person(rig, candidates, near=hip if np.isfinite(hip).all() else None)
+    except TrackingError:
+        return detect_subject(rig, images, segmenter)
+
+
 def auto_start(
     body: Body,
     rig: Rig,
@@ -147,7 +179,11 @@ def auto_start(
     people, used = [], []
     for index, images in frames:
         try:
-            person = detect_subject(rig, images, segmenter)
+            person = (
+                follow_subject(rig, images, segmenter, people[-1])
+                if people
+                else detect_subject(rig, images, segmenter)
+            )
         except TrackingError as exc:
             if not people:
                 raise TrackingError(f"automatic start, frame {index}: {exc}") from None

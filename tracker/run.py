@@ -251,7 +251,7 @@ def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions
             f"needs the person segmenter: {seg.INSTALL_HINT}"
         )
     count = min(int(options.start_frames), n_frames)
-    step = max(1, min(10, n_frames // max(count, 1)))
+    step = max(1, min(5, n_frames // max(count, 1)))  # 5: varied postures, read by decoding
     indices = list(range(0, min(n_frames, step * count), step))[:count]
     with open_take(take_dir) as full:  # the detector sees the images at full resolution
         frames = [(i, full.frames.read(i)) for i in indices]

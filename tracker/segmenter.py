@@ -129,10 +129,7 @@ class Segmenter(ABC):
                     break
                 if not any(_overlap(det.box(), other.box()) > 0.5 for other in found):
                     found.append(det)
-                full = det.full_mask((width, height))
-                size = max(3, int(0.02 * max(height, width)) | 1)
-                full = cv2.dilate(full, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
-                work[full > 0] = grey
+                work[_grown(det.full_mask((width, height)), 0.02 * max(height, width)) > 0] = grey
                 box = det.box(0.5)
                 if box is not None:
                     x0, y0, x1, y1 = (int(round(v)) for v in box)
@@ -140,6 +137,17 @@ class Segmenter(ABC):
                     work[max(0, y0 - pad) : y1 + pad, max(0, x0 - pad) : x1 + pad] = grey
         found.sort(key=lambda d: -_area(d.box()))
         return found[:max_people]
+
+
+def _grown(mask: np.ndarray, pixels: float) -> np.ndarray:
+    """The mask dilated by about ``pixels``, computed at a quarter of its resolution (a full HD
+    dilation by a large disc costs as much as a detection)."""
+    small = cv2.resize(
+        mask, (max(1, mask.shape[1] // 4), max(1, mask.shape[0] // 4)), interpolation=cv2.INTER_AREA
+    )
+    size = max(3, int(pixels / 4) | 1)
+    small = cv2.dilate(small, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
+    return cv2.resize(small, (mask.shape[1], mask.shape[0]), interpolation=cv2.INTER_NEAREST)
 
 
 def _area(box) -> float:

@@ -133,6 +133,10 @@ class ImageFolderSource:
         pass
 
 
+#: A video read jumping forward by at most this many frames decodes them instead of seeking.
+SKIP_BY_DECODING = 30
+
+
 class VideoSource:
     """The frames of one camera as a video file, read sequentially (seeking only on a jump)."""
 
@@ -162,6 +166,11 @@ class VideoSource:
         return self.path
 
     def read(self, index: int) -> np.ndarray:
+        if self._next < index <= self._next + SKIP_BY_DECODING:
+            # a short jump forward: decoding the frames between is cheaper than a seek, which
+            # decodes from the last key frame anyway (and some containers seek inexactly)
+            while self._next < index and self._capture.grab():
+                self._next += 1
         if index != self._next:
             self._capture.set(cv2.CAP_PROP_POS_FRAMES, index)
         ok, image = self._capture.read()
