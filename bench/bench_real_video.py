@@ -168,7 +168,7 @@ def main() -> None:
     }
     rows = []
     for name in args.variants.split(","):
-        options = RunOptions(image_scale="auto", workers=1, tracker=TrackerOptions(solver=variants[name]))
+        options = RunOptions(tracker=TrackerOptions(solver=variants[name]))  # defaults: auto scale, 2 workers
         folder = out / name
         t = time.perf_counter()
         with warnings.catch_warnings():
@@ -186,7 +186,9 @@ def main() -> None:
     print(
         f"machine: {platform.node()} {platform.processor() or platform.machine()}, python {platform.python_version()}"
     )
-    print(f"take: {take} ({len(rig)} cameras, {args.frames} frames), image scale auto, 1 worker")
+    print(
+        f"take: {take} ({len(rig)} cameras, {args.frames} frames), image scale auto, {RunOptions().workers} workers"
+    )
     print(f"reference (whole-image detection + robust triangulation per frame): {ref_s:.1f} s, "
           f"{sum(r is not None for r in ref)} of {len(ref)} frames triangulated")  # fmt: skip
     print()
@@ -197,7 +199,7 @@ def main() -> None:
     for name, s, d, dis, wall in rows:
         print(
             f"| {name} | {100 * d['on_him']:.0f}% | {s['flagged_frames']} of {s['frames']} | {dis:.3f} | "
-            f"{d['model_px']:.1f} | {d['triangulated_px']:.1f} | {s['frames'] / wall:.2f} |"
+            f"{d['model_px']:.1f} | {d['triangulated_px']:.1f} | {s['frames'] / wall:.2f} | {s['fps']:.2f} |"
         )
     (out / "bench_real_video.json").write_text(
         json.dumps(

@@ -145,3 +145,38 @@ def Path_walk():
     from pathlib import Path
 
     return Path(str(resources.files("tracker").joinpath("data", "walk.trc")))
+
+
+@needs_video
+def test_readme_real_video_command_runs_on_videos_without_masks(tmp_path, capsys):
+    """The README's real-video command: `tracker track TAKE --out RESULT`, a folder of videos and a
+    calibration, nothing else (no masks, no empty scene, no TRC): the segmenter gives the
+    silhouettes, its keypoints the start and the keypoint term; the rate comes from the videos."""
+    import cv2
+
+    from tracker.cli import main
+
+    body = Body.from_urdf()
+    from tracker.ik import fit_keypoints
+
+    q = fit_keypoints(body, read_trc(Path_walk()).frame(0)).q
+    rig = Rig.ring(4, (640, 480))
+    rendered = tmp_path / "rendered"
+    write_synthetic_take(
+        rendered, body, np.stack([q, q, q]), rig, rate=30, options=SynthOptions(clutter=10, masks=False)
+    )
+    take = tmp_path / "take"
+    (take / "videos").mkdir(parents=True)
+    shutil.copy(rendered / "calibration.toml", take / "calibration.toml")
+    for name in rig.names:
+        out = cv2.VideoWriter(
+            str(take / "videos" / f"{name}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 60.0, (640, 480)
+        )
+        for i in range(3):
+            out.write(cv2.imread(str(rendered / "images" / name / f"{i:06d}.png")))
+        out.release()
+    assert main(["track", str(take), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    run = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert run["silhouettes"] == "segmenter"
+    assert run.get("rate") == 60.0
+    assert (tmp_path / "r" / "keypoints2d.csv").read_text().count("\n") > 4  # a header and detections
