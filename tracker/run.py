@@ -264,7 +264,7 @@ def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions
 #: default's): measured on the Pose2Sim demo's real take, the silhouette disagreement of a
 #: right fit is 0.10-0.12 and the unexplained fraction 0.10-0.20 (docs/results.md). These
 #: thresholds replace the synthetic ones there; the detected keypoints trigger the limb search.
-SEGMENTER_LIMB_TRIGGER = 0.20
+SEGMENTER_LIMB_TRIGGER = 0.35
 SEGMENTER_UNEXPLAINED_MAX = 0.30
 
 

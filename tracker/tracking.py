@@ -106,9 +106,11 @@ class TrackerOptions:
             the search runs (with ``recover``) on fits whose silhouette disagreement exceeds
             ``limbs.trigger`` or that are still "unexplained" after the recovery; None disables
             both (no "mismatch" flag, no disagreement column).
-        keypoint_far: with detected 2-D keypoints (a segmenter's), the lost-limb search also
-            runs when a detected wrist or ankle is farther than this many keypoint-term scales
-            (``SolverOptions.keypoint_scale``) from the model's in two views; 0 disables.
+        keypoint_far: with detected 2-D keypoints (a segmenter's), the lost-limb search runs
+            when a detected wrist or ankle is farther than this many keypoint-term scales
+            (``SolverOptions.keypoint_scale``) from the model's in two views, in place of the
+            "unexplained" trigger (a segmenter's outline never matches the model's as closely);
+            0 disables it.
     """
 
     solver: SolverOptions = field(default_factory=SolverOptions)
@@ -534,7 +536,11 @@ class Tracker:
         area = max(model.area, 1)
         disagreement = model.disagreement(fit.q) / area
         far = self.keypoints_far(fit.q, per_camera)
-        if self.options.recover and ("unexplained" in problems or disagreement > trigger or far):
+        # with detected keypoints, they (not the weaker "unexplained" outline test) say when a
+        # limb is lost; the silhouettes' disagreement still triggers the search
+        detected = any(getattr(e, "keypoints", None) is not None for e in per_camera)
+        lost = far if detected else "unexplained" in problems
+        if self.options.recover and (lost or disagreement > trigger):
             found, _, after, changed = search_limbs(self.solver, fit.q, per_camera, o, model)
             if found is not None:
                 found_problems = self.check(found, per_camera)

@@ -83,7 +83,7 @@ class SegmenterEvidence:
         self,
         segmenter: Segmenter,
         options: EvidenceOptions | None = None,
-        context: float = 1.4,
+        context: float = 1.3,
         min_iou: float = 0.3,
         max_offset: float = 0.25,
         workers: int = 1,
@@ -100,10 +100,16 @@ class SegmenterEvidence:
         self._pool = ThreadPoolExecutor(workers) if workers > 1 else None
 
     def crop_box(self, box: BBox, image_size: tuple[int, int]) -> Roi:
-        """The segmenter's crop around a predicted box."""
+        """The segmenter's crop around a predicted box: the box scaled by ``context`` about its
+        centre, at least half as wide as tall (a person's box is narrow: a square crop would
+        take in the people beside him), plus the evidence margin."""
         cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
-        half = self.context * max(box[2] - box[0], box[3] - box[1]) / 2 + self.options.margin
-        return Roi.from_bbox((cx - half, cy - half, cx + half, cy + half), 0.0, image_size)
+        h = self.context * (box[3] - box[1]) / 2 + self.options.margin
+        w = (
+            max(self.context * (box[2] - box[0]), 0.5 * self.context * (box[3] - box[1])) / 2
+            + self.options.margin
+        )
+        return Roi.from_bbox((cx - w, cy - h, cx + w, cy + h), 0.0, image_size)
 
     def _detect(self, image: np.ndarray, roi: Roi | None) -> PersonDetection | None:
         model = self._free.get()  # blocks while every model is busy
