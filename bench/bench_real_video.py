@@ -193,9 +193,10 @@ def main() -> None:
           f"{sum(r is not None for r in ref)} of {len(ref)} frames triangulated")  # fmt: skip
     print()
     print(
-        "| fit | on him | flagged | median disagreement | model kp - detector (px) | triangulated kp - detector (px) | fps |"
+        "| fit | on him | flagged | median disagreement | model kp - detector (px) | triangulated kp - detector (px) "
+        "| fps end to end | fps frame loop |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for name, s, d, dis, wall in rows:
         print(
             f"| {name} | {100 * d['on_him']:.0f}% | {s['flagged_frames']} of {s['frames']} | {dis:.3f} | "
