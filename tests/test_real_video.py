@@ -180,3 +180,41 @@ def test_readme_real_video_command_runs_on_videos_without_masks(tmp_path, capsys
     assert run["silhouettes"] == "segmenter"
     assert run.get("rate") == 60.0
     assert (tmp_path / "r" / "keypoints2d.csv").read_text().count("\n") > 4  # a header and detections
+
+
+@pytest.fixture(scope="module")
+def video_like_take(tmp_path_factory):
+    """4 cameras 640x480, 5 frames of the walk, clutter, no masks, no empty scene."""
+    from tracker.ik import fit_sequence
+    from tracker.io.trc import Trc
+
+    trc = read_trc(Path_walk())
+    trc = Trc(trc.names, trc.points[:5], trc.times[:5], trc.frame_numbers[:5], trc.rate, trc.units)
+    body, qs, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
+    take = tmp_path_factory.mktemp("videolike") / "take"
+    write_synthetic_take(
+        take, body, qs, Rig.ring(4, (640, 480)), rate=30, options=SynthOptions(clutter=10, masks=False)
+    )
+    from tracker.io.trc import write_trc
+
+    write_trc(take.parent / "init.trc", trc.names, trc.points[:1], rate=trc.rate)
+    return take
+
+
+@needs_video
+def test_look_ahead_detections_give_the_same_result_serial_threaded_and_resumed(video_like_take, tmp_path):
+    """The segmenter's look-ahead (frame i + 1 detected beside frame i's fit) is the same
+    computation with 1 worker (deferred), 2 workers (in a thread) and across --resume."""
+    init = video_like_take.parent / "init.trc"
+
+    def run(out, workers, frames=None, resume=False):
+        track_take(video_like_take, out, init_trc=None if resume else init, frames=frames, resume=resume,
+                   options=RunOptions(workers=workers, silhouettes="segmenter"))  # fmt: skip
+        return (out / "q.csv").read_bytes()
+
+    serial = run(tmp_path / "serial", 1)
+    threaded = run(tmp_path / "threaded", 2)
+    assert serial == threaded
+    run(tmp_path / "resumed", 2, frames=3)
+    assert run(tmp_path / "resumed", 2, resume=True) == threaded
+    assert serial.count(b"\n") == 6  # header and five frames

@@ -315,13 +315,33 @@ def _track(
     warned: set[str] = set()
     detections = _detection_writer(out_dir, done, n_total) if source == "segmenter" else None
     accepted: dict = {}
+
+    def look_ahead(j: int) -> None:
+        """The segmenter's detections of frame j, started now around the prediction two frames
+        ahead (``SegmenterEvidence.lookahead``)."""
+        q2 = tracker.predict(steps=2)
+
+        def images():
+            frame_images, _, bad = reader.peek(j)
+            return {n: im for n, im in frame_images.items() if n not in bad}
+
+        builder.lookahead(j, images, tracker.predicted_boxes(q2), _predicted_keypoints(tracker, rig, q2))
+
     try:
         if done is not None:
             frames_done, qs, rows = done
             start = min(len(frames_done), n_total)
             for i in range(start):
                 writer.write(int(frames_done[i]), qs[i], body.keypoints(qs[i]), row_values(rows[i]))
-            tracker.restore(qs[:start], writer.records[:start])
+            if source == "segmenter" and 0 < start < n_total:
+                # the look-ahead detections of frame `start`, as the unbroken run made them
+                # at frame start - 1 (from the state after start - 2): --resume stays exact
+                tracker.restore(qs[: start - 1], writer.records[: start - 1])
+                if not tracker.coasting:
+                    look_ahead(start)
+                tracker.restore(qs[start - 1 : start], writer.records[start - 1 : start])
+            else:
+                tracker.restore(qs[:start], writer.records[:start])
             if backup.is_dir():
                 shutil.rmtree(backup)
         problems: dict[str, str] = {}
@@ -334,7 +354,10 @@ def _track(
             good = {n: im for n, im in images.items() if n not in bad}
             kept_masks = masks and {n: m for n, m in masks.items() if n not in bad}
             if source == "segmenter":
-                evidence = builder.frame(good, boxes, _predicted_keypoints(tracker, rig) if boxes else None)
+                predicted = _predicted_keypoints(tracker, rig, tracker.predict()) if boxes else None
+                evidence = builder.frame(good, boxes, predicted, index=i)
+                if boxes and i + 1 < n_total:
+                    look_ahead(i + 1)  # runs beside this frame's fit
             else:  # tracking.EvidenceFn: boxes None = no prediction, every camera's whole image
                 evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=True)
             for name in bad:
@@ -401,13 +424,13 @@ def _detection_writer(out_dir: Path, done, n_total: int):
     return writer
 
 
-def _predicted_keypoints(tracker: Tracker, rig: Rig) -> dict[str, np.ndarray]:
-    """Per camera, the predicted pose's keypoints in DETECTOR_NAMES order (NaN where the body
+def _predicted_keypoints(tracker: Tracker, rig: Rig, q: np.ndarray) -> dict[str, np.ndarray]:
+    """Per camera, the keypoints at the predicted q in DETECTOR_NAMES order (NaN where the body
     has none or the camera is behind them): the segmenter's check that it found the subject."""
     from tracker.segmenter import DETECTOR_NAMES
 
     body = tracker.body
-    X = tracker.body.keypoints(tracker.predict())
+    X = tracker.body.keypoints(q)
     out = {}
     for cam in rig.cameras:
         pix = np.full((len(DETECTOR_NAMES), 2), np.nan)
@@ -480,6 +503,14 @@ class FramePrefetcher:
 
     def _read(self, i: int):
         return self.take.read_available(i, masks=self.use_masks)
+
+    def peek(self, i: int):
+        """(images, masks or None, problems) of frame i, which stays to be ``get``; it is read
+        now unless it is being read already."""
+        if i not in self._pending:
+            self._pending[i] = self._pool.submit(self._read, i)
+        result = self._pending[i].result()
+        return result.images, result.masks, result.problems
 
     def get(self, i: int, next_index: int | None = None):
         """(images, masks or None, problems) of frame i; starts reading ``next_index``."""

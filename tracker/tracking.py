@@ -322,11 +322,17 @@ class Tracker:
             # arrays have, and Eigen's unaligned code paths round differently (1e-12)
             self._advance(np.array(q, dtype=float, copy=True), kind, record.rms_px, record.cost_per_point)
 
-    def predict(self) -> np.ndarray:
-        """The predicted configuration of the next frame, within the joint limits."""
+    def predict(self, steps: int = 1) -> np.ndarray:
+        """The predicted configuration ``steps`` frames after the last one (1: the next frame),
+        within the joint limits."""
         if self.options.prediction == "previous" or self._velocity is None:
             return self._last.copy()
-        return self.body.clip(pin.integrate(self.body.model, self._last, self._velocity))
+        return self.body.clip(pin.integrate(self.body.model, self._last, steps * self._velocity))
+
+    @property
+    def coasting(self) -> bool:
+        """True when the last frame had no evidence: the next one gets no predicted boxes."""
+        return self._coasting > 0
 
     def predicted_boxes(self, q: np.ndarray) -> dict[str, tuple | None]:
         """Per camera name, the (x0, y0, x1, y1) pixel box of the body's contours at q (None

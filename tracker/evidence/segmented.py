@@ -16,7 +16,7 @@ Without a predicted box (the first frame, a lost track) the whole image is searc
 from __future__ import annotations
 
 import queue
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
@@ -76,7 +76,10 @@ class SegmenterEvidence:
             left and right as given or swapped, the closer) is someone else, too (a bystander
             standing next to the subject overlaps his box; at the true pose the median is
             0.01-0.11 of the box on synthetic renders).
-        workers: threads over the cameras (at most one model each).
+        workers: threads over the cameras (at most one model each); with two or more, the
+            look-ahead detections run in a thread of their own, beside the fit.
+        ahead_context: the crop of a look-ahead detection (``lookahead``), around a box
+            predicted two frames ahead, is that box scaled by this factor.
     """
 
     def __init__(
@@ -87,6 +90,7 @@ class SegmenterEvidence:
         min_iou: float = 0.3,
         max_offset: float = 0.25,
         workers: int = 1,
+        ahead_context: float = 1.6,
     ):
         models = list(segmenter) if isinstance(segmenter, (list, tuple)) else [segmenter]
         self.segmenter = models[0]
@@ -98,17 +102,18 @@ class SegmenterEvidence:
         self.min_iou = float(min_iou)
         self.max_offset = float(max_offset)
         self._pool = ThreadPoolExecutor(workers) if workers > 1 else None
+        self.ahead_context = float(ahead_context)
+        self._ahead_pool = ThreadPoolExecutor(1) if workers > 1 else None
+        self._ahead: dict = {}
 
-    def crop_box(self, box: BBox, image_size: tuple[int, int]) -> Roi:
-        """The segmenter's crop around a predicted box: the box scaled by ``context`` about its
-        centre, at least half as wide as tall (a person's box is narrow: a square crop would
-        take in the people beside him), plus the evidence margin."""
+    def crop_box(self, box: BBox, image_size: tuple[int, int], context: float | None = None) -> Roi:
+        """The segmenter's crop around a predicted box: the box scaled by ``context`` (default
+        ``self.context``) about its centre, at least half as wide as tall (a person's box is
+        narrow: a square crop would take in the people beside him), plus the evidence margin."""
+        c = self.context if context is None else float(context)
         cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
-        h = self.context * (box[3] - box[1]) / 2 + self.options.margin
-        w = (
-            max(self.context * (box[2] - box[0]), 0.5 * self.context * (box[3] - box[1])) / 2
-            + self.options.margin
-        )
+        h = c * (box[3] - box[1]) / 2 + self.options.margin
+        w = max(c * (box[2] - box[0]), 0.5 * c * (box[3] - box[1])) / 2 + self.options.margin
         return Roi.from_bbox((cx - w, cy - h, cx + w, cy + h), 0.0, image_size)
 
     def _detect(self, image: np.ndarray, roi: Roi | None) -> PersonDetection | None:
@@ -134,7 +139,11 @@ class SegmenterEvidence:
         return min(offsets) <= self.max_offset * max(box[3] - box[1], box[2] - box[0])
 
     def detect(
-        self, image: np.ndarray, box: BBox | None, predicted: np.ndarray | None = None
+        self,
+        image: np.ndarray,
+        box: BBox | None,
+        predicted: np.ndarray | None = None,
+        context: float | None = None,
     ) -> tuple[PersonDetection | None, str]:
         """The subject's detection in one view (None and why, when there is none).
 
@@ -145,7 +154,7 @@ class SegmenterEvidence:
         if box is None:
             det = self._detect(image, None)
             return (det, "") if det is not None else (None, "segmenter: nobody in the image")
-        roi = self.crop_box(box, size)
+        roi = self.crop_box(box, size, context)
         if roi.width < 16 or roi.height < 16:
             return None, "region of interest is outside the image"
         work = image
@@ -173,14 +182,30 @@ class SegmenterEvidence:
         return None, "segmenter: the person found is not the tracked one"
 
     def camera(
-        self, name: str, image: np.ndarray, box: BBox | None, predicted: np.ndarray | None = None
+        self,
+        name: str,
+        image: np.ndarray,
+        box: BBox | None,
+        predicted: np.ndarray | None = None,
+        ahead: tuple[PersonDetection | None, str, BBox | None] | None = None,
     ) -> Evidence:
-        """Evidence of one camera from its image, predicted box and predicted keypoints."""
+        """Evidence of one camera from its image, predicted box and predicted keypoints.
+
+        ``ahead``: the look-ahead detection of this view (``lookahead``) with the box it was
+        made around; it is used when its crop holds ``box`` and it passes the subject check
+        against this prediction, else the view is detected again around ``box``."""
         image = np.asarray(image)
         if image.ndim == 2:
             image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
         size = (image.shape[1], image.shape[0])
-        det, why = self.detect(image, box, predicted)
+        det, why = None, ""
+        if ahead is not None and box is not None and ahead[2] is not None:
+            crop = self.crop_box(ahead[2], size, self.ahead_context)
+            inside = crop.x0 <= box[0] and crop.y0 <= box[1] and box[2] <= crop.x1 and box[3] <= crop.y1
+            if inside and ahead[0] is not None and self._is_subject(ahead[0], box, predicted):
+                det = ahead[0]
+        if det is None:
+            det, why = self.detect(image, box, predicted)
         if det is None:
             return Evidence.none(name, size, Roi(0, 0, 0, 0), f"silhouette: {why}")
         mask = np.zeros((size[1], size[0]), np.uint8)
@@ -188,20 +213,58 @@ class SegmenterEvidence:
         ev = build_evidence(image, mask, box, self.options, name)
         return replace(ev, keypoints=Keypoints2D(det.keypoints, det.confidence))
 
+    def lookahead(
+        self,
+        frame: int,
+        images: Callable[[], Mapping[str, np.ndarray]],
+        boxes: Mapping[str, BBox | None],
+        predicted: Mapping[str, np.ndarray] | None = None,
+    ) -> None:
+        """Detect the subject of ``frame`` ahead of its turn, around boxes predicted two frames
+        ahead (with the wider ``ahead_context``), while the current frame is fitted: with two
+        or more workers in a background thread, else when ``frame`` asks for it. Either way the
+        same detections result, so the serial and the parallel runs are identical.
+
+        Args:
+            frame: the frame index the detections are for.
+            images: returns that frame's images (it may wait for them to be decoded).
+            boxes: per camera, the box of the two-frame-ahead prediction.
+            predicted: per camera, its keypoints.
+        """
+        boxes, predicted = dict(boxes), dict(predicted or {})
+
+        def run():
+            frame_images = images()
+            out = {}
+            for n, box in boxes.items():
+                if box is None or n not in frame_images:
+                    continue
+                det, why = self.detect(np.asarray(frame_images[n]), box, predicted.get(n), self.ahead_context)
+                out[n] = (det, why, box)
+            return out
+
+        self._ahead.clear()
+        self._ahead[frame] = self._ahead_pool.submit(run) if self._ahead_pool is not None else run
+
     def frame(
         self,
         images: Mapping[str, np.ndarray],
         boxes: Mapping[str, BBox | None] | None = None,
         predicted: Mapping[str, np.ndarray] | None = None,
+        index: int | None = None,
     ) -> dict[str, Evidence]:
         """Evidence per camera name (the frame loop's contract, ``tracker.tracking.EvidenceFn``;
         a camera without a box gets its whole image searched); ``predicted``: per camera, the
-        predicted keypoints."""
+        predicted keypoints; ``index``: the frame, whose look-ahead detections are then used."""
         boxes, predicted = boxes or {}, predicted or {}
         names = list(images)
+        pending = self._ahead.pop(index, None) if index is not None else None
+        ahead = {}
+        if pending is not None:
+            ahead = pending.result() if hasattr(pending, "result") else pending()
 
         def one(n):
-            return self.camera(n, images[n], boxes.get(n), predicted.get(n))
+            return self.camera(n, images[n], boxes.get(n), predicted.get(n), ahead.get(n))
 
         if self._pool is None or len(names) < 2:
             return {n: one(n) for n in names}
@@ -209,6 +272,9 @@ class SegmenterEvidence:
 
     def close(self) -> None:
         """Stop the worker threads."""
+        if self._ahead_pool is not None:
+            self._ahead_pool.shutdown(cancel_futures=True)
+            self._ahead_pool = None
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
