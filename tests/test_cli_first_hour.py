@@ -340,3 +340,31 @@ def test_bench_defaults_to_the_shipped_clips_on_a_fresh_clone(monkeypatch, tmp_p
     clips = bench_tracking.default_clips()
     assert clips == ["kick", "walk"]
     assert all(bench_tracking.clip_path(c).is_file() for c in clips)
+
+
+def test_readme_using_it_on_a_take_block_runs_literally(tmp_path, monkeypatch, capsys):
+    """The README's "Using it on a take" block, line by line, as written, in an empty folder.
+    The viewer and overlay lines need the "viz" extra: without it they must fail in one line
+    that names it (the fresh install without extras); with it they must succeed."""
+    import importlib.util
+    import shlex
+
+    readme = (REPO / "README.md").read_text()
+    section = readme[readme.index("## Using it on a take") :]
+    block = section[
+        section.index("```bash") + len("```bash") : section.index("```", section.index("```bash") + 7)
+    ]
+    lines = [ln.split("#")[0].strip() for ln in block.strip().splitlines()]
+    lines = [ln for ln in lines if ln]
+    assert len(lines) >= 6 and all(ln.startswith("tracker ") for ln in lines)
+    monkeypatch.chdir(tmp_path)
+    has_viz = all(importlib.util.find_spec(m) is not None for m in ("meshcat", "matplotlib"))
+    for line in lines:
+        args = shlex.split(line)[1:]
+        status = main(args)
+        err = capsys.readouterr().err
+        if args[0] in ("view", "overlay") and not has_viz:
+            assert status == 2 and "viz" in err and err.count("\n") == 1, (line, err)
+        else:
+            assert status == 0, (line, err)
+    assert (tmp_path / "motion.bvh").is_file() and (tmp_path / "result" / "q.csv").is_file()
