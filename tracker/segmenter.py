@@ -16,8 +16,11 @@ keeps a bystander out (a single-person detector on the whole frame locks onto wh
 
 from __future__ import annotations
 
+import os
+import sys
 import threading
 from abc import ABC, abstractmethod
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import cv2
@@ -195,13 +198,17 @@ class MediaPipeSegmenter(Segmenter):
             )
         self.max_side = int(max_side)
         self.mask_threshold = float(mask_threshold)
-        self._pose = solutions.pose.Pose(
-            static_image_mode=True,
-            model_complexity=1,
-            enable_segmentation=True,
-            min_detection_confidence=float(min_detection),
-        )
+        with _native_stderr_silenced():  # MediaPipe's C++ start-up logging, one screenful
+            self._pose = solutions.pose.Pose(
+                static_image_mode=True,
+                model_complexity=1,
+                enable_segmentation=True,
+                min_detection_confidence=float(min_detection),
+            )
+            # the first inference logs too (TFLite delegate, feedback tensors): do it here
+            self._pose.process(np.zeros((64, 64, 3), np.uint8))
         self._lock = threading.Lock()  # a MediaPipe graph runs one image at a time
+        self._quiet_until_found = True
 
     def detect(self, image: np.ndarray, roi: Roi | None = None) -> PersonDetection | None:
         image = np.asarray(image)
@@ -219,7 +226,12 @@ class MediaPipeSegmenter(Segmenter):
         )
         rgb = np.ascontiguousarray(cv2.cvtColor(small, cv2.COLOR_BGR2RGB))
         with self._lock:
-            result = self._pose.process(rgb)
+            if self._quiet_until_found:  # its first landmarks log a C++ warning: keep it off
+                with _native_stderr_silenced():
+                    result = self._pose.process(rgb)
+                self._quiet_until_found = result.pose_landmarks is None
+            else:
+                result = self._pose.process(rgb)
         if result.pose_landmarks is None:
             return None
         lm = result.pose_landmarks.landmark
@@ -237,6 +249,26 @@ class MediaPipeSegmenter(Segmenter):
                 prob = cv2.resize(prob, (roi.width, roi.height), interpolation=cv2.INTER_LINEAR)
             mask = np.where(prob > self.mask_threshold, 255, 0).astype(np.uint8)
         return PersonDetection(roi, mask, keypoints, np.clip(confidence, 0.0, 1.0))
+
+
+@contextmanager
+def _native_stderr_silenced():
+    """File descriptor 2 sent to /dev/null for the duration (native libraries' logging, which
+    Python's warnings and logging settings cannot reach); restored even on error."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no real stderr (e.g. captured): nothing to silence
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
 
 
 def available() -> bool:
