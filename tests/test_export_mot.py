@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from tracker.body import Body
 from tracker.errors import FormatError
+from tracker.io.axes import LINK_TO_OSIM_BODY, ZUP_TO_YUP, to_y_up
 from tracker.io.export import export_result
 from tracker.io.mot import ROOT_MOT_NAMES, read_mot, write_mot
 from tracker.io.qcsv import q_names
@@ -59,11 +60,12 @@ def test_mot_has_opensims_header_and_degrees(tmp_path, body, motion):
     mot = read_mot(tmp_path / "m.mot")
     assert mot.in_degrees and mot.values.shape == (len(motion), 6 + len(body.joint_names))
     np.testing.assert_allclose(mot.times, np.arange(len(motion)) / 50.0, atol=1e-6)
-    np.testing.assert_allclose(mot.values[:, :3], motion[:, :3], atol=1e-8)  # metres
+    # pelvis_tx, ty, tz: metres in the Y-up ground, (y, z, x) of our world
+    np.testing.assert_allclose(mot.values[:, 3:6], to_y_up(motion[:, :3]), atol=1e-8)
     np.testing.assert_allclose(mot.values[:, 6:], np.degrees(motion[:, 7:]), atol=1e-6)  # degrees
-    # the root's Z-Y-X Euler angles give back the pelvis orientation
-    R = Rotation.from_euler("ZYX", mot.values[:, 3:6], degrees=True).as_matrix()
-    R_true = Rotation.from_quat(motion[:, 3:7]).as_matrix()
+    # tilt, list, rotation turn the OpenSim pelvis axes about Z, X, Y into the ground's
+    R = Rotation.from_euler("ZXY", mot.values[:, :3], degrees=True).as_matrix()
+    R_true = ZUP_TO_YUP @ Rotation.from_quat(motion[:, 3:7]).as_matrix() @ LINK_TO_OSIM_BODY.T
     np.testing.assert_allclose(R, R_true, atol=1e-7)
 
 

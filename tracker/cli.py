@@ -5,7 +5,7 @@
     tracker synth --motion walk --out take/        render a synthetic take (a shipped clip or a TRC)
     tracker track take/ --init init.trc --out result/
     tracker eval result/ --truth take/truth.trc
-    tracker export result/ --format bvh|mot        BVH animation or OpenSim joint angles
+    tracker export result/ --format bvh|mot|osim   BVH animation, OpenSim model and its coordinates
     tracker view / overlay                         (optional extra ``viz``)
 
 Errors on bad input print one line naming the file, field or option and exit with status 2;
@@ -391,11 +391,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-plots", dest="plots", action="store_false", help="do not write the PNG plots")
     s.set_defaults(func=cmd_eval)
 
-    s = sub.add_parser("export", help="write the tracked motion as BVH (animation) or OpenSim .mot")
+    s = sub.add_parser("export", help="write the tracked motion as BVH (animation) or for OpenSim")
     s.add_argument("result", help="result folder")
-    s.add_argument("--format", choices=["bvh", "mot"], required=True,
-                   help="bvh: animation for Blender/MotionBuilder; mot: OpenSim joint angles")  # fmt: skip
-    s.add_argument("--out", default=None, help="file to write (default result/motion.<format>)")
+    s.add_argument("--format", choices=["bvh", "mot", "osim"], required=True,
+                   help="bvh: animation for Blender/MotionBuilder; osim: the body as an OpenSim model; "
+                        "mot: its coordinates (loads onto the osim model)")  # fmt: skip
+    s.add_argument("--out", default=None, help="file to write (default result/motion.<format>, result/body.osim)")
     s.add_argument("--units", choices=["cm", "m"], default="cm", help="BVH offsets and positions")
     s.add_argument("--up", choices=["y", "z"], default="y", help="BVH up axis")
     s.set_defaults(func=cmd_export)

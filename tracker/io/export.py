@@ -1,6 +1,7 @@
-"""Export a result folder's motion to the tools people use: BVH (animation) and OpenSim .mot.
+"""Export a result folder's motion to the tools people use: BVH (animation), OpenSim (.osim
+model and .mot coordinates on it).
 
-``tracker export result/ --format bvh|mot --out FILE`` runs :func:`export_result`.
+``tracker export result/ --format bvh|mot|osim --out FILE`` runs :func:`export_result`.
 """
 
 from __future__ import annotations
@@ -12,8 +13,8 @@ import numpy as np
 
 from tracker.errors import FormatError
 
-#: Formats :func:`export_result` writes, with their file extension.
-FORMATS = {"bvh": ".bvh", "mot": ".mot"}
+#: Formats :func:`export_result` writes, with their default file name in the result folder.
+FORMATS = {"bvh": "motion.bvh", "mot": "motion.mot", "osim": "body.osim"}
 
 
 def export_result(
@@ -28,8 +29,9 @@ def export_result(
 
     Args:
         result_dir: the result folder (q.csv, keypoints.trc, body.urdf).
-        fmt: "bvh" or "mot".
-        out_path: the file to write (default ``<result_dir>/motion.<fmt>``).
+        fmt: "bvh", "mot" (coordinates of the "osim" model) or "osim" (the body as an OpenSim
+            model).
+        out_path: the file to write (default ``<result_dir>/`` and the name in FORMATS).
         units: BVH only: "cm" (default) or "m".
         up: BVH only: "y" (default) or "z".
 
@@ -52,7 +54,7 @@ def export_result(
     if len(results.frames) == 0:
         raise FormatError(f"{d / 'q.csv'}: no tracked frame to export")
     rate = read_trc(d / "keypoints.trc").rate
-    out = Path(out_path) if out_path is not None else d / f"motion{FORMATS[fmt]}"
+    out = Path(out_path) if out_path is not None else d / FORMATS[fmt]
     if fmt == "mot":
         from tracker.io.mot import write_mot
 
@@ -62,10 +64,14 @@ def export_result(
         return out
     urdf = d / "body.urdf"
     if not urdf.is_file():
-        raise FormatError(f"{urdf}: missing; BVH export needs the body the run used")
+        raise FormatError(f"{urdf}: missing; {fmt} export needs the body the run used")
+    body = Body.from_urdf(urdf)
+    if fmt == "osim":
+        from tracker.io.osim import write_osim
+
+        return write_osim(out, body, name=d.name or "tracker")
     from tracker.io.bvh import write_bvh
 
-    body = Body.from_urdf(urdf)
     qs = _q_in_body_order(results, body, d / "q.csv")
     write_bvh(out, body, qs, rate, units=units, up=up)
     return out

@@ -9,12 +9,14 @@ Layout written::
     inDegrees=yes
     Units are S.I. units (second, meters, Newtons, ...); angles in degrees.
     endheader
-    time  root_tx  root_ty  root_tz  root_rot_z  root_rot_y  root_rot_x  abdomen_flexion ...
+    time  pelvis_tilt  pelvis_list  pelvis_rotation  pelvis_tx  pelvis_ty  pelvis_tz  abdomen_flexion ...
     0.000000  ...
 
-The free-flyer of q becomes six coordinates: the pelvis position in metres (world Z-up, x
-forward, y left) and its orientation as intrinsic Z-Y-X Euler angles (``R = Rz Ry Rx``,
-degrees). Every other column is a joint angle in degrees.
+The columns are the coordinates of the OpenSim model ``tracker export --format osim`` writes
+(``tracker.io.osim``), so the file loads onto it as it is: the free-flyer of q becomes
+``ground_pelvis``'s six coordinates, the pelvis turning about Z, X, Y (tilt, list, rotation,
+degrees) of its OpenSim body axes and translating in the Y-up ground (metres,
+``tracker.io.axes``); every other column is a joint angle in degrees under its joint name.
 """
 
 from __future__ import annotations
@@ -24,13 +26,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from tracker.errors import FormatError
+from tracker.io.osim import ROOT_COORDINATES, root_coordinates
 from tracker.io.qcsv import ROOT_Q_NAMES
 
-#: The .mot columns that replace them.
-ROOT_MOT_NAMES = ("root_tx", "root_ty", "root_tz", "root_rot_z", "root_rot_y", "root_rot_x")
+#: The .mot columns that replace them: ground_pelvis's coordinates on the OpenSim model.
+ROOT_MOT_NAMES = ROOT_COORDINATES
 
 
 @dataclass(frozen=True)
@@ -63,16 +65,16 @@ def mot_columns(q_names, qs: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
         qs: (F, len(q_names)), metres and radians (quaternion x, y, z, w for the root).
 
     Returns:
-        names (N,) and values (F, N): root translation in metres, angles in degrees.
+        names (N,) and values (F, N): root translation in metres (Y-up ground), angles in
+        degrees.
     """
     names = tuple(q_names)
     qs = np.atleast_2d(np.asarray(qs, float))
     if qs.ndim != 2 or qs.shape[1] != len(names):
         raise ValueError(f"qs: expected shape (F, {len(names)}) for {len(names)} names, got {qs.shape}")
     if names[:7] == ROOT_Q_NAMES:
-        quat = qs[:, 3:7] / np.linalg.norm(qs[:, 3:7], axis=1, keepdims=True)
-        euler = np.unwrap(Rotation.from_quat(quat).as_euler("ZYX"), axis=0)
-        values = np.hstack([qs[:, :3], np.degrees(euler), np.degrees(qs[:, 7:])])
+        root = root_coordinates(qs)
+        values = np.hstack([np.degrees(root[:, :3]), root[:, 3:], np.degrees(qs[:, 7:])])
         return ROOT_MOT_NAMES + names[7:], values
     return names, np.degrees(qs)
 
