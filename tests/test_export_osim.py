@@ -11,6 +11,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from test_export_mot import write_result
 
 from tracker.body import Body
 from tracker.io.axes import to_y_up
@@ -18,8 +19,6 @@ from tracker.io.export import export_result
 from tracker.io.mot import read_mot
 from tracker.io.osim import ROOT_COORDINATES, osim_joints, write_osim
 from tracker.io.trc import read_trc
-
-from test_export_mot import write_result
 
 #: Markers must land on keypoints.trc within this (the issue's target); the files hold 8
 #: decimals of metres and degrees, so the error is ~1e-7 m.
@@ -161,7 +160,9 @@ def test_osim_joints_put_three_rotations_at_most_between_parts(body):
 
 
 def test_real_opensim_moves_the_model_onto_keypoints_trc(exported, body):
-    osim = pytest.importorskip("opensim", reason="the real OpenSim check needs the extra: pip install -e '.[opensim]'")
+    osim = pytest.importorskip(
+        "opensim", reason="the real OpenSim check needs the extra: pip install -e '.[opensim]'"
+    )
     result, osim_path, mot_path = exported
     model = osim.Model(str(osim_path))
     state = model.initSystem()

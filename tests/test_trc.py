@@ -74,13 +74,15 @@ def test_write_in_mm_and_y_up_reads_back_in_metres_z_up(tmp_path):
     P = random_points(rng, 4, 3)
     write_trc(tmp_path / "mm.trc", "abc", P, rate=100, units="mm", up="y")
     raw = read_trc(tmp_path / "mm.trc")  # as if Z-up: axes not converted
-    np.testing.assert_allclose(raw.points[..., 1], P[..., 2], atol=1e-12)  # file Y = our z
-    np.testing.assert_allclose(raw.points[..., 2], -P[..., 1], atol=1e-12)  # file Z = -our y
+    # Pose2Sim's Y-up axes: file (X, Y, Z) = our (y, z, x)
+    np.testing.assert_allclose(raw.points[..., 0], P[..., 1], atol=1e-12)
+    np.testing.assert_allclose(raw.points[..., 1], P[..., 2], atol=1e-12)
+    np.testing.assert_allclose(raw.points[..., 2], P[..., 0], atol=1e-12)
     trc = read_trc(tmp_path / "mm.trc", up="y")
     assert trc.units == "mm"
     np.testing.assert_allclose(trc.points, P, rtol=0, atol=1e-12)
     first = (tmp_path / "mm.trc").read_text().splitlines()[6].split("\t")
-    assert float(first[2]) == pytest.approx(1000 * P[0, 0, 0])  # the file holds millimetres
+    assert float(first[2]) == pytest.approx(1000 * P[0, 0, 1])  # the file holds millimetres
 
 
 TEMPLATE = (
@@ -108,12 +110,12 @@ def trc_file(tmp_path):
 
 
 def test_y_up_file_converts_to_z_up(trc_file):
-    # One marker at X=1 (forward), Y=2 (up), Z=3 (right) in OpenSim's Y-up frame:
-    # in our Z-up frame it is 1 forward, 3 to the right (y = -3), 2 up.
+    # One marker at X=1, Y=2 (up), Z=3 in Pose2Sim's Y-up axes, (X, Y, Z) = (y, z, x) of ours:
+    # in our Z-up frame it is 3 forward, 1 to the left, 2 up.
     text = TEMPLATE.format(n=1, k=1, units="m", names="M\t\t", axes="X1\tY1\tZ1")
     text += "1\t0.0\t1.0\t2.0\t3.0\n"
     path = trc_file(text)
-    np.testing.assert_array_equal(read_trc(path, up="y").points[0, 0], [1.0, -3.0, 2.0])
+    np.testing.assert_array_equal(read_trc(path, up="y").points[0, 0], [3.0, 1.0, 2.0])
     np.testing.assert_array_equal(read_trc(path).points[0, 0], [1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="up"):
         read_trc(path, up="x")

@@ -5,7 +5,7 @@
     tracker synth --motion walk --out take/        render a synthetic take (a shipped clip or a TRC)
     tracker track take/ --init init.trc --out result/
     tracker eval result/ --truth take/truth.trc
-    tracker export result/ --format bvh|mot|osim   BVH animation, OpenSim model and its coordinates
+    tracker export result/ --format bvh|mot|osim|trc  BVH, OpenSim model and coordinates, markers
     tracker view / overlay                         (optional extra ``viz``)
 
 Errors on bad input print one line naming the file, field or option and exit with status 2;
@@ -393,12 +393,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("export", help="write the tracked motion as BVH (animation) or for OpenSim")
     s.add_argument("result", help="result folder")
-    s.add_argument("--format", choices=["bvh", "mot", "osim"], required=True,
+    s.add_argument("--format", choices=["bvh", "mot", "osim", "trc"], required=True,
                    help="bvh: animation for Blender/MotionBuilder; osim: the body as an OpenSim model; "
-                        "mot: its coordinates (loads onto the osim model)")  # fmt: skip
+                        "mot: its coordinates (loads onto the osim model); trc: markers for Pose2Sim")  # fmt: skip
     s.add_argument("--out", default=None, help="file to write (default result/motion.<format>, result/body.osim)")
     s.add_argument("--units", choices=["cm", "m"], default="cm", help="BVH offsets and positions")
-    s.add_argument("--up", choices=["y", "z"], default="y", help="BVH up axis")
+    s.add_argument("--up", choices=["y", "z"], default=None,
+                   help="BVH and TRC up axis (default y: Pose2Sim's (X, Y, Z) = our (y, z, x))")  # fmt: skip
     s.set_defaults(func=cmd_export)
 
     try:

@@ -31,14 +31,13 @@ from scipy.spatial.transform import Rotation
 
 from tracker.body import Body
 from tracker.errors import FormatError, ModelError
+from tracker.io.axes import ZUP_TO_YUP
 
 #: File units per metre.
 UNIT_SCALE = {"m": 1.0, "cm": 100.0}
-#: World (Z-up) -> file axes: rows are the file's X, Y, Z in world coordinates.
-AXES = {
-    "y": np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),
-    "z": np.eye(3),
-}
+#: World (Z-up) -> file axes: rows are the file's X, Y, Z in world coordinates (Y-up: the one
+#: convention of every Y-up file, ``tracker.io.axes``).
+AXES = {"y": ZUP_TO_YUP, "z": np.eye(3)}
 #: Euler order (file axes) of the chains written as generic rotations.
 GENERIC_ORDER = "ZXY"
 _TOL = 1e-9

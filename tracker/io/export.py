@@ -14,7 +14,9 @@ import numpy as np
 from tracker.errors import FormatError
 
 #: Formats :func:`export_result` writes, with their default file name in the result folder.
-FORMATS = {"bvh": "motion.bvh", "mot": "motion.mot", "osim": "body.osim"}
+FORMATS = {"bvh": "motion.bvh", "mot": "motion.mot", "osim": "body.osim", "trc": "markers.trc"}
+#: The up axis of each format when none is given.
+DEFAULT_UP = {"bvh": "y", "trc": "y"}
 
 
 def export_result(
@@ -23,17 +25,17 @@ def export_result(
     out_path: str | os.PathLike | None = None,
     *,
     units: str = "cm",
-    up: str = "y",
+    up: str | None = None,
 ) -> Path:
-    """Write the tracked motion of a result folder as BVH or .mot.
+    """Write the tracked motion of a result folder as BVH, .mot, .osim or marker files.
 
     Args:
         result_dir: the result folder (q.csv, keypoints.trc, body.urdf).
         fmt: "bvh", "mot" (coordinates of the "osim" model) or "osim" (the body as an OpenSim
-            model).
+            model), "trc" (markers, ``tracker.io.markers``: Pose2Sim's Head).
         out_path: the file to write (default ``<result_dir>/`` and the name in FORMATS).
         units: BVH only: "cm" (default) or "m".
-        up: BVH only: "y" (default) or "z".
+        up: BVH and TRC: "y" (their default; Pose2Sim's axes, ``tracker.io.axes``) or "z".
 
     Returns:
         the path written.
@@ -66,13 +68,23 @@ def export_result(
     if not urdf.is_file():
         raise FormatError(f"{urdf}: missing; {fmt} export needs the body the run used")
     body = Body.from_urdf(urdf)
+    qs = _q_in_body_order(results, body, d / "q.csv")
+    up = DEFAULT_UP.get(fmt, "z") if up is None else up
+    if fmt == "trc":
+        from tracker.io.markers import export_markers
+        from tracker.io.trc import write_trc
+
+        names, points = export_markers(body, qs)
+        write_trc(
+            out, names, points, rate, times=results.frames / rate, up=up, frame_numbers=results.frames + 1
+        )
+        return out
     if fmt == "osim":
         from tracker.io.osim import write_osim
 
         return write_osim(out, body, name=d.name or "tracker")
     from tracker.io.bvh import write_bvh
 
-    qs = _q_in_body_order(results, body, d / "q.csv")
     write_bvh(out, body, qs, rate, units=units, up=up)
     return out
 

@@ -208,14 +208,19 @@ def _joint_xml(body: Body, data: pin.Data, jt: OsimJoint) -> str:
     if jt.model_joints == (1,):
         coords = "".join(_coordinate(n, -4 * np.pi, 4 * np.pi, False) for n in ROOT_COORDINATES[:3])
         coords += "".join(_coordinate(n, -100.0, 100.0, False) for n in ROOT_COORDINATES[3:])
-        axes = [(f"rotation{i + 1}", e, n) for i, (e, n) in enumerate(zip(np.eye(3)[[2, 0, 1]], ROOT_COORDINATES))]
-        axes += [(f"translation{i + 1}", e, n) for i, (e, n) in enumerate(zip(np.eye(3), ROOT_COORDINATES[3:]))]
+        # Z (tilt), X (list), Y (rotation), then the ground's X, Y, Z
+        rotations = zip(np.eye(3)[[2, 0, 1]], ROOT_COORDINATES[:3], strict=True)
+        axes = [(f"rotation{i + 1}", e, n) for i, (e, n) in enumerate(rotations)]
+        translations = zip(np.eye(3), ROOT_COORDINATES[3:], strict=True)
+        axes += [(f"translation{i + 1}", e, n) for i, (e, n) in enumerate(translations)]
     else:
         coords, axes = "", []
         used = []
         for j in jt.model_joints:
             iq = model.joints[j].idx_q
-            coords += _coordinate(model.names[j], model.lowerPositionLimit[iq], model.upperPositionLimit[iq], True)
+            coords += _coordinate(
+                model.names[j], model.lowerPositionLimit[iq], model.upperPositionLimit[iq], True
+            )
             a = S @ _axis(data, j)
             axes.append((f"rotation{len(axes) + 1}", a, model.names[j]))
             used.append(a)

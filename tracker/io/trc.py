@@ -11,8 +11,9 @@ Layout::
     1  0.000000  x y z  x y z ...
 
 In memory, points are always metres in the library's Z-up world (x forward, y left, z up).
-Files in mm or cm are scaled; Y-up files (OpenSim's habit: X forward, Y up, Z right) are read
-and written with ``up="y"``: ``(x, y, z)_zup = (X, -Z, Y)``.
+Files in mm or cm are scaled; Y-up files are read and written with ``up="y"`` in Pose2Sim's
+convention, the one every Y-up file of the library uses (``tracker.io.axes``): file
+``(X, Y, Z) = (y, z, x)`` of our world, so ``(x, y, z) = (Z, X, Y)``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import numpy as np
 
 from tracker.errors import FormatError
 from tracker.io.atomic import write_text_atomic
+from tracker.io.axes import from_y_up, to_y_up
 
 #: Metres per file unit.
 UNITS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}
@@ -97,7 +99,7 @@ def read_trc(path: str | os.PathLike, up: str = "z") -> Trc:
 
     Args:
         path: the ``.trc`` file.
-        up: ``"z"`` if the file is Z-up like our world, ``"y"`` for a Y-up (OpenSim) file.
+        up: ``"z"`` if the file is Z-up like our world, ``"y"`` for a Y-up file (Pose2Sim's axes, ``tracker.io.axes``).
 
     Returns:
         The trajectories in metres, Z-up.
@@ -193,7 +195,7 @@ def read_trc(path: str | os.PathLike, up: str = "z") -> Trc:
         )
     P = np.array(rows, dtype=np.float64).reshape(len(rows), n_markers, 3) * UNITS[units]
     if up == "y":
-        P = np.stack([P[..., 0], -P[..., 2], P[..., 1]], axis=-1)
+        P = from_y_up(P)
     arrays = [P, np.array(times, dtype=np.float64), np.array(frames, dtype=np.int64)]
     for a in arrays:
         a.flags.writeable = False
@@ -241,7 +243,7 @@ def _to_file(path, points: np.ndarray, n_markers: int, units: str, up: str) -> n
     if np.isinf(P).any():
         raise FormatError(f"{path}: infinite coordinate (use NaN for a missing marker)")
     if up == "y":
-        P = np.stack([P[..., 0], P[..., 2], -P[..., 1]], axis=-1)
+        P = to_y_up(P)
     return P / UNITS[units]
 
 
@@ -257,7 +259,7 @@ class TrcWriter:
         names: the K marker names.
         rate: frame rate, Hz.
         units: file units, ``"m"``, ``"mm"`` or ``"cm"``; appended points are metres anyway.
-        up: ``"z"`` to write our Z-up axes, ``"y"`` for a Y-up (OpenSim) file.
+        up: ``"z"`` to write our Z-up axes, ``"y"`` for a Y-up file (Pose2Sim's axes, ``tracker.io.axes``).
         decimals: digits after the decimal point (10 keeps 1e-10 m in metres).
     """
 
@@ -351,7 +353,7 @@ def write_trc(
         rate: frame rate, Hz.
         times: (F,) seconds; default ``arange(F) / rate``.
         units: file units, ``"m"``, ``"mm"`` or ``"cm"``.
-        up: ``"z"`` to keep our axes, ``"y"`` to write a Y-up (OpenSim) file.
+        up: ``"z"`` to keep our axes, ``"y"`` to write a Y-up file (Pose2Sim's axes, ``tracker.io.axes``).
         frame_numbers: (F,) ints for the ``Frame#`` column; default 1..F.
         decimals: digits after the decimal point.
     """

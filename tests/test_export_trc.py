@@ -1,0 +1,90 @@
+"""Marker export for Pose2Sim: ``tracker export --format trc`` (Y-up, Pose2Sim's Head)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_export_mot import write_result
+
+from tracker.body import Body
+from tracker.io import bvh
+from tracker.io.axes import ZUP_TO_YUP, from_y_up, to_y_up
+from tracker.io.export import export_result
+from tracker.io.markers import top_of_head
+from tracker.io.trc import read_trc
+
+
+@pytest.fixture(scope="module")
+def body() -> Body:
+    return Body.from_urdf(None)
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory, body):
+    rng = np.random.default_rng(5)
+    qs = np.stack([body.random_configuration(rng, spread=0.6) for _ in range(5)])
+    return write_result(tmp_path_factory.mktemp("trc") / "result", body, qs, rate=60.0, first_frame=2)
+
+
+def test_one_y_up_convention_is_pose2sims_zup2yup():
+    p = np.array([[1.0, 2.0, 3.0]])
+    # Pose2Sim's zup2yup: (X, Y, Z) = (y, z, x)
+    np.testing.assert_array_equal(to_y_up(p), [[2.0, 3.0, 1.0]])
+    np.testing.assert_array_equal(from_y_up(to_y_up(p)), p)
+    assert np.linalg.det(ZUP_TO_YUP) == pytest.approx(1.0)  # a rotation, no mirror
+    np.testing.assert_array_equal(bvh.AXES["y"], ZUP_TO_YUP)
+
+
+def test_trc_export_is_y_up_keypoints_with_the_top_of_the_head(result, body):
+    path = export_result(result, "trc")
+    assert path == result / "markers.trc"
+    ours = read_trc(result / "keypoints.trc")
+    raw = read_trc(path)  # as it is in the file
+    back = read_trc(path, up="y")
+    assert raw.names == ours.names and raw.rate == 60.0
+    np.testing.assert_array_equal(raw.frame_numbers, ours.frame_numbers)
+    np.testing.assert_allclose(raw.points, to_y_up(back.points), atol=1e-12)
+    # the file's Y is our z: the head is above the ankles
+    head = ours.names.index("Head")
+    others = [i for i, n in enumerate(ours.names) if n != "Head"]
+    np.testing.assert_allclose(back.points[:, others], ours.points[:, others], atol=1e-9)
+    from tracker.io.qcsv import read_q_csv
+
+    _, qs, _ = read_q_csv(result / "q.csv")
+    top = top_of_head(body, qs)
+    np.testing.assert_allclose(back.points[:, head], top, atol=1e-9)
+    neck = ours.names.index("Neck")
+    # Pose2Sim's Head is the top of the head: farther from Neck than our head centre
+    assert np.all(
+        np.linalg.norm(top - ours.points[:, neck], axis=1)
+        > np.linalg.norm(ours.points[:, head] - ours.points[:, neck], axis=1) + 0.05
+    )
+
+
+def test_trc_export_keeps_z_up_when_asked(result):
+    path = export_result(result, "trc", result / "z.trc", up="z")
+    ours = read_trc(result / "keypoints.trc")
+    np.testing.assert_allclose(read_trc(path).points[:, 0], ours.points[:, 0], atol=1e-9)  # Hip
+
+
+def _pose2sim_available() -> bool:
+    return all(importlib.util.find_spec(m) is not None for m in ("opensim", "Pose2Sim"))
+
+
+@pytest.mark.skipif(not _pose2sim_available(), reason="needs opensim and Pose2Sim (pip install pose2sim)")
+def test_pose2sim_ik_on_our_y_up_trc_gives_our_pelvis(tmp_path):
+    # Pose2Sim's own scaling + IK (Halpe26) on our exported TRC: the hip joint centres within
+    # 5 cm of our root, the pelvis tilt within 10 degrees of ours (the issue's targets; measured
+    # 2.2 cm and 1.6 degrees on the walk clip, bench/pose2sim_ik.py)
+    spec = importlib.util.spec_from_file_location(
+        "pose2sim_ik", Path(__file__).resolve().parent.parent / "bench" / "pose2sim_ik.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    figures = bench.run(20, tmp_path)
+    assert figures["hip_centres_vs_root_m_max"] < 0.05
+    assert figures["tilt_diff_deg_max_abs"] < 10.0
+    assert 0.7 < figures["pelvis_height_m"] < 1.2
