@@ -113,10 +113,10 @@ def motion(body) -> np.ndarray:
 
 
 def _model_joint_positions(body: Body, q: np.ndarray, skeleton) -> np.ndarray:
-    """World positions of each BVH joint's model joint origin, metres."""
+    """World positions of each BVH joint's model joint origin (a rigid part's origin), metres."""
     data = body.model.createData()
     pin.forwardKinematics(body.model, data, q)
-    return np.array([data.oMi[j.model_joints[0]].translation for j in skeleton.joints])
+    return np.array([(data.oMi[j.model_joints[0]] * j.joint2part).translation for j in skeleton.joints])
 
 
 # --- tests ---------------------------------------------------------------------------------------
@@ -133,23 +133,30 @@ def test_bvh_parses_back_with_the_hierarchy_frames_and_channels(tmp_path, body, 
     root = bvh["joints"][0]
     assert root["name"] == "pelvis" and root["parent"] == -1
     assert root["channels"][:3] == ["Xposition", "Yposition", "Zposition"] and len(root["channels"]) == 6
-    # the default body: 13 chains of 1-3 revolute joints under the root, every DOF in a channel
-    assert len(bvh["joints"]) == 14
-    covered = sorted(j for jt in skeleton.joints[1:] for j in jt.model_joints)
+    # the default body: 13 chains of 1-3 revolute joints under the root, every DOF in one
+    # channel and no channel always zero; the rigid hands and feet are joints without channels
+    assert len(bvh["joints"]) == 18
+    covered = sorted(j for jt in skeleton.joints[1:] if jt.channels for j in jt.model_joints)
     assert covered == list(range(2, body.model.njoints))
-    assert all(len(j["channels"]) == 3 for j in bvh["joints"][1:])  # padded for Blender
-    names = {j["name"] for j in bvh["joints"]}
-    assert {"thigh_l", "shank_r", "upper_arm_l", "forearm_r", "head", "torso"} <= names
+    assert skeleton.n_channels == 6 + len(body.joint_names)
+    assert np.all(np.ptp(bvh["motion"], axis=0) > 0)
+    names = {j["name"]: j for j in bvh["joints"]}
+    assert {"thigh_l", "shank_r", "upper_arm_l", "forearm_r", "head", "torso"} <= set(names)
+    for part in ("hand_l", "hand_r", "foot_l", "foot_r"):
+        assert names[part]["channels"] == [] and names[part]["end"] is not None
 
 
-@pytest.mark.parametrize(("units", "up", "pad"), [("cm", "y", True), ("m", "z", False), ("m", "y", True)])
-def test_bvh_forward_kinematics_reproduces_the_joint_positions(tmp_path, body, motion, units, up, pad):
-    write_bvh(tmp_path / "m.bvh", body, motion, rate=25.0, units=units, up=up, pad=pad)
-    skeleton = bvh_skeleton(body, units=units, up=up, pad=pad)
+@pytest.mark.parametrize(
+    ("units", "up", "pad", "rest"),
+    [("cm", "y", False, "tpose"), ("m", "z", False, "zero"), ("m", "y", True, "tpose"), ("cm", "y", True, "zero")],
+)
+def test_bvh_forward_kinematics_reproduces_the_joint_positions(tmp_path, body, motion, units, up, pad, rest):
+    write_bvh(tmp_path / "m.bvh", body, motion, rate=25.0, units=units, up=up, pad=pad, rest=rest)
+    skeleton = bvh_skeleton(body, units=units, up=up, pad=pad, rest=rest)
     bvh = parse_bvh((tmp_path / "m.bvh").read_text())
     M, scale = AXES[up], UNIT_SCALE[units]
     if not pad:
-        assert any(len(j["channels"]) < 3 for j in bvh["joints"][1:])
+        assert any(0 < len(j["channels"]) < 3 for j in bvh["joints"][1:])
     for f in range(len(motion)):
         p_file, ends = bvh_fk(bvh, f)
         p_world = p_file @ M / scale  # file -> world (M is a rotation)
@@ -162,7 +169,7 @@ def test_bvh_forward_kinematics_reproduces_the_joint_positions(tmp_path, body, m
         )
         # End Sites ride on their links: the foot tip keeps its distance to the knee
         has_end = ~np.isnan(ends[:, 0])
-        assert has_end.sum() == 5  # head, two forearms, two shanks
+        assert has_end.sum() == 5  # head, two hands, two feet
         lengths = np.linalg.norm(ends[has_end] - p_file[has_end], axis=1) / scale
         rest = np.array(
             [np.linalg.norm(j.end_site) / scale for j in skeleton.joints if j.end_site is not None]
@@ -175,8 +182,8 @@ def test_bvh_fk_would_catch_a_wrong_channel_sign(tmp_path, body, motion):
     write_bvh(tmp_path / "m.bvh", body, motion, rate=30.0)
     skeleton = bvh_skeleton(body)
     bvh = parse_bvh((tmp_path / "m.bvh").read_text())
-    col = sum(len(j.channels) for j in skeleton.joints[:10])  # first channel of thigh_l
-    assert skeleton.joints[10].name == "thigh_l"
+    thigh = [j.name for j in skeleton.joints].index("thigh_l")
+    col = sum(len(j.channels) for j in skeleton.joints[:thigh])  # first channel of thigh_l
     bvh["motion"][:, col] *= -1
     p_file, _ = bvh_fk(bvh, 0)
     expected = _model_joint_positions(body, motion[0], skeleton)

@@ -185,4 +185,5 @@ def test_real_opensim_moves_the_model_onto_keypoints_trc(exported, body):
         for k, name in enumerate(trc.names):
             p = model.getMarkerSet().get(name).getLocationInGround(state).to_numpy()
             worst = max(worst, float(np.linalg.norm(p - target[f, k])))
+    print(f"opensim: worst marker {worst * 1000:.6f} mm")
     assert worst < MARKER_TOL, f"worst marker error {worst * 1000:.3f} mm"

@@ -309,7 +309,8 @@ def cmd_demo(args) -> int:
 def cmd_export(args) -> int:
     from tracker.io.export import export_result
 
-    print(f"wrote {export_result(args.result, args.format, args.out, units=args.units, up=args.up)}")
+    out = export_result(args.result, args.format, args.out, units=args.units, up=args.up, rest=args.rest)
+    print(f"wrote {out}")
     return 0
 
 
@@ -396,8 +397,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--format", choices=["bvh", "mot", "osim", "trc"], required=True,
                    help="bvh: animation for Blender/MotionBuilder; osim: the body as an OpenSim model; "
                         "mot: its coordinates (loads onto the osim model); trc: markers for Pose2Sim")  # fmt: skip
-    s.add_argument("--out", default=None, help="file to write (default result/motion.<format>, result/body.osim)")
-    s.add_argument("--units", choices=["cm", "m"], default="cm", help="BVH offsets and positions")
+    s.add_argument("--out", default=None, help="file to write (default in result/: motion.bvh, motion.mot, body.osim, markers.trc)")
+    s.add_argument("--units", choices=["cm", "m"], default="cm",
+                   help="BVH offsets and positions: centimetres (default; Blender: import scale 0.01) or metres")  # fmt: skip
+    s.add_argument("--rest", choices=["tpose", "zero"], default="tpose",
+                   help="BVH rest pose: T-pose (default, for retargeting) or the body's neutral pose")  # fmt: skip
     s.add_argument("--up", choices=["y", "z"], default=None,
                    help="BVH and TRC up axis (default y: Pose2Sim's (X, Y, Z) = our (y, z, x))")  # fmt: skip
     s.set_defaults(func=cmd_export)

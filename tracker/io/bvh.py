@@ -3,15 +3,21 @@
 Hierarchy: the free-flyer becomes the ROOT (6 channels: positions, then three rotations); each
 chain of 1-3 revolute joints that share an origin (zero translation between them, no branch)
 becomes one BVH JOINT named after its child link (``thigh_l``, ``forearm_r``, ...), with
-``OFFSET`` the placement of its first joint in the parent's frame. Leaves get an ``End Site``
-at the farthest keypoint or cone end of their link.
+``OFFSET`` the placement of its first joint in the parent's frame. Rigid parts (hands, feet)
+are joints without channels at their origin (wrist, ankle), so the forearm and shank bones end
+there. Leaves get an ``End Site`` at their part's farthest keypoint (the big toe, Head) or, with
+none beyond 2 cm, its farthest cone end (the tip of the hand).
 
-Rotation channels. A chain whose joint axes are distinct +-x/y/z axes and whose placements carry
-no rotation (the shipped body) is written exactly: one channel per joint, in chain order, value
-``+-q`` in degrees (BVH composes ``R = R(ch1) R(ch2) R(ch3)``, the same order as the chain).
-By default every joint is padded to three rotation channels (the missing axes, always 0),
-because Blender's importer and most BVH tools accept only three. Any other chain (rotated
-placements, tilted axes) is written as intrinsic Z-X-Y Euler angles of its local rotation.
+Rest pose (``rest``): "tpose" (default) turns the arms, from the shoulder down, horizontal and
+away from the body in the hierarchy's offsets (palms down), the rest retargeting tools expect;
+"zero" keeps the body's neutral pose (arms down).
+
+Rotation channels. A chain whose joint axes are distinct +-x/y/z axes in its BVH frame and
+whose placements carry no rotation (the shipped body, but for the shoulders of a T-pose) is
+written exactly: one channel per joint, in chain order, value ``+-q`` in degrees (BVH composes
+``R = R(ch1) R(ch2) R(ch3)``, the same order as the chain). No channel is always zero (``pad``
+adds the missing axes for tools that need three). Any other chain (rotated placements, tilted
+axes, the T-pose shoulders) is written as intrinsic Z-X-Y Euler angles of its local rotation.
 
 Units and axes (BVH has no field for them): offsets and root positions in centimetres by
 default (``units="m"`` for metres), Y-up by default (BVH's habit, what Blender's importer
@@ -22,7 +28,7 @@ z up). ``up="z"`` keeps the world axes. See docs/formats.md.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +38,7 @@ from scipy.spatial.transform import Rotation
 from tracker.body import Body
 from tracker.errors import FormatError, ModelError
 from tracker.io.axes import ZUP_TO_YUP
+from tracker.io.bvh_parts import end_site, rigid_parts, tpose_rotations
 
 #: File units per metre.
 UNIT_SCALE = {"m": 1.0, "cm": 100.0}
@@ -57,6 +64,10 @@ class BvhJoint:
         signs: per channel, the sign of q (exact chains), 0 for a padded channel.
         q_index: per channel, the q index it reads (exact chains), -1 for a padded channel.
         end_site: (3,) End Site offset (file units and axes) or None.
+        link2bvh: (3, 3) rotation from the link frame to the joint's BVH frame (identity but in
+            the arms of a T-pose rest): a link-frame vector v is ``link2bvh @ v`` there.
+        joint2part: placement of the part in its model joint's frame (rigid parts; identity for
+            the others).
     """
 
     name: str
@@ -68,6 +79,8 @@ class BvhJoint:
     signs: tuple[int, ...]
     q_index: tuple[int, ...]
     end_site: np.ndarray | None
+    link2bvh: np.ndarray = field(default_factory=lambda: np.eye(3))
+    joint2part: pin.SE3 = field(default_factory=pin.SE3.Identity)
 
 
 @dataclass(frozen=True)
@@ -161,47 +174,36 @@ def _chains(model: pin.Model) -> list[list[int]]:
     return chains
 
 
-def _end_site(body: Body, joint: int) -> np.ndarray | None:
-    """Farthest keypoint or cone end attached to ``joint``, in the joint frame (metres)."""
-    model = body.model
-    points = []
-    names = set(body.keypoint_names)
-    for f in model.frames:
-        if f.parentJoint == joint and f.name in names:
-            points.append(f.placement.translation)
-    for c in body.cones:
-        f = model.frames[c.frame_id]
-        if f.parentJoint == joint:
-            points.append(f.placement.act(np.array([0.0, 0.0, c.shape.z2])))
-            points.append(f.placement.act(np.array([0.0, 0.0, c.shape.z1])))
-    if not points:
-        return None
-    points = np.array(points)
-    return points[int(np.argmax(np.linalg.norm(points, axis=1)))]
-
-
-def bvh_skeleton(body: Body, units: str = "cm", up: str = "y", pad: bool = True) -> BvhSkeleton:
+def bvh_skeleton(
+    body: Body, units: str = "cm", up: str = "y", pad: bool = False, rest: str = "tpose"
+) -> BvhSkeleton:
     """The BVH hierarchy of a body.
 
     Args:
         body: the body (free-flyer root, 1-DOF revolute joints).
         units: "cm" or "m", the unit of offsets and root positions in the file.
         up: "y" (BVH's habit, Blender) or "z" (the library's world axes).
-        pad: give every joint three rotation channels (padding with zero channels).
+        pad: give every revolute joint three rotation channels (padding with zero channels).
+        rest: "tpose" (the file's rest pose has the arms horizontal, palms down) or "zero" (the
+            rest pose is the body's neutral pose, arms down).
 
     Raises:
         ModelError: a joint the format cannot hold (prismatic, multi-DOF, no free-flyer root).
-        ValueError: unknown units or up axis.
+        ValueError: unknown units, up axis or rest pose.
     """
     if units not in UNIT_SCALE:
         raise ValueError(f"units must be one of {sorted(UNIT_SCALE)}, got {units!r}")
     if up not in AXES:
         raise ValueError(f"up must be 'y' or 'z', got {up!r}")
+    if rest not in ("tpose", "zero"):
+        raise ValueError(f"rest must be 'tpose' or 'zero', got {rest!r}")
     model = body.model
     M, scale = AXES[up], UNIT_SCALE[units]
     data = model.createData()
     pin.forwardKinematics(model, data, pin.neutral(model))
     _check_joints(model, data)
+    link2bvh = tpose_rotations(body) if rest == "tpose" else {}
+    eye = np.eye(3)
 
     # root rotation order: world yaw (z), pitch (y), roll (x) in file axes
     root_order = "".join("XYZ"[int(np.argmax(np.abs(M @ e)))] for e in np.eye(3)[::-1])
@@ -213,17 +215,30 @@ def bvh_skeleton(body: Body, units: str = "cm", up: str = "y", pad: bool = True)
                            np.zeros(3), root_channels, (1,), False, (), (), None))  # fmt: skip
     used = {joints[0].name}
     has_child = {0: False}
+    part_of: dict[int, str | None] = {
+        0: _link_name(model, 1) if model.existFrame(_link_name(model, 1)) else None
+    }
+
+    def unique(name: str) -> str:
+        while name in used:
+            name += "_"
+        used.add(name)
+        return name
+
     for chain in chains:
         first, last = chain[0], chain[-1]
         parent = last_of_chain[model.parents[first]]
         has_child[parent] = True
+        A_p = joints[parent].link2bvh
+        A = link2bvh.get(last, eye)
         placements = [model.jointPlacements[j] for j in chain]
-        axes = [M @ _joint_axis(data, j) for j in chain]
+        axes = [M @ A_p @ _joint_axis(data, j) for j in chain]
         letters = [_axis_letter(a) for a in axes]
         exact = (
             all(L is not None for L in letters)
             and len({L[0] for L in letters}) == len(letters)
-            and all(np.abs(P.rotation - np.eye(3)).max() < _TOL for P in placements)
+            and all(np.abs(P.rotation - eye).max() < _TOL for P in placements)
+            and np.abs(A_p - A).max() < _TOL
         )
         if exact:
             channels = [f"{L[0]}rotation" for L in letters]
@@ -238,21 +253,28 @@ def bvh_skeleton(body: Body, units: str = "cm", up: str = "y", pad: bool = True)
         else:
             channels = [f"{a}rotation" for a in GENERIC_ORDER]
             signs, q_index = [], []
-        name = _link_name(model, last)
-        while name in used:
-            name += "_"
-        used.add(name)
-        offset = M @ placements[0].translation * scale
-        joints.append(BvhJoint(name, parent, offset, tuple(channels), tuple(chain), exact,
-                               tuple(signs), tuple(q_index), None))  # fmt: skip
-        last_of_chain[last] = len(joints) - 1
-        has_child[len(joints) - 1] = False
+        link = _link_name(model, last)
+        offset = M @ A_p @ placements[0].translation * scale
+        joints.append(BvhJoint(unique(link), parent, offset, tuple(channels), tuple(chain), exact,
+                               tuple(signs), tuple(q_index), None, A))  # fmt: skip
+        index = len(joints) - 1
+        last_of_chain[last] = index
+        has_child[index] = False
+        part_of[index] = link
+        # rigid parts on this joint (hands, feet): joints without channels
+        for f, cone in rigid_parts(body, last):
+            A_part = A @ f.placement.rotation
+            joints.append(BvhJoint(unique(cone.name), index, M @ A @ f.placement.translation * scale, (),
+                                   (last,), True, (), (), None, A_part, f.placement))  # fmt: skip
+            has_child[index] = True
+            has_child[len(joints) - 1] = False
+            part_of[len(joints) - 1] = cone.name
     # End Sites on the leaves
     for i, jt in enumerate(joints):
         if not has_child.get(i, False):
-            p = _end_site(body, jt.model_joints[-1])
+            p = end_site(body, jt.model_joints[-1], part_of.get(i), jt.joint2part)
             if p is not None:
-                joints[i] = replace(jt, end_site=M @ p * scale)
+                joints[i] = replace(jt, end_site=M @ jt.link2bvh @ p * scale)
     return BvhSkeleton(tuple(joints), scale, units, M)
 
 
@@ -277,7 +299,7 @@ def bvh_motion(skeleton: BvhSkeleton, body: Body, qs: np.ndarray) -> np.ndarray:
     cols.append(qs[:, :3] @ M.T * skeleton.scale)
     root_order = "".join(c[0] for c in skeleton.joints[0].channels[3:])
     cols.append(_euler_deg(M @ R_root @ M.T, root_order))
-    generic = [j for j in skeleton.joints[1:] if not j.exact]
+    generic = [j for j in skeleton.joints[1:] if not j.exact and j.channels]
     local = {}
     if generic:
         data = model.createData()
@@ -291,6 +313,8 @@ def bvh_motion(skeleton: BvhSkeleton, body: Body, qs: np.ndarray) -> np.ndarray:
                     R = R @ data.liMi[j].rotation
                 local[jt.name][f] = R
     for jt in skeleton.joints[1:]:
+        if not jt.channels:
+            continue
         if jt.exact:
             idx = np.array(jt.q_index)
             signs = np.array(jt.signs, float)
@@ -298,7 +322,8 @@ def bvh_motion(skeleton: BvhSkeleton, body: Body, qs: np.ndarray) -> np.ndarray:
             cols.append(np.where(idx >= 0, vals, 0.0))
         else:
             order = "".join(c[0] for c in jt.channels)
-            cols.append(_euler_deg(M @ local[jt.name] @ M.T, order))
+            A_p = skeleton.joints[jt.parent].link2bvh
+            cols.append(_euler_deg(M @ A_p @ local[jt.name] @ jt.link2bvh.T @ M.T, order))
     return np.concatenate(cols, axis=1)
 
 
@@ -326,7 +351,7 @@ def format_bvh(skeleton: BvhSkeleton, motion: np.ndarray, rate: float) -> str:
         lines.append(f"{pad}{'ROOT' if jt.parent < 0 else 'JOINT'} {jt.name}")
         lines.append(f"{pad}{{")
         lines.append(f"{pad}\tOFFSET {_vec(jt.offset)}")
-        lines.append(f"{pad}\tCHANNELS {len(jt.channels)} {' '.join(jt.channels)}")
+        lines.append(f"{pad}\tCHANNELS {' '.join((str(len(jt.channels)), *jt.channels))}")
         kids = skeleton.children(i)
         for k in kids:
             emit(k, depth + 1)
@@ -345,7 +370,7 @@ def format_bvh(skeleton: BvhSkeleton, motion: np.ndarray, rate: float) -> str:
 
 
 def _vec(v: np.ndarray) -> str:
-    return " ".join(f"{float(x):.6f}" for x in v)
+    return " ".join(f"{float(x):.6f}" for x in np.round(np.asarray(v, float), 6) + 0.0)
 
 
 def write_bvh(
@@ -356,7 +381,8 @@ def write_bvh(
     *,
     units: str = "cm",
     up: str = "y",
-    pad: bool = True,
+    pad: bool = False,
+    rest: str = "tpose",
 ) -> BvhSkeleton:
     """Write a motion of the body as a BVH file.
 
@@ -367,7 +393,10 @@ def write_bvh(
         rate: frame rate, Hz.
         units: "cm" (default) or "m" for offsets and root positions.
         up: "y" (default, BVH's habit) or "z".
-        pad: three rotation channels per joint (default; Blender needs it).
+        pad: three rotation channels per revolute joint, padding with always-zero ones (for
+            tools that need them; off by default).
+        rest: "tpose" (default: the rest pose has the arms horizontal, palms down, what
+            retargeting tools expect) or "zero" (the body's neutral pose, arms down).
 
     Returns:
         the skeleton written (joints, channels, scale, axes).
@@ -377,7 +406,7 @@ def write_bvh(
         raise FormatError(
             f"{path}: cannot export non-finite q (frame {int(np.argwhere(~np.isfinite(qs))[0, 0])})"
         )
-    skeleton = bvh_skeleton(body, units=units, up=up, pad=pad)
+    skeleton = bvh_skeleton(body, units=units, up=up, pad=pad, rest=rest)
     text = format_bvh(skeleton, bvh_motion(skeleton, body, qs), rate)
     Path(path).write_text(text)
     return skeleton

@@ -26,6 +26,7 @@ def export_result(
     *,
     units: str = "cm",
     up: str | None = None,
+    rest: str = "tpose",
 ) -> Path:
     """Write the tracked motion of a result folder as BVH, .mot, .osim or marker files.
 
@@ -35,6 +36,7 @@ def export_result(
             model), "trc" (markers, ``tracker.io.markers``: Pose2Sim's Head).
         out_path: the file to write (default ``<result_dir>/`` and the name in FORMATS).
         units: BVH only: "cm" (default) or "m".
+        rest: BVH only: "tpose" (default) or "zero" (``tracker.io.bvh.bvh_skeleton``).
         up: BVH and TRC: "y" (their default; Pose2Sim's axes, ``tracker.io.axes``) or "z".
 
     Returns:
@@ -85,7 +87,7 @@ def export_result(
         return write_osim(out, body, name=d.name or "tracker")
     from tracker.io.bvh import write_bvh
 
-    write_bvh(out, body, qs, rate, units=units, up=up)
+    write_bvh(out, body, qs, rate, units=units, up=up, rest=rest)
     return out
 
 
