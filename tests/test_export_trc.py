@@ -88,3 +88,36 @@ def test_pose2sim_ik_on_our_y_up_trc_gives_our_pelvis(tmp_path):
     assert figures["hip_centres_vs_root_m_max"] < 0.05
     assert figures["tilt_diff_deg_max_abs"] < 10.0
     assert 0.7 < figures["pelvis_height_m"] < 1.2
+
+
+def test_c3d_export_reads_back_as_the_trc_markers_in_millimetres(result):
+    ezc3d = pytest.importorskip("ezc3d", reason="C3D export needs ezc3d")
+    path = export_result(result, "c3d")
+    assert path == result / "markers.c3d"
+    c3d = ezc3d.c3d(str(path))
+    point = c3d["parameters"]["POINT"]
+    assert point["UNITS"]["value"] == ["mm"] and point["RATE"]["value"][0] == 60.0
+    assert c3d["header"]["points"]["first_frame"] == 3  # the run's first frame (2), 1-based
+    trc = read_trc(export_result(result, "trc", result / "z.trc", up="z"))
+    assert tuple(point["LABELS"]["value"]) == trc.names
+    mm = np.transpose(c3d["data"]["points"][:3], (2, 1, 0))
+    # float32 in the file: 1e-4 mm at a few metres
+    np.testing.assert_allclose(mm / 1000.0, trc.points, atol=1e-6)
+    from tracker.io.c3d import read_c3d
+
+    np.testing.assert_allclose(read_c3d(path).points, trc.points, atol=1e-6)
+
+
+def test_c3d_writes_a_missing_marker_as_invalid_and_y_up_on_request(tmp_path):
+    pytest.importorskip("ezc3d", reason="C3D export needs ezc3d")
+    from tracker.io.c3d import read_c3d, write_c3d
+
+    rng = np.random.default_rng(2)
+    P = rng.normal(size=(4, 3, 3))
+    P[1, 2] = np.nan
+    write_c3d(tmp_path / "y.c3d", ["a", "b", "c"], P, 50.0, up="y")
+    back = read_c3d(tmp_path / "y.c3d", up="y")
+    assert np.isnan(back.points[1, 2]).all() and np.isnan(back.points).sum() == 3
+    np.testing.assert_allclose(back.points[~np.isnan(P)], P[~np.isnan(P)], atol=1e-6)
+    raw = read_c3d(tmp_path / "y.c3d")
+    np.testing.assert_allclose(raw.points[0], to_y_up(P[0]), atol=1e-6)

@@ -5,7 +5,7 @@
     tracker synth --motion walk --out take/        render a synthetic take (a shipped clip or a TRC)
     tracker track take/ --init init.trc --out result/
     tracker eval result/ --truth take/truth.trc
-    tracker export result/ --format bvh|mot|osim|trc  BVH, OpenSim model and coordinates, markers
+    tracker export result/ --format bvh|mot|osim|trc|c3d  BVH, OpenSim, markers
     tracker view / overlay                         (optional extra ``viz``)
 
 Errors on bad input print one line naming the file, field or option and exit with status 2;
@@ -394,16 +394,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("export", help="write the tracked motion as BVH (animation) or for OpenSim")
     s.add_argument("result", help="result folder")
-    s.add_argument("--format", choices=["bvh", "mot", "osim", "trc"], required=True,
+    s.add_argument("--format", choices=["bvh", "mot", "osim", "trc", "c3d"], required=True,
                    help="bvh: animation for Blender/MotionBuilder; osim: the body as an OpenSim model; "
-                        "mot: its coordinates (loads onto the osim model); trc: markers for Pose2Sim")  # fmt: skip
-    s.add_argument("--out", default=None, help="file to write (default in result/: motion.bvh, motion.mot, body.osim, markers.trc)")
+                        "mot: its coordinates (loads onto the osim model); trc, c3d: markers (Pose2Sim's Head)")  # fmt: skip
+    s.add_argument("--out", default=None, help="file to write (default in result/: motion.bvh, motion.mot, body.osim, markers.trc|c3d)")
     s.add_argument("--units", choices=["cm", "m"], default="cm",
                    help="BVH offsets and positions: centimetres (default; Blender: import scale 0.01) or metres")  # fmt: skip
     s.add_argument("--rest", choices=["tpose", "zero"], default="tpose",
                    help="BVH rest pose: T-pose (default, for retargeting) or the body's neutral pose")  # fmt: skip
     s.add_argument("--up", choices=["y", "z"], default=None,
-                   help="BVH and TRC up axis (default y: Pose2Sim's (X, Y, Z) = our (y, z, x))")  # fmt: skip
+                   help="up axis of BVH, TRC (default y: Pose2Sim's (X, Y, Z) = our (y, z, x)) and C3D (default z)")  # fmt: skip
     s.set_defaults(func=cmd_export)
 
     try:

@@ -14,7 +14,13 @@ import numpy as np
 from tracker.errors import FormatError
 
 #: Formats :func:`export_result` writes, with their default file name in the result folder.
-FORMATS = {"bvh": "motion.bvh", "mot": "motion.mot", "osim": "body.osim", "trc": "markers.trc"}
+FORMATS = {
+    "bvh": "motion.bvh",
+    "mot": "motion.mot",
+    "osim": "body.osim",
+    "trc": "markers.trc",
+    "c3d": "markers.c3d",
+}
 #: The up axis of each format when none is given.
 DEFAULT_UP = {"bvh": "y", "trc": "y"}
 
@@ -33,11 +39,12 @@ def export_result(
     Args:
         result_dir: the result folder (q.csv, keypoints.trc, body.urdf).
         fmt: "bvh", "mot" (coordinates of the "osim" model) or "osim" (the body as an OpenSim
-            model), "trc" (markers, ``tracker.io.markers``: Pose2Sim's Head).
+            model), "trc" or "c3d" (markers, ``tracker.io.markers``: Pose2Sim's Head).
         out_path: the file to write (default ``<result_dir>/`` and the name in FORMATS).
         units: BVH only: "cm" (default) or "m".
         rest: BVH only: "tpose" (default) or "zero" (``tracker.io.bvh.bvh_skeleton``).
-        up: BVH and TRC: "y" (their default; Pose2Sim's axes, ``tracker.io.axes``) or "z".
+        up: BVH, TRC, C3D: "y" (Pose2Sim's axes, ``tracker.io.axes``; the default of BVH and
+            TRC) or "z" (the default of C3D, the labs' habit).
 
     Returns:
         the path written.
@@ -81,6 +88,12 @@ def export_result(
             out, names, points, rate, times=results.frames / rate, up=up, frame_numbers=results.frames + 1
         )
         return out
+    if fmt == "c3d":
+        from tracker.io.c3d import write_c3d
+        from tracker.io.markers import export_markers
+
+        names, points = export_markers(body, qs)
+        return write_c3d(out, names, points, rate, first_frame=int(results.frames[0]) + 1, up=up)
     if fmt == "osim":
         from tracker.io.osim import write_osim
 
