@@ -34,8 +34,9 @@ from tracker.io.qcsv import q_names  # noqa: E402
 from tracker.io.trc import write_trc  # noqa: E402
 
 
-def run(frames: int, out: Path) -> dict:
-    """Fit the walk clip, export the TRC, run Pose2Sim's scaling and IK; the pelvis figures."""
+def run(frames: int, out: Path, up: str = "y") -> dict:
+    """Fit the walk clip, export the TRC (``up``: "y", or "z" to see what a Z-up file gives),
+    run Pose2Sim's scaling and IK; the pelvis figures."""
     import logging
 
     from Pose2Sim import kinematics
@@ -51,7 +52,7 @@ def run(frames: int, out: Path) -> dict:
     rate = clip.rate
     names, points = export_markers(body, qs)
     trc = out / "walk_yup.trc"
-    write_trc(trc, names, points, rate, up="y")
+    write_trc(trc, names, points, rate, up=up)
     setup = kinematics.get_opensim_setup_dir()
     t0 = time.perf_counter()
     kinematics.perform_scaling(trc, "HALPE_26", out, setup, use_simple_model=True,
@@ -115,10 +116,13 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=60, help="frames of the walk clip")
     p.add_argument("--out", type=Path, default=Path("/tmp/pose2sim_ik"), help="work folder")
+    p.add_argument("--up", choices=["y", "z"], default="y", help="axes of the TRC given to Pose2Sim")
     args = p.parse_args()
-    figures = run(args.frames, args.out)
+    figures = run(args.frames, args.out, args.up)
     print(f"machine: {platform.node()} {platform.machine()} python {platform.python_version()}")
-    print(f"settings: walk clip, {figures['frames']} frames, Pose2Sim HALPE_26, simple model")
+    print(
+        f"settings: walk clip, {figures['frames']} frames, {args.up}-up TRC, Pose2Sim HALPE_26, simple model"
+    )
     print(f"{'figure':32s} value")
     for k, v in figures.items():
         print(f"{k:32s} {v:.4f}" if isinstance(v, float) else f"{k:32s} {v}")
