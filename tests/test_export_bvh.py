@@ -134,12 +134,18 @@ def test_bvh_parses_back_with_the_hierarchy_frames_and_channels(tmp_path, body, 
     assert root["name"] == "pelvis" and root["parent"] == -1
     assert root["channels"][:3] == ["Xposition", "Yposition", "Zposition"] and len(root["channels"]) == 6
     # the default body: 13 chains of 1-3 revolute joints under the root, every DOF in one
-    # channel and no channel always zero; the rigid hands and feet are joints without channels
+    # channel; the rigid hands and feet are joints without channels
     assert len(bvh["joints"]) == 18
     covered = sorted(j for jt in skeleton.joints[1:] if jt.channels for j in jt.model_joints)
     assert covered == list(range(2, body.model.njoints))
-    assert skeleton.n_channels == 6 + len(body.joint_names)
-    assert np.all(np.ptp(bvh["motion"], axis=0) > 0)
+    # Blender reads 0 or 3 rotation channels: the head, elbows and knees (2 DOF) get one always-zero
+    assert all(len(j["channels"]) in (0, 3) for j in bvh["joints"][1:])
+    assert np.sum(np.ptp(bvh["motion"], axis=0) == 0) == 5
+    # without padding, no channel is always zero
+    write_bvh(tmp_path / "n.bvh", body, motion, rate=30.0, pad=False)
+    unpadded = parse_bvh((tmp_path / "n.bvh").read_text())
+    assert unpadded["motion"].shape[1] == 6 + len(body.joint_names)
+    assert np.all(np.ptp(unpadded["motion"], axis=0) > 0)
     names = {j["name"]: j for j in bvh["joints"]}
     assert {"thigh_l", "shank_r", "upper_arm_l", "forearm_r", "head", "torso"} <= set(names)
     for part in ("hand_l", "hand_r", "foot_l", "foot_r"):
@@ -148,7 +154,12 @@ def test_bvh_parses_back_with_the_hierarchy_frames_and_channels(tmp_path, body, 
 
 @pytest.mark.parametrize(
     ("units", "up", "pad", "rest"),
-    [("cm", "y", False, "tpose"), ("m", "z", False, "zero"), ("m", "y", True, "tpose"), ("cm", "y", True, "zero")],
+    [
+        ("cm", "y", False, "tpose"),
+        ("m", "z", False, "zero"),
+        ("m", "y", True, "tpose"),
+        ("cm", "y", True, "zero"),
+    ],
 )
 def test_bvh_forward_kinematics_reproduces_the_joint_positions(tmp_path, body, motion, units, up, pad, rest):
     write_bvh(tmp_path / "m.bvh", body, motion, rate=25.0, units=units, up=up, pad=pad, rest=rest)

@@ -309,7 +309,9 @@ def cmd_demo(args) -> int:
 def cmd_export(args) -> int:
     from tracker.io.export import export_result
 
-    out = export_result(args.result, args.format, args.out, units=args.units, up=args.up, rest=args.rest)
+    out = export_result(
+        args.result, args.format, args.out, units=args.units, up=args.up, rest=args.rest, pad=args.pad
+    )
     print(f"wrote {out}")
     return 0
 
@@ -402,6 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="BVH offsets and positions: centimetres (default; Blender: import scale 0.01) or metres")  # fmt: skip
     s.add_argument("--rest", choices=["tpose", "zero"], default="tpose",
                    help="BVH rest pose: T-pose (default, for retargeting) or the body's neutral pose")  # fmt: skip
+    s.add_argument("--no-pad", dest="pad", action="store_false",
+                   help="BVH: no always-zero channels (Blender's importer needs 3 per rotating joint)")  # fmt: skip
     s.add_argument("--up", choices=["y", "z"], default=None,
                    help="up axis of BVH, TRC (default y: Pose2Sim's (X, Y, Z) = our (y, z, x)) and C3D (default z)")  # fmt: skip
     s.set_defaults(func=cmd_export)

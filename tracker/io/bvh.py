@@ -15,8 +15,9 @@ away from the body in the hierarchy's offsets (palms down), the rest retargeting
 Rotation channels. A chain whose joint axes are distinct +-x/y/z axes in its BVH frame and
 whose placements carry no rotation (the shipped body, but for the shoulders of a T-pose) is
 written exactly: one channel per joint, in chain order, value ``+-q`` in degrees (BVH composes
-``R = R(ch1) R(ch2) R(ch3)``, the same order as the chain). No channel is always zero (``pad``
-adds the missing axes for tools that need three). Any other chain (rotated placements, tilted
+``R = R(ch1) R(ch2) R(ch3)``, the same order as the chain). ``pad`` (default) adds the missing
+axes, always zero, to the 1- and 2-DOF joints, because Blender's importer reads joints with 0 or
+3 rotation channels only; ``pad=False`` writes no always-zero channel. Any other chain (rotated placements, tilted
 axes, the T-pose shoulders) is written as intrinsic Z-X-Y Euler angles of its local rotation.
 
 Units and axes (BVH has no field for them): offsets and root positions in centimetres by
@@ -175,7 +176,7 @@ def _chains(model: pin.Model) -> list[list[int]]:
 
 
 def bvh_skeleton(
-    body: Body, units: str = "cm", up: str = "y", pad: bool = False, rest: str = "tpose"
+    body: Body, units: str = "cm", up: str = "y", pad: bool = True, rest: str = "tpose"
 ) -> BvhSkeleton:
     """The BVH hierarchy of a body.
 
@@ -183,7 +184,7 @@ def bvh_skeleton(
         body: the body (free-flyer root, 1-DOF revolute joints).
         units: "cm" or "m", the unit of offsets and root positions in the file.
         up: "y" (BVH's habit, Blender) or "z" (the library's world axes).
-        pad: give every revolute joint three rotation channels (padding with zero channels).
+        pad: give every joint that rotates three rotation channels (zero-padded; Blender needs it).
         rest: "tpose" (the file's rest pose has the arms horizontal, palms down) or "zero" (the
             rest pose is the body's neutral pose, arms down).
 
@@ -381,7 +382,7 @@ def write_bvh(
     *,
     units: str = "cm",
     up: str = "y",
-    pad: bool = False,
+    pad: bool = True,
     rest: str = "tpose",
 ) -> BvhSkeleton:
     """Write a motion of the body as a BVH file.
@@ -393,8 +394,9 @@ def write_bvh(
         rate: frame rate, Hz.
         units: "cm" (default) or "m" for offsets and root positions.
         up: "y" (default, BVH's habit) or "z".
-        pad: three rotation channels per revolute joint, padding with always-zero ones (for
-            tools that need them; off by default).
+        pad: three rotation channels per joint that rotates (default), padding 1- and 2-DOF
+            joints with always-zero channels: Blender's importer (4.5) reads joints with 0 or 3
+            rotation channels only. False writes each joint's own channels only.
         rest: "tpose" (default: the rest pose has the arms horizontal, palms down, what
             retargeting tools expect) or "zero" (the body's neutral pose, arms down).
 

@@ -33,6 +33,7 @@ def export_result(
     units: str = "cm",
     up: str | None = None,
     rest: str = "tpose",
+    pad: bool = True,
 ) -> Path:
     """Write the tracked motion of a result folder as BVH, .mot, .osim or marker files.
 
@@ -43,6 +44,7 @@ def export_result(
         out_path: the file to write (default ``<result_dir>/`` and the name in FORMATS).
         units: BVH only: "cm" (default) or "m".
         rest: BVH only: "tpose" (default) or "zero" (``tracker.io.bvh.bvh_skeleton``).
+        pad: BVH only: three rotation channels per rotating joint (default, what Blender reads).
         up: BVH, TRC, C3D: "y" (Pose2Sim's axes, ``tracker.io.axes``; the default of BVH and
             TRC) or "z" (the default of C3D, the labs' habit).
 
@@ -100,7 +102,7 @@ def export_result(
         return write_osim(out, body, name=d.name or "tracker")
     from tracker.io.bvh import write_bvh
 
-    write_bvh(out, body, qs, rate, units=units, up=up, rest=rest)
+    write_bvh(out, body, qs, rate, units=units, up=up, rest=rest, pad=pad)
     return out
 
 
