@@ -6,6 +6,7 @@ the written XML (runs everywhere), and the real OpenSim (extra ``opensim``; skip
 
 from __future__ import annotations
 
+import importlib.util
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -159,31 +160,59 @@ def test_osim_joints_put_three_rotations_at_most_between_parts(body):
     assert sorted(n for j in joints[1:] for n in j.model_joints) == list(range(2, body.model.njoints))
 
 
+#: Run in a fresh interpreter: OpenSim's wheel carries its own casadi, and importing it after
+#: the tracker's casadi (a core dependency, loaded by the suite) fails with an undefined symbol.
+_OPENSIM_SCRIPT = """
+import json, sys
+import numpy as np
+import opensim as osim
+model = osim.Model(sys.argv[1])
+state = model.initSystem()
+storage = osim.Storage(sys.argv[2])
+model.getSimbodyEngine().convertDegreesToRadians(storage)  # as OpenSim's tools load a .mot
+labels = [storage.getColumnLabels().get(i) for i in range(storage.getColumnLabels().getSize())]
+coords = model.getCoordinateSet()
+missing = [n for n in labels[1:] if not coords.contains(n)]
+markers = [model.getMarkerSet().get(i).getName() for i in range(model.getMarkerSet().getSize())]
+points = []
+for f in range(storage.getSize()):
+    row = storage.getStateVector(f).getData()
+    for i, name in enumerate(labels[1:]):
+        if coords.contains(name):
+            coords.get(name).setValue(state, row.get(i), False)
+    model.realizePosition(state)
+    points.append([model.getMarkerSet().get(m).getLocationInGround(state).to_numpy().tolist() for m in markers])
+print(json.dumps(dict(n_coordinates=model.getNumCoordinates(), missing=missing, markers=markers, points=points)))
+"""
+
+
+def run_opensim(osim_path, mot_path) -> dict:
+    """Load the model and the motion in the real OpenSim (a subprocess); markers per frame."""
+    import json
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", _OPENSIM_SCRIPT, str(osim_path), str(mot_path)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("opensim") is None,
+    reason="the real OpenSim check needs the extra: pip install -e '.[opensim]'",
+)
 def test_real_opensim_moves_the_model_onto_keypoints_trc(exported, body):
-    osim = pytest.importorskip(
-        "opensim", reason="the real OpenSim check needs the extra: pip install -e '.[opensim]'"
-    )
     result, osim_path, mot_path = exported
-    model = osim.Model(str(osim_path))
-    state = model.initSystem()
-    assert model.getNumCoordinates() == 6 + len(body.joint_names)
-    # load the .mot as OpenSim's tools do: a Storage, degrees converted by the model
-    storage = osim.Storage(str(mot_path))
-    model.getSimbodyEngine().convertDegreesToRadians(storage)
-    labels = [storage.getColumnLabels().get(i) for i in range(storage.getColumnLabels().getSize())]
-    coords = model.getCoordinateSet()
-    missing = [n for n in labels[1:] if not coords.contains(n)]
-    assert not missing, f"columns that are no coordinate of the model: {missing}"
+    out = run_opensim(osim_path, mot_path)
+    assert out["n_coordinates"] == 6 + len(body.joint_names)
+    assert not out["missing"], f"columns that are no coordinate of the model: {out['missing']}"
     trc = read_trc(result / "keypoints.trc")
     target = to_y_up(trc.points)
-    worst = 0.0
-    for f in range(storage.getSize()):
-        row = storage.getStateVector(f).getData()
-        for i, name in enumerate(labels[1:]):
-            coords.get(name).setValue(state, row.get(i), False)
-        model.realizePosition(state)
-        for k, name in enumerate(trc.names):
-            p = model.getMarkerSet().get(name).getLocationInGround(state).to_numpy()
-            worst = max(worst, float(np.linalg.norm(p - target[f, k])))
+    got = np.array(out["points"])[:, [out["markers"].index(n) for n in trc.names]]
+    assert got.shape == target.shape
+    worst = float(np.linalg.norm(got - target, axis=-1).max())
     print(f"opensim: worst marker {worst * 1000:.6f} mm")
     assert worst < MARKER_TOL, f"worst marker error {worst * 1000:.3f} mm"

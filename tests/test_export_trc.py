@@ -79,12 +79,21 @@ def test_pose2sim_ik_on_our_y_up_trc_gives_our_pelvis(tmp_path):
     # Pose2Sim's own scaling + IK (Halpe26) on our exported TRC: the hip joint centres within
     # 5 cm of our root, the pelvis tilt within 10 degrees of ours (the targets; measured
     # 2.2 cm and 1.6 degrees on the walk clip, bench/pose2sim_ik.py)
-    spec = importlib.util.spec_from_file_location(
-        "pose2sim_ik", Path(__file__).resolve().parent.parent / "bench" / "pose2sim_ik.py"
+    # a fresh interpreter: OpenSim's own casadi clashes with the tracker's once that is loaded
+    import json
+    import subprocess
+    import sys
+
+    bench = Path(__file__).resolve().parent.parent / "bench" / "pose2sim_ik.py"
+    code = (
+        "import importlib.util, json, sys; from pathlib import Path\n"
+        f"spec = importlib.util.spec_from_file_location('b', {str(bench)!r})\n"
+        "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)\n"
+        f"print(json.dumps(m.run(20, Path({str(tmp_path)!r}))))"
     )
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    figures = bench.run(20, tmp_path)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
     assert figures["hip_centres_vs_root_m_max"] < 0.05
     assert figures["tilt_diff_deg_max_abs"] < 10.0
     assert 0.7 < figures["pelvis_height_m"] < 1.2
