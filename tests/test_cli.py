@@ -70,6 +70,8 @@ def test_export_writes_bvh_and_mot_from_a_result(tmp_path, capsys):
         assert main(["export", str(result), "--format", fmt, "--out", str(out)]) == 0
         text = out.read_text()
         assert ("HIERARCHY" in text and "Frames: 2" in text) if fmt == "bvh" else ("endheader" in text)
+    for fmt, name in (("osim", "body.osim"), ("trc", "markers.trc"), ("c3d", "markers.c3d")):
+        assert main(["export", str(result), "--format", fmt]) == 0 and (result / name).is_file()
     capsys.readouterr()
     assert main(["export", str(tmp_path / "nothing"), "--format", "bvh"]) == 2
 
