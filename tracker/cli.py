@@ -5,7 +5,7 @@
     tracker synth --motion walk --out take/        render a synthetic take (a shipped clip or a TRC)
     tracker track take/ --init init.trc --out result/
     tracker eval result/ --truth take/truth.trc
-    tracker export result/ --format bvh|mot        BVH animation or OpenSim joint angles
+    tracker export result/ --format bvh|mot|osim|trc|c3d  BVH, OpenSim, markers
     tracker view / overlay                         (optional extra ``viz``)
 
 Errors on bad input print one line naming the file, field or option and exit with status 2;
@@ -309,7 +309,10 @@ def cmd_demo(args) -> int:
 def cmd_export(args) -> int:
     from tracker.io.export import export_result
 
-    print(f"wrote {export_result(args.result, args.format, args.out, units=args.units, up=args.up)}")
+    out = export_result(
+        args.result, args.format, args.out, units=args.units, up=args.up, rest=args.rest, pad=args.pad
+    )
+    print(f"wrote {out}")
     return 0
 
 
@@ -391,13 +394,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-plots", dest="plots", action="store_false", help="do not write the PNG plots")
     s.set_defaults(func=cmd_eval)
 
-    s = sub.add_parser("export", help="write the tracked motion as BVH (animation) or OpenSim .mot")
+    s = sub.add_parser("export", help="write the tracked motion as BVH (animation) or for OpenSim")
     s.add_argument("result", help="result folder")
-    s.add_argument("--format", choices=["bvh", "mot"], required=True,
-                   help="bvh: animation for Blender/MotionBuilder; mot: OpenSim joint angles")  # fmt: skip
-    s.add_argument("--out", default=None, help="file to write (default result/motion.<format>)")
-    s.add_argument("--units", choices=["cm", "m"], default="cm", help="BVH offsets and positions")
-    s.add_argument("--up", choices=["y", "z"], default="y", help="BVH up axis")
+    s.add_argument("--format", choices=["bvh", "mot", "osim", "trc", "c3d"], required=True,
+                   help="bvh: animation for Blender/MotionBuilder; osim: the body as an OpenSim model; "
+                        "mot: its coordinates (loads onto the osim model); trc, c3d: markers (Pose2Sim's Head)")  # fmt: skip
+    s.add_argument("--out", default=None, help="file to write (default in result/: motion.bvh, motion.mot, body.osim, markers.trc|c3d)")
+    s.add_argument("--units", choices=["cm", "m"], default="cm",
+                   help="BVH offsets and positions: centimetres (default; Blender: import scale 0.01) or metres")  # fmt: skip
+    s.add_argument("--rest", choices=["tpose", "zero"], default="tpose",
+                   help="BVH rest pose: T-pose (default, for retargeting) or the body's neutral pose")  # fmt: skip
+    s.add_argument("--no-pad", dest="pad", action="store_false",
+                   help="BVH: no always-zero channels (Blender's importer needs 3 per rotating joint)")  # fmt: skip
+    s.add_argument("--up", choices=["y", "z"], default=None,
+                   help="up axis of BVH, TRC (default y: Pose2Sim's (X, Y, Z) = our (y, z, x)) and C3D (default z)")  # fmt: skip
     s.set_defaults(func=cmd_export)
 
     try:

@@ -1,6 +1,7 @@
-"""Export a result folder's motion to the tools people use: BVH (animation) and OpenSim .mot.
+"""Export a result folder's motion to the tools people use: BVH (animation), OpenSim (.osim
+model and .mot coordinates on it).
 
-``tracker export result/ --format bvh|mot --out FILE`` runs :func:`export_result`.
+``tracker export result/ --format bvh|mot|osim --out FILE`` runs :func:`export_result`.
 """
 
 from __future__ import annotations
@@ -12,8 +13,16 @@ import numpy as np
 
 from tracker.errors import FormatError
 
-#: Formats :func:`export_result` writes, with their file extension.
-FORMATS = {"bvh": ".bvh", "mot": ".mot"}
+#: Formats :func:`export_result` writes, with their default file name in the result folder.
+FORMATS = {
+    "bvh": "motion.bvh",
+    "mot": "motion.mot",
+    "osim": "body.osim",
+    "trc": "markers.trc",
+    "c3d": "markers.c3d",
+}
+#: The up axis of each format when none is given.
+DEFAULT_UP = {"bvh": "y", "trc": "y"}
 
 
 def export_result(
@@ -22,16 +31,22 @@ def export_result(
     out_path: str | os.PathLike | None = None,
     *,
     units: str = "cm",
-    up: str = "y",
+    up: str | None = None,
+    rest: str = "tpose",
+    pad: bool = True,
 ) -> Path:
-    """Write the tracked motion of a result folder as BVH or .mot.
+    """Write the tracked motion of a result folder as BVH, .mot, .osim or marker files.
 
     Args:
         result_dir: the result folder (q.csv, keypoints.trc, body.urdf).
-        fmt: "bvh" or "mot".
-        out_path: the file to write (default ``<result_dir>/motion.<fmt>``).
+        fmt: "bvh", "mot" (coordinates of the "osim" model) or "osim" (the body as an OpenSim
+            model), "trc" or "c3d" (markers, ``tracker.io.markers``: Pose2Sim's Head).
+        out_path: the file to write (default ``<result_dir>/`` and the name in FORMATS).
         units: BVH only: "cm" (default) or "m".
-        up: BVH only: "y" (default) or "z".
+        rest: BVH only: "tpose" (default) or "zero" (``tracker.io.bvh.bvh_skeleton``).
+        pad: BVH only: three rotation channels per rotating joint (default, what Blender reads).
+        up: BVH, TRC, C3D: "y" (Pose2Sim's axes, ``tracker.io.axes``; the default of BVH and
+            TRC) or "z" (the default of C3D, the labs' habit).
 
     Returns:
         the path written.
@@ -52,7 +67,7 @@ def export_result(
     if len(results.frames) == 0:
         raise FormatError(f"{d / 'q.csv'}: no tracked frame to export")
     rate = read_trc(d / "keypoints.trc").rate
-    out = Path(out_path) if out_path is not None else d / f"motion{FORMATS[fmt]}"
+    out = Path(out_path) if out_path is not None else d / FORMATS[fmt]
     if fmt == "mot":
         from tracker.io.mot import write_mot
 
@@ -62,12 +77,32 @@ def export_result(
         return out
     urdf = d / "body.urdf"
     if not urdf.is_file():
-        raise FormatError(f"{urdf}: missing; BVH export needs the body the run used")
-    from tracker.io.bvh import write_bvh
-
+        raise FormatError(f"{urdf}: missing; {fmt} export needs the body the run used")
     body = Body.from_urdf(urdf)
     qs = _q_in_body_order(results, body, d / "q.csv")
-    write_bvh(out, body, qs, rate, units=units, up=up)
+    up = DEFAULT_UP.get(fmt, "z") if up is None else up
+    if fmt == "trc":
+        from tracker.io.markers import export_markers
+        from tracker.io.trc import write_trc
+
+        names, points = export_markers(body, qs)
+        write_trc(
+            out, names, points, rate, times=results.frames / rate, up=up, frame_numbers=results.frames + 1
+        )
+        return out
+    if fmt == "c3d":
+        from tracker.io.c3d import write_c3d
+        from tracker.io.markers import export_markers
+
+        names, points = export_markers(body, qs)
+        return write_c3d(out, names, points, rate, first_frame=int(results.frames[0]) + 1, up=up)
+    if fmt == "osim":
+        from tracker.io.osim import write_osim
+
+        return write_osim(out, body, name=d.name or "tracker")
+    from tracker.io.bvh import write_bvh
+
+    write_bvh(out, body, qs, rate, units=units, up=up, rest=rest, pad=pad)
     return out
 
 
