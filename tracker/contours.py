@@ -22,6 +22,7 @@ generator on the surface; it is tangent to the image contour.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -30,6 +31,7 @@ import numpy as np
 from tracker.body import Body, Kinematics
 from tracker.camera import Rig
 from tracker.cone import ConeParams, ray_cone_hits
+from tracker.errors import OptionError
 
 #: Near-tangency threshold: a cone whose two contour generators are closer than this angle
 #: (radians, on the cone's cross-section) is dropped in that camera; d theta / d pose grows
@@ -39,6 +41,10 @@ MIN_HALF_ANGLE = 0.05
 MIN_DEPTH = 0.05
 #: Minimum projected length of a contour segment, pixels; shorter pairs are dropped.
 MIN_LENGTH_PX = 2.0
+#: Implementations of ``extremal_contours``: "numba" (the compiled pass of
+#: ``tracker.contour_kernel``, the default) and "numpy" (the reference). The environment variable
+#: ``TRACKER_CONTOURS`` sets the default.
+BACKENDS = ("numba", "numpy")
 
 
 @dataclass(frozen=True)
@@ -125,6 +131,7 @@ def extremal_contours(
     sliding: bool = True,
     visibility: bool = True,
     kinematics: Kinematics | None = None,
+    backend: str | None = None,
 ) -> Contours:
     """Predicted extremal contours of every cone in every camera, with their Jacobian.
 
@@ -139,11 +146,22 @@ def extremal_contours(
         visibility: ray-cast every point against the other cones; when False every point in
             the image counts as visible.
         kinematics: precomputed ``body.kinematics(q)`` (saves one forward pass).
+        backend: "numba" (compiled, ``tracker.contour_kernel``) or "numpy" (the reference);
+            None: the environment variable ``TRACKER_CONTOURS``, else "numba". Both give the
+            same result to round-off (tests/test_contour_kernel.py).
 
     Returns:
         the Contours.
+
+    Raises:
+        OptionError: for an unknown backend.
     """
+    backend = backend or os.environ.get("TRACKER_CONTOURS") or "numba"
+    if backend not in BACKENDS:
+        raise OptionError("extremal_contours backend (or TRACKER_CONTOURS)", " or ".join(BACKENDS), backend)
     kin = body.kinematics(q) if kinematics is None else kinematics
+    if backend == "numba":
+        return _extremal_contours_compiled(body, kin, rig, int(samples_per_line), sliding, visibility)
     R, t, JK = kin.R, kin.t, kin.J
     P = body.cone_params
     S = int(samples_per_line)
@@ -265,6 +283,59 @@ def extremal_contours(
         normals=normals,
         local_jacobian=local,
         cone_jacobians=JK,
+        counts=counts,
+        sliding=sliding,
+    )
+
+
+_RIG_ARRAYS: list = [None, None]  # the last rig and its arrays (one tracker uses one rig)
+
+
+def _rig_arrays(rig: Rig) -> tuple[np.ndarray, ...]:
+    """Per camera, contiguous float64: R (N, 3, 3), t (N, 3), (fx, fy, cx, cy) (N, 4),
+    distortion (N, 5), size (N, 2)."""
+    if _RIG_ARRAYS[0] is not rig:
+        cams = rig.cameras
+        arrays = (
+            np.ascontiguousarray([c.R for c in cams], dtype=np.float64),
+            np.ascontiguousarray([c.t for c in cams], dtype=np.float64),
+            np.ascontiguousarray(
+                [(c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2]) for c in cams], dtype=np.float64
+            ),
+            np.ascontiguousarray([c.dist for c in cams], dtype=np.float64),
+            np.ascontiguousarray([c.size for c in cams], dtype=np.float64),
+        )
+        _RIG_ARRAYS[:] = [rig, arrays]
+    return _RIG_ARRAYS[1]
+
+
+def _extremal_contours_compiled(
+    body: Body, kin: Kinematics, rig: Rig, S: int, sliding: bool, visibility: bool
+) -> Contours:
+    """``extremal_contours`` through the compiled pass (``tracker.contour_kernel``)."""
+    from tracker.camera import MIN_DEPTH as CAMERA_MIN_DEPTH
+    from tracker.contour_kernel import contour_pass
+
+    P = body.cone_params
+    cam_R, cam_t, cam_f, cam_dist, cam_size = _rig_arrays(rig)
+    pts, Xw, cam_of, cone_of, line, visible, normals, local, n = contour_pass(
+        np.ascontiguousarray(kin.R, dtype=np.float64), np.ascontiguousarray(kin.t, dtype=np.float64),
+        P.a, P.b, P.k, P.z1, P.z2, cam_R, cam_t, cam_f, cam_dist, cam_size, float(CAMERA_MIN_DEPTH),
+        S, bool(sliding), bool(visibility), MIN_HALF_ANGLE, MIN_DEPTH, MIN_LENGTH_PX,
+    )  # fmt: skip
+    counts = ContourCounts(
+        kept=int(n[0]), inside=int(n[1]), tangent=int(n[2]), behind=int(n[3]), short=int(n[4])
+    )
+    return Contours(
+        points=pts,
+        points_world=Xw,
+        camera=cam_of,
+        cone=cone_of,
+        line=line,
+        visible=visible,
+        normals=normals,
+        local_jacobian=local,
+        cone_jacobians=kin.J,
         counts=counts,
         sliding=sliding,
     )
