@@ -13,6 +13,11 @@ per BLAS thread setting (``--blas-threads``, default 1 and the library's default
 under the same limit (threadpoolctl, of the dev extra): scipy's ratio moves several-fold with it.
 
     python bench/bench_tracking.py [--clips walk run ...] [--frames N] [--scipy-frames 3] [--hd-frames 8]
+
+``--stages numba numpy`` prints instead, per clip and contour backend (measured in turn on the
+same frames in memory), the median per-frame time of each stage: evidence, contours (every
+``extremal_contours`` call of the fit), the rest of the fit (sampling, normal equations, steps)
+and the lost-limb search (per call).
 """
 
 from __future__ import annotations
@@ -116,6 +121,67 @@ def track_in_memory(take: Path, sliding: bool = True, image_scale: float = 1.0) 
     return {"fps": len(frames) / wall, "evidence_ms": ev_ms, "fit_ms": fit_ms}
 
 
+def stages_in_memory(take: Path, backend: str) -> dict:
+    """Per-frame stage times (ms, medians) of the tracker on frames in memory with one contour
+    backend: the fit's ``extremal_contours`` calls and the lost-limb searches are timed by
+    wrapping them (the wrappers cost ~1 us a call)."""
+    import tracker.solver
+    import tracker.tracking
+    from tracker.ik import initial_pose_from_trc
+    from tracker.tracking import Tracker
+
+    clock = {"contours": 0.0, "search": 0.0, "searches": []}
+    contours, search = tracker.solver.extremal_contours, tracker.tracking.search_limbs
+
+    def timed_contours(*a, **kw):
+        t0 = time.perf_counter()
+        out = contours(*a, **kw)
+        clock["contours"] += time.perf_counter() - t0
+        return out
+
+    def timed_search(*a, **kw):
+        t0 = time.perf_counter()
+        c0 = clock["contours"]
+        out = search(*a, **kw)
+        dt = time.perf_counter() - t0
+        clock["search"] += dt
+        clock["contours"] = c0  # the search's own fits count as search
+        clock["searches"].append(dt)
+        return out
+
+    opened = open_take(take)
+    rig, tf = opened.rig, opened.frames
+    frames = [tf.read(i) for i in range(len(tf))]
+    builder = EvidenceBuilder.from_take(tf, use_masks=False, workers=2)
+    body, q0 = initial_pose_from_trc(Body.from_urdf(), take / "truth.trc")
+    per_frame, qs = [], []
+    tracker.solver.extremal_contours, tracker.tracking.search_limbs = timed_contours, timed_search
+    saved = os.environ.get("TRACKER_CONTOURS")
+    os.environ["TRACKER_CONTOURS"] = backend  # every contour call of the tracker, not only the fit's
+    try:
+        trk = Tracker(body, rig, q0, TrackerOptions())
+        t0 = time.perf_counter()
+        for i in range(len(frames)):
+            clock["contours"], clock["search"] = 0.0, 0.0
+            (o,) = trk.run([i], lambda i, boxes: builder.frame(frames[i], boxes, skip_unboxed=True))
+            per_frame.append((o.evidence_s, o.fit_s, clock["contours"], clock["search"]))
+            qs.append(o.q)
+        wall = time.perf_counter() - t0
+    finally:
+        if saved is None:
+            os.environ.pop("TRACKER_CONTOURS")
+        else:
+            os.environ["TRACKER_CONTOURS"] = saved
+        tracker.solver.extremal_contours, tracker.tracking.search_limbs = contours, search
+        builder.close()
+        tf.close()
+    ev, fit, con, sea = (1e3 * np.array(v) for v in zip(*per_frame, strict=True))
+    return {"fps": len(frames) / wall, "evidence_ms": float(np.median(ev)), "fit_ms": float(np.median(fit)),
+            "contours_ms": float(np.median(con)), "solve_ms": float(np.median(fit - con - sea)),
+            "searches": len(clock["searches"]), "search_ms": 1e3 * float(np.median(clock["searches"] or [np.nan])),
+            "q": np.array(qs)}  # fmt: skip
+
+
 def scipy_baseline(take: Path, frames: list[int]) -> dict:
     """Our solver and scipy's least_squares (2-point FD Jacobian) from identical starts."""
     from scipy.optimize import least_squares
@@ -184,6 +250,8 @@ def main() -> None:
                         help="BLAS thread limits of the scipy comparison, each run in turn")  # fmt: skip
     parser.add_argument("--hd-frames", type=int, default=8)
     parser.add_argument("--out", default="bench_out/tracking")
+    parser.add_argument("--stages", nargs="+", choices=("numba", "numpy"), default=None,
+                        help="only the per-stage times with these contour backends (frames in memory)")  # fmt: skip
     args = parser.parse_args()
     w, h = (int(v) for v in args.size.split("x"))
     root = Path(args.out)
@@ -198,6 +266,9 @@ def main() -> None:
         print("note: threadpoolctl is missing (pip install -e '.[dev]'): the scipy comparison runs "
               "with the default BLAS threads only")  # fmt: skip
         args.blas_threads = ["default"]
+    if args.stages:
+        stage_table(args, root, (w, h))
+        return
     rows, baseline = [], []
     for clip in args.clips:
         take = root / clip / "take"
@@ -280,6 +351,29 @@ def main() -> None:
     (root / "summary.json").write_text(json.dumps({c: {"on": {k: (v if k not in ("paper_map", "no_limbs", "paper_no_limbs") else {kk: vv for kk, vv in v.items() if kk != "summary"}) for k, v in on.items() if k != "summary"},
                                                        "off": {k: v for k, v in off.items() if k != "summary"}}
                                                    for c, on, off in rows}, indent=2))  # fmt: skip
+
+
+def stage_table(args, root: Path, size: tuple[int, int]) -> None:
+    """The ``--stages`` table: per clip, each backend in turn on the same take."""
+    print(f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}; per frame medians, ms; "
+          "search: per call; contour backends in turn on the same frames in memory")  # fmt: skip
+    print(f"{'clip':<8} {'backend':<7} {'fps':>6} {'evidence':>8} {'fit':>6} {'contours':>8} {'solve':>6} "
+          f"{'searches':>8} {'search':>7}")  # fmt: skip
+    for clip in args.clips:
+        take = root / clip / "take"
+        synthesise_take(clip_path(clip), take, cameras=args.cameras, size=size, frames=args.frames,
+                        noise=args.noise, seed=1)  # fmt: skip
+        results = {}
+        for backend in args.stages:
+            r = results[backend] = stages_in_memory(take, backend)
+            print(f"{clip:<8} {backend:<7} {r['fps']:6.1f} {r['evidence_ms']:8.1f} {r['fit_ms']:6.1f} "
+                  f"{r['contours_ms']:8.1f} {r['solve_ms']:6.1f} {r['searches']:8d} {r['search_ms']:7.0f}")  # fmt: skip
+        if len(results) > 1:
+            qs = [r["q"] for r in results.values()]
+            print(
+                f"{clip:<8} q of every frame, max abs difference between backends: {np.abs(qs[0] - qs[1]).max():.1e}"
+            )
+    print(f"load average after {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 
 if __name__ == "__main__":

@@ -236,3 +236,43 @@ def test_region_growth_keeps_the_first_region_and_backs_off_when_growing_fills_i
     for ev in (fixed, grown):
         assert ev.roi.x0 <= first.x0 and ev.roi.y0 <= first.y0
         assert ev.roi.x1 >= first.x1 and ev.roi.y1 >= first.y1
+
+
+def _reference_draw(model, q, cones, base=None):
+    """SilhouetteModel.draw as it was before the compiled helpers: NumPy projection per view,
+    cv2.convexHull, whole masks."""
+    R, t = model.body.cone_poses(q)
+    world = np.einsum("cij,ckj->cki", R[cones], model._rings[cones]) + t[cones, None, :]
+    out = []
+    for v, (j, _) in enumerate(model.views):
+        cam = model.rig.cameras[j]
+        x0, y0, sx, sy, left, top = model._maps[v]
+        mask = np.zeros_like(model.observed[v]) if base is None else base[v].copy()
+        front = cam.in_front(world).all(axis=1)
+        px = cam.project(world) - (x0, y0)
+        px = np.rint(((px + 0.5) * (sx, sy) - 0.5 + (left, top)) * 16)
+        for k in np.flatnonzero(front & np.all(np.abs(px) < 1e8, axis=(1, 2))):
+            cv2.fillConvexPoly(mask, cv2.convexHull(px[k].astype(np.int32)), 1, lineType=cv2.LINE_8, shift=4)
+        out.append(mask)
+    return out
+
+
+def test_compiled_drawing_and_box_scoring_give_the_same_pixels_as_whole_masks(body):
+    # distorted cameras, a cropped half-scale region with padding: every mapping is exercised
+    from conftest import random_rig
+
+    rng = np.random.default_rng(8)
+    rig = random_rig(rng, n=3, size=(320, 240))
+    q = body.random_configuration(rng, spread=0.4)
+    evidence = views(body, q, rig, bbox=(40, 20, 280, 230))
+    model = SilhouetteModel(body, rig, evidence, tolerance_px=1, scale=0.5)
+    cones = limb_cones(body, LIMB_JOINTS["right_arm"])
+    rest_cones = [c for c in range(len(body.cones)) if c not in cones]
+    for _ in range(20):
+        qq = body.random_configuration(rng, spread=0.8)
+        ours, ref = model.draw(qq), _reference_draw(model, qq, list(range(len(body.cones))))
+        assert all(np.array_equal(a, b) for a, b in zip(ours, ref, strict=True))
+        rest = model.draw(q, rest_cones)
+        expected = model.score(model.draw(qq, cones, rest))
+        assert model.score_over(qq, cones, model.gains(rest)) == expected
+    assert expected > 0

@@ -25,10 +25,13 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+import pinocchio as pin
 
 from tracker.body import Body
+from tracker.camera import MIN_DEPTH as CAMERA_MIN_DEPTH
 from tracker.camera import Rig
 from tracker.errors import OptionError
+from tracker.limb_kernel import count_gain, ring_pixels
 
 #: The limbs searched, each named by the joints that shape its silhouette, root first: the
 #: first two place the upper segment (upper arm, thigh), the last two fold the rest (the axial
@@ -180,28 +183,72 @@ class SilhouetteModel:
             s = cone.shape
             rings.append(np.concatenate([s.surface(theta, np.full_like(theta, z)) for z in (s.z1, s.z2)]))
         self._rings = np.stack(rings)  # (C, 2n, 3)
+        cams = [rig.cameras[j] for j, _ in self.views]
+        self._cams = (
+            np.array([c.R for c in cams], float).reshape(-1, 3, 3),
+            np.array([c.t for c in cams], float).reshape(-1, 3),
+            np.array([(c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2]) for c in cams], float).reshape(-1, 4),
+            np.array([c.dist for c in cams], float).reshape(-1, 5),
+            np.array([c.has_distortion for c in cams], bool),
+            np.array(self._maps, float).reshape(-1, 6),
+        )
+
+    def _pixels(self, q: np.ndarray, cones: list[int]):
+        """Fixed-point canvas hulls (V, K, 2n + 1, 2), their vertex counts (V, K) (0: not drawn)
+        and boxes (V, 4) of ``cones`` at q (``tracker.limb_kernel.ring_pixels``). Only those cones' frames are
+        placed (forward kinematics, then their frame placements)."""
+        m, d = self.body.model, self.body.data
+        pin.forwardKinematics(m, d, q)
+        world = np.empty((len(cones), self._rings.shape[1], 3))
+        for i, c in enumerate(cones):
+            M = pin.updateFramePlacement(m, d, int(self.body.cones[c].frame_id))
+            world[i] = self._rings[c] @ M.rotation.T + M.translation
+        # a cone through the camera plane has no convex image: not drawn
+        return ring_pixels(world, *self._cams, CAMERA_MIN_DEPTH, _SHIFT)
 
     def draw(self, q: np.ndarray, cones=None, base: list[np.ndarray] | None = None) -> list[np.ndarray]:
         """Per view, the uint8 {0, 1} silhouette of the given cones (default: all) at q, on the
         canvas of ``observed``, drawn over a copy of ``base`` (per view masks) when given."""
-        R, t = self.body.cone_poses(q)
         cones = list(range(len(self.body.cones))) if cones is None else list(cones)
-        world = np.einsum("cij,ckj->cki", R[cones], self._rings[cones]) + t[cones, None, :]
+        hulls, counts, _ = self._pixels(q, cones)
         out = []
-        for v, ((j, _), obs) in enumerate(zip(self.views, self.observed, strict=True)):
-            cam = self.rig.cameras[j]
-            x0, y0, sx, sy, left, top = self._maps[v]
+        for v, obs in enumerate(self.observed):
             mask = np.zeros_like(obs) if base is None else base[v].copy()
-            front = cam.in_front(world).all(axis=1)  # a cone through the camera plane: no convex image
-            px = cam.project(world) - (x0, y0)
-            # pixel centres: x -> (x + 1/2) s - 1/2, then the padding
-            px = (px + 0.5) * (sx, sy) - 0.5 + (left, top)
-            px = np.rint(px * (1 << _SHIFT))
-            for k in np.flatnonzero(front & np.all(np.abs(px) < 1e8, axis=(1, 2))):
-                hull = cv2.convexHull(px[k].astype(np.int32))
-                cv2.fillConvexPoly(mask, hull, 1, lineType=cv2.LINE_8, shift=_SHIFT)
+            for k, n in enumerate(counts[v]):
+                if n:
+                    cv2.fillConvexPoly(mask, hulls[v, k, :n], 1, lineType=cv2.LINE_8, shift=_SHIFT)
             out.append(mask)
         return out
+
+    def gains(self, base: list[np.ndarray]) -> tuple[int, list[tuple[np.ndarray, np.ndarray]]]:
+        """What drawing more over ``base`` (per view masks) changes: the score of ``base`` and,
+        per view, the pixels where a drawn pixel adds (background not covered by ``base``) or
+        removes (person not covered by ``base``) one from it, uint8 {0, 1} masks."""
+        out = []
+        for m, outside, inside in zip(base, self._outside, self._inside, strict=True):
+            free = 1 - m
+            out.append((cv2.bitwise_and(outside, free), cv2.bitwise_and(inside, free)))
+        return self.score(base), out
+
+    def score_over(self, q: np.ndarray, cones: list[int], gains) -> int:
+        """``score(draw(q, cones, base))`` for the ``gains(base)`` given, without drawing whole
+        masks: the cones are drawn on a canvas cut to their box (the same pixels, translated)
+        and only that box is counted."""
+        total, per_view = gains
+        hulls, counts, box = self._pixels(q, cones)
+        for v, (gain_out, gain_in) in enumerate(per_view):
+            h, w = gain_out.shape
+            x0, y0 = max(int(box[v, 0]), 0), max(int(box[v, 1]), 0)
+            x1, y1 = min(int(box[v, 2]), w), min(int(box[v, 3]), h)
+            if x1 <= x0 or y1 <= y0:
+                continue
+            canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            offset = np.array([x0, y0], np.int32) << _SHIFT
+            for k, n in enumerate(counts[v]):
+                if n:
+                    cv2.fillConvexPoly(canvas, hulls[v, k, :n] - offset, 1, lineType=cv2.LINE_8, shift=_SHIFT)
+            total += count_gain(canvas, gain_out, gain_in, x0, y0)
+        return int(total)
 
     def score(self, masks: list[np.ndarray]) -> int:
         """Disagreement of per-view model masks with the observed silhouettes, pixels."""
@@ -246,13 +293,13 @@ def limb_candidates(model: SilhouetteModel, limb: str, q: np.ndarray, options: L
     cones = limb_cones(body, joints)
     upper_cone = [c for c in cones if body.model.frames[body.cones[c].frame_id].parentJoint
                   == body.model.getJointId(joints[2])]  # fmt: skip
-    rest = model.draw(q, [c for c in range(len(body.cones)) if c not in cones])
+    rest = model.gains(model.draw(q, [c for c in range(len(body.cones)) if c not in cones]))
     a, b = np.meshgrid(_grid(body, index[0], options.upper_grid), _grid(body, index[1], options.upper_grid))
     uppers = []
     for u, v in zip(a.ravel(), b.ravel(), strict=True):
         qq = q.copy()
         qq[index[0]], qq[index[1]] = u, v
-        uppers.append((model.score(model.draw(qq, upper_cone or cones, rest)), u, v))
+        uppers.append((model.score_over(qq, upper_cone or cones, rest), u, v))
     uppers.sort(key=lambda x: x[0])
     c, d = np.meshgrid(_grid(body, index[2], options.lower_grid), _grid(body, index[3], options.lower_grid))
     qs, scores = [], []
@@ -261,7 +308,7 @@ def limb_candidates(model: SilhouetteModel, limb: str, q: np.ndarray, options: L
             qq = q.copy()
             qq[index] = (u, v, w, x)
             qs.append(qq)
-            scores.append(model.score(model.draw(qq, cones, rest)))
+            scores.append(model.score_over(qq, cones, rest))
     order = np.argsort(scores, kind="stable")
     return np.array(qs)[order], np.array(scores)[order]
 

@@ -1,0 +1,151 @@
+"""Compiled helpers of the lost-limb search (``tracker.limbs``): projecting the cones' end
+ellipses into every view at once, and counting a drawn limb's disagreement in its bounding box.
+
+The search scores a few hundred limb postures per limb. Drawing each with NumPy per view and
+counting whole masks is ~6 ms a posture; here the projection is one compiled call for all views
+and cones, and the count is restricted to the pixels the limb covers, using
+
+    score(rest + limb) = score(rest) + |limb & out & ~rest| - |limb & in & ~rest|
+
+(``out``: surely background, ``in``: surely person, per view), which is exact. The hulls are
+computed here (the same vertices, in the same cyclic order, as ``cv2.convexHull``; the fill does
+not depend on the starting vertex) and still filled by ``cv2.fillConvexPoly``, on a canvas cut
+to the limb's box and translated by whole pixels, which sets the same pixels: the scores are
+the same integers as drawing whole masks (tests/test_limbs.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _convex_hull(pts, n, out):
+    """Convex hull of the integer points ``pts[:n]`` (n, 2) int64 (Andrew's monotone chain,
+    collinear points dropped, positive orientation like ``cv2.convexHull``) written to ``out``;
+    returns its vertex count."""
+    for i in range(1, n):  # insertion sort, lexicographic (x, y): n is ~24
+        x, y = pts[i, 0], pts[i, 1]
+        j = i - 1
+        while j >= 0 and (pts[j, 0] > x or (pts[j, 0] == x and pts[j, 1] > y)):
+            pts[j + 1, 0], pts[j + 1, 1] = pts[j, 0], pts[j, 1]
+            j -= 1
+        pts[j + 1, 0], pts[j + 1, 1] = x, y
+    h = 0
+    for i in range(n):  # lower chain
+        while (
+            h >= 2
+            and (out[h - 1, 0] - out[h - 2, 0]) * (pts[i, 1] - out[h - 2, 1])
+            - (out[h - 1, 1] - out[h - 2, 1]) * (pts[i, 0] - out[h - 2, 0])
+            <= 0
+        ):
+            h -= 1
+        out[h, 0], out[h, 1] = pts[i, 0], pts[i, 1]
+        h += 1
+    lower = h + 1
+    for i in range(n - 2, -1, -1):  # upper chain
+        while (
+            h >= lower
+            and (out[h - 1, 0] - out[h - 2, 0]) * (pts[i, 1] - out[h - 2, 1])
+            - (out[h - 1, 1] - out[h - 2, 1]) * (pts[i, 0] - out[h - 2, 0])
+            <= 0
+        ):
+            h -= 1
+        out[h, 0], out[h, 1] = pts[i, 0], pts[i, 1]
+        h += 1
+    return max(h - 1, 1)  # the last point repeats the first
+
+
+@njit(cache=True)
+def ring_pixels(world, cam_R, cam_t, cam_f, cam_dist, has_dist, maps, min_depth, shift):
+    """Fixed-point canvas coordinates of the cones' end-ellipse points in every view.
+
+    Same arithmetic as ``Camera.project`` followed by the map of ``SilhouetteModel.draw``
+    (region of interest, scale, padding), rounded to ``1 / 2**shift`` pixel.
+
+    Args:
+        world: (K, P, 3) points of K cones, world frame, metres.
+        cam_R, cam_t: (V, 3, 3), (V, 3) world to camera; cam_f: (V, 4) fx, fy, cx, cy;
+            cam_dist: (V, 5); has_dist: (V,) bool, whether a view's distortion is applied.
+        maps: (V, 6) x0, y0, sx, sy, left, top (image pixels to canvas pixels).
+        min_depth: the camera module's depth clamp (and in-front test), metres.
+        shift: fractional bits.
+
+    Returns:
+        hulls (V, K, P + 1, 2) int32, the convex hull of each cone's points in 1 / 2**shift pixel;
+        counts (V, K) its vertex counts, 0 where the cone is not drawn (not in front of the
+        camera, or coordinates too large to draw); box (V, 4) int64 x0, y0, x1, y1 canvas
+        pixels covering every drawn cone (x1 <= x0 when none).
+    """
+    V = cam_R.shape[0]
+    K, P = world.shape[0], world.shape[1]
+    px = np.empty((V, K, P, 2))
+    ok = np.empty((V, K), np.bool_)
+    hulls = np.zeros((V, K, P + 1, 2), np.int32)
+    counts = np.zeros((V, K), np.int64)
+    pts = np.empty((P, 2), np.int64)
+    out = np.empty((P + 1, 2), np.int64)
+    box = np.empty((V, 4), np.int64)
+    one = float(1 << shift)
+    for v in range(V):
+        fx, fy, cx, cy = cam_f[v, 0], cam_f[v, 1], cam_f[v, 2], cam_f[v, 3]
+        k1, k2, p1, p2, k3 = cam_dist[v, 0], cam_dist[v, 1], cam_dist[v, 2], cam_dist[v, 3], cam_dist[v, 4]
+        x0, y0, sx, sy, left, top = maps[v, 0], maps[v, 1], maps[v, 2], maps[v, 3], maps[v, 4], maps[v, 5]
+        lo_x, lo_y, hi_x, hi_y = np.inf, np.inf, -np.inf, -np.inf
+        for k in range(K):
+            good = True
+            for p in range(P):
+                X0, X1, X2 = world[k, p, 0], world[k, p, 1], world[k, p, 2]
+                xc0 = X0 * cam_R[v, 0, 0] + X1 * cam_R[v, 0, 1] + X2 * cam_R[v, 0, 2] + cam_t[v, 0]
+                xc1 = X0 * cam_R[v, 1, 0] + X1 * cam_R[v, 1, 1] + X2 * cam_R[v, 1, 2] + cam_t[v, 1]
+                xc2 = X0 * cam_R[v, 2, 0] + X1 * cam_R[v, 2, 1] + X2 * cam_R[v, 2, 2] + cam_t[v, 2]
+                if not xc2 > min_depth:
+                    good = False
+                z = max(xc2, min_depth)
+                x, y = xc0 / z, xc1 / z
+                if has_dist[v]:
+                    r2 = x * x + y * y
+                    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+                    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+                    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+                    x, y = xd, yd
+                u = ((fx * x + cx - x0) + 0.5) * sx - 0.5 + left
+                w = ((fy * y + cy - y0) + 0.5) * sy - 0.5 + top
+                u, w = np.rint(u * one), np.rint(w * one)
+                if not (abs(u) < 1e8 and abs(w) < 1e8):
+                    good = False
+                px[v, k, p, 0], px[v, k, p, 1] = u, w
+            ok[v, k] = good
+            if good:
+                for p in range(P):
+                    lo_x, hi_x = min(lo_x, px[v, k, p, 0]), max(hi_x, px[v, k, p, 0])
+                    lo_y, hi_y = min(lo_y, px[v, k, p, 1]), max(hi_y, px[v, k, p, 1])
+                    pts[p, 0], pts[p, 1] = np.int64(px[v, k, p, 0]), np.int64(px[v, k, p, 1])
+                nh = _convex_hull(pts, P, out)
+                for i in range(nh):
+                    hulls[v, k, i, 0], hulls[v, k, i, 1] = out[i, 0], out[i, 1]
+                counts[v, k] = nh
+        if lo_x <= hi_x:
+            box[v, 0] = int(math.floor(lo_x / one)) - 1
+            box[v, 1] = int(math.floor(lo_y / one)) - 1
+            box[v, 2] = int(math.ceil(hi_x / one)) + 2
+            box[v, 3] = int(math.ceil(hi_y / one)) + 2
+        else:
+            box[v, 0], box[v, 1], box[v, 2], box[v, 3] = 0, 0, 0, 0
+    return hulls, counts, box
+
+
+@njit(cache=True)
+def count_gain(drawn, gain_out, gain_in, x0, y0):
+    """``|drawn & gain_out| - |drawn & gain_in|`` with ``drawn`` (h, w) placed at (x0, y0) of
+    the full-canvas masks ``gain_out``, ``gain_in`` (uint8 {0, 1})."""
+    h, w = drawn.shape
+    total = 0
+    for i in range(h):
+        for j in range(w):
+            if drawn[i, j]:
+                total += np.int64(gain_out[y0 + i, x0 + j]) - np.int64(gain_in[y0 + i, x0 + j])
+    return total
