@@ -10,6 +10,10 @@ when its end keypoint (wrist / ankle) ends within 5 cm of the truth. Also times 
 draws one case's silhouette disagreement before and after (docs/img/limb_search.png).
 
     python bench/bench_limbs.py [--clips walk punch ...] [--every 8] [--figure docs/img/limb_search.png]
+
+``--exhaustive`` also runs, on the same cases, the search as it was before issue 16 (every
+limb's best samples refitted in every round, ``LimbSearchOptions(exhaustive=True)``) and prints
+its found rates and times beside the default's.
 """
 
 from __future__ import annotations
@@ -84,15 +88,18 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=8, help="every N-th frame of each clip")
     parser.add_argument("--work", default="bench_out/limbs")
     parser.add_argument("--figure", default="docs/img/limb_search.png")
+    parser.add_argument("--exhaustive", action="store_true", help="also the exhaustive search, same cases")
     args = parser.parse_args()
     root = Path(args.work)
     print("# bench_limbs")
     print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cpus, "
           f"python {platform.python_version()}, numpy {np.__version__}")  # fmt: skip
+    print(f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     print("settings: 6 cameras 640x480, noise sigma 3, background subtraction, evidence in the lost pose's "
           "region of interest (grown where cut), truth body, found = end keypoint within 5 cm")  # fmt: skip
     options = LimbSearchOptions()
-    rows, drawn = [], False
+    exhaustive = LimbSearchOptions(exhaustive=True)
+    rows, rows_x, drawn = [], [], False
     for clip in args.clips:
         take = take_for(clip, root)
         body = Body.from_urdf(take / "truth_body.urdf")
@@ -121,6 +128,12 @@ def main() -> None:
                 dt = time.perf_counter() - t0
                 final = found.q if found is not None else alone.q
                 rows.append((clip, limb, err(lost), err(alone.q), err(final), dt, limb in changed))
+                if args.exhaustive:
+                    t0 = time.perf_counter()
+                    found_x, *_ = search_limbs(solver, alone.q, per, exhaustive)
+                    dt_x = time.perf_counter() - t0
+                    final_x = found_x.q if found_x is not None else alone.q
+                    rows_x.append((clip, limb, err(lost), err(alone.q), err(final_x), dt_x))
                 if not drawn and limb == "right_arm" and found is not None and err(final) < 5.0:
                     figure(SilhouetteModel(body, rig, per, scale=1.0), alone.q, final, Path(args.figure))
                     drawn = True
@@ -141,6 +154,15 @@ def main() -> None:
     print(f"all: {len(rows)} cases, found by the fit alone {np.mean(a[:, 1] < 5):.2f}, with the search "
           f"{np.mean(a[:, 2] < 5):.2f}; search median {1e3 * np.median(a[:, 3]):.0f} ms "
           f"(max {1e3 * a[:, 3].max():.0f} ms)")  # fmt: skip
+    if rows_x:
+        x = np.array([[r[4], r[5]] for r in rows_x])
+        arms = np.array([r[1] in ("left_arm", "right_arm") for r in rows])
+        print(f"exhaustive search (before issue 16), same {len(rows_x)} cases: found {np.mean(x[:, 0] < 5):.2f} "
+              f"(arms {np.mean(x[arms, 0] < 5):.2f}, legs {np.mean(x[~arms, 0] < 5):.2f}); median "
+              f"{1e3 * np.median(x[:, 1]):.0f} ms (max {1e3 * x[:, 1].max():.0f} ms); default: arms "
+              f"{np.mean(a[arms, 2] < 5):.2f}, legs {np.mean(a[~arms, 2] < 5):.2f}; median time ratio "
+              f"exhaustive / default {np.median(x[:, 1] / a[:, 3]):.1f}")  # fmt: skip
+    print(f"load average after {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     if drawn:
         print(
             f"figure: {args.figure} (top: fit alone, bottom: after the search; red = person uncovered, "

@@ -81,6 +81,10 @@ class LimbSearchOptions:
             good fits read 0.04-0.26% and a lost forearm 1.9-2.8%; at 160x120 good fits reach
             0.8%; 640x480 and larger keep ``trigger``.
         limbs: the limbs searched, keys of ``LIMB_JOINTS``.
+        exhaustive: refit every limb's best samples in every round (the search before issue
+            16). By default a limb is refitted only when its best sample's disagreement is
+            below the current one, limbs are refitted best sample first, and a round stops at
+            the first refit that leaves less than ``done_fraction`` unexplained.
     """
 
     upper_grid: int = 9
@@ -96,6 +100,7 @@ class LimbSearchOptions:
     trigger: float = 0.03
     trigger_rows: int = 480
     limbs: tuple[str, ...] = field(default_factory=lambda: tuple(LIMB_JOINTS))
+    exhaustive: bool = False
 
     def __post_init__(self):
         unknown = [limb for limb in self.limbs if limb not in LIMB_JOINTS]
@@ -313,9 +318,9 @@ def limb_candidates(model: SilhouetteModel, limb: str, q: np.ndarray, options: L
     return np.array(qs)[order], np.array(scores)[order]
 
 
-def _best_for_limb(solver, model: SilhouetteModel, limb: str, q: np.ndarray, evidence, options):
-    """The limb's best refined fit from q and its disagreement (None, inf if none)."""
-    candidates, _ = limb_candidates(model, limb, q, options)
+def _best_for_limb(solver, model: SilhouetteModel, candidates: np.ndarray, evidence, options):
+    """The best refined fit from the best of the limb's candidates (ranked, best first) and its
+    disagreement (None, inf if none)."""
     best, best_score = None, np.inf
     for start in candidates[: options.refine]:
         try:
@@ -364,11 +369,22 @@ def search_limbs(
     current = solver.body.clip(q)
     before = score = model.disagreement(current)
     best_fit, changed, remaining = None, [], list(options.limbs)
-    while remaining and score > options.done_fraction * model.area:
-        found = [
-            (_best_for_limb(solver, model, limb, current, evidence, options), limb) for limb in remaining
-        ]
-        (fit, new_score), limb = min(found, key=lambda f: f[0][1])
+    done = options.done_fraction * model.area
+    while remaining and score > done:
+        ranked = []  # (best sample's disagreement, limb, candidates)
+        for limb in remaining:
+            candidates, scores = limb_candidates(model, limb, current, options)
+            ranked.append((scores[0] if len(scores) else np.inf, limb, candidates))
+        if not options.exhaustive:
+            # most promising first; a limb whose best sample explains less than now is not refitted
+            ranked = [r for r in sorted(ranked, key=lambda r: r[0]) if r[0] < score]
+        fit, new_score, limb = None, np.inf, None
+        for _, name, candidates in ranked:
+            f, s = _best_for_limb(solver, model, candidates, evidence, options)
+            if s < new_score:
+                fit, new_score, limb = f, s, name
+            if not options.exhaustive and new_score <= done:
+                break
         if fit is None or new_score >= (1.0 - options.min_gain) * score:
             break
         best_fit, score, current = fit, new_score, fit.q
