@@ -121,10 +121,19 @@ def track_in_memory(take: Path, sliding: bool = True, image_scale: float = 1.0) 
     return {"fps": len(frames) / wall, "evidence_ms": ev_ms, "fit_ms": fit_ms}
 
 
-def stages_in_memory(take: Path, backend: str) -> dict:
+def stages_in_memory(
+    take: Path,
+    backend: str = "numba",
+    image_scale: float | str = 1.0,
+    solver: SolverOptions | None = None,
+    length: int | None = None,
+    on_frame=None,
+) -> dict:
     """Per-frame stage times (ms, medians) of the tracker on frames in memory with one contour
     backend: the fit's ``extremal_contours`` calls and the lost-limb searches are timed by
-    wrapping them (the wrappers cost ~1 us a call)."""
+    wrapping them (the wrappers cost ~1 us a call). ``length``: frames tracked, the take played
+    forward and backward as often as needed (default: once through); ``on_frame(i)`` is called
+    after each."""
     import tracker.solver
     import tracker.tracking
     from tracker.ik import initial_pose_from_trc
@@ -149,9 +158,12 @@ def stages_in_memory(take: Path, backend: str) -> dict:
         clock["searches"].append(dt)
         return out
 
-    opened = open_take(take)
+    opened = open_take(take, image_scale)
     rig, tf = opened.rig, opened.frames
     frames = [tf.read(i) for i in range(len(tf))]
+    n = len(frames)
+    order = [i % (2 * n - 2) for i in range(length or n)] if n > 1 else [0] * (length or 1)
+    order = [i if i < n else 2 * n - 2 - i for i in order]  # forward, then backward
     builder = EvidenceBuilder.from_take(tf, use_masks=False, workers=2)
     body, q0 = initial_pose_from_trc(Body.from_urdf(), take / "truth.trc")
     per_frame, qs = [], []
@@ -159,13 +171,15 @@ def stages_in_memory(take: Path, backend: str) -> dict:
     saved = os.environ.get("TRACKER_CONTOURS")
     os.environ["TRACKER_CONTOURS"] = backend  # every contour call of the tracker, not only the fit's
     try:
-        trk = Tracker(body, rig, q0, TrackerOptions())
+        trk = Tracker(body, rig, q0, TrackerOptions(solver=solver or SolverOptions()))
         t0 = time.perf_counter()
-        for i in range(len(frames)):
+        for k, i in enumerate(order):
             clock["contours"], clock["search"] = 0.0, 0.0
-            (o,) = trk.run([i], lambda i, boxes: builder.frame(frames[i], boxes, skip_unboxed=True))
+            (o,) = trk.run([k], lambda _, boxes, i=i: builder.frame(frames[i], boxes, skip_unboxed=True))
             per_frame.append((o.evidence_s, o.fit_s, clock["contours"], clock["search"]))
             qs.append(o.q)
+            if on_frame is not None:
+                on_frame(k)
         wall = time.perf_counter() - t0
     finally:
         if saved is None:
@@ -176,7 +190,7 @@ def stages_in_memory(take: Path, backend: str) -> dict:
         builder.close()
         tf.close()
     ev, fit, con, sea = (1e3 * np.array(v) for v in zip(*per_frame, strict=True))
-    return {"fps": len(frames) / wall, "evidence_ms": float(np.median(ev)), "fit_ms": float(np.median(fit)),
+    return {"fps": len(order) / wall, "evidence_ms": float(np.median(ev)), "fit_ms": float(np.median(fit)),
             "contours_ms": float(np.median(con)), "solve_ms": float(np.median(fit - con - sea)),
             "searches": len(clock["searches"]), "search_ms": 1e3 * float(np.median(clock["searches"] or [np.nan])),
             "q": np.array(qs)}  # fmt: skip
