@@ -94,3 +94,20 @@ def test_backend_is_chosen_by_the_environment_and_checked(body, monkeypatch):
     assert_same_contours(extremal_contours(body, q, rig), ref)
     with pytest.raises(OptionError, match="numba or numpy"):
         extremal_contours(body, q, rig, backend="cuda")
+
+
+def test_compiled_normal_blocks_equal_the_numpy_reference(body):
+    from tracker.contours import cone_normal_blocks
+
+    rng = np.random.default_rng(9)
+    rig = random_rig(rng, n=3)
+    con = extremal_contours(body, body.random_configuration(rng, 0.4), rig)
+    used = np.flatnonzero(con.visible & (rng.random(len(con)) < 0.8))
+    grad = rng.normal(0, 1, (len(used), 2))
+    weights, r = rng.uniform(0.1, 1.0, len(used)), rng.normal(0, 2, len(used))
+    args = (used, grad, con.local_jacobian, con.cone, weights, r, len(body.cones))
+    H_ref, b_ref = cone_normal_blocks(*args, backend="numpy")
+    H, b = cone_normal_blocks(*args, backend="numba")
+    assert np.abs(H_ref).max() > 0
+    assert np.abs(H - H_ref).max() <= 1e-10 * np.abs(H_ref).max()
+    assert np.abs(b - b_ref).max() <= 1e-10 * np.abs(b_ref).max()

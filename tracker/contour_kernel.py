@@ -326,3 +326,34 @@ def contour_pass(
                         visible[mm] = False
     return (pts[:m], Xw[:m], cam_of[:m], cone_of[:m], line_of[:m], visible[:m], normals[:m],
             local[:m], counts)  # fmt: skip
+
+
+@njit(cache=True)
+def cone_normal_blocks(used, grad, local, cone, weights, r, n_cones):
+    """Per-cone 6 x 6 Gauss-Newton blocks of the chamfer term (``FrameSolver.normal_equations``).
+
+    Args:
+        used: (U,) indices of the points used; grad: (U, 2) chamfer gradients at them, px / px;
+        local: (M, 2, 6) contour Jacobian blocks; cone: (M,) cone index of each point;
+        weights: (U,) IRLS weights; r: (U,) residuals, px; n_cones: C.
+
+    Returns:
+        Hc (C, 6, 6) ``sum w g g^T`` and bc (C, 6) ``sum w r g``, with ``g = local^T grad`` the
+        point's row per cone twist.
+    """
+    Hc = np.zeros((n_cones, 6, 6))
+    bc = np.zeros((n_cones, 6))
+    g = np.empty(6)
+    for u in range(used.shape[0]):
+        m = used[u]
+        c = cone[m]
+        for i in range(6):
+            g[i] = grad[u, 0] * local[m, 0, i] + grad[u, 1] * local[m, 1, i]
+        w = weights[u]
+        wr = w * r[u]
+        for i in range(6):
+            wg = w * g[i]
+            bc[c, i] += g[i] * wr
+            for j in range(6):
+                Hc[c, i, j] += wg * g[j]
+    return Hc, bc

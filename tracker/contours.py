@@ -288,6 +288,51 @@ def extremal_contours(
     )
 
 
+def cone_normal_blocks(
+    used: np.ndarray,
+    grad: np.ndarray,
+    local: np.ndarray,
+    cone: np.ndarray,
+    weights: np.ndarray,
+    r: np.ndarray,
+    n_cones: int,
+    backend: str | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-cone 6 x 6 Gauss-Newton blocks of a chamfer term on contour points.
+
+    Args:
+        used: (U,) indices of the points used; grad: (U, 2) chamfer gradients there;
+        local: (M, 2, 6) ``Contours.local_jacobian``; cone: (M,) ``Contours.cone``;
+        weights: (U,) IRLS weights; r: (U,) residuals, pixels; n_cones: C.
+        backend: as in ``extremal_contours``.
+
+    Returns:
+        Hc (C, 6, 6) ``sum_i w_i g_i g_i^T`` and bc (C, 6) ``sum_i w_i r_i g_i``, g_i =
+        ``local_i^T grad_i``, summed over each cone's points.
+    """
+    backend = backend or os.environ.get("TRACKER_CONTOURS") or "numba"
+    if backend == "numba":
+        from tracker.contour_kernel import cone_normal_blocks as compiled
+
+        return compiled(used, grad, local, cone, weights, r, n_cones)
+    rows = np.einsum("mi,mij->mj", grad, local[used])  # (U, 6)
+    cone = cone[used]
+    order = np.argsort(cone, kind="stable")
+    rows, cone = rows[order], cone[order]
+    w = weights[order]
+    wr = w * r[order]
+    Hc = np.zeros((n_cones, 6, 6))
+    bc = np.zeros((n_cones, 6))
+    edges = np.searchsorted(cone, np.arange(n_cones + 1))
+    for c in range(n_cones):
+        a, b = edges[c], edges[c + 1]
+        if a != b:
+            g = rows[a:b]
+            Hc[c] = g.T @ (w[a:b, None] * g)
+            bc[c] = g.T @ wr[a:b]
+    return Hc, bc
+
+
 _RIG_ARRAYS: list = [None, None]  # the last rig and its arrays (one tracker uses one rig)
 
 

@@ -27,7 +27,7 @@ import pinocchio as pin
 
 from tracker.body import Body
 from tracker.camera import Rig
-from tracker.contours import Contours, extremal_contours
+from tracker.contours import Contours, cone_normal_blocks, extremal_contours
 from tracker.errors import OptionError, TrackingError
 from tracker.evidence.robust import (
     huber_loss,
@@ -255,21 +255,9 @@ class FrameSolver:
         con = state.contours
         nv = self.body.nv
         C = len(self.body.cones)
-        rows = np.einsum("mi,mij->mj", state.grad, con.local_jacobian[state.used])  # (U, 6)
-        cone = con.cone[state.used]
-        order = np.argsort(cone, kind="stable")
-        rows, cone = rows[order], cone[order]
-        w = state.weights[order]
-        wr = w * state.r[order]
-        Hc = np.zeros((C, 6, 6))
-        bc = np.zeros((C, 6))
-        edges = np.searchsorted(cone, np.arange(C + 1))
-        for c in range(C):
-            a, b = edges[c], edges[c + 1]
-            if a != b:
-                g = rows[a:b]
-                Hc[c] = g.T @ (w[a:b, None] * g)
-                bc[c] = g.T @ wr[a:b]
+        Hc, bc = cone_normal_blocks(
+            np.flatnonzero(state.used), state.grad, con.local_jacobian, con.cone, state.weights, state.r, C
+        )
         J = con.cone_jacobians.reshape(C * 6, nv)
         H = J.T @ np.matmul(Hc, con.cone_jacobians).reshape(C * 6, nv)
         g = J.T @ bc.reshape(-1)
