@@ -11,8 +11,8 @@ draws one case's silhouette disagreement before and after (docs/img/limb_search.
 
     python bench/bench_limbs.py [--clips walk punch ...] [--every 8] [--figure docs/img/limb_search.png]
 
-``--exhaustive`` also runs, on the same cases, the search as it was before issue 16 (every
-limb's best samples refitted in every round, ``LimbSearchOptions(exhaustive=True)``) and prints
+``--prune`` also runs, on the same cases, the pruned search (``LimbSearchOptions(prune=True)``:
+only promising limbs refitted, a round stopped once the silhouettes are explained) and prints
 its found rates and times beside the default's.
 """
 
@@ -88,7 +88,7 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=8, help="every N-th frame of each clip")
     parser.add_argument("--work", default="bench_out/limbs")
     parser.add_argument("--figure", default="docs/img/limb_search.png")
-    parser.add_argument("--exhaustive", action="store_true", help="also the exhaustive search, same cases")
+    parser.add_argument("--prune", action="store_true", help="also the pruned search, same cases")
     args = parser.parse_args()
     root = Path(args.work)
     print("# bench_limbs")
@@ -98,7 +98,7 @@ def main() -> None:
     print("settings: 6 cameras 640x480, noise sigma 3, background subtraction, evidence in the lost pose's "
           "region of interest (grown where cut), truth body, found = end keypoint within 5 cm")  # fmt: skip
     options = LimbSearchOptions()
-    exhaustive = LimbSearchOptions(exhaustive=True)
+    pruned = LimbSearchOptions(prune=True)
     rows, rows_x, drawn = [], [], False
     for clip in args.clips:
         take = take_for(clip, root)
@@ -128,9 +128,9 @@ def main() -> None:
                 dt = time.perf_counter() - t0
                 final = found.q if found is not None else alone.q
                 rows.append((clip, limb, err(lost), err(alone.q), err(final), dt, limb in changed))
-                if args.exhaustive:
+                if args.prune:
                     t0 = time.perf_counter()
-                    found_x, *_ = search_limbs(solver, alone.q, per, exhaustive)
+                    found_x, *_ = search_limbs(solver, alone.q, per, pruned)
                     dt_x = time.perf_counter() - t0
                     final_x = found_x.q if found_x is not None else alone.q
                     rows_x.append((clip, limb, err(lost), err(alone.q), err(final_x), dt_x))
@@ -157,11 +157,11 @@ def main() -> None:
     if rows_x:
         x = np.array([[r[4], r[5]] for r in rows_x])
         arms = np.array([r[1] in ("left_arm", "right_arm") for r in rows])
-        print(f"exhaustive search (before issue 16), same {len(rows_x)} cases: found {np.mean(x[:, 0] < 5):.2f} "
+        print(f"pruned search, same {len(rows_x)} cases: found {np.mean(x[:, 0] < 5):.2f} "
               f"(arms {np.mean(x[arms, 0] < 5):.2f}, legs {np.mean(x[~arms, 0] < 5):.2f}); median "
               f"{1e3 * np.median(x[:, 1]):.0f} ms (max {1e3 * x[:, 1].max():.0f} ms); default: arms "
               f"{np.mean(a[arms, 2] < 5):.2f}, legs {np.mean(a[~arms, 2] < 5):.2f}; median time ratio "
-              f"exhaustive / default {np.median(x[:, 1] / a[:, 3]):.1f}")  # fmt: skip
+              f"default / pruned {np.median(a[:, 3] / x[:, 1]):.1f}")  # fmt: skip
     print(f"load average after {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     if drawn:
         print(

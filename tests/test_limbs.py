@@ -73,7 +73,8 @@ def test_disagreement_is_zero_at_the_truth_and_counts_a_moved_arm(body, rig4):
     assert model.disagreement(lowered) > 0.03 * model.area
 
 
-def test_the_search_finds_an_arm_the_chamfer_fit_cannot(body, rig4):
+@pytest.mark.parametrize("prune", [False, True])
+def test_the_search_finds_an_arm_the_chamfer_fit_cannot(body, rig4, prune):
     """The real left arm is raised sideways; the model's hangs at the side. The chamfer fit
     alone stays far (the torso's edges hold the hanging arm); the search brings the wrist
     within 6 cm and names the limb it changed. Not closer: at 320 x 240 in four views other
@@ -91,7 +92,7 @@ def test_the_search_finds_an_arm_the_chamfer_fit_cannot(body, rig4):
 
     alone = solver.fit(lost, evidence)
     assert wrist_error(alone.q) > 0.15
-    fit, before, after, changed = search_limbs(solver, alone.q, evidence)
+    fit, before, after, changed = search_limbs(solver, alone.q, evidence, LimbSearchOptions(prune=prune))
     assert fit is not None and changed[0] == "left_arm"
     assert after < 0.5 * before
     assert wrist_error(fit.q) < 0.06

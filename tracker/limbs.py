@@ -81,10 +81,11 @@ class LimbSearchOptions:
             good fits read 0.04-0.26% and a lost forearm 1.9-2.8%; at 160x120 good fits reach
             0.8%; 640x480 and larger keep ``trigger``.
         limbs: the limbs searched, keys of ``LIMB_JOINTS``.
-        exhaustive: refit every limb's best samples in every round (the search before issue
-            16). By default a limb is refitted only when its best sample's disagreement is
-            below the current one, limbs are refitted best sample first, and a round stops at
-            the first refit that leaves less than ``done_fraction`` unexplained.
+        prune: refit a limb only when its best sample's disagreement is below the current
+            one, the limbs best sample first, and stop a round at the first refit that leaves
+            less than ``done_fraction`` unexplained. Off by default: on bench/bench_limbs.py's
+            141 induced losses it is 1.5x faster but re-finds 76% of the lost arms instead of
+            81% (legs 100% either way; docs/results.md).
     """
 
     upper_grid: int = 9
@@ -100,7 +101,7 @@ class LimbSearchOptions:
     trigger: float = 0.03
     trigger_rows: int = 480
     limbs: tuple[str, ...] = field(default_factory=lambda: tuple(LIMB_JOINTS))
-    exhaustive: bool = False
+    prune: bool = False
 
     def __post_init__(self):
         unknown = [limb for limb in self.limbs if limb not in LIMB_JOINTS]
@@ -375,7 +376,7 @@ def search_limbs(
         for limb in remaining:
             candidates, scores = limb_candidates(model, limb, current, options)
             ranked.append((scores[0] if len(scores) else np.inf, limb, candidates))
-        if not options.exhaustive:
+        if options.prune:
             # most promising first; a limb whose best sample explains less than now is not refitted
             ranked = [r for r in sorted(ranked, key=lambda r: r[0]) if r[0] < score]
         fit, new_score, limb = None, np.inf, None
@@ -383,7 +384,7 @@ def search_limbs(
             f, s = _best_for_limb(solver, model, candidates, evidence, options)
             if s < new_score:
                 fit, new_score, limb = f, s, name
-            if not options.exhaustive and new_score <= done:
+            if options.prune and new_score <= done:
                 break
         if fit is None or new_score >= (1.0 - options.min_gain) * score:
             break
