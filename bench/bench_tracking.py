@@ -379,6 +379,7 @@ def stage_table(args, root: Path, size: tuple[int, int]) -> None:
                         noise=args.noise, seed=1)  # fmt: skip
         results = {}
         for backend in args.stages:
+            stages_in_memory(take, backend, length=2)  # warm-up: compiled kernels loaded from the cache
             r = results[backend] = stages_in_memory(take, backend)
             print(f"{clip:<8} {backend:<7} {r['fps']:6.1f} {r['evidence_ms']:8.1f} {r['fit_ms']:6.1f} "
                   f"{r['contours_ms']:8.1f} {r['solve_ms']:6.1f} {r['searches']:8d} {r['search_ms']:7.0f}")  # fmt: skip
