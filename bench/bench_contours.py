@@ -104,15 +104,28 @@ def main() -> None:
              lambda: extremal_contours(body, q(), rig, samples_per_line=S, backend=backend).jacobian),
         ]  # fmt: skip
 
-    base = median_ms(lambda: body.kinematics(q()), args.repeats)
+    def baseline():
+        return body.kinematics(q())
+
     compiled = cases("numba")
     reference = cases("numpy")
+    print("ratios: medians over the repeats of per-repeat ratios; baseline, compiled and NumPy are "
+          "measured in turn within each repeat, so that they see the same load")  # fmt: skip
     print(f"{'case':<44} {'numba ms':>9} {'x base':>7} {'numpy ms':>9} {'x base':>7} {'numpy/numba':>11}")
-    print(f"{'baseline: Pinocchio FK + 18 cone Jacobians':<44} {base:9.3f} {1.0:7.1f}")
+    bases = []
     for (name, fast), (_, ref) in zip(compiled, reference, strict=True):
-        # interleaved, so that both see the same load
-        a, b = median_ms(fast, args.repeats), median_ms(ref, args.repeats)
-        print(f"{name:<44} {a:9.3f} {a / base:7.1f} {b:9.3f} {b / base:7.1f} {b / a:11.1f}")
+        t = np.array([[median_ms(f, 1) for f in (baseline, fast, ref)] for _ in range(args.repeats)])
+        bases.append(t[:, 0])
+        a, b = np.median(t[:, 1]), np.median(t[:, 2])
+        ra, rb, rab = (
+            np.median(t[:, 1] / t[:, 0]),
+            np.median(t[:, 2] / t[:, 0]),
+            np.median(t[:, 2] / t[:, 1]),
+        )
+        print(f"{name:<44} {a:9.3f} {ra:7.1f} {b:9.3f} {rb:7.1f} {rab:11.1f}")
+    print(
+        f"{'baseline: Pinocchio FK + 18 cone Jacobians':<44} {np.median(np.concatenate(bases)):9.3f} {1.0:7.1f}"
+    )
     print("target (issue 16): points + Jacobian blocks + visibility <= 15x the baseline")
     if not args.no_compile_time:
         cache = tempfile.mkdtemp(prefix="numba_cache_")
