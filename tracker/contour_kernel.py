@@ -10,7 +10,8 @@ checks that both agree to 1e-10.
 
 The NumPy version spends its time in ~150 small array operations per call; here every point is
 a few hundred flops in one pass. Compiled on first use (a few seconds) and cached on disk by
-Numba (``cache=True``: ``__pycache__`` next to this file, or ``NUMBA_CACHE_DIR``).
+Numba (``cache=True``: ``__pycache__`` next to this file, or ``NUMBA_CACHE_DIR``). The functions
+release the GIL (``nogil=True``): evidence threads can run while they do.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _ray_cone_hit(o0, o1, o2, d0, d1, d2, a, b, k, z1, z2):
     """Scalar ``tracker.cone.ray_cone_hits``: smallest s >= 0 on the closed cone, inf if none."""
     ox, oy, oz = o0 / a, o1 / b, o2
@@ -59,7 +60,7 @@ def _ray_cone_hit(o0, o1, o2, d0, d1, d2, a, b, k, z1, z2):
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ray_cone_hits_compiled(o, d, a, b, k, z1, z2):
     """(N,) first hit distances of rays (N, 3) with cones of parameters (N,) each (cone frames)."""
     n = o.shape[0]
@@ -70,7 +71,7 @@ def ray_cone_hits_compiled(o, d, a, b, k, z1, z2):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def contour_pass(
     R, t, ca, cb, ck, cz1, cz2,
     cam_R, cam_t, cam_f, cam_dist, cam_size, cam_min_depth,
@@ -328,7 +329,7 @@ def contour_pass(
             local[:m], counts)  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def cone_normal_blocks(used, grad, local, cone, weights, r, n_cones):
     """Per-cone 6 x 6 Gauss-Newton blocks of the chamfer term (``FrameSolver.normal_equations``).
 

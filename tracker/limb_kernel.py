@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _convex_hull(pts, n, out):
     """Convex hull of the integer points ``pts[:n]`` (n, 2) int64 (Andrew's monotone chain,
     collinear points dropped, positive orientation like ``cv2.convexHull``) written to ``out``;
@@ -59,7 +59,7 @@ def _convex_hull(pts, n, out):
     return max(h - 1, 1)  # the last point repeats the first
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ring_pixels(world, cam_R, cam_t, cam_f, cam_dist, has_dist, maps, min_depth, shift):
     """Fixed-point canvas coordinates of the cones' end-ellipse points in every view.
 
@@ -138,7 +138,7 @@ def ring_pixels(world, cam_R, cam_t, cam_f, cam_dist, has_dist, maps, min_depth,
     return hulls, counts, box
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def count_gain(drawn, gain_out, gain_in, x0, y0):
     """``|drawn & gain_out| - |drawn & gain_in|`` with ``drawn`` (h, w) placed at (x0, y0) of
     the full-canvas masks ``gain_out``, ``gain_in`` (uint8 {0, 1})."""
