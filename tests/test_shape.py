@@ -1,0 +1,117 @@
+"""Shape parameters: the body of a vector, bounds, and the analytic shape Jacobian of contour
+points and keypoints against finite differences and casadi AD."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from tracker.body import Body
+from tracker.camera import Rig
+from tracker.contours import extremal_contours
+from tracker.errors import ModelError
+from tracker.shape import ShapeSpace
+
+
+@pytest.fixture(scope="module")
+def space():
+    return ShapeSpace(Body.from_urdf())
+
+
+def test_the_ones_vector_is_the_base_body(space):
+    body = space.body(space.ones())
+    for c0, c1 in zip(space.base.cones, body.cones, strict=True):
+        assert np.allclose([c0.shape.a, c0.shape.b, c0.shape.k, c0.shape.z1, c0.shape.z2],
+                           [c1.shape.a, c1.shape.b, c1.shape.k, c1.shape.z1, c1.shape.z2])  # fmt: skip
+    q = space.base.neutral()
+    assert np.allclose(body.keypoints(q), space.base.keypoints(q), atol=1e-12)
+
+
+def test_factors_change_radii_and_lengths_symmetrically(space):
+    x = space.ones()
+    x[space.names.index("thigh.a")] = 1.2
+    x[space.names.index("shank.length")] = 1.05
+    body = space.body(x)
+    cones = {c.name: c.shape for c in body.cones}
+    base = {c.name: c.shape for c in space.base.cones}
+    for side in "rl":
+        assert cones[f"thigh_{side}"].a == pytest.approx(1.2 * base[f"thigh_{side}"].a)
+        assert cones[f"thigh_{side}"].b == pytest.approx(base[f"thigh_{side}"].b)
+    seg, seg0 = body.segment_lengths(), space.base.segment_lengths()
+    assert seg["shank_r"] == pytest.approx(1.05 * seg0["shank_r"], rel=1e-9)
+    assert seg["shank_l"] == pytest.approx(1.05 * seg0["shank_l"], rel=1e-9)
+    assert seg["thigh_r"] == pytest.approx(seg0["thigh_r"], rel=1e-9)
+
+
+def test_shape_vector_of_wrong_size_raises_model_error(space):
+    with pytest.raises(ModelError, match="shape vector"):
+        space.body(np.ones(3))
+
+
+def test_shape_jacobian_matches_finite_differences(space):
+    rng = np.random.default_rng(3)
+    x = space.clip(1 + rng.uniform(-0.1, 0.1, space.size))
+    body = space.body(x)
+    q = body.random_configuration(rng, 0.3)
+    rig = Rig.ring(3, (320, 240))
+    con = extremal_contours(body, q, rig, visibility=False, samples_per_line=6)
+    J = space.point_jacobian(body, x, q, con, rig)
+    K = space.keypoint_jacobian(body, x, q)
+    h = 1e-6  # central differences: truncation ~h^2, rounding ~1e-16 / h, both far below 1e-7
+    for p in range(space.size):
+        xp, xm = x.copy(), x.copy()
+        xp[p] += h
+        xm[p] -= h
+        cp = extremal_contours(space.body(xp), q, rig, visibility=False, samples_per_line=6)
+        cm = extremal_contours(space.body(xm), q, rig, visibility=False, samples_per_line=6)
+        assert len(cp) == len(cm) == len(con)
+        fd = (cp.points_world - cm.points_world) / (2 * h)
+        assert np.abs(fd - J[:, :, p]).max() < 1e-7, space.names[p]
+        fdk = (space.body(xp).keypoints(q) - space.body(xm).keypoints(q)) / (2 * h)
+        assert np.abs(fdk - K[:, :, p]).max() < 1e-7, space.names[p]
+    # every parameter moves something: none is a dead column
+    assert np.all(np.abs(J).max(axis=(0, 1)) > 1e-3)
+
+
+def test_casadi_agrees_with_the_radius_derivative(space):
+    """One contour point rebuilt as a casadi expression of (a, b): AD gives d X_world / d(a, b)."""
+    rng = np.random.default_rng(8)
+    body = space.base
+    q = body.random_configuration(rng, 0.3)
+    rig = Rig.ring(2, (320, 240))
+    con = extremal_contours(body, q, rig, visibility=False, samples_per_line=4)
+    J = space.point_jacobian(body, space.ones(), q, con, rig)
+    R, t = body.cone_poses(q)
+    for m in rng.choice(len(con), 6, replace=False):
+        ci, j = con.cone[m], con.camera[m]
+        s0 = body.cones[ci].shape
+        ab = ca.SX.sym("ab", 2)
+        a, b = ab[0], ab[1]
+        c = R[ci].T @ (rig[j].center - t[ci])
+        F, G, H = b * c[0], a * c[1], -a * b * (1 + s0.k * c[2])
+        sign = 1.0 if con.line[m] == 0 else -1.0
+        theta = ca.atan2(G, F) + sign * ca.acos(-H / ca.sqrt(F * F + G * G))
+        z = (R[ci].T @ (con.points_world[m] - t[ci]))[2]
+        w = 1 + s0.k * z
+        X = ca.DM(R[ci]) @ ca.vertcat(a * w * ca.cos(theta), b * w * ca.sin(theta), z) + ca.DM(t[ci])
+        f = ca.Function("f", [ab], [X, ca.jacobian(X, ab)])
+        Xv, Jv = (np.asarray(v) for v in f([s0.a, s0.b]))
+        assert np.allclose(Xv.ravel(), con.points_world[m], atol=1e-12)
+        g = space.cone_group[ci]
+        # d/d(factor) = a0 d/da at x = 1
+        assert np.allclose(J[m][:, [2 * g, 2 * g + 1]], Jv * [s0.a, s0.b], atol=1e-10)
+
+
+def test_calibrated_urdf_round_trips_through_body_and_yourdfpy(space, tmp_path):
+    yourdfpy = pytest.importorskip("yourdfpy")
+    x = space.ones()
+    x[space.names.index("torso.b")] = 1.15
+    x[space.names.index("thigh.length")] = 0.96
+    body = space.body(x)
+    path = tmp_path / "subject.urdf"
+    path.write_text(body.description.xml)
+    back = Body.from_urdf(path)
+    assert [c.shape for c in back.cones] == [c.shape for c in body.cones]
+    q = back.neutral()
+    assert np.allclose(back.keypoints(q), body.keypoints(q), atol=1e-12)
+    robot = yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=True)
+    assert set(body.joint_names) <= set(robot.joint_names)
