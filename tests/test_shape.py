@@ -81,7 +81,8 @@ def test_casadi_agrees_with_the_radius_derivative(space):
     con = extremal_contours(body, q, rig, visibility=False, samples_per_line=4)
     J = space.point_jacobian(body, space.ones(), q, con, rig)
     R, t = body.cone_poses(q)
-    for m in rng.choice(len(con), 6, replace=False):
+    fitted = np.flatnonzero(space.cone_group[con.cone] >= 0)
+    for m in rng.choice(fitted, 6, replace=False):
         ci, j = con.cone[m], con.camera[m]
         s0 = body.cones[ci].shape
         ab = ca.SX.sym("ab", 2)

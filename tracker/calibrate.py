@@ -52,10 +52,10 @@ class CalibrationOptions:
     """
 
     frames: int = 10
-    max_iter: int = 12
+    max_iter: int = 25
     shape_prior: float = 2000.0
     damping: float = 1e-3
-    cost_tol: float = 2e-3
+    cost_tol: float = 1e-4
     solver: SolverOptions = field(default_factory=lambda: SolverOptions(samples_per_line=10))
 
     def __post_init__(self):

@@ -39,6 +39,9 @@ from tracker.urdf import CONE_NS, CONE_TAG, _rpy_matrix, scale_urdf
 #: Bounds of the radius factors and the length factors (see the module docstring).
 RADIUS_BOUNDS = (0.75, 1.35)
 LENGTH_BOUNDS = (0.88, 1.12)
+#: Cone groups without radius parameters: the clavicle's cone lies inside the torso's, no
+#: image sees its outline.
+FIXED_GROUPS = ("clavicle",)
 #: Segments whose length is a parameter (all of tracker.body.SEGMENTS).
 LENGTH_SEGMENTS = ("trunk", "head", "thigh", "shank", "foot", "upper_arm", "forearm", "hip_width",
                    "shoulder_width")  # fmt: skip
@@ -66,7 +69,9 @@ class ShapeSpace:
 
     def __init__(self, base: Body):
         self.base = base
-        self.groups = tuple(dict.fromkeys(_group(c.name) for c in base.cones))
+        self.groups = tuple(
+            g for g in dict.fromkeys(_group(c.name) for c in base.cones) if g not in FIXED_GROUPS
+        )
         self.segments = LENGTH_SEGMENTS
         self.names = tuple(f"{g}.{ax}" for g in self.groups for ax in ("a", "b")) + tuple(
             f"{s}.length" for s in self.segments
@@ -75,7 +80,10 @@ class ShapeSpace:
         self.n_radii = nr
         self.lower = np.r_[np.full(nr, RADIUS_BOUNDS[0]), np.full(len(self.segments), LENGTH_BOUNDS[0])]
         self.upper = np.r_[np.full(nr, RADIUS_BOUNDS[1]), np.full(len(self.segments), LENGTH_BOUNDS[1])]
-        self.cone_group = np.array([self.groups.index(_group(c.name)) for c in base.cones])
+        #: per cone, its group's index in ``groups``, -1 for cones without radius parameters
+        self.cone_group = np.array(
+            [self.groups.index(_group(c.name)) if _group(c.name) in self.groups else -1 for c in base.cones]
+        )
         self._seg = [_segment_links(s) for s in self.segments]
         self._base_ab = np.array([[c.shape.a, c.shape.b] for c in base.cones])
         self._cache: tuple[bytes, Body] | None = None
@@ -118,8 +126,9 @@ class ShapeSpace:
             return self._cache[1]
         xml = scale_urdf(self.base.description.xml, self.link_scales(x))
         root = ET.fromstring(xml)
-        radii = {c.name: self._base_ab[i] * x[2 * self.cone_group[i] : 2 * self.cone_group[i] + 2]
-                 for i, c in enumerate(self.base.cones)}  # fmt: skip
+        # every cone keeps its base radii (times its factors): lengths do not scale them
+        radii = {c.name: self._base_ab[i] * (x[2 * g : 2 * g + 2] if g >= 0 else 1.0)
+                 for i, (c, g) in enumerate(zip(self.base.cones, self.cone_group, strict=True))}  # fmt: skip
         for link in root.findall("link"):
             cone = link.find(CONE_TAG)
             if cone is not None and link.get("name") in radii:
@@ -194,13 +203,11 @@ class ShapeSpace:
         dth_b = -(c[:, 0] * ct - a * wc) / D
         dXa = np.stack([s * ct, zero, zero], 1) + Xth * dth_a[:, None]
         dXb = np.stack([zero, s * st, zero], 1) + Xth * dth_b[:, None]
-        ga = 2 * self.cone_group[cone]
-        xa, xb = x[ga], x[ga + 1]
-        Ja = np.einsum("mij,mj->mi", Rm, dXa) * (a / xa)[:, None]
-        Jb = np.einsum("mij,mj->mi", Rm, dXb) * (b / xb)[:, None]
-        rows = np.arange(M)
-        J[rows, :, ga] = Ja
-        J[rows, :, ga + 1] = Jb
+        g = self.cone_group[cone]
+        rows = np.flatnonzero(g >= 0)
+        ga = 2 * g[rows]
+        J[rows, :, ga] = np.einsum("mij,mj->mi", Rm[rows], dXa[rows]) * (a[rows] / x[ga])[:, None]
+        J[rows, :, ga + 1] = np.einsum("mij,mj->mi", Rm[rows], dXb[rows]) * (b[rows] / x[ga + 1])[:, None]
         # lengths: rigid shifts through the kinematics, and the own cone's stretch
         shifts = self._link_shifts(body, x)
         cone_links = [cn.name for cn in body.cones]
