@@ -128,13 +128,21 @@ def _run_options(args):
     return RunOptions(
         tracker=tracker,
         evidence=EvidenceOptions(subpixel=not args.paper_chamfer),
-        scale=not getattr(args, "no_scale", False),
+        scale=not (getattr(args, "no_scale", False) or getattr(args, "body", None)),
         use_masks=not args.ignore_masks,
         workers=args.workers,
         image_scale=args.image_scale,
         silhouettes=args.silhouettes,
         rate=getattr(args, "rate", None),
+        calibrate=_calibrate_setting(args),
     )
+
+
+def _calibrate_setting(args) -> str:
+    """RunOptions.calibrate from --body / --calibrate / --no-calibrate (a given body is used as is)."""
+    if getattr(args, "body", None) or getattr(args, "no_calibrate", False):
+        return "off"
+    return "on" if getattr(args, "calibrate", False) else "auto"
 
 
 def cmd_body(args) -> int:
@@ -209,7 +217,7 @@ def cmd_track(args) -> int:
         args.out,
         init_trc=args.init,
         init_q=args.init_q,
-        body=Body.from_urdf(args.urdf) if args.urdf else None,
+        body=Body.from_urdf(args.body or args.urdf) if (args.body or args.urdf) else None,
         options=_run_options(args),
         frames=args.frames,
         resume=args.resume,
@@ -219,6 +227,30 @@ def cmd_track(args) -> int:
         print(json.dumps(summary, indent=2))
     else:
         print("\n".join(_track_report(summary, out, Path(args.take))))
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    from tracker.calibrate_take import calibrate_take, start_of
+
+    options = _run_options(args)
+    frames = [int(f) for f in args.frames.split(",")] if args.frames else None
+    body, q0 = start_of(args.take, options, init_trc=args.init, init_q=args.init_q, urdf=args.urdf)
+    cal = calibrate_take(args.take, body, q0, options, init_trc=args.init, frames=frames)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(cal.result.body.description.xml)
+    rep = cal.report
+    if args.json:
+        print(json.dumps(rep, indent=2))
+    else:
+        before, after = (sum(rep[k]) / len(rep[k]) for k in ("disagreement_before", "disagreement_after"))
+        print(f"calibrate: {len(rep['frames'])} frames ({', '.join(map(str, rep['frames']))}), "
+              f"{rep['iterations']} iterations, {rep['seconds']:.1f} s")  # fmt: skip
+        print(f"calibrate: silhouette disagreement {100 * before:.1f}% -> {100 * after:.1f}%")
+        changed = [f"{k} {v:.3f}" for k, v in rep["factors"].items() if abs(v - 1) >= 0.02]
+        print("calibrate: factors vs the start body: " + (", ".join(changed) or "none beyond 2%"))
+        print(f"calibrate: wrote {out}; next: tracker track {args.take} --body {out} --out result/")
     return 0
 
 
@@ -366,6 +398,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--init-q", default=None, help="q.csv whose first row is the initial configuration")
     s.add_argument("--no-scale", action="store_true", help="keep the model's segment lengths")
     s.add_argument("--urdf", default=None, help="body URDF (default: the shipped humanoid)")
+    s.add_argument("--body", default=None,
+                   help="the subject's calibrated URDF (tracker calibrate): used as is, not scaled or calibrated")  # fmt: skip
+    s.add_argument("--calibrate", action="store_true",
+                   help="fit the subject's radii and lengths first also with --init / --init-q")  # fmt: skip
+    s.add_argument("--no-calibrate", action="store_true",
+                   help="no shape calibration (by default only the automatic start calibrates)")  # fmt: skip
     s.add_argument("--out", required=True, help="result folder")
     s.add_argument("--frames", type=int, default=None, help="track only the first N frames")
     s.add_argument("--rate", type=float, default=None, metavar="HZ",
@@ -381,6 +419,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print summary.json instead of the short report")
     _solver_args(s)
     s.set_defaults(func=cmd_track)
+
+    s = sub.add_parser(
+        "calibrate", help="fit the subject's cone radii and segment lengths to a take's silhouettes"
+    )
+    s.add_argument("take", help="take folder")
+    s.add_argument("--out", required=True, help="the calibrated URDF to write (tracker track --body)")
+    s.add_argument(
+        "--init", default=None, help="TRC of the take: start pose, scaling and the frames' poses (IK)"
+    )
+    s.add_argument("--init-q", default=None, help="q.csv whose first row is the pose of frame 0")
+    s.add_argument("--no-scale", action="store_true", help="keep the model's segment lengths at the start")
+    s.add_argument("--urdf", default=None, help="start body URDF (default: the shipped humanoid)")
+    s.add_argument(
+        "--frames", default=None, help="comma-separated frame indices (default: ~10 varied postures)"
+    )
+    s.add_argument("--json", action="store_true", help="print the whole report as JSON")
+    _solver_args(s)
+    s.set_defaults(func=cmd_calibrate)
 
     s = sub.add_parser("eval", help="compare a result with ground truth")
     s.add_argument("result", help="result folder")

@@ -48,6 +48,9 @@ class RunOptions:
         rate: the take's frame rate, Hz (``--rate``), for a take that states none or whose
             videos state a wrong one; None: take.json's, else the videos' own
             (``tracker.io.take.Take.frame_rate``; run.json records the rate used and its source).
+        calibrate: fit the subject's shape (``tracker.calibrate_take``) before tracking: "on",
+            "off", or "auto" (the default): only for the automatic start, where no TRC or q.csv
+            gives the pose (docs/results.md says why not with a TRC).
     """
 
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
@@ -59,8 +62,11 @@ class RunOptions:
     silhouettes: str = "auto"
     start_frames: int = 10
     rate: float | None = None
+    calibrate: str = "auto"
 
     def __post_init__(self):
+        if self.calibrate not in ("auto", "on", "off"):
+            raise OptionError("RunOptions.calibrate", "'auto', 'on' or 'off'", self.calibrate)
         if self.silhouettes not in SILHOUETTE_SOURCES:
             raise TrackingError(
                 f"silhouettes must be one of {', '.join(SILHOUETTE_SOURCES)}, got {self.silhouettes!r}"
@@ -201,6 +207,14 @@ def track_take(
                 if qs.shape[0] == 0 or qs.shape[1] != body.nq:
                     raise TrackingError(f"{init_q}: needs rows of {body.nq} q values, got shape {qs.shape}")
                 q0 = qs[0]
+            calibration = None
+            if options.calibrate == "on" or (
+                options.calibrate == "auto" and init_trc is None and init_q is None
+            ):
+                from tracker.calibrate_take import calibrate_take
+
+                cal = calibrate_take(take_dir, body, q0, options, init_trc=init_trc)
+                body, q0, calibration = cal.result.body, cal.q0, cal.report
             out_dir.mkdir(parents=True, exist_ok=True)
             if (out_dir / ".resume").is_dir():  # left by an older interrupted resume
                 shutil.rmtree(out_dir / ".resume")
@@ -216,6 +230,7 @@ def track_take(
                         "silhouettes": source,
                         "rate": rate.hz,
                         "rate_source": rate.source,
+                        **({"calibration": calibration} if calibration else {}),
                     },
                     indent=2,
                 )

@@ -65,9 +65,12 @@ class ShapeSpace:
 
     Args:
         base: the body the factors apply to (the default or an IK-scaled body).
+        reference: the body the anthropometric bounds are relative to (default: the shipped
+            default body); the bounds of ``x`` are those factors divided by the base's own
+            factor against the reference, widened to contain 1.
     """
 
-    def __init__(self, base: Body):
+    def __init__(self, base: Body, reference: Body | None = None):
         self.base = base
         self.groups = tuple(
             g for g in dict.fromkeys(_group(c.name) for c in base.cones) if g not in FIXED_GROUPS
@@ -81,12 +84,30 @@ class ShapeSpace:
         self.lower = np.r_[np.full(nr, RADIUS_BOUNDS[0]), np.full(len(self.segments), LENGTH_BOUNDS[0])]
         self.upper = np.r_[np.full(nr, RADIUS_BOUNDS[1]), np.full(len(self.segments), LENGTH_BOUNDS[1])]
         #: per cone, its group's index in ``groups``, -1 for cones without radius parameters
+        self._rescale_bounds(reference or Body.from_urdf())
         self.cone_group = np.array(
             [self.groups.index(_group(c.name)) if _group(c.name) in self.groups else -1 for c in base.cones]
         )
         self._seg = [_segment_links(s) for s in self.segments]
         self._base_ab = np.array([[c.shape.a, c.shape.b] for c in base.cones])
         self._cache: tuple[bytes, Body] | None = None
+
+    def _rescale_bounds(self, reference: Body) -> None:
+        ref = {c.name: c.shape for c in reference.cones}
+        base = {c.name: c.shape for c in self.base.cones}
+        ratio = np.ones(self.size)
+        for i, g in enumerate(self.groups):
+            name = next(c.name for c in self.base.cones if _group(c.name) == g)
+            if name in ref:
+                ratio[2 * i] = base[name].a / ref[name].a
+                ratio[2 * i + 1] = base[name].b / ref[name].b
+        seg, seg0 = self.base.segment_lengths(), reference.segment_lengths()
+        for p, s in enumerate(self.segments):
+            key = s if s in seg else f"{s}_r"
+            if key in seg and seg0.get(key):
+                ratio[2 * len(self.groups) + p] = seg[key] / seg0[key]
+        self.lower = np.minimum(self.lower / ratio, 1.0)
+        self.upper = np.maximum(self.upper / ratio, 1.0)
 
     @property
     def size(self) -> int:
