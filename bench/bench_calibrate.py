@@ -1,0 +1,131 @@
+"""Subject calibration on takes rendered with a changed body: shape errors, silhouettes, MPJPE.
+
+Each take: a shipped clip retargeted onto the clip-scaled body, whose cone radii are then
+changed by up to +-20 % and segment lengths by up to +-5 % (``tracker.synth.subject``), rendered
+by the cone renderer in a ring of cameras (masks). The start is the tracker's with an init TRC
+(IK of truth.trc, lengths scaled from its keypoints, the default girth). Rows per take:
+
+- shape: mean / max relative error of the cone half-axes and segment lengths, start vs
+  calibrated (the clavicle's radii left out: its cone lies inside the torso's);
+- silhouette disagreement at the true poses of the calibration frames, start / calibrated /
+  true body (the floor the images allow);
+- MPJPE (17 keypoints, mm) tracking with the start body (``--no-calibrate``, today's default),
+  the calibrated body (``--calibrate``) and the true body (the matched-body baseline);
+- calibration time.
+
+    python bench/bench_calibrate.py [--clip walk] [--frames 40] [--cameras 4] [--seeds 1,2]
+
+Only the cone renderer is here: a second renderer not made of our cones (capsules) is still
+to be written, so these figures include the inverse crime.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from tracker.body import Body
+from tracker.calibrate import disagreement
+from tracker.calibrate_take import calibrate_take, frame_evidence, start_of
+from tracker.camera import Rig
+from tracker.ik.subject import fit_sequence
+from tracker.io.qcsv import read_q_csv
+from tracker.io.trc import Trc, read_trc
+from tracker.run import RunOptions, track_take
+from tracker.synth.clip import shipped_clip
+from tracker.synth.scene import SynthOptions
+from tracker.synth.subject import changed_body, shape_errors
+from tracker.synth.writer import write_synthetic_take
+
+
+def mpjpe(result: Path, truth: Trc) -> float:
+    body = Body.from_urdf(result / "body.urdf")
+    _, qs, _ = read_q_csv(result / "q.csv")
+    names = [n for n in body.keypoint_names if n in truth.names]
+    est = np.stack([body.keypoints(q) for q in qs])[:, [body.keypoint_names.index(n) for n in names]]
+    ref = truth.points[: len(qs)][:, [truth.names.index(n) for n in names]]
+    return float(np.linalg.norm(est - ref, axis=2).mean() * 1e3)
+
+
+def make_take(out: Path, clip: str, frames: int, cameras: int, seed: int):
+    trc = read_trc(shipped_clip(clip))
+    n = min(frames, trc.points.shape[0])
+    trc = Trc(trc.names, trc.points[:n], trc.times[:n], trc.frame_numbers[:n], trc.rate, trc.units)
+    clip_body, _, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
+    true, _ = changed_body(clip_body, np.random.default_rng(seed))
+    _, qs, _ = fit_sequence(true, trc, scale=False, restart=None)
+    opts = SynthOptions(noise_sigma=2.0, seed=seed)
+    write_synthetic_take(
+        out, true, qs, Rig.ring(cameras, (320, 240)), rate=trc.rate, options=opts, overwrite=True
+    )
+    return true, qs
+
+
+def errs(body: Body, true: Body) -> tuple[float, float, float, float]:
+    e = shape_errors(body, true)
+    r = 100 * np.abs(list(e["radii"].values()))
+    s = 100 * np.abs(list(e["lengths"].values()))
+    return r.mean(), r.max(), s.mean(), s.max()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--clip", default="walk")
+    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--cameras", type=int, default=4)
+    ap.add_argument("--seeds", default="1,2")
+    args = ap.parse_args()
+    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
+    print(f"clip {args.clip}, {args.frames} frames, {args.cameras} cameras 320x240, cone renderer, masks")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in (int(s) for s in args.seeds.split(",")):
+            take = Path(tmp) / f"take{seed}"
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                true, qs = make_take(take, args.clip, args.frames, args.cameras, seed)
+            truth = read_trc(take / "truth.trc")
+            opts = RunOptions(calibrate="off")
+            body, q0 = start_of(take, opts, init_trc=take / "truth.trc")
+            t0 = time.perf_counter()
+            cal = calibrate_take(take, body, q0, opts, init_trc=take / "truth.trc")
+            seconds = time.perf_counter() - t0
+            ev, rig = frame_evidence(take, cal.frames, opts)
+            dis = [np.mean([disagreement(b, rig, e, qs[i]) for e, i in zip(ev, cal.frames, strict=True)])
+                   for b in (body, cal.result.body, true)]  # fmt: skip
+            mp = {}
+            for name, kwargs in (
+                ("start", dict(init_trc=take / "truth.trc", options=opts)),
+                ("calibrated", dict(init_trc=take / "truth.trc", options=RunOptions(calibrate="on"))),
+                ("true body", dict(init_trc=take / "truth.trc", body=true, options=RunOptions(calibrate="off", scale=False))),
+            ):  # fmt: skip
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    track_take(take, Path(tmp) / f"r{seed}{name}", **kwargs)
+                mp[name] = mpjpe(Path(tmp) / f"r{seed}{name}", truth)
+            rows.append(
+                (seed, errs(body, true), errs(cal.result.body, true), dis, mp, seconds, cal.result.iterations)
+            )
+    print()
+    print("seed | radii err % mean/max: start -> calibrated | lengths err % mean/max: start -> calibrated")
+    for seed, e0, e1, *_ in rows:
+        print(f"{seed:4d} | {e0[0]:5.1f} /{e0[1]:5.1f} -> {e1[0]:5.1f} /{e1[1]:5.1f}        "
+              f"| {e0[2]:4.1f} /{e0[3]:4.1f} -> {e1[2]:4.1f} /{e1[3]:4.1f}")  # fmt: skip
+    print()
+    print(
+        "seed | disagreement at true pose %: start / calibrated / true | MPJPE mm: start / calibrated / true | calib s (iters)"
+    )
+    for seed, _, _, dis, mp, seconds, it in rows:
+        print(f"{seed:4d} | {100 * dis[0]:5.2f} / {100 * dis[1]:5.2f} / {100 * dis[2]:5.2f}"
+              f"                       | {mp['start']:5.1f} / {mp['calibrated']:5.1f} / {mp['true body']:5.1f}"
+              f"                 | {seconds:5.1f} ({it})")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,129 @@
+"""Subject calibration: frame choice, recovery of radii and lengths on a take rendered with a
+changed body, tracking with the calibrated body, and the commands."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from tracker.body import Body
+from tracker.calibrate import CalibrationOptions, choose_frames
+from tracker.calibrate_take import calibrate_take, start_of
+from tracker.camera import Rig
+from tracker.cli import main
+from tracker.errors import OptionError
+from tracker.ik.subject import fit_sequence
+from tracker.io.qcsv import read_q_csv
+from tracker.io.trc import Trc, read_trc
+from tracker.run import RunOptions, track_take
+from tracker.synth.clip import shipped_clip
+from tracker.synth.scene import SynthOptions
+from tracker.synth.subject import changed_body, shape_errors
+from tracker.synth.writer import write_synthetic_take
+
+FRAMES = 16
+
+
+@pytest.fixture(scope="module")
+def take(tmp_path_factory):
+    """A walk rendered on the clip-scaled body with radii changed by up to 20 % and lengths by
+    up to 5 %, 4 cameras of 320 x 240 with masks."""
+    trc = read_trc(shipped_clip("walk"))
+    trc = Trc(
+        trc.names, trc.points[:FRAMES], trc.times[:FRAMES], trc.frame_numbers[:FRAMES], trc.rate, trc.units
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        clip_body, _, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
+        true, _ = changed_body(clip_body, np.random.default_rng(2))
+        _, qs, _ = fit_sequence(true, trc, scale=False, restart=None)
+    out = tmp_path_factory.mktemp("shape") / "take"
+    write_synthetic_take(out, true, qs, Rig.ring(4, (320, 240)), rate=trc.rate, options=SynthOptions(seed=2))
+    return out, true
+
+
+@pytest.fixture(scope="module")
+def calibrated(take):
+    folder, _ = take
+    options = RunOptions(calibrate="off")
+    body, q0 = start_of(folder, options, init_trc=folder / "truth.trc")
+    cal = calibrate_take(folder, body, q0, options, init_trc=folder / "truth.trc",
+                         calibration=CalibrationOptions(frames=6))  # fmt: skip
+    return body, cal
+
+
+def test_choose_frames_keeps_frame_zero_and_spreads_postures():
+    qs = np.zeros((20, 41))
+    qs[:, 7] = np.r_[np.zeros(10), np.ones(10)]  # two postures
+    idx = choose_frames(qs, 2)
+    assert idx[0] == 0 and qs[idx[1], 7] == 1
+
+
+def test_calibration_options_refuse_bad_values():
+    with pytest.raises(OptionError, match="CalibrationOptions.frames"):
+        CalibrationOptions(frames=0)
+
+
+def test_calibration_recovers_radii_and_lengths_from_the_ik_start(take, calibrated):
+    """From the tracker's start (lengths scaled from truth.trc by IK, the default girth): the
+    radii of every trunk and limb cone within 10 % and the lengths within 2.5 %. Feet and
+    hands are left out of the radii: 4-8 px across here, one pixel of silhouette is 15 % of
+    their radius. Lengths come mostly from the rulings' ends, which a chamfer term sees
+    weakly: 2.5 % (1 cm on a thigh) is what these 320 x 240 images give."""
+    _, true = take
+    start, cal = calibrated
+    before, after = shape_errors(start, true), shape_errors(cal.result.body, true)
+    big = [k for k in after["radii"] if not k.startswith(("foot", "hand"))]
+    assert max(abs(after["radii"][k]) for k in big) < 0.10
+    assert np.mean(np.abs(list(after["radii"].values()))) < 0.5 * np.mean(
+        np.abs(list(before["radii"].values()))
+    )
+    assert max(abs(v) for v in after["lengths"].values()) < 0.025
+    assert np.mean(cal.result.disagreement_after) < 0.3 * np.mean(cal.result.disagreement_before)
+
+
+def test_tracking_with_the_calibrated_body_beats_the_default_girth(take, calibrated, tmp_path):
+    folder, _ = take
+    truth = read_trc(folder / "truth.trc")
+    errors = {}
+    for name, options in (("start", RunOptions(calibrate="off")), ("calibrated", RunOptions(calibrate="on"))):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            track_take(folder, tmp_path / name, init_trc=folder / "truth.trc", options=options, frames=8)
+        body = Body.from_urdf(tmp_path / name / "body.urdf")
+        _, qs, _ = read_q_csv(tmp_path / name / "q.csv")
+        idx = [body.keypoint_names.index(n) for n in truth.names if n in body.keypoint_names]
+        ref = truth.points[: len(qs)][:, [truth.names.index(body.keypoint_names[i]) for i in idx]]
+        est = np.stack([body.keypoints(q)[idx] for q in qs])
+        errors[name] = np.linalg.norm(est - ref, axis=2).mean()
+    assert errors["calibrated"] < errors["start"]
+    report = json.loads((tmp_path / "calibrated" / "run.json").read_text())["calibration"]
+    assert report["frames"][0] == 0 and "thigh.a" in report["factors"]
+    assert np.mean(report["disagreement_after"]) < np.mean(report["disagreement_before"])
+    assert "calibration" not in json.loads((tmp_path / "start" / "run.json").read_text())
+
+
+def test_calibrate_command_writes_the_body_that_track_body_uses(take, tmp_path, capsys):
+    folder, _ = take
+    urdf = tmp_path / "subject.urdf"
+    args = [
+        "calibrate",
+        str(folder),
+        "--init",
+        str(folder / "truth.trc"),
+        "--out",
+        str(urdf),
+        "--frames",
+        "0,5,10",
+    ]
+    assert main(args) == 0
+    assert "silhouette disagreement" in capsys.readouterr().out
+    subject = Body.from_urdf(urdf)
+    args = ["track", str(folder), "--init", str(folder / "truth.trc"), "--body", str(urdf),
+            "--out", str(tmp_path / "r"), "--frames", "2", "--quiet"]  # fmt: skip
+    assert main(args) == 0
+    used = Body.from_urdf(tmp_path / "r" / "body.urdf")
+    assert [c.shape for c in used.cones] == [c.shape for c in subject.cones]
+    q = used.neutral()
+    assert np.allclose(used.keypoints(q), subject.keypoints(q))
