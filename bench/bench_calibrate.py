@@ -2,7 +2,7 @@
 
 Each take: a shipped clip retargeted onto the clip-scaled body, whose cone radii are then
 changed by up to +-20 % and segment lengths by up to +-5 % (``tracker.synth.subject``), rendered
-by the cone renderer in a ring of cameras (masks). The start is the tracker's with an init TRC
+in a ring of cameras (masks). The start is the tracker's with an init TRC
 (IK of truth.trc, lengths scaled from its keypoints, the default girth). Rows per take:
 
 - shape: mean / max relative error of the cone half-axes and segment lengths, start vs
@@ -15,8 +15,9 @@ by the cone renderer in a ring of cameras (masks). The start is the tracker's wi
 
     python bench/bench_calibrate.py [--clip walk] [--frames 40] [--cameras 4] [--seeds 1,2]
 
-Only the cone renderer is here: a second renderer not made of our cones (capsules) is still
-to be written, so these figures include the inverse crime.
+Two renderers: ours (cones: the inverse crime, the model can match the images exactly) and
+``tracker.synth.capsules`` (round cones: circular cross-sections, rounded ends); on the latter
+"true body" is the cone body the capsules were made from, the closest the model gets.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from tracker.ik.subject import fit_sequence
 from tracker.io.qcsv import read_q_csv
 from tracker.io.trc import Trc, read_trc
 from tracker.run import RunOptions, track_take
+from tracker.synth.capsules import write_capsule_take
 from tracker.synth.clip import shipped_clip
 from tracker.synth.scene import SynthOptions
 from tracker.synth.subject import changed_body, shape_errors
@@ -53,7 +55,7 @@ def mpjpe(result: Path, truth: Trc) -> float:
     return float(np.linalg.norm(est - ref, axis=2).mean() * 1e3)
 
 
-def make_take(out: Path, clip: str, frames: int, cameras: int, seed: int):
+def make_take(out: Path, clip: str, frames: int, cameras: int, seed: int, renderer: str = "cones"):
     trc = read_trc(shipped_clip(clip))
     n = min(frames, trc.points.shape[0])
     trc = Trc(trc.names, trc.points[:n], trc.times[:n], trc.frame_numbers[:n], trc.rate, trc.units)
@@ -80,16 +82,18 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--cameras", type=int, default=4)
     ap.add_argument("--seeds", default="1,2")
+    ap.add_argument("--renderers", default="cones,capsules", help="cones (ours) and/or capsules (round cones)")
     args = ap.parse_args()
     print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
-    print(f"clip {args.clip}, {args.frames} frames, {args.cameras} cameras 320x240, cone renderer, masks")
+    print(f"clip {args.clip}, {args.frames} frames, {args.cameras} cameras 320x240, masks")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for seed in (int(s) for s in args.seeds.split(",")):
-            take = Path(tmp) / f"take{seed}"
+        runs = [(r, int(s)) for r in args.renderers.split(",") for s in args.seeds.split(",")]
+        for renderer, seed in runs:
+            take = Path(tmp) / f"take{renderer}{seed}"
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                true, qs = make_take(take, args.clip, args.frames, args.cameras, seed)
+                true, qs = make_take(take, args.clip, args.frames, args.cameras, seed, renderer)
             truth = read_trc(take / "truth.trc")
             opts = RunOptions(calibrate="off")
             body, q0 = start_of(take, opts, init_trc=take / "truth.trc")
@@ -113,16 +117,16 @@ def main() -> None:
                 (seed, errs(body, true), errs(cal.result.body, true), dis, mp, seconds, cal.result.iterations)
             )
     print()
-    print("seed | radii err % mean/max: start -> calibrated | lengths err % mean/max: start -> calibrated")
+    print("take       | radii err % mean/max: start -> calibrated | lengths err % mean/max: start -> calibrated")
     for seed, e0, e1, *_ in rows:
-        print(f"{seed:4d} | {e0[0]:5.1f} /{e0[1]:5.1f} -> {e1[0]:5.1f} /{e1[1]:5.1f}        "
+        print(f"{seed:10s} | {e0[0]:5.1f} /{e0[1]:5.1f} -> {e1[0]:5.1f} /{e1[1]:5.1f}        "
               f"| {e0[2]:4.1f} /{e0[3]:4.1f} -> {e1[2]:4.1f} /{e1[3]:4.1f}")  # fmt: skip
     print()
     print(
         "seed | disagreement at true pose %: start / calibrated / true | MPJPE mm: start / calibrated / true | calib s (iters)"
     )
     for seed, _, _, dis, mp, seconds, it in rows:
-        print(f"{seed:4d} | {100 * dis[0]:5.2f} / {100 * dis[1]:5.2f} / {100 * dis[2]:5.2f}"
+        print(f"{seed:10s} | {100 * dis[0]:5.2f} / {100 * dis[1]:5.2f} / {100 * dis[2]:5.2f}"
               f"                       | {mp['start']:5.1f} / {mp['calibrated']:5.1f} / {mp['true body']:5.1f}"
               f"                 | {seconds:5.1f} ({it})")  # fmt: skip
 
