@@ -62,10 +62,12 @@ def make_take(out: Path, clip: str, frames: int, cameras: int, seed: int, render
     clip_body, _, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
     true, _ = changed_body(clip_body, np.random.default_rng(seed))
     _, qs, _ = fit_sequence(true, trc, scale=False, restart=None)
-    opts = SynthOptions(noise_sigma=2.0, seed=seed)
-    write_synthetic_take(
-        out, true, qs, Rig.ring(cameras, (320, 240)), rate=trc.rate, options=opts, overwrite=True
-    )
+    rig = Rig.ring(cameras, (320, 240))
+    if renderer == "capsules":
+        write_capsule_take(out, true, qs, rig, rate=trc.rate, seed=seed)
+    else:
+        opts = SynthOptions(noise_sigma=2.0, seed=seed)
+        write_synthetic_take(out, true, qs, rig, rate=trc.rate, options=opts, overwrite=True)
     return true, qs
 
 
@@ -82,7 +84,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--cameras", type=int, default=4)
     ap.add_argument("--seeds", default="1,2")
-    ap.add_argument("--renderers", default="cones,capsules", help="cones (ours) and/or capsules (round cones)")
+    ap.add_argument(
+        "--renderers", default="cones,capsules", help="cones (ours) and/or capsules (round cones)"
+    )
     args = ap.parse_args()
     print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
     print(f"clip {args.clip}, {args.frames} frames, {args.cameras} cameras 320x240, masks")
@@ -117,7 +121,9 @@ def main() -> None:
                 (seed, errs(body, true), errs(cal.result.body, true), dis, mp, seconds, cal.result.iterations)
             )
     print()
-    print("take       | radii err % mean/max: start -> calibrated | lengths err % mean/max: start -> calibrated")
+    print(
+        "take       | radii err % mean/max: start -> calibrated | lengths err % mean/max: start -> calibrated"
+    )
     for seed, e0, e1, *_ in rows:
         print(f"{seed:10s} | {e0[0]:5.1f} /{e0[1]:5.1f} -> {e1[0]:5.1f} /{e1[1]:5.1f}        "
               f"| {e0[2]:4.1f} /{e0[3]:4.1f} -> {e1[2]:4.1f} /{e1[3]:4.1f}")  # fmt: skip
