@@ -127,3 +127,17 @@ def test_calibrate_command_writes_the_body_that_track_body_uses(take, tmp_path, 
     assert [c.shape for c in used.cones] == [c.shape for c in subject.cones]
     q = used.neutral()
     assert np.allclose(used.keypoints(q), subject.keypoints(q))
+
+
+def test_calibration_without_a_trc_takes_the_poses_from_a_short_track(take, tmp_path):
+    """--init-q: no TRC to give the frames' poses, so the first frames are tracked first."""
+    folder, true = take
+    _, qs, names = read_q_csv(folder / "truth_q.csv")
+    from tracker.io.qcsv import write_q_csv
+
+    write_q_csv(tmp_path / "q0.csv", qs[:1], names)
+    options = RunOptions(calibrate="off")
+    body, q0 = start_of(folder, options, init_q=tmp_path / "q0.csv")
+    cal = calibrate_take(folder, body, q0, options, calibration=CalibrationOptions(frames=4))
+    assert len(cal.frames) == 4 and cal.frames[0] == 0
+    assert np.mean(cal.result.disagreement_after) < np.mean(cal.result.disagreement_before)

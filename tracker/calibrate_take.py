@@ -62,13 +62,13 @@ def _tracked_poses(take_dir: Path, body: Body, q0: np.ndarray, options, span: in
     """q of the take's first ``span`` frames tracked from q0 with ``body`` (no calibration)."""
     from dataclasses import replace
 
-    from tracker.io.qcsv import read_q_csv, write_q_csv
+    from tracker.io.qcsv import q_names, read_q_csv, write_q_csv
     from tracker.run import track_take
 
     with tempfile.TemporaryDirectory(prefix="tracker-calibrate-") as tmp:
         tmp = Path(tmp)
         (tmp / "body.urdf").write_text(body.description.xml)
-        write_q_csv(tmp / "q0.csv", q0[None], body.joint_names)
+        write_q_csv(tmp / "q0.csv", q0[None], q_names(body.joint_names))
         opts = replace(options, calibrate="off", scale=False)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
