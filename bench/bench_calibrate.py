@@ -115,11 +115,11 @@ def main() -> None:
             ):  # fmt: skip
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    track_take(take, Path(tmp) / f"r{seed}{name}", **kwargs)
-                mp[name] = mpjpe(Path(tmp) / f"r{seed}{name}", truth)
-            rows.append(
-                (seed, errs(body, true), errs(cal.result.body, true), dis, mp, seconds, cal.result.iterations)
-            )
+                    track_take(take, Path(tmp) / f"r{renderer}{seed}{name}", **kwargs)
+                mp[name] = mpjpe(Path(tmp) / f"r{renderer}{seed}{name}", truth)
+            rows.append((f"{renderer} {seed}", errs(body, true), errs(cal.result.body, true), dis, mp, seconds,
+                         cal.result.iterations))  # fmt: skip
+            print(f"done: {rows[-1]}", flush=True)
     print()
     print(
         "take       | radii err % mean/max: start -> calibrated | lengths err % mean/max: start -> calibrated"
