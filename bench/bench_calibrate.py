@@ -129,7 +129,7 @@ def main() -> None:
               f"| {e0[2]:4.1f} /{e0[3]:4.1f} -> {e1[2]:4.1f} /{e1[3]:4.1f}")  # fmt: skip
     print()
     print(
-        "seed | disagreement at true pose %: start / calibrated / true | MPJPE mm: start / calibrated / true | calib s (iters)"
+        "take       | disagreement at true pose %: start / calibrated / true | MPJPE mm: start / calibrated / true | calib s (iters)"
     )
     for seed, _, _, dis, mp, seconds, it in rows:
         print(f"{seed:10s} | {100 * dis[0]:5.2f} / {100 * dis[1]:5.2f} / {100 * dis[2]:5.2f}"
