@@ -33,12 +33,12 @@ import numpy as np
 
 from tracker.body import Body
 from tracker.calibrate import disagreement
-from tracker.calibrate_take import calibrate_take, frame_evidence, start_of
+from tracker.calibrate_take import calibrate_take, frame_evidence
 from tracker.camera import Rig
 from tracker.ik.subject import fit_sequence
 from tracker.io.qcsv import read_q_csv
 from tracker.io.trc import Trc, read_trc
-from tracker.run import RunOptions, track_take
+from tracker.run import RunOptions, calibration_start, track_take
 from tracker.synth.capsules import write_capsule_take
 from tracker.synth.clip import shipped_clip
 from tracker.synth.scene import SynthOptions
@@ -100,11 +100,11 @@ def main() -> None:
                 true, qs = make_take(take, args.clip, args.frames, args.cameras, seed, renderer)
             truth = read_trc(take / "truth.trc")
             opts = RunOptions(calibrate="off")
-            body, q0 = start_of(take, opts, init_trc=take / "truth.trc")
+            body, q0, source = calibration_start(take, opts, init_trc=take / "truth.trc")
             t0 = time.perf_counter()
-            cal = calibrate_take(take, body, q0, opts, init_trc=take / "truth.trc")
+            cal = calibrate_take(take, body, q0, opts, source, init_trc=take / "truth.trc")
             seconds = time.perf_counter() - t0
-            ev, rig = frame_evidence(take, cal.frames, opts)
+            ev, rig = frame_evidence(take, cal.frames, opts, source)
             dis = [np.mean([disagreement(b, rig, e, qs[i]) for e, i in zip(ev, cal.frames, strict=True)])
                    for b in (body, cal.result.body, true)]  # fmt: skip
             mp = {}

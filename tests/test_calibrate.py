@@ -9,14 +9,14 @@ import pytest
 
 from tracker.body import Body
 from tracker.calibrate import CalibrationOptions, choose_frames
-from tracker.calibrate_take import calibrate_take, start_of
+from tracker.calibrate_take import calibrate_take
 from tracker.camera import Rig
 from tracker.cli import main
 from tracker.errors import OptionError
 from tracker.ik.subject import fit_sequence
 from tracker.io.qcsv import read_q_csv
 from tracker.io.trc import Trc, read_trc
-from tracker.run import RunOptions, track_take
+from tracker.run import RunOptions, calibration_start, track_take
 from tracker.synth.clip import shipped_clip
 from tracker.synth.scene import SynthOptions
 from tracker.synth.subject import changed_body, shape_errors
@@ -47,8 +47,8 @@ def take(tmp_path_factory):
 def calibrated(take):
     folder, _ = take
     options = RunOptions(calibrate="off")
-    body, q0 = start_of(folder, options, init_trc=folder / "truth.trc")
-    cal = calibrate_take(folder, body, q0, options, init_trc=folder / "truth.trc",
+    body, q0, source = calibration_start(folder, options, init_trc=folder / "truth.trc")
+    cal = calibrate_take(folder, body, q0, options, source, init_trc=folder / "truth.trc",
                          calibration=CalibrationOptions(frames=6))  # fmt: skip
     return body, cal
 
@@ -137,7 +137,7 @@ def test_calibration_without_a_trc_takes_the_poses_from_a_short_track(take, tmp_
 
     write_q_csv(tmp_path / "q0.csv", qs[:1], names)
     options = RunOptions(calibrate="off")
-    body, q0 = start_of(folder, options, init_q=tmp_path / "q0.csv")
-    cal = calibrate_take(folder, body, q0, options, calibration=CalibrationOptions(frames=4))
+    body, q0, source = calibration_start(folder, options, init_q=tmp_path / "q0.csv")
+    cal = calibrate_take(folder, body, q0, options, source, calibration=CalibrationOptions(frames=4))
     assert len(cal.frames) == 4 and cal.frames[0] == 0
     assert np.mean(cal.result.disagreement_after) < np.mean(cal.result.disagreement_before)

@@ -11,7 +11,6 @@ fits the shape and their poses.
 
 from __future__ import annotations
 
-import tempfile
 import warnings
 from pathlib import Path
 from typing import NamedTuple
@@ -58,56 +57,57 @@ def _trc_poses(body: Body, trc_path: Path, indices: np.ndarray) -> np.ndarray | 
     return qs
 
 
-def _tracked_poses(take_dir: Path, body: Body, q0: np.ndarray, options, span: int) -> np.ndarray:
-    """q of the take's first ``span`` frames tracked from q0 with ``body`` (no calibration)."""
-    from dataclasses import replace
+class _Source:
+    """A take opened at the run's processing scale, with the run's silhouette source."""
 
-    from tracker.io.qcsv import q_names, read_q_csv, write_q_csv
-    from tracker.run import track_take
+    def __init__(self, take_dir: Path, options, source: str):
+        from tracker.evidence.builder import EvidenceBuilder
+        from tracker.io.take import open_take
 
-    with tempfile.TemporaryDirectory(prefix="tracker-calibrate-") as tmp:
-        tmp = Path(tmp)
-        (tmp / "body.urdf").write_text(body.description.xml)
-        write_q_csv(tmp / "q0.csv", q0[None], q_names(body.joint_names))
-        opts = replace(options, calibrate="off", scale=False)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            track_take(take_dir, tmp / "run", init_q=tmp / "q0.csv", body=body, options=opts, frames=span)
-        _, qs, _ = read_q_csv(tmp / "run" / "q.csv")
-    return qs
-
-
-def frame_evidence(take_dir: Path, indices, options) -> tuple[list[list], object]:
-    """Per frame index, the evidence of every camera (rig order), built as a run with
-    ``options`` (a ``RunOptions``) builds it; and the rig at the processing scale."""
-    from tracker.evidence.builder import EvidenceBuilder
-    from tracker.io.take import open_take
-    from tracker.run import silhouette_source
-
-    with open_take(take_dir, options.image_scale) as opened:
-        frames, rig = opened.frames, opened.rig
-        video = (Path(take_dir) / "videos").is_dir()
-        source = silhouette_source(frames, options.silhouettes, video, options.use_masks)
+        self.opened = open_take(take_dir, options.image_scale)
+        self.frames, self.rig, self.source = self.opened.frames, self.opened.rig, source
         if source == "segmenter":
             from tracker.evidence.segmented import SegmenterEvidence
             from tracker.segmenter import MediaPipeSegmenter
 
-            builder = SegmenterEvidence(MediaPipeSegmenter(), options.evidence)
+            self.builder = SegmenterEvidence(MediaPipeSegmenter(), options.evidence)
         else:
-            builder = EvidenceBuilder.from_take(frames, options.evidence, use_masks=source == "masks")
-        out = []
-        try:
-            for i in indices:
-                got = frames.read_available(int(i), masks=source == "masks")
-                images = {n: im for n, im in got.images.items() if im is not None}
-                if source == "segmenter":
-                    ev = builder.frame(images, None, None)
-                else:
-                    ev = builder.frame(images, None, got.masks)
-                out.append([ev.get(n) for n in rig.names])
-        finally:
-            builder.close()
-    return out, rig
+            self.builder = EvidenceBuilder.from_take(
+                self.frames, options.evidence, use_masks=source == "masks"
+            )
+
+    def evidence(self, i: int, boxes=None) -> dict:
+        """Evidence per camera name of frame i (the frame loop's ``EvidenceFn``)."""
+        got = self.frames.read_available(int(i), masks=self.source == "masks")
+        images = {n: im for n, im in got.images.items() if im is not None}
+        if self.source == "segmenter":
+            return self.builder.frame(images, boxes, None)
+        return self.builder.frame(images, boxes, got.masks, skip_unboxed=boxes is not None)
+
+    def close(self) -> None:
+        self.builder.close()
+        self.opened.close()
+
+
+def _tracked_poses(src: _Source, body: Body, q0: np.ndarray, options, span: int) -> np.ndarray:
+    """q of the take's first ``span`` frames tracked from q0 with ``body`` (no calibration)."""
+    from tracker.tracking import Tracker
+
+    tracker = Tracker(body, src.rig, q0, options.tracker)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return np.array([tracker.step(i, src.evidence).q for i in range(span)])
+
+
+def frame_evidence(take_dir, indices, options, source: str) -> tuple[list[list], object]:
+    """Per frame index, the evidence of every camera (rig order), built as a run with
+    ``options`` (a ``RunOptions``) and silhouette ``source`` builds it; and the rig at the
+    processing scale."""
+    src = _Source(Path(take_dir), options, source)
+    try:
+        return [[src.evidence(i).get(n) for n in src.rig.names] for i in indices], src.rig
+    finally:
+        src.close()
 
 
 def report_of(space: ShapeSpace, result: CalibrationResult, frames: np.ndarray) -> dict:
@@ -132,7 +132,8 @@ def calibrate_take(
     take_dir,
     body: Body,
     q0: np.ndarray,
-    options=None,
+    options,
+    source: str,
     *,
     init_trc=None,
     frames=None,
@@ -144,7 +145,8 @@ def calibrate_take(
         take_dir: the take folder.
         body: the start body (default or IK-scaled); the prior pulls toward it.
         q0: (nq,) its pose at frame 0.
-        options: the run's ``RunOptions`` (silhouette source, evidence, image scale).
+        options: the run's ``RunOptions`` (evidence, image scale, frame loop settings).
+        source: the run's silhouette source (``tracker.run.silhouette_source``).
         init_trc: a TRC covering the take: the candidate frames' poses by IK (else tracked).
         frames: take frame indices to use (default: chosen among the candidates).
         calibration: the solver's settings.
@@ -153,9 +155,7 @@ def calibrate_take(
         TrackingError: frame indices outside the take.
     """
     from tracker.io.take import open_take
-    from tracker.run import RunOptions
 
-    options = options or RunOptions()
     co = calibration or CalibrationOptions()
     take_dir = Path(take_dir)
     with open_take(take_dir) as opened:
@@ -168,36 +168,17 @@ def calibrate_take(
     else:
         candidates = np.arange(0, min(n, CANDIDATE_SPAN), CANDIDATE_STEP)
     qs = _trc_poses(body, Path(init_trc), candidates) if init_trc is not None else None
-    if qs is None or len(qs) != len(candidates):
-        tracked = _tracked_poses(take_dir, body, q0, options, int(candidates.max()) + 1)
-        qs = tracked[candidates]
-    pick = np.arange(len(candidates)) if frames is not None else choose_frames(qs, co.frames)
-    chosen = candidates[pick]
-    evidence, rig = frame_evidence(take_dir, chosen, options)
+    src = _Source(take_dir, options, source)
+    try:
+        if qs is None or len(qs) != len(candidates):
+            qs = _tracked_poses(src, body, q0, options, int(candidates.max()) + 1)[candidates]
+        pick = np.arange(len(candidates)) if frames is not None else choose_frames(qs, co.frames)
+        chosen = candidates[pick]
+        evidence = [[src.evidence(i).get(n) for n in src.rig.names] for i in chosen]
+        rig = src.rig
+    finally:
+        src.close()
     result = calibrate(body, rig, evidence, qs[pick], co)
     space = ShapeSpace(body)
     q_start = result.qs[0] if chosen[0] == 0 else q0
     return TakeCalibration(result, chosen, q_start, report_of(space, result, chosen))
-
-
-def start_of(take_dir, options=None, *, init_trc=None, init_q=None, urdf=None) -> tuple[Body, np.ndarray]:
-    """The start body and frame 0's pose of a take, as ``tracker track`` finds them: IK of the
-    init TRC (scaled unless ``options.scale`` is False), the first row of a q.csv, or the
-    automatic start (detected keypoints, extra ``video``)."""
-    from tracker.ik.start import initial_pose_from_trc
-    from tracker.io.qcsv import read_q_csv
-    from tracker.io.take import open_take
-    from tracker.run import RunOptions, _auto_start
-
-    options = options or RunOptions()
-    body = Body.from_urdf(urdf)
-    if init_trc is not None:
-        return initial_pose_from_trc(body, Path(init_trc), scale=options.scale)
-    if init_q is not None:
-        _, qs, _ = read_q_csv(init_q)
-        if qs.shape[0] == 0 or qs.shape[1] != body.nq:
-            raise TrackingError(f"{init_q}: needs rows of {body.nq} q values, got shape {qs.shape}")
-        return body, qs[0]
-    with open_take(take_dir) as opened:
-        rig, n = opened.take.rig, opened.take.n_frames
-    return _auto_start(Path(take_dir), rig, body, options, n)

@@ -231,12 +231,15 @@ def cmd_track(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from tracker.calibrate_take import calibrate_take, start_of
+    from tracker.calibrate_take import calibrate_take
+    from tracker.run import calibration_start
 
     options = _run_options(args)
     frames = [int(f) for f in args.frames.split(",")] if args.frames else None
-    body, q0 = start_of(args.take, options, init_trc=args.init, init_q=args.init_q, urdf=args.urdf)
-    cal = calibrate_take(args.take, body, q0, options, init_trc=args.init, frames=frames)
+    body, q0, source = calibration_start(
+        args.take, options, init_trc=args.init, init_q=args.init_q, urdf=args.urdf
+    )
+    cal = calibrate_take(args.take, body, q0, options, source, init_trc=args.init, frames=frames)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(cal.result.body.description.xml)

@@ -213,7 +213,7 @@ def track_take(
             ):
                 from tracker.calibrate_take import calibrate_take
 
-                cal = calibrate_take(take_dir, body, q0, options, init_trc=init_trc)
+                cal = calibrate_take(take_dir, body, q0, options, source, init_trc=init_trc)
                 body, q0, calibration = cal.result.body, cal.q0, cal.report
             out_dir.mkdir(parents=True, exist_ok=True)
             if (out_dir / ".resume").is_dir():  # left by an older interrupted resume
@@ -506,3 +506,25 @@ class FramePrefetcher:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def calibration_start(take_dir, options: RunOptions, *, init_trc=None, init_q=None, urdf=None):
+    """(body, q0, silhouette source) of a take as ``track_take`` finds them before it
+    calibrates (``tracker calibrate``): IK of the init TRC (scaled unless ``options.scale`` is
+    False), the first row of a q.csv, or the automatic start (extra ``video``)."""
+    take_dir = Path(take_dir)
+    body = Body.from_urdf(urdf)
+    with open_take(take_dir, options.image_scale) as opened:
+        rig, n = opened.take.rig, opened.take.n_frames
+        video = (take_dir / "videos").is_dir()
+        source = silhouette_source(opened.frames, options.silhouettes, video, options.use_masks)
+    if init_trc is not None:
+        body, q0 = initial_pose_from_trc(body, Path(init_trc), scale=options.scale)
+    elif init_q is not None:
+        _, qs, _ = read_q_csv(init_q)
+        if qs.shape[0] == 0 or qs.shape[1] != body.nq:
+            raise TrackingError(f"{init_q}: needs rows of {body.nq} q values, got shape {qs.shape}")
+        q0 = qs[0]
+    else:
+        body, q0 = _auto_start(take_dir, rig, body, options, n)
+    return body, q0, source
