@@ -40,14 +40,18 @@ def take(tmp_path_factory):
         _, qs, _ = fit_sequence(true, trc, scale=False, restart=None)
     out = tmp_path_factory.mktemp("shape") / "take"
     write_synthetic_take(out, true, qs, Rig.ring(4, (320, 240)), rate=trc.rate, options=SynthOptions(seed=2))
-    return out, true
+    return out, true, clip_body
 
 
 @pytest.fixture(scope="module")
 def calibrated(take):
-    folder, _ = take
-    options = RunOptions(calibrate="off")
-    body, q0, source = calibration_start(folder, options, init_trc=folder / "truth.trc")
+    """From a wrong start: the body before the change (radii up to 20 % off, lengths up to 5 %),
+    its poses by IK of truth.trc."""
+    folder, _, start = take
+    options = RunOptions(calibrate="off", scale=False)
+    start_file = folder.parent / "start.urdf"
+    start_file.write_text(start.description.xml)
+    body, q0, source = calibration_start(folder, options, init_trc=folder / "truth.trc", urdf=start_file)
     cal = calibrate_take(folder, body, q0, options, source, init_trc=folder / "truth.trc",
                          calibration=CalibrationOptions(frames=6))  # fmt: skip
     return body, cal
@@ -65,13 +69,12 @@ def test_calibration_options_refuse_bad_values():
         CalibrationOptions(frames=0)
 
 
-def test_calibration_recovers_radii_and_lengths_from_the_ik_start(take, calibrated):
-    """From the tracker's start (lengths scaled from truth.trc by IK, the default girth): the
-    radii of every trunk and limb cone within 10 % and the lengths within 2.5 %. Feet and
+def test_calibration_recovers_radii_and_lengths_from_a_wrong_start(take, calibrated):
+    """The radii of every trunk and limb cone within 10 % and the lengths within 2.5 %. Feet and
     hands are left out of the radii: 4-8 px across here, one pixel of silhouette is 15 % of
     their radius. Lengths come mostly from the rulings' ends, which a chamfer term sees
     weakly: 2.5 % (1 cm on a thigh) is what these 320 x 240 images give."""
-    _, true = take
+    _, true, _ = take
     start, cal = calibrated
     before, after = shape_errors(start, true), shape_errors(cal.result.body, true)
     big = [k for k in after["radii"] if not k.startswith(("foot", "hand"))]
@@ -84,7 +87,7 @@ def test_calibration_recovers_radii_and_lengths_from_the_ik_start(take, calibrat
 
 
 def test_tracking_with_the_calibrated_body_beats_the_default_girth(take, calibrated, tmp_path):
-    folder, _ = take
+    folder, _, _ = take
     truth = read_trc(folder / "truth.trc")
     errors = {}
     for name, options in (("start", RunOptions(calibrate="off")), ("calibrated", RunOptions(calibrate="on"))):
@@ -105,7 +108,7 @@ def test_tracking_with_the_calibrated_body_beats_the_default_girth(take, calibra
 
 
 def test_calibrate_command_writes_the_body_that_track_body_uses(take, tmp_path, capsys):
-    folder, _ = take
+    folder, _, _ = take
     urdf = tmp_path / "subject.urdf"
     args = [
         "calibrate",
@@ -131,7 +134,7 @@ def test_calibrate_command_writes_the_body_that_track_body_uses(take, tmp_path, 
 
 def test_calibration_without_a_trc_takes_the_poses_from_a_short_track(take, tmp_path):
     """--init-q: no TRC to give the frames' poses, so the first frames are tracked first."""
-    folder, true = take
+    folder, _, _ = take
     _, qs, names = read_q_csv(folder / "truth_q.csv")
     from tracker.io.qcsv import write_q_csv
 

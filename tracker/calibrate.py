@@ -49,6 +49,8 @@ class CalibrationOptions:
         damping: initial LM damping (relative to the diagonal).
         cost_tol: stop when an accepted step lowers the cost by less than this fraction.
         solver: the per-frame cost's settings (its ``prior`` pulls each pose to its start).
+        lengths: fit the segment lengths too; False: radii only (the lengths stay the start
+            body's, e.g. scaled by IK from a TRC's 3-D keypoints).
     """
 
     frames: int = 10
@@ -57,6 +59,7 @@ class CalibrationOptions:
     damping: float = 1e-3
     cost_tol: float = 1e-4
     solver: SolverOptions = field(default_factory=lambda: SolverOptions(samples_per_line=10))
+    lengths: bool = True
 
     def __post_init__(self):
         if not (isinstance(self.frames, int) and self.frames >= 1):
@@ -228,6 +231,8 @@ def calibrate(
         # shape factors on a bound, pushed outward: held there (removed from the step)
         held = ((x <= space.lower) & (gs > 0)) | ((x >= space.upper) & (gs < 0))
         free = ~held
+        if not o.lengths:
+            free[space.n_radii :] = False
         accepted = False
         for _ in range(6):
             S = Hss + lam * np.diag(np.diag(Hss))

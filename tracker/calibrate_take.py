@@ -149,14 +149,17 @@ def calibrate_take(
         source: the run's silhouette source (``tracker.run.silhouette_source``).
         init_trc: a TRC covering the take: the candidate frames' poses by IK (else tracked).
         frames: take frame indices to use (default: chosen among the candidates).
-        calibration: the solver's settings.
+        calibration: the solver's settings (default: ``CalibrationOptions()``, without the
+            lengths when ``init_trc`` scaled them, ``options.scale``).
 
     Raises:
         TrackingError: frame indices outside the take.
     """
     from tracker.io.take import open_take
 
-    co = calibration or CalibrationOptions()
+    # lengths scaled by IK from a TRC's 3-D keypoints are better than what the outlines give
+    # (on a body not made of cones they absorb the shape mismatch: docs/results.md)
+    co = calibration or CalibrationOptions(lengths=not (init_trc is not None and options.scale))
     take_dir = Path(take_dir)
     with open_take(take_dir) as opened:
         n = opened.take.n_frames
