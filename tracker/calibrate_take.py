@@ -1,0 +1,187 @@
+"""Calibrate the subject's shape on a take folder (``tracker calibrate``, and ``tracker track``'s
+automatic calibration).
+
+The poses of the candidate frames come from the init TRC when it covers them (IK of each frame
+on the start body), else from a short track of the take's first frames with the start body.
+Among them ``CalibrationOptions.frames`` frames of varied postures are kept
+(``tracker.calibrate.choose_frames``, frame 0 always), their evidence is built as the run
+builds it (same silhouette source, same processing scale), and ``tracker.calibrate.calibrate``
+fits the shape and their poses.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from tracker.body import Body
+from tracker.calibrate import CalibrationOptions, CalibrationResult, calibrate, choose_frames
+from tracker.errors import TrackingError
+from tracker.shape import ShapeSpace
+
+#: Candidate frames: the first this many frames of the take (every ``CANDIDATE_STEP``-th).
+CANDIDATE_SPAN = 60
+CANDIDATE_STEP = 2
+
+
+class TakeCalibration(NamedTuple):
+    """A take's calibration.
+
+    Attributes:
+        result: the solver's result (``result.body`` is the calibrated body).
+        frames: (F,) take frame indices used.
+        q0: (nq,) the calibrated pose of frame 0 (the start of a track).
+        report: what was fitted, for run.json (``report_of``).
+    """
+
+    result: CalibrationResult
+    frames: np.ndarray
+    q0: np.ndarray
+    report: dict
+
+
+def _trc_poses(body: Body, trc_path: Path, indices: np.ndarray) -> np.ndarray | None:
+    from tracker.ik.subject import fit_sequence
+    from tracker.io.trc import read_trc
+
+    trc = read_trc(trc_path)
+    indices = indices[indices < trc.points.shape[0]]
+    if len(indices) < 2:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the start already warned about missing markers
+        _, qs, _ = fit_sequence(body, trc, scale=False, frames=list(indices), restart=None)
+    return qs
+
+
+class _Source:
+    """A take opened at the run's processing scale, with the run's silhouette source."""
+
+    def __init__(self, take_dir: Path, options, source: str):
+        from tracker.evidence.builder import EvidenceBuilder
+        from tracker.io.take import open_take
+
+        self.opened = open_take(take_dir, options.image_scale)
+        self.frames, self.rig, self.source = self.opened.frames, self.opened.rig, source
+        if source == "segmenter":
+            from tracker.evidence.segmented import SegmenterEvidence
+            from tracker.segmenter import MediaPipeSegmenter
+
+            self.builder = SegmenterEvidence(MediaPipeSegmenter(), options.evidence)
+        else:
+            self.builder = EvidenceBuilder.from_take(
+                self.frames, options.evidence, use_masks=source == "masks"
+            )
+
+    def evidence(self, i: int, boxes=None) -> dict:
+        """Evidence per camera name of frame i (the frame loop's ``EvidenceFn``)."""
+        got = self.frames.read_available(int(i), masks=self.source == "masks")
+        images = {n: im for n, im in got.images.items() if im is not None}
+        if self.source == "segmenter":
+            return self.builder.frame(images, boxes, None)
+        return self.builder.frame(images, boxes, got.masks, skip_unboxed=boxes is not None)
+
+    def close(self) -> None:
+        self.builder.close()
+        self.opened.close()
+
+
+def _tracked_poses(src: _Source, body: Body, q0: np.ndarray, options, span: int) -> np.ndarray:
+    """q of the take's first ``span`` frames tracked from q0 with ``body`` (no calibration)."""
+    from tracker.tracking import Tracker
+
+    tracker = Tracker(body, src.rig, q0, options.tracker)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return np.array([tracker.step(i, src.evidence).q for i in range(span)])
+
+
+def frame_evidence(take_dir, indices, options, source: str) -> tuple[list[list], object]:
+    """Per frame index, the evidence of every camera (rig order), built as a run with
+    ``options`` (a ``RunOptions``) and silhouette ``source`` builds it; and the rig at the
+    processing scale."""
+    src = _Source(Path(take_dir), options, source)
+    try:
+        return [[src.evidence(i).get(n) for n in src.rig.names] for i in indices], src.rig
+    finally:
+        src.close()
+
+
+def report_of(space: ShapeSpace, result: CalibrationResult, frames: np.ndarray) -> dict:
+    """run.json's ``calibration`` entry: the fitted radii and lengths against the default
+    body's, the silhouette disagreement before / after, the frames and the time."""
+    rep = space.describe(result.x)
+    rep.update(
+        {
+            "frames": [int(f) for f in frames],
+            "disagreement_before": [round(float(v), 4) for v in result.disagreement_before],
+            "disagreement_after": [round(float(v), 4) for v in result.disagreement_after],
+            "iterations": result.iterations,
+            "cost_before": result.costs[0],
+            "cost_after": result.cost,
+            "seconds": round(result.seconds, 2),
+        }
+    )
+    return rep
+
+
+def calibrate_take(
+    take_dir,
+    body: Body,
+    q0: np.ndarray,
+    options,
+    source: str,
+    *,
+    init_trc=None,
+    frames=None,
+    calibration: CalibrationOptions | None = None,
+) -> TakeCalibration:
+    """Fit the subject's shape (radii and lengths) on a take.
+
+    Args:
+        take_dir: the take folder.
+        body: the start body (default or IK-scaled); the prior pulls toward it.
+        q0: (nq,) its pose at frame 0.
+        options: the run's ``RunOptions`` (evidence, image scale, frame loop settings).
+        source: the run's silhouette source (``tracker.run.silhouette_source``).
+        init_trc: a TRC covering the take: the candidate frames' poses by IK (else tracked).
+        frames: take frame indices to use (default: chosen among the candidates).
+        calibration: the solver's settings (default: ``CalibrationOptions()``, without the
+            lengths when ``init_trc`` scaled them, ``options.scale``).
+
+    Raises:
+        TrackingError: frame indices outside the take.
+    """
+    from tracker.io.take import open_take
+
+    # lengths scaled by IK from a TRC's 3-D keypoints are better than what the outlines give
+    # (on a body not made of cones they absorb the shape mismatch: docs/results.md)
+    co = calibration or CalibrationOptions(lengths=not (init_trc is not None and options.scale))
+    take_dir = Path(take_dir)
+    with open_take(take_dir) as opened:
+        n = opened.take.n_frames
+    if frames is not None:
+        frames = np.array(sorted(set(int(f) for f in frames)), int)
+        if len(frames) == 0 or frames.min() < 0 or frames.max() >= n:
+            raise TrackingError(f"calibrate: frames must lie in 0..{n - 1}, got {list(frames)}")
+        candidates = frames
+    else:
+        candidates = np.arange(0, min(n, CANDIDATE_SPAN), CANDIDATE_STEP)
+    qs = _trc_poses(body, Path(init_trc), candidates) if init_trc is not None else None
+    src = _Source(take_dir, options, source)
+    try:
+        if qs is None or len(qs) != len(candidates):
+            qs = _tracked_poses(src, body, q0, options, int(candidates.max()) + 1)[candidates]
+        pick = np.arange(len(candidates)) if frames is not None else choose_frames(qs, co.frames)
+        chosen = candidates[pick]
+        evidence = [[src.evidence(i).get(n) for n in src.rig.names] for i in chosen]
+        rig = src.rig
+    finally:
+        src.close()
+    result = calibrate(body, rig, evidence, qs[pick], co)
+    space = ShapeSpace(body)
+    q_start = result.qs[0] if chosen[0] == 0 else q0
+    return TakeCalibration(result, chosen, q_start, report_of(space, result, chosen))
