@@ -140,9 +140,11 @@ def _run_options(args):
 
 def _calibrate_setting(args) -> str:
     """RunOptions.calibrate from --body / --calibrate / --no-calibrate (a given body is used as is)."""
+    from tracker.run import RunOptions
+
     if getattr(args, "body", None) or getattr(args, "no_calibrate", False):
         return "off"
-    return "on" if getattr(args, "calibrate", False) else "auto"
+    return "on" if getattr(args, "calibrate", False) else RunOptions().calibrate
 
 
 def cmd_body(args) -> int:
@@ -407,9 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--body", default=None,
                    help="the subject's calibrated URDF (tracker calibrate): used as is, not scaled or calibrated")  # fmt: skip
     s.add_argument("--calibrate", action="store_true",
-                   help="fit the subject's radii and lengths first also with --init / --init-q")  # fmt: skip
+                   help="fit the subject's radii and lengths (tracker calibrate) before tracking; off by default")  # fmt: skip
     s.add_argument("--no-calibrate", action="store_true",
-                   help="no shape calibration (by default only the automatic start calibrates)")  # fmt: skip
+                   help="no shape calibration (the default; kept for scripts)")  # fmt: skip
     s.add_argument("--out", required=True, help="result folder")
     s.add_argument("--frames", type=int, default=None, help="track only the first N frames")
     s.add_argument("--rate", type=float, default=None, metavar="HZ",

@@ -49,8 +49,10 @@ class RunOptions:
             videos state a wrong one; None: take.json's, else the videos' own
             (``tracker.io.take.Take.frame_rate``; run.json records the rate used and its source).
         calibrate: fit the subject's shape (``tracker.calibrate_take``) before tracking: "on",
-            "off", or "auto" (the default): only for the automatic start, where no TRC or q.csv
-            gives the pose (docs/results.md says why not with a TRC).
+            "off" (the default), or "auto": only for the automatic start, where no TRC or q.csv
+            gives the pose. Off by default: with a TRC the gain depends on the renderer, and on
+            the real Pose2Sim take the automatic start's calibration lost the subject (its short
+            track's frames disagreed with the silhouettes by 75-125%; docs/results.md).
     """
 
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
@@ -62,7 +64,7 @@ class RunOptions:
     silhouettes: str = "auto"
     start_frames: int = 10
     rate: float | None = None
-    calibrate: str = "auto"
+    calibrate: str = "off"
 
     def __post_init__(self):
         if self.calibrate not in ("auto", "on", "off"):
