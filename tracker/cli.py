@@ -4,6 +4,7 @@
     tracker body [--urdf FILE]                     print the body model's summary
     tracker synth --motion walk --out take/        render a synthetic take (a shipped clip or a TRC)
     tracker track take/ --init init.trc --out result/
+    tracker batch sessions/ --out results/         every take under sessions/, on Dask (extra batch)
     tracker eval result/ --truth take/truth.trc
     tracker export result/ --format bvh|mot        BVH animation or OpenSim joint angles
     tracker view / overlay                         (optional extra ``viz``)
@@ -306,6 +307,15 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_batch(args) -> int:
+    from tracker.batch import batch_report_lines, run_batch
+
+    report = run_batch(args.root, args.out, options=_run_options(args), frames=args.frames,
+                       scheduler=args.scheduler, n_workers=args.n_workers, progress=not args.quiet)  # fmt: skip
+    print("\n".join(batch_report_lines(report, Path(args.out))))
+    return 1 if report.count("failed") else 0
+
+
 def cmd_export(args) -> int:
     from tracker.io.export import export_result
 
@@ -381,6 +391,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print summary.json instead of the short report")
     _solver_args(s)
     s.set_defaults(func=cmd_track)
+
+    s = sub.add_parser("batch", help="track every take folder under ROOT in parallel on Dask (extra batch)")
+    s.add_argument("root", help="folder holding the take folders (docs/batch.md)")
+    s.add_argument("--out", required=True, help="results folder: OUT/<take>/ and OUT/batch.csv")
+    s.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler (tcp://host:8786, or a scheduler file); "
+                        "default: a LocalCluster with one worker per core")  # fmt: skip
+    s.add_argument("--n-workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
+    s.add_argument("--frames", type=int, default=None, help="track only the first N frames of each take")
+    s.add_argument("--quiet", action="store_true", help="no progress bars")
+    _solver_args(s)
+    s.set_defaults(func=cmd_batch, workers=1)
 
     s = sub.add_parser("eval", help="compare a result with ground truth")
     s.add_argument("result", help="result folder")

@@ -216,7 +216,7 @@ class OpenTake(NamedTuple):
 def calibration_path(take_dir: Path) -> Path:
     """The take's calibration file: ``calibration.toml``, else the one calibration file (TOML
     or Qualisys ``.qca.txt``) in the take folder or its ``calibration/`` folder (Pose2Sim's
-    layout).
+    layout), else a calibration shared by a session folder above (:func:`_parent_calibration`).
 
     Raises:
         FormatError: no take folder, no calibration, or several candidates.
@@ -233,13 +233,45 @@ def calibration_path(take_dir: Path) -> Path:
             if folder != take_dir:
                 found += sorted(p for p in folder.glob("*.toml") if p.is_file())
     if not found:
+        shared = _parent_calibration(take_dir)
+        if shared is not None:
+            return shared
         raise FormatError(
             f"{take_dir}: no calibration.toml in the take folder (nor a .toml or Qualisys .qca.txt "
-            "in calibration/)"
+            f"in calibration/, nor in the {PARENT_CALIBRATION_LEVELS} folders above)"
         )
     if len(found) > 1:
         raise FormatError(f"{take_dir}: several calibration files ({', '.join(map(str, found))}); keep one")
     return found[0]
+
+
+#: How many folders above a take ``calibration_path`` looks in for a shared calibration.
+PARENT_CALIBRATION_LEVELS = 2
+
+
+def _parent_calibration(take_dir: Path) -> Path | None:
+    """A calibration shared by the trials of a session (Pose2Sim's batch layout,
+    ``session/calibration/*.toml`` above ``session/<participant>/<trial>/``): the nearest of the
+    take's parent folders, up to :data:`PARENT_CALIBRATION_LEVELS` above it, that holds a
+    ``calibration.toml`` or a ``calibration/`` folder. None when none does.
+
+    Raises:
+        FormatError: that folder's ``calibration/`` holds several candidates (or none).
+    """
+    for parent in list(take_dir.resolve().parents)[:PARENT_CALIBRATION_LEVELS]:
+        if (parent / "calibration.toml").is_file():
+            return parent / "calibration.toml"
+        folder = parent / "calibration"
+        if folder.is_dir():
+            found = sorted(p for p in (*folder.glob("*.qca.txt"), *folder.glob("*.toml")) if p.is_file())
+            if len(found) != 1:
+                listed = ", ".join(map(str, found)) or "none"
+                raise FormatError(
+                    f"{take_dir}: the shared calibration folder {folder} must hold one .toml or "
+                    f".qca.txt file, it holds {listed}"
+                )
+            return found[0]
+    return None
 
 
 def resolve_image_scale(rig: Rig, setting: float | str) -> float:

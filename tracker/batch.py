@@ -1,0 +1,469 @@
+"""Many takes at once: ``tracker batch ROOT --out OUT`` runs ``track_take`` on every take folder
+under ROOT as tasks on Dask (``dask.distributed``, extra ``batch``; docs/batch.md).
+
+    ROOT/                              OUT/
+      calibration/calib.toml   ->        batch.csv            one row per take (BATCH_FIELDS)
+      P01/walk_1/videos/...              P01/walk_1/q.csv ... as ``tracker track`` writes them
+      P01/walk_1/init.trc                P02/jump/q.csv ...
+      P02/jump/images/...
+
+A take folder holds images/ or videos/ and a calibration: its own, or one shared by a folder
+above (``tracker.io.take.calibration_path``, Pose2Sim's session layout). Its start is its
+``init.trc`` when it has one, else the automatic start (extra ``video``).
+
+Each take is one task. A task decides from the take's result folder what to do: a finished
+result is skipped, an interrupted one resumed (``track_take(resume=True)``: the same result,
+bit for bit, as an unbroken run), anything else tracked from the start. A take whose task fails
+(an error, or its worker dying) is submitted once more, then marked ``failed`` with its one-line
+error; the batch goes on. Workers read the takes and write the results where they are: ROOT and
+OUT must be paths every worker reaches (a shared filesystem), checked before any take is sent.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import threading
+import time
+import warnings
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from tracker.errors import FormatError, TrackerError
+
+#: The file a take folder's own start pose is read from (its first frame, by IK).
+INIT_TRC = "init.trc"
+#: The batch's table, in OUT.
+BATCH_CSV = "batch.csv"
+#: batch.csv's columns: ``status`` is done, skipped (finished by an earlier run) or failed;
+#: ``run`` says what this run did (tracked, resumed from frame N, skipped, or nothing);
+#: ``attempts`` counts the tasks sent; ``rms_px`` is summary.json's ``rms_px_mean``; ``fps``
+#: the tracking's own (summary.json, this session's frames), ``time_s`` the task's wall time.
+BATCH_FIELDS = (
+    "take", "status", "run", "attempts", "frames", "flagged_frames", "rms_px", "fps", "time_s", "start",
+    "error",
+)  # fmt: skip
+#: Folders of a take that are never takes themselves, nor searched for takes.
+_NOT_TAKES = frozenset({"calibration", "images", "videos", "masks", "background"})
+#: A worker reports a take's frames at most this often, seconds.
+PROGRESS_EVERY_S = 1.0
+#: The Dask event topic of the frame progress.
+PROGRESS_TOPIC = "tracker-batch-progress"
+INSTALL_HINT = 'pip install -e ".[batch]"  (dask[distributed])'
+
+
+@dataclass(frozen=True)
+class TakeJob:
+    """One take of a batch.
+
+    Attributes:
+        name: the take folder relative to ROOT, ``/``-separated (``P01/walk_1``).
+        take_dir: the take folder, absolute.
+        out_dir: its result folder, ``OUT/<name>``, absolute.
+        init_trc: its ``init.trc``, or None (the automatic start).
+        problem: why the folder cannot be tracked (no calibration, ...), or None.
+    """
+
+    name: str
+    take_dir: Path
+    out_dir: Path
+    init_trc: Path | None = None
+    problem: str | None = None
+
+    @property
+    def start(self) -> str:
+        """``init.trc`` or ``auto``: how the take starts."""
+        return INIT_TRC if self.init_trc is not None else "auto"
+
+
+def find_takes(root, out) -> list[TakeJob]:
+    """Every take folder under ``root`` (``root`` itself included), in name order.
+
+    A take folder has ``images/`` or ``videos/``; its calibration is found by
+    ``calibration_path`` (the take's own, or a parent's shared one). A folder with images but
+    no usable calibration is returned with its ``problem``. Take folders are not searched
+    further, nor hidden folders, a take's own subfolders or ``out``.
+
+    Raises:
+        FormatError: ``root`` is not a folder.
+    """
+    from tracker.io.take import calibration_path
+
+    root, out = Path(root).resolve(), Path(out).resolve()
+    if not root.is_dir():
+        raise FormatError(f"{root}: no such folder (the batch's ROOT)")
+    jobs = []
+    for folder, subdirs, _ in os.walk(root):
+        here = Path(folder)
+        if here == out:
+            subdirs[:] = []
+            continue
+        if (here / "images").is_dir() or (here / "videos").is_dir():
+            subdirs[:] = []
+            name = here.relative_to(root).as_posix()
+            problem = None
+            try:
+                calibration_path(here)
+            except FormatError as exc:
+                problem = str(exc)
+            init = here / INIT_TRC
+            jobs.append(TakeJob(name, here, out / name, init if init.is_file() else None, problem))
+            continue
+        subdirs[:] = sorted(d for d in subdirs if not d.startswith(".") and d not in _NOT_TAKES)
+    return sorted(jobs, key=lambda j: j.name)
+
+
+# ---------------------------------------------------------------------------------------------
+# The task (runs on a worker)
+
+
+def _complete_rows(path: Path) -> int:
+    """Data rows of a CSV written to their end (a newline), 0 when absent."""
+    if not path.is_file():
+        return 0
+    data = path.read_bytes()
+    return max(0, data.count(b"\n") - 1)
+
+
+def result_state(out_dir: Path, n_total: int) -> str:
+    """What a take's result folder holds: ``finished`` (``n_total`` frames and their summary),
+    ``partial`` (an interrupted run with at least one complete frame: resumable) or ``new``."""
+    rows = max(_complete_rows(out_dir / "q.csv"), _complete_rows(out_dir / ".resume" / "q.csv"))
+    if rows >= 1 and not (out_dir / "body.urdf").is_file():
+        return "new"
+    summary = out_dir / "summary.json"
+    if rows == n_total and not (out_dir / ".resume").exists() and summary.is_file():
+        try:
+            if json.loads(summary.read_text()).get("frames") == n_total:
+                return "finished"
+        except (OSError, json.JSONDecodeError):
+            pass
+    return "partial" if rows >= 1 else "new"
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if isinstance(exc, TrackerError) else f"{type(exc).__name__}: {text}"
+
+
+class _FrameReporter:
+    """``track_take``'s progress callback on a worker: the take's frames as Dask events."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self._last = 0.0
+        try:
+            from distributed import get_worker
+
+            self._worker = get_worker()
+        except (ImportError, ValueError):  # not on a Dask worker (a test, a plain call)
+            self._worker = None
+
+    def __call__(self, outcome, total: int) -> None:
+        now = time.monotonic()
+        done = outcome.frame + 1
+        if self._worker is None or (now - self._last < PROGRESS_EVERY_S and done < total):
+            return
+        self._last = now
+        self._worker.log_event(PROGRESS_TOPIC, {"take": self.name, "done": done, "total": total})
+
+
+def run_take_task(job: TakeJob, options, frames: int | None = None) -> dict:
+    """Track one take into ``job.out_dir``, or skip or resume it (see the module): batch.csv's
+    row (``BATCH_FIELDS``) with ``status`` done, skipped or ``error`` (the driver retries an
+    error once, then marks it failed). Never raises for a take's own fault."""
+    from tracker.io.take import open_take
+    from tracker.run import track_take
+
+    t0 = time.perf_counter()
+    row = {"take": job.name, "start": job.start, "status": "error", "run": ""}
+    try:
+        with open_take(job.take_dir) as opened:
+            n_take = opened.take.n_frames
+        n_total = n_take if frames is None else min(int(frames), n_take)
+        state = result_state(job.out_dir, n_total)
+        if state == "finished":
+            summary = json.loads((job.out_dir / "summary.json").read_text())
+            row.update(status="skipped", run="skipped")
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the worker's log is nobody's console
+                summary = track_take(
+                    job.take_dir,
+                    job.out_dir,
+                    init_trc=job.init_trc,
+                    options=options,
+                    frames=frames,
+                    resume=state == "partial",
+                    progress=_FrameReporter(job.name),
+                )
+            resumed = summary.get("resumed_from", 0)
+            row.update(status="done", run=f"resumed from frame {resumed}" if resumed else "tracked")
+        row.update(
+            frames=summary["frames"],
+            flagged_frames=summary["flagged_frames"],
+            rms_px=f"{summary['rms_px_mean']:.3f}",
+            fps=f"{summary['fps']:.2f}",
+        )
+    except Exception as exc:  # the take's fault (or the worker's): a row, not a lost batch
+        row["error"] = _one_line(exc)
+    row["time_s"] = f"{time.perf_counter() - t0:.1f}"
+    return row
+
+
+def check_paths(paths: list[str], writable: list[str]) -> list[str]:
+    """On a worker: the paths it cannot read (``paths``) or write into (``writable``)."""
+    bad = [p for p in paths if not os.path.isdir(p)]
+    bad += [p for p in writable if not (os.path.isdir(p) and os.access(p, os.W_OK))]
+    return bad
+
+
+def _tracker_location() -> str:
+    import tracker
+
+    return str(Path(tracker.__file__).resolve().parent)
+
+
+# ---------------------------------------------------------------------------------------------
+# The driver
+
+
+@dataclass(frozen=True)
+class BatchReport:
+    """What a batch did.
+
+    Attributes:
+        rows: batch.csv's rows (dicts of ``BATCH_FIELDS``), in take order.
+        csv_path: OUT/batch.csv.
+        wall_s: the batch's wall time, seconds (cluster start included).
+        workers: the Dask workers that ran it.
+        warnings: things the user should know (workers importing another tracker).
+    """
+
+    rows: tuple[dict, ...]
+    csv_path: Path
+    wall_s: float
+    workers: int
+    warnings: tuple[str, ...] = ()
+
+    def count(self, status: str) -> int:
+        return sum(1 for r in self.rows if r["status"] == status)
+
+
+def _dask():
+    try:
+        import distributed
+    except ImportError:
+        raise TrackerError(f"batch needs Dask: {INSTALL_HINT}") from None
+    return distributed
+
+
+def connect(scheduler: str | None = None, n_workers: int | None = None):
+    """A Dask client: of the scheduler at ``scheduler`` (an address such as
+    ``tcp://10.0.0.5:8786``, or a scheduler file written by ``dask scheduler
+    --scheduler-file``), else of a new ``LocalCluster`` of ``n_workers`` single-threaded
+    processes (default: one per core). Returns (client, cluster or None)."""
+    distributed = _dask()
+    if scheduler:
+        if Path(scheduler).is_file():
+            return distributed.Client(scheduler_file=scheduler), None
+        return distributed.Client(scheduler), None
+    if n_workers is None:
+        n_workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    cluster = distributed.LocalCluster(
+        n_workers=max(1, int(n_workers)), threads_per_worker=1, processes=True, dashboard_address=None
+    )
+    return distributed.Client(cluster), cluster
+
+
+def _check_cluster(client, jobs: list[TakeJob], out: Path, wait_s: float) -> list[str]:
+    """Before any take is sent: every worker reaches every take and can write OUT (else a
+    TrackerError naming the worker and the path); warnings for workers importing another
+    tracker than this process."""
+    try:
+        client.wait_for_workers(1, timeout=wait_s)
+    except (TimeoutError, OSError):
+        raise TrackerError(f"batch: no Dask worker joined {client.scheduler.address} in {wait_s:g} s") from None
+    takes = [str(j.take_dir) for j in jobs]
+    unreachable = client.run(check_paths, takes, [str(out)])
+    for worker, bad in sorted(unreachable.items()):
+        if bad:
+            more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+            raise TrackerError(
+                f"batch: worker {worker} cannot reach {bad[0]}{more}: the takes and --out must be "
+                "paths every worker reaches (a shared filesystem; docs/batch.md)"
+            )
+    here = _tracker_location()
+    notes = []
+    for worker, there in sorted(client.run(_tracker_location).items()):
+        if there != here:
+            notes.append(f"worker {worker} imports tracker from {there}, this process from {here}")
+    return notes
+
+
+def write_batch_csv(path: Path, rows) -> None:
+    """batch.csv (``BATCH_FIELDS``), atomically."""
+    from tracker.io.atomic import write_text_atomic
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, BATCH_FIELDS, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: r.get(k, "") for k in BATCH_FIELDS})
+    write_text_atomic(path, buf.getvalue())
+
+
+def read_batch_csv(path) -> list[dict]:
+    """batch.csv's rows, as strings."""
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+class _BatchProgress:
+    """Two bars on a terminal: takes finished, and frames tracked (totals as takes report)."""
+
+    def __init__(self, n_takes: int, enabled: bool):
+        from tracker.progress import progress_bar
+
+        self.takes = progress_bar("takes", n_takes, enabled, unit="take")
+        self.frames = progress_bar("frames", 0, enabled)
+        self._done: dict[str, int] = {}
+        self._total: dict[str, int] = {}
+        self._lock = threading.Lock()
+
+    def event(self, event) -> None:
+        """A worker's report (Dask ``subscribe_topic`` handler: (time, message))."""
+        msg = event[1] if isinstance(event, tuple) else event
+        with self._lock:
+            self._done[msg["take"]] = msg["done"]
+            self._total[msg["take"]] = msg["total"]
+            self.frames.total = sum(self._total.values())
+            self.frames.update(sum(self._done.values()) - self.frames.n)
+
+    def take_done(self) -> None:
+        self.takes.update(1)
+
+    def close(self) -> None:
+        self.frames.close()
+        self.takes.close()
+
+
+def run_batch(
+    root,
+    out,
+    *,
+    options=None,
+    frames: int | None = None,
+    scheduler: str | None = None,
+    n_workers: int | None = None,
+    client=None,
+    retries: int = 1,
+    progress: bool = True,
+    wait_s: float = 60.0,
+) -> BatchReport:
+    """Track every take under ``root`` into ``out`` on Dask (see the module).
+
+    Args:
+        root: the folder searched for takes (``find_takes``).
+        out: the results' folder: ``out/<take>/`` per take, and ``out/batch.csv``.
+        options: ``tracker.run.RunOptions`` of every take (default: ``RunOptions(workers=1)``:
+            the takes, not a take's cameras, are what runs in parallel).
+        frames: track only the first ``frames`` frames of each take.
+        scheduler: address or scheduler file of an existing Dask cluster; None: a
+            ``LocalCluster`` of ``n_workers`` processes (default one per core).
+        client: an existing ``distributed.Client`` instead (e.g. of a dask-jobqueue cluster).
+        retries: how many times a failed take is sent again before it is marked failed.
+        progress: progress bars on a terminal.
+        wait_s: how long to wait for a first worker, seconds.
+
+    Raises:
+        TrackerError: Dask is not installed, no worker joined, or a worker cannot reach a
+            take or ``out`` (one line naming the worker and the path).
+    """
+    from tracker.run import RunOptions
+
+    t0 = time.perf_counter()
+    options = options or RunOptions(workers=1)
+    root, out = Path(root).resolve(), Path(out).resolve()
+    jobs = find_takes(root, out)
+    if not jobs:
+        raise FormatError(f"{root}: no take folder (a folder with images/ or videos/ and a calibration)")
+    out.mkdir(parents=True, exist_ok=True)
+    rows = {
+        j.name: {"take": j.name, "status": "failed", "run": "", "attempts": 0, "start": j.start, "error": j.problem}
+        for j in jobs
+        if j.problem
+    }
+    runnable = [j for j in jobs if not j.problem]
+    csv_path = out / BATCH_CSV
+    distributed = _dask()
+    own = client is None
+    cluster = None
+    if own:
+        client, cluster = connect(scheduler, n_workers)
+    bars = None
+    try:
+        notes = _check_cluster(client, runnable, out, wait_s) if runnable else []
+        bars = _BatchProgress(len(jobs), progress)
+        bars.takes.update(len(rows))
+        try:
+            client.subscribe_topic(PROGRESS_TOPIC, bars.event)
+        except AttributeError:  # an old distributed: takes only
+            pass
+        attempts: dict[str, int] = {}
+        pending = {}
+
+        def submit(job: TakeJob):
+            attempts[job.name] = attempts.get(job.name, 0) + 1
+            future = client.submit(run_take_task, job, options, frames, pure=False)
+            pending[future] = job
+            return future
+
+        queue = distributed.as_completed([submit(j) for j in runnable])
+        for future in queue:
+            job = pending.pop(future)
+            try:
+                row = future.result()
+            except Exception as exc:  # the task itself was lost (a worker died, ...)
+                row = {"take": job.name, "start": job.start, "status": "error", "run": "", "error": _one_line(exc)}
+            if row["status"] == "error" and attempts[job.name] <= retries:
+                queue.add(submit(job))
+                continue
+            if row["status"] == "error":
+                row["status"] = "failed"
+            row["attempts"] = attempts[job.name]
+            rows[job.name] = row
+            bars.take_done()
+            write_batch_csv(csv_path, [rows[n] for n in sorted(rows)])
+        n_workers_seen = len(client.scheduler_info().get("workers", {}))
+    finally:
+        if bars is not None:
+            bars.close()
+        if own:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    ordered = tuple(rows[j.name] for j in jobs)
+    write_batch_csv(csv_path, ordered)
+    return BatchReport(ordered, csv_path, time.perf_counter() - t0, n_workers_seen, tuple(notes))
+
+
+def batch_report_lines(report: BatchReport, out: Path) -> list[str]:
+    """A few lines saying what a batch did (batch.csv holds the numbers)."""
+    rows = report.rows
+    frames = sum(int(r.get("frames") or 0) for r in rows if r["status"] == "done")
+    resumed = sum(1 for r in rows if str(r.get("run", "")).startswith("resumed"))
+    lines = [
+        f"batch: {len(rows)} takes on {report.workers} Dask workers in {report.wall_s:.1f} s: "
+        f"{report.count('done')} tracked ({resumed} resumed, {frames} frames), "
+        f"{report.count('skipped')} already finished (skipped), {report.count('failed')} failed",
+    ]
+    lines += [f"batch: failed: {r['take']}: {r.get('error', '')}" for r in rows if r["status"] == "failed"]
+    lines += [f"batch: warning: {n}" for n in report.warnings]
+    lines.append(f"batch: results in {out}/<take>/, one row per take in {report.csv_path}")
+    if report.count("failed"):
+        lines.append("next: fix the failed takes and run the same command again (finished takes are skipped)")
+    return lines
+
