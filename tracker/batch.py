@@ -28,7 +28,7 @@ import os
 import threading
 import time
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 from tracker.errors import FormatError, TrackerError
@@ -285,7 +285,9 @@ def _check_cluster(client, jobs: list[TakeJob], out: Path, wait_s: float) -> lis
     try:
         client.wait_for_workers(1, timeout=wait_s)
     except (TimeoutError, OSError):
-        raise TrackerError(f"batch: no Dask worker joined {client.scheduler.address} in {wait_s:g} s") from None
+        raise TrackerError(
+            f"batch: no Dask worker joined {client.scheduler.address} in {wait_s:g} s"
+        ) from None
     takes = [str(j.take_dir) for j in jobs]
     unreachable = client.run(check_paths, takes, [str(out)])
     for worker, bad in sorted(unreachable.items()):
@@ -392,7 +394,14 @@ def run_batch(
         raise FormatError(f"{root}: no take folder (a folder with images/ or videos/ and a calibration)")
     out.mkdir(parents=True, exist_ok=True)
     rows = {
-        j.name: {"take": j.name, "status": "failed", "run": "", "attempts": 0, "start": j.start, "error": j.problem}
+        j.name: {
+            "take": j.name,
+            "status": "failed",
+            "run": "",
+            "attempts": 0,
+            "start": j.start,
+            "error": j.problem,
+        }
         for j in jobs
         if j.problem
     }
@@ -427,7 +436,13 @@ def run_batch(
             try:
                 row = future.result()
             except Exception as exc:  # the task itself was lost (a worker died, ...)
-                row = {"take": job.name, "start": job.start, "status": "error", "run": "", "error": _one_line(exc)}
+                row = {
+                    "take": job.name,
+                    "start": job.start,
+                    "status": "error",
+                    "run": "",
+                    "error": _one_line(exc),
+                }
             if row["status"] == "error" and attempts[job.name] <= retries:
                 queue.add(submit(job))
                 continue
@@ -466,4 +481,3 @@ def batch_report_lines(report: BatchReport, out: Path) -> list[str]:
     if report.count("failed"):
         lines.append("next: fix the failed takes and run the same command again (finished takes are skipped)")
     return lines
-
