@@ -51,6 +51,8 @@ _NOT_TAKES = frozenset({"calibration", "images", "videos", "masks", "background"
 PROGRESS_EVERY_S = 1.0
 #: The Dask event topic of the frame progress.
 PROGRESS_TOPIC = "tracker-batch-progress"
+#: The environment variables that set the BLAS libraries' threads (numpy's, scipy's).
+BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 INSTALL_HINT = 'pip install -e ".[batch]"  (dask[distributed])'
 
 
@@ -226,6 +228,10 @@ def _tracker_location() -> str:
     return str(Path(tracker.__file__).resolve().parent)
 
 
+def _blas_environment() -> dict[str, str | None]:
+    return {k: os.environ.get(k) for k in BLAS_THREAD_VARS}
+
+
 # ---------------------------------------------------------------------------------------------
 # The driver
 
@@ -270,11 +276,18 @@ def connect(scheduler: str | None = None, n_workers: int | None = None):
         if Path(scheduler).is_file():
             return distributed.Client(scheduler_file=scheduler), None
         return distributed.Client(scheduler), None
+    import dask
+
     if n_workers is None:
         n_workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    cluster = distributed.LocalCluster(
-        n_workers=max(1, int(n_workers)), threads_per_worker=1, processes=True, dashboard_address=None
-    )
+    # Dask's nannies set OMP/MKL/OPENBLAS_NUM_THREADS=1 in their workers unless the environment
+    # sets them; BLAS sums then split differently and q differs from `tracker track`'s in the
+    # last digits. None: the workers inherit this process's BLAS threads (docs/batch.md).
+    keep_blas = {f"distributed.nanny.pre-spawn-environ.{k}": None for k in BLAS_THREAD_VARS}
+    with dask.config.set(keep_blas):
+        cluster = distributed.LocalCluster(
+            n_workers=max(1, int(n_workers)), threads_per_worker=1, processes=True, dashboard_address=None
+        )
     return distributed.Client(cluster), cluster
 
 
@@ -302,6 +315,16 @@ def _check_cluster(client, jobs: list[TakeJob], out: Path, wait_s: float) -> lis
     for worker, there in sorted(client.run(_tracker_location).items()):
         if there != here:
             notes.append(f"worker {worker} imports tracker from {there}, this process from {here}")
+    blas = _blas_environment()
+    for worker, theirs in sorted(client.run(_blas_environment).items()):
+        if theirs != blas:
+            differ = ", ".join(
+                f"{k}={theirs[k]} (here {blas[k]})" for k in BLAS_THREAD_VARS if theirs[k] != blas[k]
+            )
+            notes.append(
+                f"worker {worker} runs with {differ}: its q may differ from `tracker track` here in the "
+                "last digits (docs/batch.md, 'Same results')"
+            )
     return notes
 
 
@@ -370,8 +393,7 @@ def run_batch(
     Args:
         root: the folder searched for takes (``find_takes``).
         out: the results' folder: ``out/<take>/`` per take, and ``out/batch.csv``.
-        options: ``tracker.run.RunOptions`` of every take (default: ``RunOptions(workers=1)``:
-            the takes, not a take's cameras, are what runs in parallel).
+        options: ``tracker.run.RunOptions`` of every take (default: ``tracker track``'s).
         frames: track only the first ``frames`` frames of each take.
         scheduler: address or scheduler file of an existing Dask cluster; None: a
             ``LocalCluster`` of ``n_workers`` processes (default one per core).
@@ -387,7 +409,7 @@ def run_batch(
     from tracker.run import RunOptions
 
     t0 = time.perf_counter()
-    options = options or RunOptions(workers=1)
+    options = options or RunOptions()
     root, out = Path(root).resolve(), Path(out).resolve()
     jobs = find_takes(root, out)
     if not jobs:

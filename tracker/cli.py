@@ -402,7 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--frames", type=int, default=None, help="track only the first N frames of each take")
     s.add_argument("--quiet", action="store_true", help="no progress bars")
     _solver_args(s)
-    s.set_defaults(func=cmd_batch, workers=1)
+    s.set_defaults(func=cmd_batch)
 
     s = sub.add_parser("eval", help="compare a result with ground truth")
     s.add_argument("result", help="result folder")

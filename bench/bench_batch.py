@@ -1,0 +1,91 @@
+"""Benchmark: ``tracker batch`` on a LocalCluster against the same takes tracked one after the other.
+
+Four synthetic takes (the shipped clips walk and kick, two seeds each; 4 cameras 320x240, their
+masks) are tracked in the same run: sequentially in this process (``track_take`` with
+``tracker track``'s defaults), then by ``run_batch`` on a LocalCluster of one single-threaded
+worker per core (cluster start-up included), with the defaults (q.csv byte-identical to the
+sequential run's) and with one evidence thread and one BLAS thread per take (less
+oversubscription; q differs in the last digits). The speed-up is the sequential wall time over
+the batch's.
+
+    python bench/bench_batch.py [--takes 4] [--frames 40] [--workers N] [--out /tmp/bench_batch]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import time
+from pathlib import Path
+
+from tracker.batch import BLAS_THREAD_VARS, run_batch
+from tracker.run import RunOptions, track_take
+from tracker.synth.clip import synthesise_take
+
+
+def load() -> str:
+    """The 1-minute load average and the number of cores."""
+    return f"load {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--takes", type=int, default=4)
+    p.add_argument("--frames", type=int, default=40)
+    p.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
+    p.add_argument("--out", default="/tmp/bench_batch")
+    args = p.parse_args()
+    out = Path(args.out)
+    shutil.rmtree(out, ignore_errors=True)
+    root = out / "takes"
+    for k in range(args.takes):
+        clip = ("walk", "kick")[k % 2]
+        take = root / f"{clip}_{k}"
+        synthesise_take(clip, take, cameras=4, size=(320, 240), frames=args.frames, seed=k)
+        shutil.copy(take / "truth.trc", take / "init.trc")
+    takes = sorted(p for p in root.iterdir() if p.is_dir())
+    print(f"# bench_batch: {args.takes} takes x {args.frames} frames, 4 cameras 320x240, masks")
+    print(
+        f"# {platform.node()} {platform.processor() or platform.machine()}, python {platform.python_version()}"
+    )
+    rows = []
+    print(f"# before sequential: {load()}")
+    t0 = time.perf_counter()
+    for take in takes:
+        track_take(take, out / "seq" / take.name, init_trc=take / "init.trc", options=RunOptions())
+    rows.append(("sequential track_take (tracker track's defaults)", time.perf_counter() - t0, "baseline"))
+    print(f"# before batch: {load()}")
+    report = run_batch(root, out / "batch", n_workers=args.workers, progress=False)
+    rows.append(
+        (f"tracker batch, {report.workers} workers, defaults", report.wall_s, _same(out, "batch", takes))
+    )
+    print(f"# before batch, 1 thread: {load()}")
+    saved = {k: os.environ.get(k) for k in BLAS_THREAD_VARS}
+    os.environ.update({k: "1" for k in BLAS_THREAD_VARS})  # the workers inherit it
+    try:
+        report1 = run_batch(root, out / "batch1", options=RunOptions(workers=1), n_workers=args.workers,
+                            progress=False)  # fmt: skip
+    finally:
+        for k, v in saved.items():
+            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+    rows.append((f"tracker batch, {report1.workers} workers, --workers 1, BLAS 1 thread", report1.wall_s,
+                 _same(out, "batch1", takes)))  # fmt: skip
+    print(f"# after: {load()}")
+    print(f"{'run':<58} {'wall s':>8} {'speed-up':>9}  q.csv vs sequential")
+    for name, wall, same in rows:
+        print(f"{name:<58} {wall:8.1f} {rows[0][1] / wall:8.2f}x  {same}")
+    print("per take (s): " + ", ".join(f"{r['take']} {r['time_s']}" for r in report.rows))
+
+
+def _same(out: Path, folder: str, takes) -> str:
+    same = [
+        (out / folder / t.name / "q.csv").read_bytes() == (out / "seq" / t.name / "q.csv").read_bytes()
+        for t in takes
+    ]
+    return "byte-identical" if all(same) else f"differs in {len(same) - sum(same)} of {len(same)}"
+
+
+if __name__ == "__main__":
+    main()
