@@ -1,0 +1,257 @@
+"""Long takes in chunks: frames [s, e) of a take tracked on their own, then stitched.
+
+A take of F frames is cut into chunks starting every ``chunk`` frames; each chunk also tracks
+``overlap`` frames into the next one (``plan_chunks``). Each chunk is an ordinary take folder
+(``chunk_take``: links to the take's own image and mask files, renumbered from 0), tracked by
+``tracker.run.track_take`` from its own start:
+
+- with a start TRC that covers the take (``init.trc``, ``--init``): the TRC's frame at the
+  chunk's first frame, by IK, the body scaled to the whole file (``initial_pose_from_trc``), so
+  every chunk has the same body as a sequential run, and chunk 0 is the sequential run's start;
+- without one: the automatic start on the chunk's first frames (extra ``video``); the body is
+  scaled once, by chunk 0's start, and the other chunks start with that body unscaled, so the
+  stitched q belongs to one body.
+
+``stitch`` joins the chunks' results: in each overlap it switches from chunk k to chunk k + 1
+at the frame where their keypoints agree best (smallest mean distance), and reports the worst
+keypoint jump there (``Seam``). The result folder is the one ``tracker track`` writes, plus
+``chunks.json`` (the chunks and the seams) and ``chunks/NNN/`` (each chunk's own result).
+Image-folder takes only (a video cannot be linked frame by frame).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tracker.errors import OptionError, TrackingError
+
+#: Frames each chunk tracks into the next one, by default.
+OVERLAP = 10
+#: A last chunk shorter than this many frames beyond its overlap joins the previous chunk.
+MIN_TAIL = 2
+
+
+def plan_chunks(n_frames: int, chunk: int, overlap: int = OVERLAP) -> list[tuple[int, int]]:
+    """The chunks of a take: [(start, end)] frame ranges, end exclusive; chunk k tracks
+    ``overlap`` frames into chunk k + 1. A take of at most ``chunk + overlap`` frames is one
+    chunk.
+
+    Raises:
+        OptionError: ``chunk`` < 2 * ``overlap`` or ``overlap`` < 1.
+    """
+    if not (isinstance(overlap, int) and overlap >= 1):
+        raise OptionError("overlap", "an integer >= 1 (frames)", overlap)
+    if not (isinstance(chunk, int) and chunk >= 2 * overlap):
+        raise OptionError("chunk", f"an integer >= {2 * overlap} (twice the overlap, frames)", chunk)
+    starts = list(range(0, n_frames, chunk))
+    while len(starts) > 1 and n_frames - starts[-1] < overlap + MIN_TAIL:
+        starts.pop()
+    return [(s, min(n_frames, s + chunk + overlap)) if i + 1 < len(starts) else (s, n_frames)
+            for i, s in enumerate(starts)]  # fmt: skip
+
+
+def _frame_files(folder: Path) -> list[Path]:
+    """A camera's image (or mask) files in frame order, refusing gaps (a chunk links them)."""
+    from tracker.io.frames import list_images
+
+    files = list_images(folder)
+    if files and all(p.stem.isdigit() for p in files):
+        first = int(files[0].stem)
+        for i, p in enumerate(files):
+            if int(p.stem) != first + i:
+                raise TrackingError(f"{folder}: frame {i} is missing (chunks need gap-free image folders)")
+    return files
+
+
+def chunk_take(take_dir, start: int, end: int, folder) -> Path:
+    """A take folder holding frames [start, end) of ``take_dir``, renumbered from 0: symbolic
+    links to the take's image and mask files, its background/ folders, its calibration
+    (written as calibration.toml) and a take.json with the frame count and the take's rate.
+
+    Raises:
+        TrackingError: a video take, or a camera folder with a gap in its numbering.
+    """
+    from tracker.io.take import open_take
+
+    take_dir, folder = Path(take_dir).resolve(), Path(folder)
+    with open_take(take_dir) as opened:
+        take = opened.take
+        if take.videos:
+            raise TrackingError(
+                f"{take_dir}: --chunk needs image folders, cameras {', '.join(take.videos)} are videos"
+            )
+        rate = take.frame_rate.hz
+    folder.mkdir(parents=True, exist_ok=True)
+    take.rig.save(folder / "calibration.toml")
+    for kind, mapping in (("images", take.images), ("masks", take.masks)):
+        for camera, source in mapping.items():
+            files = _frame_files(source)[start:end]
+            target = folder / kind / camera
+            target.mkdir(parents=True, exist_ok=True)
+            for i, path in enumerate(files):
+                link = target / f"{i:06d}{path.suffix.lower()}"
+                if not link.is_symlink():
+                    os.symlink(path, link)
+    for camera in take.background:
+        link = folder / "background" / camera
+        link.parent.mkdir(parents=True, exist_ok=True)
+        if not link.is_symlink():
+            os.symlink(take_dir / "background" / camera, link)
+    meta = {"format": "tracker-take", "version": 1, "n_frames": end - start, "rate": rate,
+            "cameras": list(take.rig.names), "chunk_of": str(take_dir), "frames": [start, end]}  # fmt: skip
+    (folder / "take.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return folder
+
+
+def chunk_dir(out_dir, index: int) -> Path:
+    """Chunk ``index``'s folder in a chunked result: ``out/chunks/NNN``."""
+    return Path(out_dir) / "chunks" / f"{index:03d}"
+
+
+def track_chunk(take_dir, out_dir, index: int, span: tuple[int, int], *, init_trc=None, options=None,
+                body_urdf=None) -> dict:  # fmt: skip
+    """Track chunk ``index`` (frames ``span``) of a take into ``chunk_dir(out_dir, index)``:
+    its take in ``take/``, its result in ``result/`` (skipped when finished, resumed when
+    interrupted, as ``tracker batch`` does). ``body_urdf``: the body of an automatic start's
+    later chunks (chunk 0's, unscaled). Returns the chunk's summary.json."""
+    from dataclasses import replace
+
+    from tracker.batch import result_state
+    from tracker.body import Body
+    from tracker.ik.start import initial_pose_from_trc
+    from tracker.io.qcsv import q_names, write_q_csv
+    from tracker.run import RunOptions, track_take
+
+    options = options or RunOptions()
+    start, end = span
+    folder = chunk_dir(out_dir, index)
+    take = chunk_take(take_dir, start, end, folder / "take")
+    result = folder / "result"
+    state = result_state(result, end - start)
+    if state == "finished":
+        return json.loads((result / "summary.json").read_text())
+    kwargs: dict = {}
+    if state == "new" and init_trc is not None:
+        body, q0 = initial_pose_from_trc(Body.from_urdf(), Path(init_trc), scale=options.scale, frame=start)
+        write_q_csv(folder / "start_q.csv", q0, q_names(body.joint_names))
+        kwargs = {"body": body, "init_q": folder / "start_q.csv"}
+    elif state == "new" and body_urdf is not None:
+        kwargs = {"body": Body.from_urdf(body_urdf)}
+        options = replace(options, scale=False)
+    return track_take(take, result, options=options, resume=state == "partial", **kwargs)
+
+
+@dataclass(frozen=True)
+class Seam:
+    """Where chunk ``index`` hands over to chunk ``index + 1``.
+
+    Attributes:
+        index: the earlier chunk.
+        frame: the take's first frame taken from the later chunk.
+        mean_mm: mean keypoint distance between the two chunks at ``frame``, mm (the smallest
+            in the overlap).
+        worst_mm: the worst keypoint's distance there, mm: the jump the seam puts in the motion.
+        worst_keypoint: that keypoint's name.
+    """
+
+    index: int
+    frame: int
+    mean_mm: float
+    worst_mm: float
+    worst_keypoint: str
+
+
+def stitch(out_dir, spans: list[tuple[int, int]], take_dir, wall_s: float | None = None) -> list[Seam]:
+    """Join the chunks' results in ``out_dir/chunks/`` into ``out_dir``'s q.csv, keypoints.trc,
+    frames.csv, summary.json (plus body.urdf, calibration.toml and run.json of chunk 0, and
+    chunks.json). ``wall_s``: the time the chunks took, for summary.json's fps (default: the
+    sum of theirs)."""
+    from tracker.body import Body
+    from tracker.io.results import ResultWriter, read_results, row_values
+    from tracker.tracking import summarise
+
+    out_dir = Path(out_dir)
+    results = [read_results(chunk_dir(out_dir, k) / "result") for k in range(len(spans))]
+    for k, (res, (s, e)) in enumerate(zip(results, spans, strict=True)):
+        if len(res.frames) != e - s:
+            raise TrackingError(
+                f"{chunk_dir(out_dir, k)}: {len(res.frames)} frames tracked, the chunk has {e - s}"
+            )
+    first = chunk_dir(out_dir, 0) / "result"
+    body = Body.from_urdf(first / "body.urdf")
+    seams, switch = [], [0]
+    for k in range(len(spans) - 1):
+        a, b = results[k], results[k + 1]
+        s_next, e_this = spans[k + 1][0], spans[k][1]
+        frames = np.arange(s_next, e_this)
+        xa = a.keypoints[frames - spans[k][0]]
+        xb = b.keypoints[frames - s_next]
+        dist = np.linalg.norm(xa - xb, axis=2)  # (overlap, K) metres
+        j = int(np.argmin(dist.mean(axis=1)))
+        worst = int(np.argmax(dist[j]))
+        seams.append(Seam(k, int(frames[j]), 1e3 * float(dist[j].mean()), 1e3 * float(dist[j, worst]),
+                          a.keypoint_names[worst]))  # fmt: skip
+        switch.append(int(frames[j]))
+    switch.append(spans[-1][1])
+    rate = json.loads((first / "run.json").read_text())["rate"]
+    writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, rate)
+    try:
+        for k, res in enumerate(results):
+            for frame in range(switch[k], switch[k + 1]):
+                i = frame - spans[k][0]
+                writer.write(frame, res.q[i], body.keypoints(res.q[i]), row_values(res.diagnostics[i]))
+        wall = wall_s if wall_s is not None else sum(float(r.summary.get("wall_s", 0.0)) for r in results)
+        summary = summarise(writer.records, wall)
+        summary.update({"take": str(take_dir), "cameras": results[0].summary.get("cameras"), "resumed_from": 0,
+                        "chunks": [list(s) for s in spans], "seams": [asdict(s) for s in seams]})  # fmt: skip
+        writer.write_summary(summary)
+    finally:
+        writer.close()
+    for name in ("body.urdf", "calibration.toml", "run.json"):
+        (out_dir / name).write_bytes((first / name).read_bytes())
+    chunks = {
+        "chunks": [list(s) for s in spans],
+        "switch_frames": switch[1:-1],
+        "seams": [asdict(s) for s in seams],
+    }
+    (out_dir / "chunks.json").write_text(json.dumps(chunks, indent=2) + "\n")
+    return seams
+
+
+def track_chunked(take_dir, out_dir, chunk: int, *, overlap: int = OVERLAP, init_trc=None, options=None,
+                  frames: int | None = None, client=None) -> tuple[dict, list[Seam]]:  # fmt: skip
+    """Track a take in chunks (see the module) and stitch them into ``out_dir``: the chunks run
+    as tasks of ``client`` (a ``distributed.Client``) when given, else one after the other.
+    Returns (summary.json, seams)."""
+    from tracker.io.take import open_take
+
+    with open_take(take_dir) as opened:
+        n = opened.take.n_frames if frames is None else min(int(frames), opened.take.n_frames)
+    spans = plan_chunks(n, chunk, overlap)
+    t0 = time.perf_counter()
+    body_urdf = None
+    if init_trc is None and len(spans) > 1:  # the automatic start scales the body once, on chunk 0
+        _run(client, track_chunk, take_dir, out_dir, 0, spans[0], options=options)
+        body_urdf = chunk_dir(out_dir, 0) / "result" / "body.urdf"
+    calls = [(k, span) for k, span in enumerate(spans)]
+    if client is None:
+        for k, span in calls:
+            track_chunk(take_dir, out_dir, k, span, init_trc=init_trc, options=options, body_urdf=body_urdf)
+    else:
+        futures = [client.submit(track_chunk, take_dir, out_dir, k, span, init_trc=init_trc, options=options,
+                                 body_urdf=body_urdf, pure=False) for k, span in calls]  # fmt: skip
+        client.gather(futures)
+    seams = stitch(out_dir, spans, take_dir, wall_s=time.perf_counter() - t0)
+    return json.loads((Path(out_dir) / "summary.json").read_text()), seams
+
+
+def _run(client, fn, *args, **kwargs):
+    if client is None:
+        return fn(*args, **kwargs)
+    return client.submit(fn, *args, pure=False, **kwargs).result()
