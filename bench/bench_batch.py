@@ -2,11 +2,11 @@
 
 Four synthetic takes (the shipped clips walk and kick, two seeds each; 4 cameras 320x240, their
 masks) are tracked in the same run: sequentially in this process (``track_take`` with
-``tracker track``'s defaults), then by ``run_batch`` on a LocalCluster of one single-threaded
-worker per core (cluster start-up included), with the defaults (q.csv byte-identical to the
-sequential run's) and with one evidence thread and one BLAS thread per take (less
-oversubscription; q differs in the last digits). The speed-up is the sequential wall time over
-the batch's.
+``tracker track``'s defaults, BLAS with its default threads and with one thread, threadpoolctl
+of the dev extra), then by ``run_batch`` on a LocalCluster of one single-threaded worker per
+core (cluster start-up included; Dask runs BLAS on one thread), with 2 and 1 evidence threads
+per take. The speed-up is the first sequential wall time over each; q.csv is compared with the
+sequential run on one BLAS thread (the reproducible one).
 
     python bench/bench_batch.py [--takes 4] [--frames 40] [--workers N] [--out /tmp/bench_batch]
 """
@@ -20,7 +20,7 @@ import shutil
 import time
 from pathlib import Path
 
-from tracker.batch import BLAS_THREAD_VARS, run_batch
+from tracker.batch import run_batch
 from tracker.run import RunOptions, track_take
 from tracker.synth.clip import synthesise_take
 
@@ -50,33 +50,30 @@ def main() -> None:
     print(
         f"# {platform.node()} {platform.processor() or platform.machine()}, python {platform.python_version()}"
     )
+    from threadpoolctl import threadpool_limits
+
     rows = []
-    print(f"# before sequential: {load()}")
-    t0 = time.perf_counter()
-    for take in takes:
-        track_take(take, out / "seq" / take.name, init_trc=take / "init.trc", options=RunOptions())
-    rows.append(("sequential track_take (tracker track's defaults)", time.perf_counter() - t0, "baseline"))
-    print(f"# before batch: {load()}")
-    report = run_batch(root, out / "batch", n_workers=args.workers, progress=False)
-    rows.append(
-        (f"tracker batch, {report.workers} workers, defaults", report.wall_s, _same(out, "batch", takes))
-    )
-    print(f"# before batch, 1 thread: {load()}")
-    saved = {k: os.environ.get(k) for k in BLAS_THREAD_VARS}
-    os.environ.update({k: "1" for k in BLAS_THREAD_VARS})  # the workers inherit it
-    try:
-        report1 = run_batch(root, out / "batch1", options=RunOptions(workers=1), n_workers=args.workers,
-                            progress=False)  # fmt: skip
-    finally:
-        for k, v in saved.items():
-            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
-    rows.append((f"tracker batch, {report1.workers} workers, --workers 1, BLAS 1 thread", report1.wall_s,
-                 _same(out, "batch1", takes)))  # fmt: skip
+    for blas in ("default", 1):
+        print(f"# before sequential, BLAS {blas}: {load()}")
+        t0 = time.perf_counter()
+        with threadpool_limits(None if blas == "default" else blas):
+            for take in takes:
+                track_take(
+                    take, out / f"seq_{blas}" / take.name, init_trc=take / "init.trc", options=RunOptions()
+                )
+        rows.append((f"sequential track_take, defaults, BLAS {blas} thread(s)", time.perf_counter() - t0,
+                     "baseline" if blas == "default" else _same(out, "seq_1", takes)))  # fmt: skip
+    for threads in (2, 1):
+        print(f"# before batch, {threads} evidence threads: {load()}")
+        report = run_batch(root, out / f"batch{threads}", options=RunOptions(workers=threads),
+                           n_workers=args.workers, progress=False)  # fmt: skip
+        rows.append((f"tracker batch, {report.workers} workers, --workers {threads}", report.wall_s,
+                     _same(out, f"batch{threads}", takes)))  # fmt: skip
+        print("# per take (s): " + ", ".join(f"{r['take']} {r['time_s']}" for r in report.rows))
     print(f"# after: {load()}")
-    print(f"{'run':<58} {'wall s':>8} {'speed-up':>9}  q.csv vs sequential")
+    print(f"{'run':<52} {'wall s':>8} {'speed-up':>9}  q.csv vs the sequential run with BLAS on 1 thread")
     for name, wall, same in rows:
-        print(f"{name:<58} {wall:8.1f} {rows[0][1] / wall:8.2f}x  {same}")
-    print("per take (s): " + ", ".join(f"{r['take']} {r['time_s']}" for r in report.rows))
+        print(f"{name:<52} {wall:8.1f} {rows[0][1] / wall:8.2f}x  {same}")
 
 
 def _same(out: Path, folder: str, takes) -> str:

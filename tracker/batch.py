@@ -40,10 +40,11 @@ BATCH_CSV = "batch.csv"
 #: batch.csv's columns: ``status`` is done, skipped (finished by an earlier run) or failed;
 #: ``run`` says what this run did (tracked, resumed from frame N, skipped, or nothing);
 #: ``attempts`` counts the tasks sent; ``rms_px`` is summary.json's ``rms_px_mean``; ``fps``
-#: the tracking's own (summary.json, this session's frames), ``time_s`` the task's wall time.
+#: the tracking's own (summary.json, this session's frames), ``time_s`` the task's wall time;
+#: ``seam_mm`` the worst keypoint jump at a chunked take's seams (``--chunk``).
 BATCH_FIELDS = (
     "take", "status", "run", "attempts", "frames", "flagged_frames", "rms_px", "fps", "time_s", "start",
-    "error",
+    "seam_mm", "error",
 )  # fmt: skip
 #: Folders of a take that are never takes themselves, nor searched for takes.
 _NOT_TAKES = frozenset({"calibration", "images", "videos", "masks", "background"})
@@ -51,8 +52,6 @@ _NOT_TAKES = frozenset({"calibration", "images", "videos", "masks", "background"
 PROGRESS_EVERY_S = 1.0
 #: The Dask event topic of the frame progress.
 PROGRESS_TOPIC = "tracker-batch-progress"
-#: The environment variables that set the BLAS libraries' threads (numpy's, scipy's).
-BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 INSTALL_HINT = 'pip install -e ".[batch]"  (dask[distributed])'
 
 
@@ -228,10 +227,6 @@ def _tracker_location() -> str:
     return str(Path(tracker.__file__).resolve().parent)
 
 
-def _blas_environment() -> dict[str, str | None]:
-    return {k: os.environ.get(k) for k in BLAS_THREAD_VARS}
-
-
 # ---------------------------------------------------------------------------------------------
 # The driver
 
@@ -276,18 +271,13 @@ def connect(scheduler: str | None = None, n_workers: int | None = None):
         if Path(scheduler).is_file():
             return distributed.Client(scheduler_file=scheduler), None
         return distributed.Client(scheduler), None
-    import dask
-
     if n_workers is None:
         n_workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    # Dask's nannies set OMP/MKL/OPENBLAS_NUM_THREADS=1 in their workers unless the environment
-    # sets them; BLAS sums then split differently and q differs from `tracker track`'s in the
-    # last digits. None: the workers inherit this process's BLAS threads (docs/batch.md).
-    keep_blas = {f"distributed.nanny.pre-spawn-environ.{k}": None for k in BLAS_THREAD_VARS}
-    with dask.config.set(keep_blas):
-        cluster = distributed.LocalCluster(
-            n_workers=max(1, int(n_workers)), threads_per_worker=1, processes=True, dashboard_address=None
-        )
+    # Dask's nannies run numpy's BLAS on one thread (OMP/MKL/OPENBLAS_NUM_THREADS=1): the
+    # results are then reproducible to the bit, which multithreaded BLAS is not (docs/batch.md)
+    cluster = distributed.LocalCluster(
+        n_workers=max(1, int(n_workers)), threads_per_worker=1, processes=True, dashboard_address=None
+    )
     return distributed.Client(cluster), cluster
 
 
@@ -315,16 +305,6 @@ def _check_cluster(client, jobs: list[TakeJob], out: Path, wait_s: float) -> lis
     for worker, there in sorted(client.run(_tracker_location).items()):
         if there != here:
             notes.append(f"worker {worker} imports tracker from {there}, this process from {here}")
-    blas = _blas_environment()
-    for worker, theirs in sorted(client.run(_blas_environment).items()):
-        if theirs != blas:
-            differ = ", ".join(
-                f"{k}={theirs[k]} (here {blas[k]})" for k in BLAS_THREAD_VARS if theirs[k] != blas[k]
-            )
-            notes.append(
-                f"worker {worker} runs with {differ}: its q may differ from `tracker track` here in the "
-                "last digits (docs/batch.md, 'Same results')"
-            )
     return notes
 
 
@@ -385,6 +365,8 @@ def run_batch(
     n_workers: int | None = None,
     client=None,
     retries: int = 1,
+    chunk: int | None = None,
+    overlap: int | None = None,
     progress: bool = True,
     wait_s: float = 60.0,
 ) -> BatchReport:
@@ -398,7 +380,10 @@ def run_batch(
         scheduler: address or scheduler file of an existing Dask cluster; None: a
             ``LocalCluster`` of ``n_workers`` processes (default one per core).
         client: an existing ``distributed.Client`` instead (e.g. of a dask-jobqueue cluster).
-        retries: how many times a failed take is sent again before it is marked failed.
+        retries: how many times a failed take (or chunk) is sent again before it is marked failed.
+        chunk: track takes longer than this many frames in chunks, in parallel, stitched
+            (``tracker.chunks``; image-folder takes only).
+        overlap: frames each chunk tracks into the next (default ``tracker.chunks.OVERLAP``).
         progress: progress bars on a terminal.
         wait_s: how long to wait for a first worker, seconds.
 
@@ -406,8 +391,10 @@ def run_batch(
         TrackerError: Dask is not installed, no worker joined, or a worker cannot reach a
             take or ``out`` (one line naming the worker and the path).
     """
+    from tracker.chunks import OVERLAP, finish_chunked, run_chunk_task
     from tracker.run import RunOptions
 
+    overlap = OVERLAP if overlap is None else overlap
     t0 = time.perf_counter()
     options = options or RunOptions()
     root, out = Path(root).resolve(), Path(out).resolve()
@@ -438,39 +425,69 @@ def run_batch(
     try:
         notes = _check_cluster(client, runnable, out, wait_s) if runnable else []
         bars = _BatchProgress(len(jobs), progress)
-        bars.takes.update(len(rows))
         try:
             client.subscribe_topic(PROGRESS_TOPIC, bars.event)
         except AttributeError:  # an old distributed: takes only
             pass
-        attempts: dict[str, int] = {}
-        pending = {}
+        attempts: dict[tuple[str, int | None], int] = {}
+        pending: dict = {}
+        plans: dict = {}  # chunked takes: their ChunkPlan
 
-        def submit(job: TakeJob):
-            attempts[job.name] = attempts.get(job.name, 0) + 1
-            future = client.submit(run_take_task, job, options, frames, pure=False)
-            pending[future] = job
+        def submit(job: TakeJob, index: int | None = None, after=None):
+            attempts[job.name, index] = attempts.get((job.name, index), 0) + 1
+            if index is None:
+                future = client.submit(run_take_task, job, options, frames, pure=False)
+            else:
+                plan = plans[job.name]
+                future = client.submit(run_chunk_task, job, index, plan.spans[index], options,
+                                       plan.body_urdf(job, index), after, pure=False)  # fmt: skip
+            pending[future] = (job, index)
             return future
 
-        queue = distributed.as_completed([submit(j) for j in runnable])
+        first = []
+        for job in runnable:
+            plan = _plan(job, chunk, overlap, frames) if chunk else None
+            if isinstance(plan, dict):  # the take cannot be planned: failed
+                rows[job.name] = plan
+            elif plan is None:
+                first.append(submit(job))
+            elif plan.finished:
+                rows[job.name] = _finished_row(job)
+            else:
+                plans[job.name] = plan
+                head = submit(job, 0)
+                first += [head] + [
+                    submit(job, k, head if plan.auto else None) for k in range(1, len(plan.spans))
+                ]
+        bars.takes.update(len(rows))
+        queue = distributed.as_completed(first)
         for future in queue:
-            job = pending.pop(future)
+            job, index = pending.pop(future)
+            if job.name in rows:  # a chunk of a take that already failed
+                continue
             try:
                 row = future.result()
             except Exception as exc:  # the task itself was lost (a worker died, ...)
-                row = {
-                    "take": job.name,
-                    "start": job.start,
-                    "status": "error",
-                    "run": "",
-                    "error": _one_line(exc),
-                }
-            if row["status"] == "error" and attempts[job.name] <= retries:
-                queue.add(submit(job))
+                row = {"status": "error", "error": _one_line(exc), "time_s": 0.0}
+            if row["status"] == "error" and attempts[job.name, index] <= retries:
+                queue.add(submit(job, index))
                 continue
+            if index is not None:
+                plan = plans[job.name]
+                if row["status"] == "error":
+                    row = {"take": job.name, "start": job.start, "status": "error", "run": "",
+                           "error": f"chunk {index} (frames {plan.spans[index][0]}-{plan.spans[index][1] - 1}): {row['error']}"}  # fmt: skip
+                else:
+                    plan.done[index] = row
+                    if len(plan.done) < len(plan.spans):
+                        continue
+                    row = finish_chunked(job, plan)
+                tries = [attempts[job.name, k] for k in range(len(plan.spans)) if (job.name, k) in attempts]
+                row["attempts"] = max(tries)
+            else:
+                row["attempts"] = attempts[job.name, None]
             if row["status"] == "error":
                 row["status"] = "failed"
-            row["attempts"] = attempts[job.name]
             rows[job.name] = row
             bars.take_done()
             write_batch_csv(csv_path, [rows[n] for n in sorted(rows)])
@@ -485,6 +502,27 @@ def run_batch(
     ordered = tuple(rows[j.name] for j in jobs)
     write_batch_csv(csv_path, ordered)
     return BatchReport(ordered, csv_path, time.perf_counter() - t0, n_workers_seen, tuple(notes))
+
+
+def _plan(job: TakeJob, chunk: int, overlap: int, frames: int | None):
+    """A take's ChunkPlan, None (one task), or its failed row when it cannot be planned."""
+    from tracker.chunks import plan_take
+
+    try:
+        return plan_take(job, chunk, overlap, frames)
+    except TrackerError as exc:
+        return {"take": job.name, "start": job.start, "status": "failed", "run": "", "attempts": 0,
+                "error": _one_line(exc)}  # fmt: skip
+
+
+def _finished_row(job: TakeJob) -> dict:
+    """The row of a chunked take whose stitched result is complete (skipped)."""
+    summary = json.loads((job.out_dir / "summary.json").read_text())
+    seams = [s["worst_mm"] for s in summary.get("seams", [])]
+    return {"take": job.name, "start": job.start, "status": "skipped", "run": "skipped", "attempts": 0,
+            "frames": summary["frames"], "flagged_frames": summary["flagged_frames"],
+            "rms_px": f"{summary['rms_px_mean']:.3f}", "fps": f"{summary['fps']:.2f}", "time_s": "0.0",
+            "seam_mm": f"{max(seams):.1f}" if seams else ""}  # fmt: skip
 
 
 def batch_report_lines(report: BatchReport, out: Path) -> list[str]:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -115,7 +115,7 @@ def chunk_dir(out_dir, index: int) -> Path:
 
 
 def track_chunk(take_dir, out_dir, index: int, span: tuple[int, int], *, init_trc=None, options=None,
-                body_urdf=None) -> dict:  # fmt: skip
+                body_urdf=None, progress=None) -> dict:  # fmt: skip
     """Track chunk ``index`` (frames ``span``) of a take into ``chunk_dir(out_dir, index)``:
     its take in ``take/``, its result in ``result/`` (skipped when finished, resumed when
     interrupted, as ``tracker batch`` does). ``body_urdf``: the body of an automatic start's
@@ -144,7 +144,7 @@ def track_chunk(take_dir, out_dir, index: int, span: tuple[int, int], *, init_tr
     elif state == "new" and body_urdf is not None:
         kwargs = {"body": Body.from_urdf(body_urdf)}
         options = replace(options, scale=False)
-    return track_take(take, result, options=options, resume=state == "partial", **kwargs)
+    return track_take(take, result, options=options, resume=state == "partial", progress=progress, **kwargs)
 
 
 @dataclass(frozen=True)
@@ -255,3 +255,81 @@ def _run(client, fn, *args, **kwargs):
     if client is None:
         return fn(*args, **kwargs)
     return client.submit(fn, *args, pure=False, **kwargs).result()
+
+
+# ---------------------------------------------------------------------------------------------
+# tracker batch --chunk N
+
+
+@dataclass
+class ChunkPlan:
+    """A take of a batch tracked in chunks (``plan_take``).
+
+    Attributes:
+        spans: the chunks' frame ranges (``plan_chunks``).
+        auto: the take starts automatically (chunks after the first wait for chunk 0's body).
+        finished: its stitched result is already complete (the batch skips it).
+        done: per finished chunk, its task's row.
+    """
+
+    spans: list[tuple[int, int]]
+    auto: bool
+    finished: bool = False
+    done: dict = field(default_factory=dict)
+
+    def body_urdf(self, job, index: int) -> Path | None:
+        """The body chunk ``index`` starts with: None, or chunk 0's (automatic start)."""
+        return chunk_dir(job.out_dir, 0) / "result" / "body.urdf" if self.auto and index > 0 else None
+
+
+def plan_take(job, chunk: int, overlap: int = OVERLAP, frames: int | None = None) -> ChunkPlan | None:
+    """How a batch tracks ``job`` (a ``tracker.batch.TakeJob``) with ``--chunk``: its plan, or
+    None when it fits in one chunk (tracked as a whole)."""
+    from tracker.batch import result_state
+    from tracker.io.take import open_take
+
+    with open_take(job.take_dir) as opened:
+        n = opened.take.n_frames if frames is None else min(int(frames), opened.take.n_frames)
+    spans = plan_chunks(n, chunk, overlap)
+    if len(spans) == 1:
+        return None
+    finished = (job.out_dir / "chunks.json").is_file() and result_state(job.out_dir, n) == "finished"
+    return ChunkPlan(spans, job.init_trc is None, finished)
+
+
+def run_chunk_task(job, index: int, span, options, body_urdf=None, after=None) -> dict:
+    """On a worker: track chunk ``index`` of a batch's take; a row with ``status`` done or
+    error (never raises for the chunk's own fault). ``after``: chunk 0's row, when this chunk
+    needs its body (Dask runs the task once that is known)."""
+    from tracker.batch import _FrameReporter, _one_line
+
+    t0 = time.perf_counter()
+    row = {"status": "done", "chunk": index}
+    try:
+        summary = track_chunk(job.take_dir, job.out_dir, index, span, init_trc=job.init_trc, options=options,
+                              body_urdf=body_urdf, progress=_FrameReporter(f"{job.name}[{index}]"))  # fmt: skip
+        row["resumed_from"] = summary.get("resumed_from", 0)
+    except Exception as exc:
+        row.update(status="error", error=_one_line(exc))
+    row["time_s"] = time.perf_counter() - t0
+    return row
+
+
+def finish_chunked(job, plan: ChunkPlan) -> dict:
+    """Stitch a batch's chunked take once every chunk is done: its batch.csv row."""
+    from tracker.batch import _one_line
+
+    busy = sum(r["time_s"] for r in plan.done.values())
+    resumed = sum(1 for r in plan.done.values() if r.get("resumed_from"))
+    row = {"take": job.name, "start": job.start, "time_s": f"{busy:.1f}"}
+    try:
+        seams = stitch(job.out_dir, plan.spans, job.take_dir, wall_s=busy)
+        summary = json.loads((job.out_dir / "summary.json").read_text())
+    except Exception as exc:
+        row.update(status="error", run="", error=f"stitching: {_one_line(exc)}")
+        return row
+    run = f"tracked in {len(plan.spans)} chunks" + (f" ({resumed} resumed)" if resumed else "")
+    row.update(status="done", run=run, frames=summary["frames"], flagged_frames=summary["flagged_frames"],
+               rms_px=f"{summary['rms_px_mean']:.3f}", fps=f"{summary['fps']:.2f}",
+               seam_mm=f"{max(s.worst_mm for s in seams):.1f}")  # fmt: skip
+    return row

@@ -311,7 +311,8 @@ def cmd_batch(args) -> int:
     from tracker.batch import batch_report_lines, run_batch
 
     report = run_batch(args.root, args.out, options=_run_options(args), frames=args.frames,
-                       scheduler=args.scheduler, n_workers=args.n_workers, progress=not args.quiet)  # fmt: skip
+                       scheduler=args.scheduler, n_workers=args.n_workers, chunk=args.chunk,
+                       overlap=args.overlap, progress=not args.quiet)  # fmt: skip
     print("\n".join(batch_report_lines(report, Path(args.out))))
     return 1 if report.count("failed") else 0
 
@@ -400,6 +401,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: a LocalCluster with one worker per core")  # fmt: skip
     s.add_argument("--n-workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
     s.add_argument("--frames", type=int, default=None, help="track only the first N frames of each take")
+    s.add_argument("--chunk", type=int, default=None, metavar="N",
+                   help="track takes longer than N frames in chunks of N, in parallel, stitched (image takes)")  # fmt: skip
+    s.add_argument("--overlap", type=int, default=None, help="frames each chunk tracks into the next (default 10)")
     s.add_argument("--quiet", action="store_true", help="no progress bars")
     _solver_args(s)
     s.set_defaults(func=cmd_batch)
