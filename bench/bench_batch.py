@@ -2,11 +2,11 @@
 
 Four synthetic takes (the shipped clips walk and kick, two seeds each; 4 cameras 320x240, their
 masks) are tracked in the same run: sequentially in this process (``track_take`` with
-``tracker track``'s defaults, BLAS with its default threads and with one thread, threadpoolctl
-of the dev extra), then by ``run_batch`` on a LocalCluster of one single-threaded worker per
-core (cluster start-up included; Dask runs BLAS on one thread), with 2 and 1 evidence threads
-per take. The speed-up is the first sequential wall time over each; q.csv is compared with the
-sequential run on one BLAS thread (the reproducible one).
+``tracker track``'s defaults; BLAS on its default threads, then on one thread through
+threadpoolctl of the dev extra), then by ``run_batch`` on a LocalCluster of one single-threaded
+worker per core (cluster start-up included; Dask runs BLAS on one thread). The speed-up is the
+first sequential wall time over each; q.csv is compared with the sequential run on one BLAS
+thread (the reproducible one).
 
     python bench/bench_batch.py [--takes 4] [--frames 40] [--workers N] [--out /tmp/bench_batch]
 """
@@ -63,7 +63,7 @@ def main() -> None:
                 )
         rows.append((f"sequential track_take, defaults, BLAS {blas} thread(s)", time.perf_counter() - t0,
                      "baseline" if blas == "default" else _same(out, "seq_1", takes)))  # fmt: skip
-    for threads in (2, 1):
+    for threads in (2,):
         print(f"# before batch, {threads} evidence threads: {load()}")
         report = run_batch(root, out / f"batch{threads}", options=RunOptions(workers=threads),
                            n_workers=args.workers, progress=False)  # fmt: skip

@@ -1,6 +1,7 @@
 """Benchmark: a long take tracked in chunks on a LocalCluster against the same take tracked in one go.
 
-A 700-frame synthetic walk (the shipped clip looped, 4 cameras 320x240, masks) is tracked in
+A 700-frame synthetic walk (the shipped clip forward, then backward, and so on, so the subject
+stays inside the cameras' ring; 4 cameras 320x240, masks) is tracked in
 the same run: sequentially (``track_take`` with ``tracker track``'s defaults, from truth.trc's
 first frame), then by ``tracker.chunks.track_chunked`` on a LocalCluster of one worker per core
 (chunks of ``--chunk`` frames, ``--overlap`` frames of overlap, each chunk from truth.trc's
@@ -26,9 +27,24 @@ from tracker.batch import connect
 from tracker.chunks import track_chunked
 from tracker.evaluation import evaluate_run
 from tracker.io.results import read_results
-from tracker.io.trc import read_trc
+from tracker.io.trc import Trc, read_trc
 from tracker.run import track_take
 from tracker.synth.clip import synthesise_take
+
+
+def back_and_forth(trc: Trc, n_frames: int) -> Trc:
+    """A clip played forward, then backward, ... for ``n_frames`` frames (no jump at the turns)."""
+    cycle = np.concatenate([np.arange(trc.n_frames), np.arange(trc.n_frames - 2, 0, -1)])
+    index = np.resize(cycle, n_frames)
+    dt = 1.0 / trc.rate
+    return Trc(
+        trc.names,
+        trc.points[index],
+        np.arange(n_frames) * dt,
+        np.arange(1, n_frames + 1),
+        trc.rate,
+        trc.units,
+    )
 
 
 def load() -> str:

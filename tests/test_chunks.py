@@ -105,3 +105,18 @@ def test_batch_chunk_stitches_a_long_take_and_a_rerun_skips_it(long_take, tmp_pa
     assert main([*args, "--n-workers", "2", "--quiet"]) == 0
     (row,) = read_batch_csv(out / "batch.csv")
     assert row["status"] == "skipped"
+
+
+def test_automatic_start_chunks_wait_for_chunk_0s_body(long_take, tmp_path, monkeypatch):
+    import tracker.chunks as chunks
+
+    calls = []
+    monkeypatch.setattr(chunks, "track_chunk", lambda *a, **k: calls.append((a[2], k.get("body_urdf"))))
+    monkeypatch.setattr(chunks, "stitch", lambda *a, **k: [])
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "summary.json").write_text("{}")
+    chunks.track_chunked(long_take, tmp_path / "out", CHUNK, overlap=OVERLAP)
+    body = chunks.chunk_dir(tmp_path / "out", 0) / "result" / "body.urdf"
+    # chunk 0 first (its automatic start scales the body), then every chunk; the later ones
+    # start with chunk 0's body (tracked again, chunk 0 is skipped as finished)
+    assert calls == [(0, None), (0, None), (1, body)]

@@ -239,13 +239,13 @@ def track_chunked(take_dir, out_dir, chunk: int, *, overlap: int = OVERLAP, init
     if init_trc is None and len(spans) > 1:  # the automatic start scales the body once, on chunk 0
         _run(client, track_chunk, take_dir, out_dir, 0, spans[0], options=options)
         body_urdf = chunk_dir(out_dir, 0) / "result" / "body.urdf"
-    calls = [(k, span) for k, span in enumerate(spans)]
+    calls = [(k, span, body_urdf if k > 0 else None) for k, span in enumerate(spans)]
     if client is None:
-        for k, span in calls:
-            track_chunk(take_dir, out_dir, k, span, init_trc=init_trc, options=options, body_urdf=body_urdf)
+        for k, span, body in calls:
+            track_chunk(take_dir, out_dir, k, span, init_trc=init_trc, options=options, body_urdf=body)
     else:
         futures = [client.submit(track_chunk, take_dir, out_dir, k, span, init_trc=init_trc, options=options,
-                                 body_urdf=body_urdf, pure=False) for k, span in calls]  # fmt: skip
+                                 body_urdf=body, pure=False) for k, span, body in calls]  # fmt: skip
         client.gather(futures)
     seams = stitch(out_dir, spans, take_dir, wall_s=time.perf_counter() - t0)
     return json.loads((Path(out_dir) / "summary.json").read_text()), seams
