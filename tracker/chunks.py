@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from tracker.errors import OptionError, TrackingError
+from tracker.tasks import FrameReporter, one_line, result_state
 
 #: Frames each chunk tracks into the next one, by default.
 OVERLAP = 10
@@ -122,7 +123,6 @@ def track_chunk(take_dir, out_dir, index: int, span: tuple[int, int], *, init_tr
     later chunks (chunk 0's, unscaled). Returns the chunk's summary.json."""
     from dataclasses import replace
 
-    from tracker.batch import result_state
     from tracker.body import Body
     from tracker.ik.start import initial_pose_from_trc
     from tracker.io.qcsv import q_names, write_q_csv
@@ -285,7 +285,6 @@ class ChunkPlan:
 def plan_take(job, chunk: int, overlap: int = OVERLAP, frames: int | None = None) -> ChunkPlan | None:
     """How a batch tracks ``job`` (a ``tracker.batch.TakeJob``) with ``--chunk``: its plan, or
     None when it fits in one chunk (tracked as a whole)."""
-    from tracker.batch import result_state
     from tracker.io.take import open_take
 
     with open_take(job.take_dir) as opened:
@@ -301,23 +300,21 @@ def run_chunk_task(job, index: int, span, options, body_urdf=None, after=None) -
     """On a worker: track chunk ``index`` of a batch's take; a row with ``status`` done or
     error (never raises for the chunk's own fault). ``after``: chunk 0's row, when this chunk
     needs its body (Dask runs the task once that is known)."""
-    from tracker.batch import _FrameReporter, _one_line
 
     t0 = time.perf_counter()
     row = {"status": "done", "chunk": index}
     try:
         summary = track_chunk(job.take_dir, job.out_dir, index, span, init_trc=job.init_trc, options=options,
-                              body_urdf=body_urdf, progress=_FrameReporter(f"{job.name}[{index}]"))  # fmt: skip
+                              body_urdf=body_urdf, progress=FrameReporter(f"{job.name}[{index}]"))  # fmt: skip
         row["resumed_from"] = summary.get("resumed_from", 0)
     except Exception as exc:
-        row.update(status="error", error=_one_line(exc))
+        row.update(status="error", error=one_line(exc))
     row["time_s"] = time.perf_counter() - t0
     return row
 
 
 def finish_chunked(job, plan: ChunkPlan) -> dict:
     """Stitch a batch's chunked take once every chunk is done: its batch.csv row."""
-    from tracker.batch import _one_line
 
     busy = sum(r["time_s"] for r in plan.done.values())
     resumed = sum(1 for r in plan.done.values() if r.get("resumed_from"))
@@ -326,7 +323,7 @@ def finish_chunked(job, plan: ChunkPlan) -> dict:
         seams = stitch(job.out_dir, plan.spans, job.take_dir, wall_s=busy)
         summary = json.loads((job.out_dir / "summary.json").read_text())
     except Exception as exc:
-        row.update(status="error", run="", error=f"stitching: {_one_line(exc)}")
+        row.update(status="error", run="", error=f"stitching: {one_line(exc)}")
         return row
     run = f"tracked in {len(plan.spans)} chunks" + (f" ({resumed} resumed)" if resumed else "")
     row.update(status="done", run=run, frames=summary["frames"], flagged_frames=summary["flagged_frames"],
