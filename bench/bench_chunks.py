@@ -29,7 +29,7 @@ from tracker.evaluation import evaluate_run
 from tracker.io.results import read_results
 from tracker.io.trc import Trc, read_trc
 from tracker.run import track_take
-from tracker.synth.clip import synthesise_take
+from tracker.synth.clip import shipped_clip, synthesise_take
 
 
 def back_and_forth(trc: Trc, n_frames: int) -> Trc:
@@ -65,9 +65,8 @@ def main() -> None:
     shutil.rmtree(out / "chunked", ignore_errors=True)
     take = Path(args.take) if args.take else out / "take"
     if not args.take:
-        synthesise_take(
-            "walk", take, cameras=4, size=(320, 240), frames=args.frames, loop=-(-args.frames // 38)
-        )
+        clip = back_and_forth(read_trc(shipped_clip("walk")), args.frames)
+        synthesise_take(clip, take, cameras=4, size=(320, 240))
     truth = read_trc(take / "truth.trc")
     print(f"# bench_chunks: {take}, {truth.n_frames} frames, chunks of {args.chunk} + {args.overlap} overlap")
     print(
