@@ -78,7 +78,7 @@ def main() -> None:
 
 def _same(out: Path, folder: str, takes) -> str:
     same = [
-        (out / folder / t.name / "q.csv").read_bytes() == (out / "seq" / t.name / "q.csv").read_bytes()
+        (out / folder / t.name / "q.csv").read_bytes() == (out / "seq_1" / t.name / "q.csv").read_bytes()
         for t in takes
     ]
     return "byte-identical" if all(same) else f"differs in {len(same) - sum(same)} of {len(same)}"
