@@ -209,7 +209,7 @@ def test_look_ahead_detections_give_the_same_result_serial_threaded_and_resumed(
 
     def run(out, workers, frames=None, resume=False):
         track_take(video_like_take, out, init_trc=None if resume else init, frames=frames, resume=resume,
-                   options=RunOptions(workers=workers, silhouettes="segmenter"))  # fmt: skip
+                   options=RunOptions(workers=workers, silhouettes="segmenter", look_ahead=True))  # fmt: skip
         return (out / "q.csv").read_bytes()
 
     serial = run(tmp_path / "serial", 1)

@@ -53,6 +53,12 @@ class RunOptions:
             gives the pose. Off by default: with a TRC the gain depends on the renderer, and on
             the real Pose2Sim take the automatic start's calibration lost the subject (its short
             track's frames disagreed with the silhouettes by 75-125%; docs/results.md).
+        look_ahead: with the segmenter, detect frame i + 1 beside frame i's fit, around the
+            prediction two frames ahead (``SegmenterEvidence.lookahead``; the same results
+            with 1 or 2 workers and across --resume). Off by default: on the real Pose2Sim take
+            on a quiet 2-core machine it is slower (4.7-4.8 fps in the frame loop against
+            6.0-6.5 without: the look-ahead's detections compete with the frame's own for the
+            two cores, and the fit it overlaps is only ~20 ms).
     """
 
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
@@ -65,6 +71,7 @@ class RunOptions:
     start_frames: int = 10
     rate: float | None = None
     calibrate: str = "off"
+    look_ahead: bool = False
 
     def __post_init__(self):
         if self.calibrate not in ("auto", "on", "off"):
@@ -350,7 +357,7 @@ def _track(
             start = min(len(frames_done), n_total)
             for i in range(start):
                 writer.write(int(frames_done[i]), qs[i], body.keypoints(qs[i]), row_values(rows[i]))
-            if source == "segmenter" and 0 < start < n_total:
+            if source == "segmenter" and options.look_ahead and 0 < start < n_total:
                 # the look-ahead detections of frame `start`, as the unbroken run made them
                 # at frame start - 1 (from the state after start - 2): --resume stays exact
                 tracker.restore(qs[: start - 1], writer.records[: start - 1])
@@ -373,7 +380,7 @@ def _track(
             if source == "segmenter":
                 predicted = _predicted_keypoints(tracker, rig, tracker.predict()) if boxes else None
                 evidence = builder.frame(good, boxes, predicted, index=i)
-                if boxes and i + 1 < n_total:
+                if options.look_ahead and boxes and i + 1 < n_total:
                     look_ahead(i + 1)  # runs beside this frame's fit
             else:  # tracking.EvidenceFn: boxes None = no prediction, every camera's whole image
                 evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=True)
