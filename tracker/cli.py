@@ -466,7 +466,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--frames", type=int, default=None, help="track only the first N frames of each take")
     s.add_argument("--chunk", type=int, default=None, metavar="N",
                    help="track takes longer than N frames in chunks of N, in parallel, stitched (image takes)")  # fmt: skip
-    s.add_argument("--overlap", type=int, default=None, help="frames each chunk tracks into the next (default 10)")
+    s.add_argument(
+        "--overlap", type=int, default=None, help="frames each chunk tracks into the next (default 10)"
+    )
     s.add_argument("--quiet", action="store_true", help="no progress bars")
     _solver_args(s)
     s.set_defaults(func=cmd_batch)
@@ -485,7 +487,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--format", choices=["bvh", "mot", "osim", "trc", "c3d"], required=True,
                    help="bvh: animation for Blender/MotionBuilder; osim: the body as an OpenSim model; "
                         "mot: its coordinates (loads onto the osim model); trc, c3d: markers (Pose2Sim's Head)")  # fmt: skip
-    s.add_argument("--out", default=None, help="file to write (default in result/: motion.bvh, motion.mot, body.osim, markers.trc|c3d)")
+    s.add_argument(
+        "--out",
+        default=None,
+        help="file to write (default in result/: motion.bvh, motion.mot, body.osim, markers.trc|c3d)",
+    )
     s.add_argument("--units", choices=["cm", "m"], default="cm",
                    help="BVH offsets and positions: centimetres (default; Blender: import scale 0.01) or metres")  # fmt: skip
     s.add_argument("--rest", choices=["tpose", "zero"], default="tpose",

@@ -47,7 +47,9 @@ def capsule_mask(body: Body, q: np.ndarray, camera: Camera, points: int = 24) ->
     return mask
 
 
-def write_capsule_take(out: Path, body: Body, qs: np.ndarray, rig: Rig, *, rate: float, seed: int = 0) -> None:
+def write_capsule_take(
+    out: Path, body: Body, qs: np.ndarray, rig: Rig, *, rate: float, seed: int = 0
+) -> None:
     """A take folder like ``write_synthetic_take``'s whose images and masks show the
     round-cone body (flat grey, shaded by a vertical ramp, on the scene's empty background)."""
     out = Path(out)
