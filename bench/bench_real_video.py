@@ -77,11 +77,12 @@ def detections(take: Path, rig: Rig, frames: int) -> list[dict[str, list[Candida
         src.close()
 
 
-def reference(rig: Rig, per_frame: list[dict[str, list[Candidate]]]):
+def reference(rig: Rig, per_frame: list[dict[str, list[Candidate]]], near: np.ndarray | None = None):
     """Per frame: the subject triangulated robustly from the whole-image detections, followed
     through the take as Pose2Sim's tracking does (frame 0: the person nearest where the cameras
-    aim; then the person nearest the previous frame's pelvis), and the detections it used."""
-    out, near = [], None
+    aim, or nearest ``near``; then the person nearest the previous frame's pelvis), and the
+    detections it used."""
+    out = []
     hips = [DETECTOR_NAMES.index("RHip"), DETECTOR_NAMES.index("LHip")]
     for cands in per_frame:
         try:
@@ -104,12 +105,13 @@ def keypoint_distances(rig: Rig, body: Body, qs: np.ndarray, ref) -> dict:
     names = [n for n in DETECTOR_NAMES if n in body.keypoint_names]
     det_idx = [DETECTOR_NAMES.index(n) for n in names]
     body_idx = [body.keypoint_names.index(n) for n in names]
-    model_d, tri_d, on_him = [], [], []
+    model_d, joint_d, tri_d, on_him = [], [], [], []
     for f, r in enumerate(ref):
         if r is None or f >= len(qs):
             continue
         person, views = r
-        X_model = body.keypoints(qs[f])[body_idx]
+        X_model = body.landmarks(qs[f])[body_idx]  # where the model puts the detector's keypoints
+        X_joint = body.keypoints(qs[f])[body_idx]  # its joint centres
         X_tri = person.points[det_idx]
         hip_ref = person.points[[DETECTOR_NAMES.index("RHip"), DETECTOR_NAMES.index("LHip")]].mean(0)
         hip_model = body.keypoints(qs[f])[body.keypoint_names.index("Hip")]
@@ -121,6 +123,7 @@ def keypoint_distances(rig: Rig, body: Body, qs: np.ndarray, ref) -> dict:
                 continue
             u = cand.keypoints[det_idx][ok]
             model_d += list(np.linalg.norm(cam.project(X_model[ok]) - u, axis=1))
+            joint_d += list(np.linalg.norm(cam.project(X_joint[ok]) - u, axis=1))
             good = ok & np.isfinite(X_tri).all(1)
             if good.any():
                 tri_d += list(
@@ -128,6 +131,7 @@ def keypoint_distances(rig: Rig, body: Body, qs: np.ndarray, ref) -> dict:
                 )
     return {
         "model_px": float(np.median(model_d)) if model_d else float("nan"),
+        "model_joint_px": float(np.median(joint_d)) if joint_d else float("nan"),
         "triangulated_px": float(np.median(tri_d)) if tri_d else float("nan"),
         "on_him": float(np.mean(on_him)) if on_him else 0.0,
         "reference_frames": len(on_him),
@@ -193,14 +197,14 @@ def main() -> None:
           f"{sum(r is not None for r in ref)} of {len(ref)} frames triangulated")  # fmt: skip
     print()
     print(
-        "| fit | on him | flagged | median disagreement | model kp - detector (px) | triangulated kp - detector (px) "
-        "| fps end to end | fps frame loop |"
+        "| fit | on him | flagged | median disagreement | model kp - detector (px) | model joint centres - detector (px) "
+        "| triangulated kp - detector (px) | fps end to end | fps frame loop |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, s, d, dis, wall in rows:
         print(
             f"| {name} | {100 * d['on_him']:.0f}% | {s['flagged_frames']} of {s['frames']} | {dis:.3f} | "
-            f"{d['model_px']:.1f} | {d['triangulated_px']:.1f} | {s['frames'] / wall:.2f} | {s['fps']:.2f} |"
+            f"{d['model_px']:.1f} | {d['model_joint_px']:.1f} | {d['triangulated_px']:.1f} | {s['frames'] / wall:.2f} | {s['fps']:.2f} |"
         )
     (out / "bench_real_video.json").write_text(
         json.dumps(

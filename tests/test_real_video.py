@@ -218,3 +218,69 @@ def test_look_ahead_detections_give_the_same_result_serial_threaded_and_resumed(
     run(tmp_path / "resumed", 2, frames=3)
     assert run(tmp_path / "resumed", 2, resume=True) == threaded
     assert serial.count(b"\n") == 6  # header and five frames
+
+
+@needs_video
+def test_video_mode_detections_are_the_same_serial_and_threaded_and_image_mode_resumes_exactly(
+    video_like_take, tmp_path
+):
+    """One video-mode model per camera, called in frame order, gives the same run with 1 or 2
+    workers; with ``segmenter_video=False`` every detection is independent and --resume exact."""
+    init = video_like_take.parent / "init.trc"
+
+    def run(out, workers, video, frames=None, resume=False):
+        options = RunOptions(workers=workers, silhouettes="segmenter", segmenter_video=video)
+        track_take(video_like_take, out, init_trc=None if resume else init, frames=frames, resume=resume,
+                   options=options)  # fmt: skip
+        return (out / "q.csv").read_bytes()
+
+    assert run(tmp_path / "v1", 1, True) == run(tmp_path / "v2", 2, True)
+    image = run(tmp_path / "i", 2, False)
+    run(tmp_path / "ir", 2, False, frames=3)
+    assert run(tmp_path / "ir", 2, False, resume=True) == image
+
+
+@needs_video
+def test_video_mode_finds_the_same_keypoints_as_image_mode(video_like_take):
+    """The video mode's fixed square canvas maps back to the image like the image mode's crop."""
+    with open_take(video_like_take) as opened:
+        images = opened.frames.read(0)
+    image = next(iter(images.values()))
+    roi = Roi(210, 60, 450, 460)  # the person (x 250-390, y 115-410), with room around
+    still = segmenter.MediaPipeSegmenter().detect(image, roi)
+    video = segmenter.MediaPipeSegmenter(video=True).detect(image, roi)  # first call: detector too
+    assert still is not None and video is not None
+    ok = (still.confidence > 0.5) & (video.confidence > 0.5)
+    assert ok.sum() >= 8
+    # the same models on the same pixels; the padded canvas changes the detector's region a
+    # little, and the landmarks move by 2-7 px on a 300 px tall person (this faceless body's
+    # left and right are a coin toss: either labelling)
+    offsets = [
+        np.median(np.linalg.norm(still.keypoints[ok] - video.keypoints[order][ok], axis=1))
+        for order in (np.arange(len(segmenter.SWAP)), segmenter.SWAP)
+    ]
+    assert min(offsets) < 0.03 * (still.box()[3] - still.box()[1])
+    assert video.mask.shape == still.mask.shape == roi.shape
+    inter = np.logical_and(still.mask > 0, video.mask > 0).sum()
+    assert inter / max(np.logical_or(still.mask > 0, video.mask > 0).sum(), 1) > 0.8
+
+
+def test_cameras_option_tracks_with_the_named_cameras_only(small_take, tmp_path):
+    out = tmp_path / "r"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the left-out camera's frames are not "ignored" loudly
+        track_take(small_take, out, init_trc=small_take / "truth.trc",
+                   options=RunOptions(cameras=("cam2", "cam0")))  # fmt: skip
+    assert json.loads((out / "run.json").read_text())["options"]["cameras"] == ["cam2", "cam0"]
+    assert Rig.load(out / "calibration.toml").names == ("cam0", "cam2")  # the calibration's order
+    from tracker.errors import OptionError
+
+    with pytest.raises(
+        OptionError, match=r"--cameras must be cameras of calibration.toml \(cam0, cam1, cam2\), got 'cam9'"
+    ):
+        track_take(small_take, tmp_path / "x", init_trc=small_take / "truth.trc",
+                   options=RunOptions(cameras=("cam0", "cam9")))  # fmt: skip
+    with pytest.raises(OptionError, match="two or more different camera names"):
+        open_take(small_take, cameras=("cam0",))
+    with pytest.raises(OptionError, match="RunOptions.subject_near must be three finite numbers"):
+        RunOptions(subject_near=(0.0, 1.0))

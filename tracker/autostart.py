@@ -13,7 +13,7 @@ trunk keeps the default body's proportion to the legs).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +21,7 @@ import numpy as np
 from tracker.body import Body, segment_lengths_of
 from tracker.camera import Rig
 from tracker.errors import TrackingError
+from tracker.landmarks import place_landmarks
 from tracker.segmenter import DETECTOR_NAMES, Segmenter
 from tracker.triangulation import Candidate, TriangulatedPerson, triangulate_person
 
@@ -109,8 +110,16 @@ def robust_fit(body: Body, targets: Mapping[str, np.ndarray], rounds: int = 2):
     return result
 
 
-def detect_subject(rig: Rig, images: Mapping[str, np.ndarray], segmenter: Segmenter, max_people: int = 3):
-    """The subject of one frame triangulated from every view's detected people."""
+def detect_subject(
+    rig: Rig,
+    images: Mapping[str, np.ndarray],
+    segmenter: Segmenter,
+    max_people: int = 3,
+    near: np.ndarray | None = None,
+):
+    """The subject of one frame triangulated from every view's detected people: the person
+    nearest ``near`` (world point, metres) when given, else nearest where the cameras aim
+    (``triangulate_person``)."""
     candidates = {}
     for name in rig.names:
         image = images.get(name)
@@ -118,16 +127,21 @@ def detect_subject(rig: Rig, images: Mapping[str, np.ndarray], segmenter: Segmen
             continue
         people = segmenter.detect_people(image, max_people)
         candidates[name] = [Candidate(p.keypoints, p.confidence) for p in people]
-    return triangulate_person(rig, candidates)
+    return triangulate_person(rig, candidates, near=near)
 
 
 def follow_subject(
-    rig: Rig, images: Mapping[str, np.ndarray], segmenter: Segmenter, previous: TriangulatedPerson
+    rig: Rig,
+    images: Mapping[str, np.ndarray],
+    segmenter: Segmenter,
+    previous: TriangulatedPerson,
+    trackers: Mapping[str, Segmenter] | None = None,
 ) -> TriangulatedPerson:
     """The subject of a later frame: one detection per view, on a crop around where the
     previous frame's triangulated subject projects (a quarter of the cost of searching the
     whole image for everyone), triangulated near the previous pelvis; the full search when
-    that fails."""
+    that fails. ``trackers``: per camera, a video-mode model to detect with (the frames in
+    order), ``segmenter`` where it finds nobody."""
     from tracker.evidence.roi import Roi
 
     points = previous.points[np.isfinite(previous.points).all(1)]
@@ -143,7 +157,11 @@ def follow_subject(
         half = 0.7 * max(x1 - x0, y1 - y0)
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
         roi = Roi.from_bbox((cx - half, cy - half, cx + half, cy + half), 0.0, cam.size)
-        det = segmenter.detect(image, roi) if roi.width >= 16 and roi.height >= 16 else None
+        det = None
+        if roi.width >= 16 and roi.height >= 16:
+            model = (trackers or {}).get(cam.name)
+            det = model.detect(image, roi) if model is not None else None
+            det = det if det is not None else segmenter.detect(image, roi)
         if det is not None:
             candidates[cam.name] = [Candidate(det.keypoints, det.confidence)]
     try:
@@ -155,9 +173,12 @@ def follow_subject(
 def auto_start(
     body: Body,
     rig: Rig,
-    frames: Sequence[tuple[int, Mapping[str, np.ndarray]]],
+    frames: Iterable[tuple[int, Mapping[str, np.ndarray]]],
     segmenter: Segmenter,
     scale: bool = True,
+    near: np.ndarray | None = None,
+    landmarks: bool = True,
+    trackers: Mapping[str, Segmenter] | None = None,
 ) -> AutoStart:
     """Body scaled to the subject (``detector_segments``) and its pose at the first of
     ``frames`` (``robust_fit``).
@@ -165,24 +186,29 @@ def auto_start(
     Args:
         body: the body to scale.
         rig: the cameras, at the resolution of the images.
-        frames: (frame index, images per camera name) of the first frames; the pose is the
-            first one's, the scaling uses all of them.
+        frames: (frame index, images per camera name) of the first frames, in order (read
+            once: it may be a generator that decodes them); the pose is the first one's, the
+            scaling uses all of them.
         segmenter: the 2-D detector.
         scale: scale the body's segments to the subject.
+        near: (3,) world point, metres: the subject is the person whose pelvis is nearest it in
+            the first frame (``--subject-near``); None: the person nearest where the cameras aim.
+        landmarks: place the detector's landmarks on the body (``tracker.landmarks``) from
+            all the start frames, and fit the first pose to them.
+        trackers: per camera, a video-mode model for the frames after the first
+            (``follow_subject``).
 
     Raises:
         TrackingError: when no two views agree on one person in the first frame (naming the
             views and saying how to give the start with --init), or the fit fails.
     """
-    if not frames:
-        raise TrackingError("automatic start: no frame to start from")
     people, used = [], []
     for index, images in frames:
         try:
             person = (
-                follow_subject(rig, images, segmenter, people[-1])
+                follow_subject(rig, images, segmenter, people[-1], trackers)
                 if people
-                else detect_subject(rig, images, segmenter)
+                else detect_subject(rig, images, segmenter, near=near)
             )
         except TrackingError as exc:
             if not people:
@@ -190,6 +216,8 @@ def auto_start(
             continue
         people.append(person)
         used.append(index)
+    if not people:
+        raise TrackingError("automatic start: no frame to start from")
     targets = [body_targets(body, p) for p in people]
     missing = [n for n in ("RHip", "LHip") if n not in targets[0]]
     if missing:
@@ -200,9 +228,12 @@ def auto_start(
     try:
         if scale:
             body = body.scaled(segments=detector_segments(body, targets))
-        result = robust_fit(body, targets[0])
+        q = robust_fit(body, targets[0]).q
+        if landmarks:
+            body, qs = place_landmarks(body, targets, q)
+            q = qs[0]
     except TrackingError as exc:
         raise TrackingError(f"automatic start, frame {used[0]}: {exc}") from None
-    fitted = dict(zip(body.keypoint_names, body.keypoints(result.q), strict=True))
+    fitted = dict(zip(body.keypoint_names, body.landmarks(q), strict=True))
     dist = [np.linalg.norm(fitted[n] - p) for n, p in targets[0].items()]
-    return AutoStart(body, result.q, tuple(people), tuple(used), float(np.mean(dist)))
+    return AutoStart(body, q, tuple(people), tuple(used), float(np.mean(dist)))

@@ -18,7 +18,7 @@ import pinocchio as pin
 
 from tracker.cone import ConeParams, ConeShape
 from tracker.errors import FrameNotFound, ModelError
-from tracker.urdf import UrdfDescription, _rpy_matrix, parse_urdf, read_urdf, scale_urdf
+from tracker.urdf import UrdfDescription, _rpy_matrix, parse_urdf, read_urdf, scale_urdf, set_landmarks
 
 #: Keypoint names in the OpenPose / Pose2Sim style, in the order of the shared TRC clips.
 KEYPOINT_NAMES = (
@@ -114,6 +114,9 @@ class Body:
         order += [k for k in desc.keypoints if k not in KEYPOINT_NAMES]
         self.keypoint_names: tuple[str, ...] = tuple(order)
         self._keypoint_ids = np.array([model.getFrameId(k) for k in order], dtype=int)
+        #: (K, 3) metres, in each keypoint's frame: where a 2-D detector's keypoint of that name
+        #: lies on this subject (``tracker.landmarks``); zero where the URDF places none
+        self.landmark_offsets = np.array([desc.landmarks.get(k, (0.0, 0.0, 0.0)) for k in order], float)
         self._cone_ids = np.array([c.frame_id for c in self.cones], dtype=int)
         self.cone_params = ConeParams.stack([c.shape for c in self.cones])
         self.joint_names: tuple[str, ...] = tuple(model.names[2:])
@@ -237,6 +240,39 @@ class Body:
         pin.updateFramePlacements(m, d)
         rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         return np.stack([pin.getFrameJacobian(m, d, int(f), rf)[:3] for f in self._keypoint_ids])
+
+    def landmarks(self, q: np.ndarray) -> np.ndarray:
+        """The detector's landmarks at q, (K, 3) metres, world: each keypoint moved by its
+        ``landmark_offsets`` in its frame (the keypoints themselves where the offset is zero)."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return np.array(
+            [
+                self.data.oMf[int(f)].act(o)
+                for f, o in zip(self._keypoint_ids, self.landmark_offsets, strict=True)
+            ]
+        )
+
+    def landmark_jacobians(self, q: np.ndarray) -> np.ndarray:
+        """Jacobians of ``landmarks`` w.r.t. the tangent of q, (K, 3, nv): the keypoint frame's
+        LOCAL_WORLD_ALIGNED linear rows minus [R o]x times its angular rows."""
+        m, d = self.model, self.data
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        out = []
+        for f, o in zip(self._keypoint_ids, self.landmark_offsets, strict=True):
+            J = pin.getFrameJacobian(m, d, int(f), rf)
+            r = d.oMf[int(f)].rotation @ o
+            out.append(J[:3] - pin.skew(r) @ J[3:])
+        return np.stack(out)
+
+    def with_landmarks(self, offsets: dict[str, np.ndarray]) -> Body:
+        """A copy of this body whose URDF places the detector's landmarks at ``offsets``
+        (keypoint name -> (3,) metres in the keypoint's frame); this body is untouched."""
+        unknown = sorted(set(offsets) - set(self.keypoint_names))
+        if unknown:
+            raise ModelError(f"with_landmarks: not keypoints of the body: {unknown}")
+        return Body.from_xml(set_landmarks(self.description.xml, dict(offsets)), self.description.source)
 
     def segment_lengths(self) -> dict[str, float]:
         """Lengths of the SEGMENTS (per side where sided) at the neutral pose, metres."""

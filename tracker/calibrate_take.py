@@ -64,7 +64,7 @@ class _Source:
         from tracker.evidence.builder import EvidenceBuilder
         from tracker.io.take import open_take
 
-        self.opened = open_take(take_dir, options.image_scale)
+        self.opened = open_take(take_dir, options.image_scale, cameras=options.cameras)
         self.frames, self.rig, self.source = self.opened.frames, self.opened.rig, source
         if source == "segmenter":
             from tracker.evidence.segmented import SegmenterEvidence

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 import warnings
@@ -107,6 +108,23 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
                         "e.g. 1920x1080 -> 960x540 (default %(default)s)")  # fmt: skip
 
 
+def _camera_list(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if len(names) < 2:
+        raise argparse.ArgumentTypeError(f"two or more camera names separated by commas, got {text!r}")
+    return names
+
+
+def _point(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"three numbers x,y,z in metres, got {text!r}")
+    return values
+
+
 def _run_options(args):
     from tracker.evidence.builder import EvidenceOptions
     from tracker.run import RunOptions
@@ -136,6 +154,8 @@ def _run_options(args):
         silhouettes=args.silhouettes,
         rate=getattr(args, "rate", None),
         calibrate=_calibrate_setting(args),
+        cameras=getattr(args, "cameras", None),
+        subject_near=getattr(args, "subject_near", None),
     )
 
 
@@ -425,6 +445,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="no shape calibration (the default; kept for scripts)")  # fmt: skip
     s.add_argument("--out", required=True, help="result folder")
     s.add_argument("--frames", type=int, default=None, help="track only the first N frames")
+    s.add_argument("--cameras", type=_camera_list, default=None, metavar="A,B,...",
+                   help="track with these cameras of the calibration only, e.g. to leave out a "
+                        "broken one (default: all)")  # fmt: skip
+    s.add_argument("--subject-near", type=_point, default=None, metavar="X,Y,Z",
+                   help="without --init: track the person nearest this world point (metres, the "
+                        "calibration's frame) in the first frame (default: nearest where the cameras aim)")  # fmt: skip
     s.add_argument("--rate", type=float, default=None, metavar="HZ",
                    help="the take's frame rate, for the results' times (default: take.json's, else "
                         "the videos' own; image folders without either: 30, with a warning)")  # fmt: skip

@@ -116,7 +116,7 @@ class KeypointTerm:
         views = self._views(per_camera)
         if not views:
             return []
-        X = self.body.keypoints(q)[self.body_index]
+        X = self.body.landmarks(q)[self.body_index]
         chosen = []
         for j, kp in views:
             best = None
@@ -150,8 +150,8 @@ class KeypointTerm:
         nv = self.body.nv
         if not views:
             return KeypointState(0.0, np.zeros((0, 2)), np.zeros((0, 2, nv)), np.zeros(0))
-        X = self.body.keypoints(q)[self.body_index]
-        Jk = self.body.keypoint_jacobians(q)[self.body_index] if jacobians else None
+        X = self.body.landmarks(q)[self.body_index]
+        Jk = self.body.landmark_jacobians(q)[self.body_index] if jacobians else None
         s2 = self.scale**2
         res, jac, wts, cost = [], [], [], 0.0
         for j, kp in views:

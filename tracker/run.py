@@ -53,6 +53,18 @@ class RunOptions:
             gives the pose. Off by default: with a TRC the gain depends on the renderer, and on
             the real Pose2Sim take the automatic start's calibration lost the subject (its short
             track's frames disagreed with the silhouettes by 75-125%; docs/results.md).
+        cameras: track with these cameras of the calibration only (``--cameras``; at least
+            two); None: every camera. The left-out cameras' frames are not read.
+        subject_near: (x, y, z) world point, metres (``--subject-near``): the automatic start
+            tracks the person whose pelvis is nearest it in the first frame; None: the person
+            nearest where the cameras aim (``tracker.triangulation``).
+        landmarks: the automatic start places the detector's landmarks on the body
+            (``tracker.landmarks``; saved in body.urdf), which the keypoint term then fits.
+        segmenter_video: with the segmenter, one model per camera in MediaPipe's video mode
+            makes each view's first detection of a frame (``SegmenterEvidence.trackers``):
+            it skips the person detector, the largest cost of a frame on real video. Its
+            detections depend on the ones before, so a ``--resume``d run differs (slightly)
+            from an unbroken one; False: every detection independent, and resuming exact.
         look_ahead: with the segmenter, detect frame i + 1 beside frame i's fit, around the
             prediction two frames ahead (``SegmenterEvidence.lookahead``; the same results
             with 1 or 2 workers and across --resume). Off by default: on the real Pose2Sim take
@@ -72,8 +84,24 @@ class RunOptions:
     rate: float | None = None
     calibrate: str = "off"
     look_ahead: bool = False
+    cameras: tuple[str, ...] | None = None
+    subject_near: tuple[float, float, float] | None = None
+    landmarks: bool = True
+    segmenter_video: bool = True
 
     def __post_init__(self):
+        if self.subject_near is not None:
+            try:
+                point = tuple(float(v) for v in self.subject_near)
+            except (TypeError, ValueError):
+                point = ()
+            if len(point) != 3 or not np.isfinite(point).all():
+                raise OptionError(
+                    "RunOptions.subject_near", "three finite numbers (x, y, z metres)", self.subject_near
+                )
+            object.__setattr__(self, "subject_near", point)
+        if self.cameras is not None:
+            object.__setattr__(self, "cameras", tuple(str(c) for c in self.cameras))
         if self.calibrate not in ("auto", "on", "off"):
             raise OptionError("RunOptions.calibrate", "'auto', 'on' or 'off'", self.calibrate)
         if self.silhouettes not in SILHOUETTE_SOURCES:
@@ -178,7 +206,7 @@ def track_take(
     if frames is not None and not (int(frames) == frames and frames >= 1):
         raise OptionError("frames", "an integer >= 1", frames)
     take_dir, out_dir = Path(take_dir), Path(out_dir)
-    opened = open_take(take_dir, options.image_scale, rate=options.rate)
+    opened = open_take(take_dir, options.image_scale, rate=options.rate, cameras=options.cameras)
     take, rig, work_rig = opened.take, opened.take.rig, opened.rig
     if opened.frames.cameras != rig.names:  # cameras without any frame were left out
         rig = Rig(tuple(rig[name] for name in opened.frames.cameras))
@@ -188,6 +216,7 @@ def track_take(
         raise TrackingError(
             f"{take_dir}: tracking needs at least two cameras, the calibration has {len(rig)} ({', '.join(rig.names)})"
         )
+    segmenters = None
     try:
         rate = take.frame_rate  # decided (or refused) before any work
         frames_source = opened.frames
@@ -210,7 +239,8 @@ def track_take(
             if init_trc is not None:
                 body, q0 = initial_pose_from_trc(body, Path(init_trc), scale=options.scale)
             elif init_q is None:
-                body, q0 = _auto_start(take_dir, rig, body, options, take.n_frames)
+                segmenters = _segmenters(options, rig.names)  # the loop goes on with them
+                body, q0 = _auto_start(take_dir, rig, body, options, take.n_frames, segmenters)
             elif init_q is not None:
                 _, qs, _ = read_q_csv(init_q)
                 if qs.shape[0] == 0 or qs.shape[1] != body.nq:
@@ -259,13 +289,15 @@ def track_take(
             rate.hz,
             source,
             opened.scale,
+            segmenters if source == "segmenter" else None,
         )
     finally:
         opened.close()
 
 
-def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions, n_frames: int):
-    """Body and first pose from the take's first frames' detected keypoints (no TRC)."""
+def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions, n_frames: int, models=None):
+    """Body and first pose from the take's first frames' detected keypoints (no TRC);
+    ``models``: the run's segmenters (``_segmenters``), made here when None."""
     from tracker import segmenter as seg
     from tracker.autostart import auto_start
 
@@ -277,10 +309,40 @@ def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions
     count = min(int(options.start_frames), n_frames)
     step = max(1, min(5, n_frames // max(count, 1)))  # 5: varied postures, read by decoding
     indices = list(range(0, min(n_frames, step * count), step))[:count]
-    with open_take(take_dir) as full:  # the detector sees the images at full resolution
-        frames = [(i, full.frames.read(i)) for i in indices]
-    start = auto_start(body or Body.from_urdf(), rig, frames, seg.MediaPipeSegmenter(), scale=options.scale)
+    near = None if options.subject_near is None else np.array(options.subject_near)
+    models = models or _segmenters(options, rig.names)
+    with open_take(take_dir, cameras=options.cameras) as full:  # the detector: full resolution
+        start = auto_start(
+            body or Body.from_urdf(),
+            rig,
+            _read_ahead(full.frames, indices),
+            models[0][0],
+            scale=options.scale,
+            near=near,
+            landmarks=options.landmarks,
+            trackers=models[1],
+        )
     return start.body, start.q
+
+
+def _segmenters(options: RunOptions, cameras) -> tuple[list, dict | None]:
+    """The segmenter path's models: ``options.workers`` in image mode, and with
+    ``options.segmenter_video`` one per camera in video mode (``SegmenterEvidence``)."""
+    from tracker.segmenter import MediaPipeSegmenter
+
+    models = [MediaPipeSegmenter() for _ in range(max(1, options.workers))]
+    trackers = {n: MediaPipeSegmenter(video=True) for n in cameras} if options.segmenter_video else None
+    return models, trackers
+
+
+def _read_ahead(frames: TakeFrames, indices: list[int]):
+    """(index, images) of ``indices`` in order, the next one decoded in a thread meanwhile."""
+    with ThreadPoolExecutor(1) as pool:
+        pending = pool.submit(frames.read, indices[0]) if indices else None
+        for k, i in enumerate(indices):
+            images = pending.result()
+            pending = pool.submit(frames.read, indices[k + 1]) if k + 1 < len(indices) else None
+            yield i, images
 
 
 #: With a segmenter's masks the model's outline never matches the image's as closely as a
@@ -318,14 +380,14 @@ def _track(
     rate,
     source="temporal",
     image_scale=1.0,
+    segmenters=None,
 ) -> dict:
     tracker = Tracker(body, rig, q0, tracker_options_for(options.tracker, source))
     if source == "segmenter":
         from tracker.evidence.segmented import SegmenterEvidence
-        from tracker.segmenter import MediaPipeSegmenter
 
-        models = [MediaPipeSegmenter() for _ in range(max(1, options.workers))]
-        builder = SegmenterEvidence(models, options.evidence, workers=options.workers)
+        models, trackers = segmenters or _segmenters(options, rig.names)
+        builder = SegmenterEvidence(models, options.evidence, workers=options.workers, trackers=trackers)
     else:
         builder = EvidenceBuilder.from_take(
             take, options.evidence, workers=options.workers, use_masks=source == "masks"
@@ -454,7 +516,7 @@ def _predicted_keypoints(tracker: Tracker, rig: Rig, q: np.ndarray) -> dict[str,
     from tracker.segmenter import DETECTOR_NAMES
 
     body = tracker.body
-    X = tracker.body.keypoints(q)
+    X = tracker.body.landmarks(q)
     out = {}
     for cam in rig.cameras:
         pix = np.full((len(DETECTOR_NAMES), 2), np.nan)
@@ -554,7 +616,7 @@ def calibration_start(take_dir, options: RunOptions, *, init_trc=None, init_q=No
     False), the first row of a q.csv, or the automatic start (extra ``video``)."""
     take_dir = Path(take_dir)
     body = Body.from_urdf(urdf)
-    with open_take(take_dir, options.image_scale) as opened:
+    with open_take(take_dir, options.image_scale, cameras=options.cameras) as opened:
         rig, n = opened.take.rig, opened.take.n_frames
         video = (take_dir / "videos").is_dir()
         source = silhouette_source(opened.frames, options.silhouettes, video, options.use_masks)

@@ -181,12 +181,25 @@ class MediaPipeSegmenter(Segmenter):
             cost the resizing).
         mask_threshold: segmentation probability above which a pixel is the person.
         min_detection: the person detector's confidence threshold.
+        video: MediaPipe's video mode, for one camera's crops in frame order: each call
+            starts from the region of the previous call's landmarks, which skips the person
+            detector (20 ms a call instead of 30-39 on this 2-core machine). Its results then
+            depend on the calls before (deterministic for a given sequence of calls; a run
+            resumed part-way sees another sequence). The crop is fitted into a fixed
+            ``max_side`` square (the mode needs one image size); the smoothing over time
+            is off. False: every call independent (person detector, then landmarks).
 
     Raises:
         SegmenterUnavailable: when mediapipe is not installed (with the install command).
     """
 
-    def __init__(self, max_side: int = 384, mask_threshold: float = 0.5, min_detection: float = 0.1):
+    def __init__(
+        self,
+        max_side: int = 384,
+        mask_threshold: float = 0.5,
+        min_detection: float = 0.1,
+        video: bool = False,
+    ):
         try:
             import mediapipe as mp  # noqa: PLC0415 - optional extra "video"
         except ImportError as exc:
@@ -198,15 +211,19 @@ class MediaPipeSegmenter(Segmenter):
             )
         self.max_side = int(max_side)
         self.mask_threshold = float(mask_threshold)
+        self.video = bool(video)
         with _native_stderr_silenced():  # MediaPipe's C++ start-up logging, one screenful
             self._pose = solutions.pose.Pose(
-                static_image_mode=True,
+                static_image_mode=not self.video,
                 model_complexity=1,
                 enable_segmentation=True,
+                smooth_landmarks=False,
+                smooth_segmentation=False,
                 min_detection_confidence=float(min_detection),
             )
             # the first inference logs too (TFLite delegate, feedback tensors): do it here
-            self._pose.process(np.zeros((64, 64, 3), np.uint8))
+            side = self.max_side if self.video else 64
+            self._pose.process(np.zeros((side, side, 3), np.uint8))
         self._lock = threading.Lock()  # a MediaPipe graph runs one image at a time
         self._quiet_until_found = True
 
@@ -224,7 +241,12 @@ class MediaPipeSegmenter(Segmenter):
         small = (
             crop if scale == 1.0 else cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         )
-        rgb = np.ascontiguousarray(cv2.cvtColor(small, cv2.COLOR_BGR2RGB))
+        if self.video:  # one input size for the whole sequence: the crop at the top left
+            canvas = np.zeros((self.max_side, self.max_side, 3), np.uint8)
+            canvas[: small.shape[0], : small.shape[1]] = small[: self.max_side, : self.max_side]
+            rgb = cv2.cvtColor(canvas, cv2.COLOR_BGR2RGB)
+        else:
+            rgb = np.ascontiguousarray(cv2.cvtColor(small, cv2.COLOR_BGR2RGB))
         with self._lock:
             if self._quiet_until_found:  # its first landmarks log a C++ warning: keep it off
                 with _native_stderr_silenced():
@@ -235,7 +257,7 @@ class MediaPipeSegmenter(Segmenter):
         if result.pose_landmarks is None:
             return None
         lm = result.pose_landmarks.landmark
-        h, w = small.shape[:2]
+        h, w = rgb.shape[:2]
         xy = np.array([[p.x * w, p.y * h] for p in lm]) / scale + (roi.x0, roi.y0)
         vis = np.array([p.visibility for p in lm])
         keypoints = np.array([xy[list(_MP_INDEX[n])].mean(0) for n in DETECTOR_NAMES])
@@ -245,6 +267,8 @@ class MediaPipeSegmenter(Segmenter):
             mask = np.zeros(roi.shape, np.uint8)
         else:
             prob = np.asarray(prob, np.float32)
+            if self.video:
+                prob = prob[: small.shape[0], : small.shape[1]]
             if prob.shape != roi.shape:
                 prob = cv2.resize(prob, (roi.width, roi.height), interpolation=cv2.INTER_LINEAR)
             mask = np.where(prob > self.mask_threshold, 255, 0).astype(np.uint8)

@@ -430,7 +430,7 @@ class Tracker:
         if len(views) < 2:
             return False
         names = [n for n in ("RWrist", "LWrist", "RAnkle", "LAnkle") if n in self.body.keypoint_names]
-        X = self.body.keypoints(q)[[self.body.keypoint_names.index(n) for n in names]]
+        X = self.body.landmarks(q)[[self.body.keypoint_names.index(n) for n in names]]
         det = [DETECTOR_NAMES.index(n) for n in names]
         far = np.zeros(len(names), int)
         for j, kp in views:

@@ -4,13 +4,15 @@ The URDF is the single source of truth of the body. Besides standard URDF it car
 ``<tracker:cone a b k z1 z2 xyz rpy/>`` element per body part (namespace ``CONE_NS``), the
 truncated elliptical cone of that part placed in the link frame. Keypoints are links attached
 by a fixed joint whose name ends with ``_keypoint``; the keypoint is named after the child link.
+A keypoint link may hold a ``<tracker:landmark xyz/>``: where a 2-D detector's keypoint of that
+name lies on this subject, in the keypoint's frame, metres (``tracker.landmarks``).
 """
 
 from __future__ import annotations
 
 import copy
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +22,7 @@ from tracker.errors import ModelError
 
 CONE_NS = "https://github.com/tracker-mocap/tracker/urdf"
 CONE_TAG = f"{{{CONE_NS}}}cone"
+LANDMARK_TAG = f"{{{CONE_NS}}}landmark"
 KEYPOINT_SUFFIX = "_keypoint"
 
 
@@ -62,6 +65,8 @@ class UrdfDescription:
         cones: cone specs in file order.
         joints: all joints in file order.
         keypoints: keypoint names in file order.
+        landmarks: keypoint name -> (3,) the detector landmark's offset in the keypoint's frame,
+            metres (only the keypoints that have one).
     """
 
     source: str
@@ -69,6 +74,7 @@ class UrdfDescription:
     cones: tuple[ConeSpec, ...]
     joints: tuple[JointSpec, ...]
     keypoints: tuple[str, ...]
+    landmarks: dict = field(default_factory=dict)
 
 
 def _floats(text: str | None, n: int, where: str, field: str) -> tuple[float, ...]:
@@ -147,7 +153,31 @@ def parse_urdf(xml: str, source: str = "<string>") -> UrdfDescription:
         joints.append(JointSpec(name, kind, parent.get("link"), child.get("link"), lower, upper))
         if kind == "fixed" and name.endswith(KEYPOINT_SUFFIX):
             keypoints.append(child.get("link"))
-    return UrdfDescription(source, xml, tuple(cones), tuple(joints), tuple(keypoints))
+    landmarks = {}
+    for link in root.findall("link"):
+        elems = link.findall(LANDMARK_TAG)
+        if not elems:
+            continue
+        name = link.get("name")
+        where = f"{source}: link {name!r}"
+        if name not in keypoints or len(elems) > 1:
+            raise ModelError(f"{where}: a <tracker:landmark> belongs in a keypoint link, once")
+        landmarks[name] = _floats(elems[0].get("xyz"), 3, where, "landmark xyz")
+    return UrdfDescription(source, xml, tuple(cones), tuple(joints), tuple(keypoints), landmarks)
+
+
+def set_landmarks(xml: str, offsets: dict) -> str:
+    """The URDF text with each keypoint link's ``<tracker:landmark xyz/>`` set to ``offsets``
+    (keypoint name -> (3,) metres; the others' landmarks removed)."""
+    tree = ET.fromstring(xml)
+    for link in tree.findall("link"):
+        for old in link.findall(LANDMARK_TAG):
+            link.remove(old)
+        offset = offsets.get(link.get("name"))
+        if offset is not None:
+            ET.SubElement(link, LANDMARK_TAG, {"xyz": _fmt(np.asarray(offset, float))})
+    ET.register_namespace("tracker", CONE_NS)
+    return ET.tostring(tree, encoding="unicode")
 
 
 def read_urdf(path: str | Path) -> UrdfDescription:

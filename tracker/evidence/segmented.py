@@ -80,6 +80,10 @@ class SegmenterEvidence:
             look-ahead detections run in a thread of their own, beside the fit.
         ahead_context: the crop of a look-ahead detection (``lookahead``), around a box
             predicted two frames ahead, is that box scaled by this factor.
+        trackers: per camera name, a model in video mode (``MediaPipeSegmenter(video=True)``)
+            that makes that camera's first detection of every frame with a predicted box,
+            in frame order; a detection that fails the subject check is painted over and the
+            crop searched again by ``segmenter``. None: ``segmenter`` does every detection.
     """
 
     def __init__(
@@ -91,6 +95,7 @@ class SegmenterEvidence:
         max_offset: float = 0.25,
         workers: int = 1,
         ahead_context: float = 1.6,
+        trackers: Mapping[str, Segmenter] | None = None,
     ):
         models = list(segmenter) if isinstance(segmenter, (list, tuple)) else [segmenter]
         self.segmenter = models[0]
@@ -105,6 +110,7 @@ class SegmenterEvidence:
         self.ahead_context = float(ahead_context)
         self._ahead_pool = ThreadPoolExecutor(1) if workers > 1 else None
         self._ahead: dict = {}
+        self.trackers = dict(trackers or {})
 
     def crop_box(self, box: BBox, image_size: tuple[int, int], context: float | None = None) -> Roi:
         """The segmenter's crop around a predicted box: the box scaled by ``context`` (default
@@ -144,12 +150,14 @@ class SegmenterEvidence:
         box: BBox | None,
         predicted: np.ndarray | None = None,
         context: float | None = None,
+        tracker: Segmenter | None = None,
     ) -> tuple[PersonDetection | None, str]:
         """The subject's detection in one view (None and why, when there is none).
 
         ``predicted``: (K, 2) the predicted model's keypoints in this view (DETECTOR_NAMES
         order, NaN where the body has none): a detection whose keypoints lie farther from
-        them than ``max_offset`` of the box size (median) is someone else."""
+        them than ``max_offset`` of the box size (median) is someone else. ``tracker``: the
+        view's video-mode model, which makes the first attempt (``trackers``)."""
         size = (image.shape[1], image.shape[0])
         if box is None:
             det = self._detect(image, None)
@@ -158,9 +166,12 @@ class SegmenterEvidence:
         if roi.width < 16 or roi.height < 16:
             return None, "region of interest is outside the image"
         work = image
-        for _ in range(2):
-            det = self._detect(work, roi)
+        for attempt in range(2):
+            video = tracker is not None and attempt == 0
+            det = tracker.detect(work, roi) if video else self._detect(work, roi)
             if det is None:
+                if video:  # the video mode lost the person: the image mode searches the crop
+                    continue
                 return None, "segmenter: nobody in the predicted region"
             found = det.box()
             if self._is_subject(det, box, predicted):
@@ -205,7 +216,7 @@ class SegmenterEvidence:
             if inside and ahead[0] is not None and self._is_subject(ahead[0], box, predicted):
                 det = ahead[0]
         if det is None:
-            det, why = self.detect(image, box, predicted)
+            det, why = self.detect(image, box, predicted, tracker=self.trackers.get(name))
         if det is None:
             return Evidence.none(name, size, Roi(0, 0, 0, 0), f"silhouette: {why}")
         mask = np.zeros((size[1], size[0]), np.uint8)

@@ -31,7 +31,7 @@ is an ``ImageSizeMismatch``.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterator, Mapping
+from collections.abc import Collection, Iterator, Mapping
 from pathlib import Path
 from typing import NamedTuple
 
@@ -217,6 +217,8 @@ class TakeFrames:
         sizes: ordered ``{camera_name: (width, height)}`` in pixels, from the calibration; the
             order is the order of ``read``'s result.
         color: True: (H, W, 3) BGR frames; False: (H, W) grey frames.
+        scale: frames are returned resized by this factor.
+        unused: calibrated cameras left out on purpose: not read, and not warned about.
 
     Raises:
         EvidenceError: a camera has neither an image folder nor a video, or frames are missing,
@@ -234,8 +236,12 @@ class TakeFrames:
         sizes: Mapping[str, tuple[int, int]],
         color: bool = True,
         scale: float = 1.0,
+        unused: Collection[str] = (),
     ):
         self.take_dir = Path(take_dir)
+        #: cameras of the calibration left out on purpose (``open_take(cameras=...)``): their
+        #: frames are not opened and not warned about
+        self.unused = frozenset(unused)
         check_image_scale(scale, f"take {take_dir}: image scale")
         #: images, masks and empty-scene frames are returned resized by this factor (cv2.resize,
         #: area for images, nearest for masks), to match ``Camera.scaled(scale)``
@@ -259,7 +265,7 @@ class TakeFrames:
     def _validate(self) -> None:
         for name in self.cameras:
             self._sources[name] = self._open(name)
-        extra = sorted(set(self._camera_folders()) - set(self.cameras))
+        extra = sorted(set(self._camera_folders()) - set(self.cameras) - self.unused)
         if extra:
             warnings.warn(
                 f"take {self.take_dir}: camera(s) {', '.join(extra)} have frames but are not in the "

@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from tracker.camera import Rig
-from tracker.errors import EvidenceError, FormatError, TrackingError
+from tracker.errors import EvidenceError, FormatError, OptionError, TrackingError
 from tracker.io.frames import (
     ImageFolderSource,
     TakeFrames,
@@ -293,6 +293,7 @@ def open_take(
     image_scale: float | str = 1.0,
     color: bool = True,
     rate: float | None = None,
+    cameras: Sequence[str] | None = None,
 ) -> OpenTake:
     """Open a take folder: its description, its rig and its frames at one processing scale.
 
@@ -303,8 +304,11 @@ def open_take(
         color: (H, W, 3) BGR frames; False: (H, W) grey.
         rate: the take's frame rate in Hz (``tracker track --rate``), used before the
             videos' own; None: take.json's, else the videos' (``Take.frame_rate``).
+        cameras: use only these calibrated cameras (``tracker track --cameras``), in the
+            calibration's order; the others' frames are not read. None: every camera.
 
     Raises:
+        OptionError: ``cameras`` names a camera the calibration does not have, or fewer than two.
         FormatError: no take folder, no calibration (``calibration_path``), take.json is
             malformed or disagrees with the folder or with ``rate`` (each names the file).
         CalibrationError: calibration.toml is malformed (names the file, camera and field).
@@ -324,8 +328,11 @@ def open_take(
             f"{meta_path}: cameras {meta['cameras']} disagree with {calib.name} ({list(rig.names)})"
         )
     rate = check_rate_option(rate, meta.get("rate"), meta_path)
+    rig, unused = select_cameras(rig, cameras, calib)
     scale = resolve_image_scale(rig, image_scale)
-    frames = TakeFrames(folder, {cam.name: cam.size for cam in rig.cameras}, color=color, scale=scale)
+    frames = TakeFrames(
+        folder, {cam.name: cam.size for cam in rig.cameras}, color=color, scale=scale, unused=unused
+    )
     try:
         n_frames = len(frames)
         if meta.get("n_frames") is not None and meta["n_frames"] != n_frames:
@@ -356,6 +363,25 @@ def open_take(
         frames.close()
         raise
     return OpenTake(take, rig if scale == 1.0 else rig.scaled(scale), frames, scale)
+
+
+def select_cameras(rig: Rig, cameras: Sequence[str] | None, calib: Path) -> tuple[Rig, tuple[str, ...]]:
+    """The rig restricted to ``cameras`` (kept in the calibration's order), and the names left out.
+
+    Raises:
+        OptionError: a name the calibration ``calib`` does not have, a repeated name, or fewer
+            than two cameras.
+    """
+    if cameras is None:
+        return rig, ()
+    wanted = [str(c) for c in cameras]
+    unknown = [c for c in wanted if c not in rig.names]
+    if unknown:
+        raise OptionError("--cameras", f"cameras of {calib.name} ({', '.join(rig.names)})", ",".join(unknown))
+    if len(set(wanted)) != len(wanted) or len(wanted) < 2:
+        raise OptionError("--cameras", "two or more different camera names", ",".join(wanted))
+    kept = Rig(tuple(cam for cam in rig.cameras if cam.name in wanted))
+    return kept, tuple(n for n in rig.names if n not in wanted)
 
 
 def read_take(path: str | os.PathLike) -> Take:

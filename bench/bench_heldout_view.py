@@ -1,0 +1,183 @@
+"""A held-out camera on real video: the tracker against keypoint triangulation, where neither saw.
+
+The Pose2Sim demo take has no ground truth, and a detector's keypoints in the views a method
+used cannot rank it against triangulation: triangulation fits exactly those detections, point
+by point. So one camera is left out of both:
+- the tracker runs on the other cameras only (``tracker track --cameras``: automatic start,
+  segmenter silhouettes, keypoint term; every default);
+- keypoint triangulation, the pipeline a Pose2Sim user runs, gets the same cameras' detections
+  (every person on the whole image, ``Segmenter.detect_people``; the subject triangulated
+  robustly and followed from frame to frame: ``bench_real_video.reference``);
+- both are projected into the left-out camera and compared with its detector's keypoints of the
+  subject: the detection the four-view reference chose there (frames where it used that view;
+  detections of confidence >= 0.5).
+Both methods start from the same person: the four-view reference's subject at frame 0 (with
+three views, the person nearest where the cameras aim can be someone else: ``--subject-near``
+and ``reference(near=...)`` give both his frame-0 pelvis). Each camera is left out in turn. A
+frame where the three-view triangulation finds no subject
+is counted as missed for it (and left out of its median).
+
+Also given, as a cross-check in 3-D: the distance of each method's keypoints to the four-view
+triangulation (which shares three of its four views with the triangulation being checked, so it
+favours that method).
+
+    python bench/bench_heldout_view.py --take Pose2Sim/Demo_MultiPerson [--frames 100]
+        [--out DIR (keeps the detections cache and the result folders)] [--left-out cam01,...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pickle
+import platform
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_real_video import demo_take, detections, reference  # noqa: E402
+
+from tracker.body import Body  # noqa: E402
+from tracker.camera import Rig  # noqa: E402
+from tracker.io.qcsv import read_q_csv  # noqa: E402
+from tracker.io.take import open_take  # noqa: E402
+from tracker.run import RunOptions, track_take  # noqa: E402
+from tracker.segmenter import DETECTOR_NAMES  # noqa: E402
+
+MIN_CONFIDENCE = 0.5
+
+
+def held_out_distances(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4, ref3) -> dict:
+    """Pixel distances in camera ``left_out`` (model and three-view triangulation against its
+    detection of the subject), and 3-D distances to the four-view triangulation (metres)."""
+    names = [n for n in DETECTOR_NAMES if n in body.keypoint_names]
+    det = [DETECTOR_NAMES.index(n) for n in names]
+    bod = [body.keypoint_names.index(n) for n in names]
+    cam = rig[left_out]
+    model_px, tri_px, model_3d, tri_3d = [], [], [], []
+    per_kp = {n: ([], []) for n in names}
+    frames = missed = 0
+    for f, r4 in enumerate(ref4):
+        if r4 is None or f >= len(qs) or left_out not in r4[1]:
+            continue
+        frames += 1
+        u, conf = r4[1][left_out].keypoints[det], r4[1][left_out].confidence[det]
+        ok = (conf >= MIN_CONFIDENCE) & np.isfinite(u).all(1)
+        X_model = body.landmarks(qs[f])[bod]  # the model's detector keypoints
+        X_ref = r4[0].points[det]
+        d = np.linalg.norm(cam.project(X_model[ok]) - u[ok], axis=1)
+        model_px += list(d)
+        for n, v in zip(np.array(names)[ok], d, strict=True):
+            per_kp[n][0].append(v)
+        good3 = np.isfinite(X_ref).all(1)
+        model_3d += list(np.linalg.norm(X_model[good3] - X_ref[good3], axis=1))
+        r3 = ref3[f]
+        if r3 is None:
+            missed += 1
+            continue
+        X_tri = r3[0].points[det]
+        both = ok & np.isfinite(X_tri).all(1)
+        d = np.linalg.norm(cam.project(X_tri[both]) - u[both], axis=1)
+        tri_px += list(d)
+        for n, v in zip(np.array(names)[both], d, strict=True):
+            per_kp[n][1].append(v)
+        g = good3 & np.isfinite(X_tri).all(1)
+        tri_3d += list(np.linalg.norm(X_tri[g] - X_ref[g], axis=1))
+
+    def med(v):
+        return float(np.median(v)) if len(v) else float("nan")
+
+    return {
+        "left_out": left_out,
+        "frames": frames,
+        "triangulation_missed_frames": missed,
+        "model_px": med(model_px),
+        "triangulated_px": med(tri_px),
+        "model_px_p90": float(np.percentile(model_px, 90)) if model_px else float("nan"),
+        "triangulated_px_p90": float(np.percentile(tri_px, 90)) if tri_px else float("nan"),
+        "model_mm_to_4view": 1e3 * med(model_3d),
+        "triangulated_mm_to_4view": 1e3 * med(tri_3d),
+        "per_keypoint_px": {n: (med(a), med(b)) for n, (a, b) in per_kp.items()},
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--take", help="the extracted Demo_MultiPerson folder")
+    ap.add_argument("--wheel", help="pose2sim-0.10.49-py3-none-any.whl")
+    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--out", default=None, help="keep the detections cache and result folders here")
+    ap.add_argument("--left-out", default=None, help="cameras to leave out in turn (default: each)")
+    args = ap.parse_args()
+    take = demo_take(args)
+    with open_take(take) as opened:
+        rig = opened.rig
+    out = Path(args.out or tempfile.mkdtemp(prefix="bench_heldout_"))
+    out.mkdir(parents=True, exist_ok=True)
+    cache = out / f"detections_{args.frames}.pkl"
+    if cache.is_file():  # the detections depend only on the take and the detector
+        found = pickle.loads(cache.read_bytes())
+    else:
+        found = detections(take, rig, args.frames)
+        cache.write_bytes(pickle.dumps(found))
+    ref4 = reference(rig, found)
+    first = next(r for r in ref4 if r is not None)[0]
+    hips = [DETECTOR_NAMES.index("RHip"), DETECTOR_NAMES.index("LHip")]
+    subject = first.points[hips].mean(0)
+    rows = []
+    for k in args.left_out.split(",") if args.left_out else rig.names:
+        kept = tuple(n for n in rig.names if n != k)
+        sub = Rig(tuple(rig[n] for n in kept))
+        ref3 = reference(sub, [{n: per[n] for n in kept} for per in found], near=subject)
+        folder = out / f"without_{k}"
+        t = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            summary = track_take(
+                take,
+                folder,
+                options=RunOptions(cameras=kept, subject_near=tuple(subject)),
+                frames=args.frames,
+            )
+        wall = time.perf_counter() - t
+        body = Body.from_urdf(folder / "body.urdf")
+        _, qs, _ = read_q_csv(folder / "q.csv")
+        d = held_out_distances(rig, k, body, qs, ref4, ref3)
+        d.update(flagged=summary["flagged_frames"], wall_s=wall)
+        rows.append(d)
+    print(
+        f"machine: {platform.node()} {platform.processor() or platform.machine()}, python {platform.python_version()}"
+    )
+    print(
+        f"take: {take} ({len(rig)} cameras, {args.frames} frames); each row: one camera left out of both methods"
+    )
+    print()
+    print(
+        "| left out | frames | tracker px (median / p90) | triangulation px (median / p90) | triangulation missed "
+        "| tracker mm to 4-view | triangulation mm to 4-view | flagged | tracker s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    for d in rows:
+        print(
+            f"| {d['left_out']} | {d['frames']} | {d['model_px']:.1f} / {d['model_px_p90']:.0f} | "
+            f"{d['triangulated_px']:.1f} / {d['triangulated_px_p90']:.0f} | {d['triangulation_missed_frames']} | "
+            f"{d['model_mm_to_4view']:.0f} | {d['triangulated_mm_to_4view']:.0f} | {d['flagged']} | {d['wall_s']:.0f} |"
+        )
+    names = list(rows[0]["per_keypoint_px"]) if rows else []
+    print("\nper keypoint, median over the left-out cameras' rows (tracker / triangulation, px):")
+    for n in names:
+        a = np.nanmedian([d["per_keypoint_px"][n][0] for d in rows])
+        b = np.nanmedian([d["per_keypoint_px"][n][1] for d in rows])
+        print(f"  {n}: {a:.1f} / {b:.1f}")
+    (out / "bench_heldout_view.json").write_text(json.dumps(rows, indent=2))
+    print(f"\nresults in {out}")
+
+
+if __name__ == "__main__":
+    main()
