@@ -17,7 +17,8 @@ and ``reference(near=...)`` give both his frame-0 pelvis). Each camera is left o
 frame where the three-view triangulation finds no subject
 is counted as missed for it (and left out of its median).
 
-Also given, as a cross-check in 3-D: the distance of each method's keypoints to the four-view
+"On him": the pelvis within 0.25 m of the four-view reference's (whose own misses, where it
+jumps to the bystander, count against both). Also given, as a cross-check in 3-D: the distance of each method's keypoints to the four-view
 triangulation (which shares three of its four views with the triangulation being checked, so it
 favours that method).
 
@@ -60,7 +61,8 @@ def held_out_distances(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4
     det = [DETECTOR_NAMES.index(n) for n in names]
     bod = [body.keypoint_names.index(n) for n in names]
     cam = rig[left_out]
-    model_px, tri_px, model_3d, tri_3d = [], [], [], []
+    model_px, tri_px, model_3d, tri_3d, model_on, tri_on = [], [], [], [], [], []
+    hips = [DETECTOR_NAMES.index("RHip"), DETECTOR_NAMES.index("LHip")]
     per_kp = {n: ([], []) for n in names}
     frames = missed = 0
     for f, r4 in enumerate(ref4):
@@ -77,11 +79,16 @@ def held_out_distances(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4
             per_kp[n][0].append(v)
         good3 = np.isfinite(X_ref).all(1)
         model_3d += list(np.linalg.norm(X_model[good3] - X_ref[good3], axis=1))
+        hip_ref = r4[0].points[hips].mean(0)
+        model_on.append(
+            np.linalg.norm(body.keypoints(qs[f])[body.keypoint_names.index("Hip")] - hip_ref) < 0.25
+        )
         r3 = ref3[f]
         if r3 is None:
             missed += 1
             continue
         X_tri = r3[0].points[det]
+        tri_on.append(np.linalg.norm(r3[0].points[hips].mean(0) - hip_ref) < 0.25)
         both = ok & np.isfinite(X_tri).all(1)
         d = np.linalg.norm(cam.project(X_tri[both]) - u[both], axis=1)
         tri_px += list(d)
@@ -101,6 +108,8 @@ def held_out_distances(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4
         "triangulated_px": med(tri_px),
         "model_px_p90": float(np.percentile(model_px, 90)) if model_px else float("nan"),
         "triangulated_px_p90": float(np.percentile(tri_px, 90)) if tri_px else float("nan"),
+        "model_on_him": float(np.mean(model_on)) if model_on else 0.0,
+        "triangulation_on_him": float(np.sum(tri_on)) / max(frames, 1),
         "model_mm_to_4view": 1e3 * med(model_3d),
         "triangulated_mm_to_4view": 1e3 * med(tri_3d),
         "per_keypoint_px": {n: (med(a), med(b)) for n, (a, b) in per_kp.items()},
@@ -160,14 +169,15 @@ def main() -> None:
     print()
     print(
         "| left out | frames | tracker px (median / p90) | triangulation px (median / p90) | triangulation missed "
-        "| tracker mm to 4-view | triangulation mm to 4-view | flagged | tracker s |"
+        "| tracker mm to 4-view | triangulation mm to 4-view | on him: tracker / triangulation | flagged | tracker s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for d in rows:
         print(
             f"| {d['left_out']} | {d['frames']} | {d['model_px']:.1f} / {d['model_px_p90']:.0f} | "
             f"{d['triangulated_px']:.1f} / {d['triangulated_px_p90']:.0f} | {d['triangulation_missed_frames']} | "
-            f"{d['model_mm_to_4view']:.0f} | {d['triangulated_mm_to_4view']:.0f} | {d['flagged']} | {d['wall_s']:.0f} |"
+            f"{d['model_mm_to_4view']:.0f} | {d['triangulated_mm_to_4view']:.0f} | "
+            f"{100 * d['model_on_him']:.0f}% / {100 * d['triangulation_on_him']:.0f}% | {d['flagged']} | {d['wall_s']:.0f} |"
         )
     names = list(rows[0]["per_keypoint_px"]) if rows else []
     print("\nper keypoint, median over the left-out cameras' rows (tracker / triangulation, px):")

@@ -284,3 +284,17 @@ def test_cameras_option_tracks_with_the_named_cameras_only(small_take, tmp_path)
         open_take(small_take, cameras=("cam0",))
     with pytest.raises(OptionError, match="RunOptions.subject_near must be three finite numbers"):
         RunOptions(subject_near=(0.0, 1.0))
+
+
+def test_cli_cameras_and_subject_near_are_checked_before_any_work(small_take, tmp_path, capsys):
+    from tracker.cli import main
+
+    for flag, value, message in (
+        ("--cameras", "cam0", "two or more camera names separated by commas, got 'cam0'"),
+        ("--subject-near", "1,2", "three numbers x,y,z in metres, got '1,2'"),
+    ):
+        with pytest.raises(SystemExit) as info:
+            main(["track", str(small_take), "--out", str(tmp_path / "r"), flag, value])
+        assert info.value.code == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

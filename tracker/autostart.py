@@ -14,6 +14,7 @@ trunk keeps the default body's proportion to the legs).
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
@@ -116,17 +117,19 @@ def detect_subject(
     segmenter: Segmenter,
     max_people: int = 3,
     near: np.ndarray | None = None,
+    pool: Executor | None = None,
 ):
     """The subject of one frame triangulated from every view's detected people: the person
     nearest ``near`` (world point, metres) when given, else nearest where the cameras aim
-    (``triangulate_person``)."""
-    candidates = {}
-    for name in rig.names:
-        image = images.get(name)
-        if image is None:
-            continue
-        people = segmenter.detect_people(image, max_people)
-        candidates[name] = [Candidate(p.keypoints, p.confidence) for p in people]
+    (``triangulate_person``). ``pool``: threads over the views (with a ``ModelPool``)."""
+    names = [n for n in rig.names if images.get(n) is not None]
+
+    def people(name):
+        return [
+            Candidate(p.keypoints, p.confidence) for p in segmenter.detect_people(images[name], max_people)
+        ]
+
+    candidates = dict(zip(names, (pool.map if pool else map)(people, names), strict=True))
     return triangulate_person(rig, candidates, near=near)
 
 
@@ -136,22 +139,23 @@ def follow_subject(
     segmenter: Segmenter,
     previous: TriangulatedPerson,
     trackers: Mapping[str, Segmenter] | None = None,
+    pool: Executor | None = None,
 ) -> TriangulatedPerson:
     """The subject of a later frame: one detection per view, on a crop around where the
     previous frame's triangulated subject projects (a quarter of the cost of searching the
     whole image for everyone), triangulated near the previous pelvis; the full search when
     that fails. ``trackers``: per camera, a video-mode model to detect with (the frames in
-    order), ``segmenter`` where it finds nobody."""
+    order), ``segmenter`` where it finds nobody; ``pool``: threads over the views."""
     from tracker.evidence.roi import Roi
 
     points = previous.points[np.isfinite(previous.points).all(1)]
     hip = previous.points[[DETECTOR_NAMES.index("RHip"), DETECTOR_NAMES.index("LHip")]].mean(0)
-    candidates = {}
-    for cam in rig.cameras:
+
+    def one(cam):
         image = images.get(cam.name)
         front = cam.in_front(points)
         if image is None or front.sum() < 4:
-            continue
+            return None
         p = cam.project(points[front])
         (x0, y0), (x1, y1) = p.min(0), p.max(0)
         half = 0.7 * max(x1 - x0, y1 - y0)
@@ -162,12 +166,14 @@ def follow_subject(
             model = (trackers or {}).get(cam.name)
             det = model.detect(image, roi) if model is not None else None
             det = det if det is not None else segmenter.detect(image, roi)
-        if det is not None:
-            candidates[cam.name] = [Candidate(det.keypoints, det.confidence)]
+        return None if det is None else [Candidate(det.keypoints, det.confidence)]
+
+    found = (pool.map if pool else map)(one, rig.cameras)
+    candidates = {cam.name: c for cam, c in zip(rig.cameras, found, strict=True) if c is not None}
     try:
         return triangulate_person(rig, candidates, near=hip if np.isfinite(hip).all() else None)
     except TrackingError:
-        return detect_subject(rig, images, segmenter)
+        return detect_subject(rig, images, segmenter, near=hip if np.isfinite(hip).all() else None, pool=pool)
 
 
 def auto_start(
@@ -179,6 +185,7 @@ def auto_start(
     near: np.ndarray | None = None,
     landmarks: bool = True,
     trackers: Mapping[str, Segmenter] | None = None,
+    pool: Executor | None = None,
 ) -> AutoStart:
     """Body scaled to the subject (``detector_segments``) and its pose at the first of
     ``frames`` (``robust_fit``).
@@ -197,6 +204,8 @@ def auto_start(
             all the start frames, and fit the first pose to them.
         trackers: per camera, a video-mode model for the frames after the first
             (``follow_subject``).
+        pool: threads over the views (``segmenter`` then a ``ModelPool``); the result does
+            not depend on it.
 
     Raises:
         TrackingError: when no two views agree on one person in the first frame (naming the
@@ -206,9 +215,9 @@ def auto_start(
     for index, images in frames:
         try:
             person = (
-                follow_subject(rig, images, segmenter, people[-1], trackers)
+                follow_subject(rig, images, segmenter, people[-1], trackers, pool)
                 if people
-                else detect_subject(rig, images, segmenter, near=near)
+                else detect_subject(rig, images, segmenter, near=near, pool=pool)
             )
         except TrackingError as exc:
             if not people:

@@ -154,7 +154,7 @@ def _run_options(args):
         silhouettes=args.silhouettes,
         rate=getattr(args, "rate", None),
         calibrate=_calibrate_setting(args),
-        cameras=getattr(args, "cameras", None),
+        cameras=getattr(args, "camera_subset", None),
         subject_near=getattr(args, "subject_near", None),
     )
 
@@ -445,7 +445,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="no shape calibration (the default; kept for scripts)")  # fmt: skip
     s.add_argument("--out", required=True, help="result folder")
     s.add_argument("--frames", type=int, default=None, help="track only the first N frames")
-    s.add_argument("--cameras", type=_camera_list, default=None, metavar="A,B,...",
+    s.add_argument("--cameras", type=_camera_list, default=None, metavar="A,B,...", dest="camera_subset",
                    help="track with these cameras of the calibration only, e.g. to leave out a "
                         "broken one (default: all)")  # fmt: skip
     s.add_argument("--subject-near", type=_point, default=None, metavar="X,Y,Z",

@@ -311,16 +311,22 @@ def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions
     indices = list(range(0, min(n_frames, step * count), step))[:count]
     near = None if options.subject_near is None else np.array(options.subject_near)
     models = models or _segmenters(options, rig.names)
-    with open_take(take_dir, cameras=options.cameras) as full:  # the detector: full resolution
+    from tracker.segmenter import ModelPool
+
+    with (
+        open_take(take_dir, cameras=options.cameras) as full,  # the detector: full resolution
+        ThreadPoolExecutor(options.workers) as pool,
+    ):
         start = auto_start(
             body or Body.from_urdf(),
             rig,
             _read_ahead(full.frames, indices),
-            models[0][0],
+            ModelPool(models[0]),
             scale=options.scale,
             near=near,
             landmarks=options.landmarks,
             trackers=models[1],
+            pool=pool if options.workers > 1 else None,
         )
     return start.body, start.q
 

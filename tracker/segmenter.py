@@ -17,9 +17,11 @@ keeps a bystander out (a single-person detector on the whole frame locks onto wh
 from __future__ import annotations
 
 import os
+import queue
 import sys
 import threading
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -140,6 +142,25 @@ class Segmenter(ABC):
                     work[max(0, y0 - pad) : y1 + pad, max(0, x0 - pad) : x1 + pad] = grey
         found.sort(key=lambda d: -_area(d.box()))
         return found[:max_people]
+
+
+class ModelPool(Segmenter):
+    """Identical stateless models shared by threads: each call borrows a free one (waiting
+    while all are busy), so views can be detected at once (MediaPipe releases the GIL)."""
+
+    def __init__(self, models: Sequence[Segmenter]):
+        if not models:
+            raise TrackerError("ModelPool needs at least one model")
+        self._free: queue.SimpleQueue = queue.SimpleQueue()
+        for m in models:
+            self._free.put(m)
+
+    def detect(self, image: np.ndarray, roi: Roi | None = None) -> PersonDetection | None:
+        model = self._free.get()
+        try:
+            return model.detect(image, roi)
+        finally:
+            self._free.put(model)
 
 
 def _grown(mask: np.ndarray, pixels: float) -> np.ndarray:
