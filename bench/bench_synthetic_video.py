@@ -111,20 +111,28 @@ def main() -> None:
                 ("segmenter", "truth", True, w0),
                 ("segmenter", "truth", False, w0),
                 ("segmenter", "auto", True, w0),
+                ("segmenter", "auto", True, w0, {"landmarks": False}),
+                ("segmenter", "auto", True, w0, {"segmenter_video": False}),
             ]
         rows += [("segmenter", "truth", True, float(w)) for w in args.weights.split(",") if w]
     else:
         print('segmenter rows skipped: pip install -e ".[video]"')
     table = []
-    for source, start, keypoints, weight in rows:
-        name = f"{source}-{start}-{'kp' if keypoints else 'nokp'}-w{weight:g}"
+    for source, start, keypoints, weight, *more in rows:
+        extra = more[0] if more else {}
+        name = f"{source}-{start}-{'kp' if keypoints else 'nokp'}-w{weight:g}" + "".join(
+            f"-{k}" for k in extra
+        )
         solver = replace(base, keypoints=keypoints, keypoint_weight=weight)
-        options = RunOptions(silhouettes=source, tracker=TrackerOptions(solver=solver), workers=1)
+        options = RunOptions(silhouettes=source, tracker=TrackerOptions(solver=solver), workers=1, **extra)
+        start = start + "".join(f", {k}={v}" for k, v in extra.items())
         t = time.perf_counter()
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                s = track_take(take, out / name, init_trc=init if start == "truth" else None, options=options)
+                s = track_take(
+                    take, out / name, init_trc=init if start.startswith("truth") else None, options=options
+                )
         except TrackerError as exc:
             table.append((source, start, keypoints, weight, None, str(exc)))
             continue
