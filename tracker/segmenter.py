@@ -100,6 +100,9 @@ class Segmenter(ABC):
     def detect(self, image: np.ndarray, roi: Roi | None = None) -> PersonDetection | None:
         """The most prominent person in ``image`` (BGR uint8, (H, W, 3)) within ``roi``."""
 
+    def reset(self) -> None:  # noqa: B027 - a stateless model has nothing to forget
+        """Forget the previous calls (a model whose detections depend on them)."""
+
     def detect_people(self, image: np.ndarray, max_people: int = 3) -> list[PersonDetection]:
         """Up to ``max_people`` people of the whole image (for a first frame, where nobody is
         tracked yet).
@@ -247,6 +250,11 @@ class MediaPipeSegmenter(Segmenter):
             self._pose.process(np.zeros((side, side, 3), np.uint8))
         self._lock = threading.Lock()  # a MediaPipe graph runs one image at a time
         self._quiet_until_found = True
+
+    def reset(self) -> None:
+        """Forget the previous calls (video mode: the next call runs the person detector)."""
+        with self._lock:
+            self._pose.reset()
 
     def detect(self, image: np.ndarray, roi: Roi | None = None) -> PersonDetection | None:
         image = np.asarray(image)

@@ -57,6 +57,20 @@ def keep_overlapping(mask: np.ndarray, roi: Roi, box: BBox | None) -> np.ndarray
     return np.where(keep[labels], 255, 0).astype(np.uint8)
 
 
+def _person_box(det: PersonDetection, min_keypoints: int = 6) -> BBox | None:
+    """The box of the detected person, for the subject check: around the confident keypoints
+    (>= 0.5; one person's, where the mask can run into a bystander who touches him), grown
+    by 10% of its size on every side (the keypoints stop short of the outline: the top of the
+    head, the hands, the heels); the keypoints' and the mask's box when fewer keypoints are
+    confident."""
+    ok = det.confidence >= 0.5
+    if ok.sum() < min_keypoints:
+        return det.box()
+    (x0, y0), (x1, y1) = det.keypoints[ok].min(0), det.keypoints[ok].max(0)
+    pad = 0.1 * max(x1 - x0, y1 - y0)
+    return float(x0 - pad), float(y0 - pad), float(x1 + pad), float(y1 + pad)
+
+
 class SegmenterEvidence:
     """Evidence of every camera of a frame from a person segmenter.
 
@@ -130,7 +144,7 @@ class SegmenterEvidence:
             self._free.put(model)
 
     def _is_subject(self, det: PersonDetection, box: BBox, predicted: np.ndarray | None) -> bool:
-        found = det.box()
+        found = _person_box(det)
         if found is None or box_iou(found, box) < self.min_iou:
             return False
         if predicted is None:
@@ -176,6 +190,8 @@ class SegmenterEvidence:
             found = det.box()
             if self._is_subject(det, box, predicted):
                 return det, ""
+            if video:  # it follows someone else: start it afresh (its next call detects)
+                tracker.reset()
             if work is image:
                 work = image.copy()
             work[det.roi.slices][det.mask > 0] = 127  # someone else: paint them over, look again
