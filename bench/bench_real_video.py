@@ -134,6 +134,20 @@ def keypoint_distances(rig: Rig, body: Body, qs: np.ndarray, ref) -> dict:
     }
 
 
+def calibration_line(cal: dict) -> str:
+    """One line on what a run's calibration fitted (run.json's ``calibration`` entry)."""
+    if not cal:
+        return "no calibration entry in run.json"
+    before = np.median(cal.get("disagreement_before") or [np.nan])
+    after = np.median(cal.get("disagreement_after") or [np.nan])
+    return (
+        f"{cal.get('seconds', float('nan')):.1f} s, {cal.get('iterations')} iterations, frames "
+        f"{cal.get('frames')}, median disagreement of its frames {before:.3f} -> {after:.3f}; "
+        f"fitted factors (1 = the start body): "
+        + ", ".join(f"{k} {v:.3f}" for k, v in cal.get("factors", {}).items())
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--take", help="the extracted Demo_MultiPerson folder")
@@ -142,6 +156,11 @@ def main() -> None:
     ap.add_argument("--out", default=None, help="keep the result folders here")
     ap.add_argument("--variants", default="both,chamfer,keypoints")
     ap.add_argument("--keypoint-weight", type=float, default=None, help="SolverOptions.keypoint_weight")
+    ap.add_argument(
+        "--calibrate",
+        action="store_true",
+        help="also run each variant with the subject's shape calibrated first (RunOptions.calibrate='on')",
+    )
     args = ap.parse_args()
     take = demo_take(args)
     with open_take(take) as opened:
@@ -167,8 +186,15 @@ def main() -> None:
         "keypoints": replace(base, chamfer=False, min_points=0),
     }
     rows = []
-    for name in args.variants.split(","):
-        options = RunOptions(tracker=TrackerOptions(solver=variants[name]))  # defaults: auto scale, 2 workers
+    calibrations: dict[str, dict] = {}
+    runs = [(v, "off") for v in args.variants.split(",")]
+    if args.calibrate:
+        runs += [(v, "on") for v in args.variants.split(",")]
+    for variant, calibrate in runs:
+        options = RunOptions(  # defaults: auto scale, 2 workers
+            tracker=TrackerOptions(solver=variants[variant]), calibrate=calibrate
+        )
+        name = variant if calibrate == "off" else f"{variant}+calibrated"
         folder = out / name
         t = time.perf_counter()
         with warnings.catch_warnings():
@@ -183,6 +209,9 @@ def main() -> None:
         with open(folder / "frames.csv", newline="") as f:
             dis = [float(r["disagreement"]) for r in csv.DictReader(f) if r.get("disagreement")]
         rows.append((name, summary, d, float(np.median(dis)) if dis else float("nan"), wall))
+        if calibrate == "on":
+            cal = json.loads((folder / "run.json").read_text()).get("calibration", {})
+            calibrations[name] = cal
     print(
         f"machine: {platform.node()} {platform.processor() or platform.machine()}, python {platform.python_version()}"
     )
@@ -202,10 +231,19 @@ def main() -> None:
             f"| {name} | {100 * d['on_him']:.0f}% | {s['flagged_frames']} of {s['frames']} | {dis:.3f} | "
             f"{d['model_px']:.1f} | {d['triangulated_px']:.1f} | {s['frames'] / wall:.2f} | {s['fps']:.2f} |"
         )
+    for name, cal in calibrations.items():
+        print(f"\n{name}: {calibration_line(cal)}")
     (out / "bench_real_video.json").write_text(
         json.dumps(
             [
-                {"fit": n, "summary": s, "distances": d, "disagreement": dis, "wall_s": w}
+                {
+                    "fit": n,
+                    "summary": s,
+                    "distances": d,
+                    "disagreement": dis,
+                    "wall_s": w,
+                    **({"calibration": calibrations[n]} if n in calibrations else {}),
+                }
                 for n, s, d, dis, w in rows
             ],
             indent=2,
