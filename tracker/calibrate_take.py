@@ -76,27 +76,72 @@ class _Source:
                 self.frames, options.evidence, use_masks=source == "masks"
             )
 
-    def evidence(self, i: int, boxes=None) -> dict:
-        """Evidence per camera name of frame i (the frame loop's ``EvidenceFn``)."""
+    def evidence(self, i: int, boxes=None, predicted=None) -> dict:
+        """Evidence per camera name of frame i (the frame loop's ``EvidenceFn``); with the
+        segmenter, ``predicted`` (per camera, the predicted keypoints) is its check that the
+        person found is the subject, as in the run."""
         got = self.frames.read_available(int(i), masks=self.source == "masks")
         images = {n: im for n, im in got.images.items() if im is not None}
         if self.source == "segmenter":
-            return self.builder.frame(images, boxes, None)
+            return self.builder.frame(images, boxes, predicted)
         return self.builder.frame(images, boxes, got.masks, skip_unboxed=boxes is not None)
+
+    def evidence_at(self, i: int, tracker, q: np.ndarray) -> dict:
+        """Evidence of frame i for a known pose q of it: with the segmenter, around the boxes
+        of the body at q with its keypoints as the subject check (the whole image would be
+        searched for anyone, the bystander too); the whole images otherwise."""
+        if self.source != "segmenter":
+            return self.evidence(i)
+        from tracker.run import _predicted_keypoints
+
+        return self.evidence(i, tracker.predicted_boxes(q), _predicted_keypoints(tracker, self.rig, q))
 
     def close(self) -> None:
         self.builder.close()
         self.opened.close()
 
 
-def _tracked_poses(src: _Source, body: Body, q0: np.ndarray, options, span: int) -> np.ndarray:
-    """q of the take's first ``span`` frames tracked from q0 with ``body`` (no calibration)."""
+def _tracker(src: _Source, body: Body, q0: np.ndarray, options):
+    """The run's frame loop (``tracker.run._track``): its settings for the silhouette source."""
+    from tracker.run import tracker_options_for
     from tracker.tracking import Tracker
 
-    tracker = Tracker(body, src.rig, q0, options.tracker)
+    return Tracker(body, src.rig, q0, tracker_options_for(options.tracker, src.source))
+
+
+def _tracked_outcomes(src: _Source, body: Body, q0: np.ndarray, options, span: int) -> list:
+    """FrameOutcome of the take's first ``span`` frames tracked from q0 with ``body`` (no
+    calibration), as the run tracks them: the source's relaxed checks, the keypoint term and,
+    with the segmenter, the predicted keypoints as its subject check (without them the track
+    of the Pose2Sim demo locked onto the bystander at frame 50: docs/results.md)."""
+    from tracker.run import _predicted_keypoints
+
+    tracker = _tracker(src, body, q0, options)
+
+    def evidence_fn(i, boxes):
+        predicted = None
+        if src.source == "segmenter" and boxes:
+            predicted = _predicted_keypoints(tracker, src.rig, tracker.predict())
+        return src.evidence(i, boxes, predicted)
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return np.array([tracker.step(i, src.evidence).q for i in range(span)])
+        return [tracker.step(i, evidence_fn) for i in range(span)]
+
+
+#: A tracked candidate frame whose silhouette disagreement is above this (fraction of the
+#: observed area) is not used: the pose is wrong there, and the calibration would fit the
+#: shape to the mistake (a right fit on the segmenter's masks is at 0.10-0.20).
+MAX_CANDIDATE_DISAGREEMENT = 0.35
+
+
+def _usable(outcome) -> bool:
+    """A tracked frame trusted as a calibration start: fitted, not diverged, silhouettes agree."""
+    from tracker.tracking import DIVERGENCE_FLAGS
+
+    if outcome.fit is None or any(f in DIVERGENCE_FLAGS for f in outcome.flags):
+        return False
+    return outcome.disagreement is None or outcome.disagreement <= MAX_CANDIDATE_DISAGREEMENT
 
 
 def frame_evidence(take_dir, indices, options, source: str) -> tuple[list[list], object]:
@@ -174,10 +219,18 @@ def calibrate_take(
     src = _Source(take_dir, options, source)
     try:
         if qs is None or len(qs) != len(candidates):
-            qs = _tracked_poses(src, body, q0, options, int(candidates.max()) + 1)[candidates]
+            outcomes = _tracked_outcomes(src, body, q0, options, int(candidates.max()) + 1)
+            keep = np.array([_usable(outcomes[i]) for i in candidates])
+            if frames is None and keep.sum() >= 2:
+                candidates = candidates[keep]  # frame 0 is the start: kept when usable
+            qs = np.array([outcomes[i].q for i in candidates])
         pick = np.arange(len(candidates)) if frames is not None else choose_frames(qs, co.frames)
         chosen = candidates[pick]
-        evidence = [[src.evidence(i).get(n) for n in src.rig.names] for i in chosen]
+        tracker = _tracker(src, body, q0, options)
+        evidence = [
+            [ev.get(n) for n in src.rig.names]
+            for ev in (src.evidence_at(i, tracker, q) for i, q in zip(chosen, qs[pick], strict=True))
+        ]
         rig = src.rig
     finally:
         src.close()
