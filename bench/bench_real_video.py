@@ -141,7 +141,8 @@ def calibration_line(cal: dict) -> str:
     before = np.median(cal.get("disagreement_before") or [np.nan])
     after = np.median(cal.get("disagreement_after") or [np.nan])
     return (
-        f"{cal.get('seconds', float('nan')):.1f} s, {cal.get('iterations')} iterations, frames "
+        f"{cal.get('seconds_total', float('nan')):.1f} s (solver {cal.get('seconds', float('nan')):.1f} s), "
+        f"{cal.get('iterations')} iterations, frames "
         f"{cal.get('frames')}, median disagreement of its frames {before:.3f} -> {after:.3f}; "
         f"fitted factors (1 = the start body): "
         + ", ".join(f"{k} {v:.3f}" for k, v in cal.get("factors", {}).items())

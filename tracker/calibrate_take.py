@@ -11,6 +11,7 @@ fits the shape and their poses.
 
 from __future__ import annotations
 
+import time
 import warnings
 from pathlib import Path
 from typing import NamedTuple
@@ -202,6 +203,7 @@ def calibrate_take(
     """
     from tracker.io.take import open_take
 
+    t0 = time.perf_counter()
     # lengths scaled by IK from a TRC's 3-D keypoints are better than what the outlines give
     # (on a body not made of cones they absorb the shape mismatch: docs/results.md)
     co = calibration or CalibrationOptions(lengths=not (init_trc is not None and options.scale))
@@ -220,9 +222,10 @@ def calibrate_take(
     try:
         if qs is None or len(qs) != len(candidates):
             outcomes = _tracked_outcomes(src, body, q0, options, int(candidates.max()) + 1)
-            keep = np.array([_usable(outcomes[i]) for i in candidates])
+            # frame 0 is kept whatever its flags: it is the start of the run (choose_frames)
+            keep = np.array([i == 0 or _usable(outcomes[i]) for i in candidates])
             if frames is None and keep.sum() >= 2:
-                candidates = candidates[keep]  # frame 0 is the start: kept when usable
+                candidates = candidates[keep]
             qs = np.array([outcomes[i].q for i in candidates])
         pick = np.arange(len(candidates)) if frames is not None else choose_frames(qs, co.frames)
         chosen = candidates[pick]
@@ -237,4 +240,6 @@ def calibrate_take(
     result = calibrate(body, rig, evidence, qs[pick], co)
     space = ShapeSpace(body)
     q_start = result.qs[0] if chosen[0] == 0 else q0
-    return TakeCalibration(result, chosen, q_start, report_of(space, result, chosen))
+    report = report_of(space, result, chosen)
+    report["seconds_total"] = round(time.perf_counter() - t0, 2)  # with the short track, evidence
+    return TakeCalibration(result, chosen, q_start, report)

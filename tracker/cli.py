@@ -252,7 +252,7 @@ def cmd_calibrate(args) -> int:
     else:
         before, after = (sum(rep[k]) / len(rep[k]) for k in ("disagreement_before", "disagreement_after"))
         print(f"calibrate: {len(rep['frames'])} frames ({', '.join(map(str, rep['frames']))}), "
-              f"{rep['iterations']} iterations, {rep['seconds']:.1f} s")  # fmt: skip
+              f"{rep['iterations']} iterations, {rep.get('seconds_total', rep['seconds']):.1f} s")  # fmt: skip
         print(f"calibrate: silhouette disagreement {100 * before:.1f}% -> {100 * after:.1f}%")
         changed = [f"{k} {v:.3f}" for k, v in rep["factors"].items() if abs(v - 1) >= 0.02]
         print("calibrate: factors vs the start body: " + (", ".join(changed) or "none beyond 2%"))
@@ -420,9 +420,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--body", default=None,
                    help="the subject's calibrated URDF (tracker calibrate): used as is, not scaled or calibrated")  # fmt: skip
     s.add_argument("--calibrate", action="store_true",
-                   help="fit the subject's radii and lengths (tracker calibrate) before tracking; off by default")  # fmt: skip
+                   help="fit the subject's radii and lengths (tracker calibrate) before tracking; by default only "
+                        "with the automatic start (no --init, no --init-q)")  # fmt: skip
     s.add_argument("--no-calibrate", action="store_true",
-                   help="no shape calibration (the default; kept for scripts)")  # fmt: skip
+                   help="no shape calibration, not even with the automatic start")  # fmt: skip
     s.add_argument("--out", required=True, help="result folder")
     s.add_argument("--frames", type=int, default=None, help="track only the first N frames")
     s.add_argument("--rate", type=float, default=None, metavar="HZ",

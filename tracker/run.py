@@ -49,10 +49,12 @@ class RunOptions:
             videos state a wrong one; None: take.json's, else the videos' own
             (``tracker.io.take.Take.frame_rate``; run.json records the rate used and its source).
         calibrate: fit the subject's shape (``tracker.calibrate_take``) before tracking: "on",
-            "off" (the default), or "auto": only for the automatic start, where no TRC or q.csv
-            gives the pose. Off by default: with a TRC the gain depends on the renderer, and on
-            the real Pose2Sim take the automatic start's calibration lost the subject (its short
-            track's frames disagreed with the silhouettes by 75-125%; docs/results.md).
+            "off", or "auto" (the default): only for the automatic start, where no TRC or q.csv
+            gives the pose. On the real Pose2Sim take it fits the girth the default body lacks
+            (silhouette disagreement 0.177 -> 0.112, keypoints 20.7 -> 17.7 px from the
+            detector's, flagged frames 8 -> 0) for ~20 s once (docs/results.md). Not with a
+            TRC: there the gain depends on the renderer, and every TRC-initialised result
+            would change.
         look_ahead: with the segmenter, detect frame i + 1 beside frame i's fit, around the
             prediction two frames ahead (``SegmenterEvidence.lookahead``; the same results
             with 1 or 2 workers and across --resume). Off by default: on the real Pose2Sim take
@@ -70,7 +72,7 @@ class RunOptions:
     silhouettes: str = "auto"
     start_frames: int = 10
     rate: float | None = None
-    calibrate: str = "off"
+    calibrate: str = "auto"
     look_ahead: bool = False
 
     def __post_init__(self):
