@@ -144,3 +144,54 @@ def test_calibration_without_a_trc_takes_the_poses_from_a_short_track(take, tmp_
     cal = calibrate_take(folder, body, q0, options, source, calibration=CalibrationOptions(frames=4))
     assert len(cal.frames) == 4 and cal.frames[0] == 0
     assert np.mean(cal.result.disagreement_after) < np.mean(cal.result.disagreement_before)
+
+
+class _SegmenterLike:
+    """A take source that says it is the segmenter and records what the short track asks of
+    it (its evidence is the take's masks)."""
+
+    def __init__(self, inner):
+        self.inner, self.rig, self.source, self.asked = inner, inner.rig, "segmenter", []
+
+    def evidence(self, i, boxes=None, predicted=None):
+        self.asked.append((i, boxes, predicted))
+        return self.inner.evidence(i, boxes)
+
+
+def test_short_track_runs_as_the_segmenter_run_does(take):
+    """The short track that picks the calibration frames has the run's relaxed checks for the
+    segmenter and gives it the predicted keypoints (its check that the person is the subject):
+    without them the Pose2Sim demo's short track locked onto the bystander (docs/results.md)."""
+    from tracker import calibrate_take as ct
+    from tracker.run import SEGMENTER_UNEXPLAINED_MAX
+    from tracker.segmenter import DETECTOR_NAMES
+
+    folder, true, _ = take
+    _, qs, _ = read_q_csv(folder / "truth_q.csv")
+    options = RunOptions(calibrate="off")
+    inner = ct._Source(folder, options, "masks")
+    try:
+        src = _SegmenterLike(inner)
+        assert ct._tracker(src, true, qs[0], options).options.unexplained_max == SEGMENTER_UNEXPLAINED_MAX
+        outcomes = ct._tracked_outcomes(src, true, qs[0], options, 3)
+    finally:
+        inner.close()
+    assert [o.frame for o in outcomes] == [0, 1, 2]
+    for i, boxes, predicted in src.asked:
+        assert boxes is not None, f"frame {i}: no predicted boxes"
+        assert set(predicted) == set(src.rig.names)
+        assert all(p.shape == (len(DETECTOR_NAMES), 2) for p in predicted.values())
+
+
+def test_a_diverged_or_disagreeing_frame_is_not_a_calibration_start():
+    from types import SimpleNamespace
+
+    from tracker.calibrate_take import MAX_CANDIDATE_DISAGREEMENT, _usable
+
+    def outcome(flags=(), dis=0.1, fit=True):
+        return SimpleNamespace(flags=flags, disagreement=dis, fit=object() if fit else None)
+
+    assert _usable(outcome()) and _usable(outcome(("mismatch",)))
+    assert not _usable(outcome(("jump",)))
+    assert not _usable(outcome(dis=MAX_CANDIDATE_DISAGREEMENT + 0.01))
+    assert not _usable(outcome(fit=False))
