@@ -47,7 +47,30 @@ def test_shape_vector_of_wrong_size_raises_model_error(space):
         space.body(np.ones(3))
 
 
-def test_shape_jacobian_matches_finite_differences(space):
+@pytest.fixture(scope="module")
+def taper_space():
+    return ShapeSpace(Body.from_urdf(), taper=True)
+
+
+def test_a_taper_factor_changes_k_over_the_cone_length(taper_space):
+    space = taper_space
+    x = space.ones()
+    x[space.names.index("thigh.taper")] = 1.2
+    x[space.names.index("thigh.length")] = 1.05  # the taper applies over the scaled length
+    cones = {c.name: c.shape for c in space.body(x).cones}
+    base = {c.name: c.shape for c in space.base.cones}
+    for side in "rl":
+        c, c0 = cones[f"thigh_{side}"], base[f"thigh_{side}"]
+        # the section's scale at the far end moves by 0.2, the radii at z = 0 stay
+        assert 1 + c.k * c.z2 == pytest.approx(1 + c0.k * c0.z2 + 0.2, rel=1e-12)
+        assert (c.a, c.b) == pytest.approx((c0.a, c0.b))
+    assert cones["shank_r"].k == pytest.approx(base["shank_r"].k)
+    assert "head.taper" not in space.names and "pelvis.taper" not in space.names
+
+
+@pytest.mark.parametrize("taper", [False, True])
+def test_shape_jacobian_matches_finite_differences(space, taper_space, taper):
+    space = taper_space if taper else space
     rng = np.random.default_rng(3)
     x = space.clip(1 + rng.uniform(-0.1, 0.1, space.size))
     body = space.body(x)
@@ -116,3 +139,32 @@ def test_calibrated_urdf_round_trips_through_body_and_yourdfpy(space, tmp_path):
     assert np.allclose(back.keypoints(q), body.keypoints(q), atol=1e-12)
     robot = yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=True)
     assert set(body.joint_names) <= set(robot.joint_names)
+
+
+def test_casadi_agrees_with_the_taper_derivative(taper_space):
+    """One contour point of a limb cone as a casadi expression of k (the sample's z fixed)."""
+    space = taper_space
+    rng = np.random.default_rng(9)
+    body = space.base
+    q = body.random_configuration(rng, 0.3)
+    rig = Rig.ring(2, (320, 240))
+    con = extremal_contours(body, q, rig, visibility=False, samples_per_line=4)
+    J = space.point_jacobian(body, space.ones(), q, con, rig)
+    R, t = body.cone_poses(q)
+    tapered = np.flatnonzero(space.cone_taper[con.cone] >= 0)
+    for m in rng.choice(tapered, 6, replace=False):
+        ci, j = con.cone[m], con.camera[m]
+        s0 = body.cones[ci].shape
+        k = ca.SX.sym("k")
+        c = R[ci].T @ (rig[j].center - t[ci])
+        F, G, H = s0.b * c[0], s0.a * c[1], -s0.a * s0.b * (1 + k * c[2])
+        sign = 1.0 if con.line[m] == 0 else -1.0
+        theta = ca.atan2(G, F) + sign * ca.acos(-H / ca.sqrt(F * F + G * G))
+        z = (R[ci].T @ (con.points_world[m] - t[ci]))[2]
+        w = 1 + k * z
+        X = ca.DM(R[ci]) @ ca.vertcat(s0.a * w * ca.cos(theta), s0.b * w * ca.sin(theta), z) + ca.DM(t[ci])
+        f = ca.Function("f", [k], [X, ca.jacobian(X, k)])
+        Xv, Jv = (np.asarray(v) for v in f(s0.k))
+        assert np.allclose(Xv.ravel(), con.points_world[m], atol=1e-12)
+        # d/d(factor) = d/dk / (z2 - z1)
+        assert np.allclose(J[m][:, space.cone_taper[ci]], Jv.ravel() / (s0.z2 - s0.z1), atol=1e-10)

@@ -51,6 +51,7 @@ class CalibrationOptions:
         solver: the per-frame cost's settings (its ``prior`` pulls each pose to its start).
         lengths: fit the segment lengths too; False: radii only (the lengths stay the start
             body's, e.g. scaled by IK from a TRC's 3-D keypoints).
+        taper: fit the limb cones' taper ``k`` too (``ShapeSpace(taper=True)``).
     """
 
     frames: int = 10
@@ -60,6 +61,7 @@ class CalibrationOptions:
     cost_tol: float = 1e-4
     solver: SolverOptions = field(default_factory=lambda: SolverOptions(samples_per_line=10))
     lengths: bool = True
+    taper: bool = False
 
     def __post_init__(self):
         if not (isinstance(self.frames, int) and self.frames >= 1):
@@ -199,7 +201,7 @@ def calibrate(
             f"calibrate: needs one finite ({base.nq},) start pose per frame, got {qs.shape} for {len(evidence)} frames"
         )
     t0 = time.perf_counter()
-    space = ShapeSpace(base)
+    space = ShapeSpace(base, taper=o.taper)
     x = space.ones()
     solver0 = FrameSolver(base, rig, o.solver)
     qs = np.array([base.clip(q) for q in qs])
@@ -232,7 +234,7 @@ def calibrate(
         held = ((x <= space.lower) & (gs > 0)) | ((x >= space.upper) & (gs < 0))
         free = ~held
         if not o.lengths:
-            free[space.n_radii :] = False
+            free[space.lengths] = False
         accepted = False
         for _ in range(6):
             S = Hss + lam * np.diag(np.diag(Hss))

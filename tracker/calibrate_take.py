@@ -238,7 +238,7 @@ def calibrate_take(
     finally:
         src.close()
     result = calibrate(body, rig, evidence, qs[pick], co)
-    space = ShapeSpace(body)
+    space = ShapeSpace(body, taper=co.taper)
     q_start = result.qs[0] if chosen[0] == 0 else q0
     report = report_of(space, result, chosen)
     report["seconds_total"] = round(time.perf_counter() - t0, 2)  # with the short track, evidence

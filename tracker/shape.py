@@ -4,13 +4,17 @@ The vector ``x`` (dimensionless, 1 = the base body) holds, in ``ShapeSpace.names
 
 - ``<group>.a`` and ``<group>.b``: factors of the cone half-axes ``a``, ``b`` (the radii at
   z = 0, cone frame) of every cone of the group; left and right share a group (``thigh``
-  covers ``thigh_r`` and ``thigh_l``). The taper ``k`` is kept: the chamfer term does not
-  separate it well from ``a`` and ``b`` on a few frames.
+  covers ``thigh_r`` and ``thigh_l``).
 - ``<segment>.length``: the length scale of a segment of ``tracker.body.SEGMENTS`` (both
   sides): the offsets of the child joints (and keypoints) of its links scale by it along the
   segment's axes, and so do the cone placements and the cones' axial extent ``z1``, ``z2``
   (the taper ``k`` by its inverse, so the radii at the cone's ends are kept). The radii do
   not follow the lengths: they are the ``.a`` / ``.b`` parameters alone.
+- ``<group>.taper`` (only with ``ShapeSpace(..., taper=True)``, for the limb groups
+  ``TAPER_GROUPS``): the taper ``k`` of the group's cones becomes ``k + (x - 1) / (z2 - z1)``
+  (1/metre), i.e. ``x - 1`` is the change of the section's scale ``1 + k z`` over the cone's
+  length, a fraction of the radii at z = 0. Off by default: on a few frames the chamfer term
+  separates it poorly from ``a`` and ``b``.
 
 Bounds (``ShapeSpace.lower`` / ``upper``) come from anthropometry: in ANSUR II (Gordon et al.
 2014, US Army, 4082 men and 1986 women), limb and trunk circumferences from the 5th
@@ -23,7 +27,9 @@ parameter p by ``R (dX/dp + X_theta dtheta/dp) + dt/dp``, where theta solves
 ``F cos + G sin + H = 0`` (``F = b c_x``, ``G = a c_y``, ``H = -a b (1 + k c_z)``, c the
 camera centre in the cone frame), so ``dtheta/dp = -(F_p cos + G_p sin + H_p) / (G cos - F sin)``.
 A length moves every point below the scaled joint offsets rigidly (``dt/dp``, through the
-kinematics) and stretches its own cone along z.
+kinematics) and stretches its own cone along z. A taper moves a point (at its fixed z) by
+``R (dX/dk + X_theta dtheta/dk) / (z2 - z1)``, ``dX/dk = (a z cos, b z sin, 0)``,
+``dtheta/dk = a b c_z / (G cos - F sin)`` (``H_k = -a b c_z``).
 """
 
 from __future__ import annotations
@@ -39,6 +45,14 @@ from tracker.urdf import CONE_NS, CONE_TAG, _rpy_matrix, scale_urdf
 #: Bounds of the radius factors and the length factors (see the module docstring).
 RADIUS_BOUNDS = (0.75, 1.35)
 LENGTH_BOUNDS = (0.88, 1.12)
+#: Bounds of the taper factors: the section's scale at a cone's far end moves by at most a
+#: quarter of the radii at z = 0 (not from anthropometry: a range that keeps every cone of the
+#: default body a cone, 1 + k z >= 0.39, and covers its limbs' end-to-end radius ratios
+#: 0.64-0.75 by +-0.25).
+TAPER_BOUNDS = (0.75, 1.25)
+#: Cone groups with a taper parameter (``ShapeSpace(taper=True)``): the long limb cones, whose
+#: outline shows the taper over many pixels.
+TAPER_GROUPS = ("upper_arm", "forearm", "thigh", "shank")
 #: Cone groups without radius parameters: the clavicle's cone lies inside the torso's, no
 #: image sees its outline.
 FIXED_GROUPS = ("clavicle",)
@@ -68,26 +82,38 @@ class ShapeSpace:
         reference: the body the anthropometric bounds are relative to (default: the shipped
             default body); the bounds of ``x`` are those factors divided by the base's own
             factor against the reference, widened to contain 1.
+        taper: give the limb groups (``TAPER_GROUPS``) a taper parameter each, after the
+            lengths.
     """
 
-    def __init__(self, base: Body, reference: Body | None = None):
+    def __init__(self, base: Body, reference: Body | None = None, taper: bool = False):
         self.base = base
         self.groups = tuple(
             g for g in dict.fromkeys(_group(c.name) for c in base.cones) if g not in FIXED_GROUPS
         )
         self.segments = LENGTH_SEGMENTS
-        self.names = tuple(f"{g}.{ax}" for g in self.groups for ax in ("a", "b")) + tuple(
-            f"{s}.length" for s in self.segments
+        self.taper_groups = tuple(g for g in TAPER_GROUPS if g in self.groups) if taper else ()
+        self.names = (
+            tuple(f"{g}.{ax}" for g in self.groups for ax in ("a", "b"))
+            + tuple(f"{s}.length" for s in self.segments)
+            + tuple(f"{g}.taper" for g in self.taper_groups)
         )
-        nr = 2 * len(self.groups)
+        nr, ns, nt = 2 * len(self.groups), len(self.segments), len(self.taper_groups)
         self.n_radii = nr
-        self.lower = np.r_[np.full(nr, RADIUS_BOUNDS[0]), np.full(len(self.segments), LENGTH_BOUNDS[0])]
-        self.upper = np.r_[np.full(nr, RADIUS_BOUNDS[1]), np.full(len(self.segments), LENGTH_BOUNDS[1])]
-        #: per cone, its group's index in ``groups``, -1 for cones without radius parameters
+        #: the lengths' slice of x (the tapers follow it)
+        self.lengths = slice(nr, nr + ns)
+        bounds = np.array([RADIUS_BOUNDS] * nr + [LENGTH_BOUNDS] * ns + [TAPER_BOUNDS] * nt, float)
+        self.lower, self.upper = bounds[:, 0].copy(), bounds[:, 1].copy()
         self._rescale_bounds(reference or Body.from_urdf())
+        #: per cone, its group's index in ``groups``, -1 for cones without radius parameters
         self.cone_group = np.array(
             [self.groups.index(_group(c.name)) if _group(c.name) in self.groups else -1 for c in base.cones]
         )
+        #: per cone, the index in x of its taper parameter, -1 for cones without one
+        self.cone_taper = np.array(
+            [nr + ns + self.taper_groups.index(_group(c.name)) if _group(c.name) in self.taper_groups else -1
+             for c in base.cones]
+        )  # fmt: skip
         self._seg = [_segment_links(s) for s in self.segments]
         self._base_ab = np.array([[c.shape.a, c.shape.b] for c in base.cones])
         self._cache: tuple[bytes, Body] | None = None
@@ -134,7 +160,7 @@ class ShapeSpace:
     def link_scales(self, x: np.ndarray) -> dict[str, np.ndarray]:
         """Per scaled link, its (3,) diagonal scale in the link frame."""
         out: dict[str, np.ndarray] = {}
-        for (links, mask), sigma in zip(self._seg, x[self.n_radii :], strict=True):
+        for (links, mask), sigma in zip(self._seg, x[self.lengths], strict=True):
             for link in links:
                 out[link] = out.get(link, np.ones(3)) * np.where(mask > 0, sigma, 1.0)
         return out
@@ -150,12 +176,16 @@ class ShapeSpace:
         # every cone keeps its base radii (times its factors): lengths do not scale them
         radii = {c.name: self._base_ab[i] * (x[2 * g : 2 * g + 2] if g >= 0 else 1.0)
                  for i, (c, g) in enumerate(zip(self.base.cones, self.cone_group, strict=True))}  # fmt: skip
+        tapers = {c.name: x[j] - 1.0 for c, j in zip(self.base.cones, self.cone_taper, strict=True) if j >= 0}
         for link in root.findall("link"):
             cone = link.find(CONE_TAG)
             if cone is not None and link.get("name") in radii:
                 a, b = radii[link.get("name")]
                 cone.set("a", repr(float(a)))
                 cone.set("b", repr(float(b)))
+                if link.get("name") in tapers:  # over the (scaled) cone's own length
+                    z1, z2, k = (float(cone.get(f)) for f in ("z1", "z2", "k"))
+                    cone.set("k", repr(k + float(tapers[link.get("name")]) / (z2 - z1)))
         ET.register_namespace("tracker", CONE_NS)
         body = Body.from_xml(ET.tostring(root, encoding="unicode"), self.base.description.source)
         self._cache = (key, body)
@@ -174,7 +204,7 @@ class ShapeSpace:
         child_links = {j.child for j in joints}
         roots = [j.parent for j in joints if j.parent not in child_links][:1]
         out = []
-        for (links, mask), sigma in zip(self._seg, x[self.n_radii :], strict=True):
+        for (links, mask), sigma in zip(self._seg, x[self.lengths], strict=True):
             shifts: dict[str, np.ndarray] = {}
             stack = [(r, np.zeros(3)) for r in roots]
             scaled = set(links)
@@ -234,7 +264,7 @@ class ShapeSpace:
         cone_links = [cn.name for cn in body.cones]
         scales = self.link_scales(x)
         specs = {sp.link: sp for sp in body.description.cones}
-        for p, ((links, mask), sigma) in enumerate(zip(self._seg, x[self.n_radii :], strict=True)):
+        for p, ((links, mask), sigma) in enumerate(zip(self._seg, x[self.lengths], strict=True)):
             dt_c = np.array([shifts[p].get(n, np.zeros(3)) for n in cone_links])  # (C, 3)
             alpha = np.zeros(len(cone_links))
             for i, cn in enumerate(body.cones):
@@ -253,6 +283,16 @@ class ShapeSpace:
             dth = -(b * dc[:, 0] * ct + a * dc[:, 1] * st + dH) / D
             dX = np.stack([zero, zero, al * X[:, 2]], 1) + Xth * dth[:, None]
             J[:, :, self.n_radii + p] = dt + np.einsum("mij,mj->mi", Rm, dX)
+        # tapers: dk/dx = 1 / (z2 - z1); H_k = -a b c_z, F_k = G_k = 0
+        jt = self.cone_taper[cone]
+        rows = np.flatnonzero(jt >= 0)
+        if len(rows):
+            z = X[rows, 2]
+            dth_k = a[rows] * b[rows] * c[rows, 2] / D[rows]
+            dXk = np.stack([a[rows] * z * ct[rows], b[rows] * z * st[rows], zero[rows]], 1)
+            dXk += Xth[rows] * dth_k[:, None]
+            length = (P.z2 - P.z1)[cone[rows]]
+            J[rows, :, jt[rows]] = np.einsum("mij,mj->mi", Rm[rows], dXk) / length[:, None]
         return J
 
     def keypoint_jacobian(self, body: Body, x: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -281,6 +321,7 @@ class ShapeSpace:
                 "b": c.shape.b,
                 "default_a": dflt[c.name].a,
                 "default_b": dflt[c.name].b,
+                **({"k": c.shape.k, "default_k": dflt[c.name].k} if g in self.taper_groups else {}),
             }
         seg, seg0 = body.segment_lengths(), default.segment_lengths()
         lengths = {k: {"length": v, "default": seg0.get(k)} for k, v in seg.items()}
