@@ -159,8 +159,11 @@ def main() -> None:
     ap.add_argument("--keypoint-weight", type=float, default=None, help="SolverOptions.keypoint_weight")
     ap.add_argument(
         "--calibrate",
-        action="store_true",
-        help="also run each variant with the subject's shape calibrated first (RunOptions.calibrate='on')",
+        nargs="?",
+        const="shape",
+        choices=("shape", "taper"),
+        help="also run each variant with the subject's shape calibrated first (RunOptions.calibrate='on'); "
+        "'taper': with the limb cones' tapers too (RunOptions.calibrate_taper)",
     )
     args = ap.parse_args()
     take = demo_take(args)
@@ -193,9 +196,12 @@ def main() -> None:
         runs += [(v, "on") for v in args.variants.split(",")]
     for variant, calibrate in runs:
         options = RunOptions(  # defaults: auto scale, 2 workers
-            tracker=TrackerOptions(solver=variants[variant]), calibrate=calibrate
+            tracker=TrackerOptions(solver=variants[variant]),
+            calibrate=calibrate,
+            calibrate_taper=args.calibrate == "taper",
         )
-        name = variant if calibrate == "off" else f"{variant}+calibrated"
+        suffix = {"off": "", "on": "+calibrated"}[calibrate] + ("+taper" if args.calibrate == "taper" else "")
+        name = variant + suffix if calibrate == "on" else variant
         folder = out / name
         t = time.perf_counter()
         with warnings.catch_warnings():

@@ -196,7 +196,8 @@ def calibrate_take(
         init_trc: a TRC covering the take: the candidate frames' poses by IK (else tracked).
         frames: take frame indices to use (default: chosen among the candidates).
         calibration: the solver's settings (default: ``CalibrationOptions()``, without the
-            lengths when ``init_trc`` scaled them, ``options.scale``).
+            lengths when ``init_trc`` scaled them, ``options.scale``; with the tapers when
+            ``options.calibrate_taper``).
 
     Raises:
         TrackingError: frame indices outside the take.
@@ -206,7 +207,10 @@ def calibrate_take(
     t0 = time.perf_counter()
     # lengths scaled by IK from a TRC's 3-D keypoints are better than what the outlines give
     # (on a body not made of cones they absorb the shape mismatch: docs/results.md)
-    co = calibration or CalibrationOptions(lengths=not (init_trc is not None and options.scale))
+    co = calibration or CalibrationOptions(
+        lengths=not (init_trc is not None and options.scale),
+        taper=bool(getattr(options, "calibrate_taper", False)),
+    )
     take_dir = Path(take_dir)
     with open_take(take_dir) as opened:
         n = opened.take.n_frames

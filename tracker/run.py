@@ -55,6 +55,9 @@ class RunOptions:
             detector's, flagged frames 8 -> 0) for ~20 s once (docs/results.md). Not with a
             TRC: there the gain depends on the renderer, and every TRC-initialised result
             would change.
+        calibrate_taper: the calibration fits the limb cones' taper too
+            (``CalibrationOptions.taper``). Off by default: on the real Pose2Sim take it
+            flags 3 frames against 0 without, for the same keypoint distance (docs/results.md).
         look_ahead: with the segmenter, detect frame i + 1 beside frame i's fit, around the
             prediction two frames ahead (``SegmenterEvidence.lookahead``; the same results
             with 1 or 2 workers and across --resume). Off by default: on the real Pose2Sim take
@@ -73,6 +76,7 @@ class RunOptions:
     start_frames: int = 10
     rate: float | None = None
     calibrate: str = "auto"
+    calibrate_taper: bool = False
     look_ahead: bool = False
 
     def __post_init__(self):

@@ -46,9 +46,8 @@ from tracker.urdf import CONE_NS, CONE_TAG, _rpy_matrix, scale_urdf
 RADIUS_BOUNDS = (0.75, 1.35)
 LENGTH_BOUNDS = (0.88, 1.12)
 #: Bounds of the taper factors: the section's scale at a cone's far end moves by at most a
-#: quarter of the radii at z = 0 (not from anthropometry: a range that keeps every cone of the
-#: default body a cone, 1 + k z >= 0.39, and covers its limbs' end-to-end radius ratios
-#: 0.64-0.75 by +-0.25).
+#: quarter of the radii at z = 0 (not from anthropometry: a range that keeps every limb cone
+#: of the default body a cone, 1 + k z >= 0.38 where its far-end scale is 0.64-0.81).
 TAPER_BOUNDS = (0.75, 1.25)
 #: Cone groups with a taper parameter (``ShapeSpace(taper=True)``): the long limb cones, whose
 #: outline shows the taper over many pixels.
