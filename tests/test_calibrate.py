@@ -161,10 +161,10 @@ class _SegmenterLike:
 def test_short_track_runs_as_the_segmenter_run_does(take):
     """The short track that picks the calibration frames has the run's relaxed checks for the
     segmenter and gives it the predicted keypoints (its check that the person is the subject):
-    without them the Pose2Sim demo's short track locked onto the bystander (docs/results.md)."""
+    without them the Pose2Sim demo's short track left the subject (docs/results.md)."""
     from tracker import calibrate_take as ct
-    from tracker.run import SEGMENTER_UNEXPLAINED_MAX
     from tracker.segmenter import DETECTOR_NAMES
+    from tracker.segmenter_loop import SEGMENTER_UNEXPLAINED_MAX
 
     folder, true, _ = take
     _, qs, _ = read_q_csv(folder / "truth_q.csv")

@@ -93,9 +93,9 @@ class _Source:
         searched for anyone, the bystander too); the whole images otherwise."""
         if self.source != "segmenter":
             return self.evidence(i)
-        from tracker.run import _predicted_keypoints
+        from tracker.segmenter_loop import predicted_keypoints
 
-        return self.evidence(i, tracker.predicted_boxes(q), _predicted_keypoints(tracker, self.rig, q))
+        return self.evidence(i, tracker.predicted_boxes(q), predicted_keypoints(tracker, self.rig, q))
 
     def close(self) -> None:
         self.builder.close()
@@ -104,7 +104,7 @@ class _Source:
 
 def _tracker(src: _Source, body: Body, q0: np.ndarray, options):
     """The run's frame loop (``tracker.run._track``): its settings for the silhouette source."""
-    from tracker.run import tracker_options_for
+    from tracker.segmenter_loop import tracker_options_for
     from tracker.tracking import Tracker
 
     return Tracker(body, src.rig, q0, tracker_options_for(options.tracker, src.source))
@@ -114,15 +114,15 @@ def _tracked_outcomes(src: _Source, body: Body, q0: np.ndarray, options, span: i
     """FrameOutcome of the take's first ``span`` frames tracked from q0 with ``body`` (no
     calibration), as the run tracks them: the source's relaxed checks, the keypoint term and,
     with the segmenter, the predicted keypoints as its subject check (without them the track
-    of the Pose2Sim demo locked onto the bystander at frame 50: docs/results.md)."""
-    from tracker.run import _predicted_keypoints
+    of the Pose2Sim demo left the subject at frame 50: docs/results.md)."""
+    from tracker.segmenter_loop import predicted_keypoints
 
     tracker = _tracker(src, body, q0, options)
 
     def evidence_fn(i, boxes):
         predicted = None
         if src.source == "segmenter" and boxes:
-            predicted = _predicted_keypoints(tracker, src.rig, tracker.predict())
+            predicted = predicted_keypoints(tracker, src.rig, tracker.predict())
         return src.evidence(i, boxes, predicted)
 
     with warnings.catch_warnings():
