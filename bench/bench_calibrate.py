@@ -45,14 +45,22 @@ from tracker.synth.scene import SynthOptions
 from tracker.synth.subject import changed_body, shape_errors
 from tracker.synth.writer import write_synthetic_take
 
+#: Keypoints of the arms (``mpjpe``'s split): on the capsule takes they carry the error.
+ARM_KEYPOINTS = ("RShoulder", "LShoulder", "RElbow", "LElbow", "RWrist", "LWrist")
 
-def mpjpe(result: Path, truth: Trc) -> float:
+
+def mpjpe(result: Path, truth: Trc, split: bool = False):
+    """MPJPE in mm of a result folder against the truth TRC; with ``split``, (all, arms, rest)."""
     body = Body.from_urdf(result / "body.urdf")
     _, qs, _ = read_q_csv(result / "q.csv")
     names = [n for n in body.keypoint_names if n in truth.names]
     est = np.stack([body.keypoints(q) for q in qs])[:, [body.keypoint_names.index(n) for n in names]]
     ref = truth.points[: len(qs)][:, [truth.names.index(n) for n in names]]
-    return float(np.linalg.norm(est - ref, axis=2).mean() * 1e3)
+    err = np.linalg.norm(est - ref, axis=2) * 1e3
+    if not split:
+        return float(err.mean())
+    arms = np.array([n in ARM_KEYPOINTS for n in names])
+    return float(err.mean()), float(err[:, arms].mean()), float(err[:, ~arms].mean())
 
 
 def make_take(out: Path, clip: str, frames: int, cameras: int, seed: int, renderer: str = "cones"):
@@ -116,7 +124,7 @@ def main() -> None:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     track_take(take, Path(tmp) / f"r{renderer}{seed}{name}", **kwargs)
-                mp[name] = mpjpe(Path(tmp) / f"r{renderer}{seed}{name}", truth)
+                mp[name] = mpjpe(Path(tmp) / f"r{renderer}{seed}{name}", truth, split=True)
             rows.append((f"{renderer} {seed}", errs(body, true), errs(cal.result.body, true), dis, mp, seconds,
                          cal.result.iterations))  # fmt: skip
             print(f"done: {rows[-1]}", flush=True)
@@ -133,8 +141,17 @@ def main() -> None:
     )
     for seed, _, _, dis, mp, seconds, it in rows:
         print(f"{seed:10s} | {100 * dis[0]:5.2f} / {100 * dis[1]:5.2f} / {100 * dis[2]:5.2f}"
-              f"                       | {mp['start']:5.1f} / {mp['calibrated']:5.1f} / {mp['true body']:5.1f}"
+              f"                       | {mp['start'][0]:5.1f} / {mp['calibrated'][0]:5.1f} / {mp['true body'][0]:5.1f}"
               f"                 | {seconds:5.1f} ({it})")  # fmt: skip
+    print()
+    print(
+        "take       | MPJPE mm of the arms (shoulders, elbows, wrists) / the rest: start | calibrated | true body"
+    )
+    for seed, _, _, _, mp, _, _ in rows:
+        print(
+            f"{seed:10s} | "
+            + " | ".join(f"{mp[k][1]:5.1f} / {mp[k][2]:5.1f}" for k in ("start", "calibrated", "true body"))
+        )
 
 
 if __name__ == "__main__":
