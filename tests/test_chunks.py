@@ -120,3 +120,17 @@ def test_automatic_start_chunks_wait_for_chunk_0s_body(long_take, tmp_path, monk
     # chunk 0 first (its automatic start scales the body), then every chunk; the later ones
     # start with chunk 0's body (tracked again, chunk 0 is skipped as finished)
     assert calls == [(0, None), (0, None), (1, body)]
+
+
+def test_later_chunks_neither_scale_nor_calibrate_chunk_0s_body(long_take, tmp_path, monkeypatch):
+    import tracker.run as run
+    from tracker.body import Body
+    from tracker.chunks import track_chunk
+
+    urdf = tmp_path / "chunk0_body.urdf"
+    urdf.write_text(Body.from_urdf().description.xml)
+    seen = {}
+    monkeypatch.setattr(run, "track_take", lambda *a, **k: seen.update(k) or {})
+    track_chunk(long_take, tmp_path / "out", 1, (CHUNK, 2 * CHUNK), body_urdf=urdf)
+    assert "body" in seen and "init_q" not in seen
+    assert seen["options"].scale is False and seen["options"].calibrate == "off"

@@ -143,7 +143,8 @@ def track_chunk(take_dir, out_dir, index: int, span: tuple[int, int], *, init_tr
         kwargs = {"body": body, "init_q": folder / "start_q.csv"}
     elif state == "new" and body_urdf is not None:
         kwargs = {"body": Body.from_urdf(body_urdf)}
-        options = replace(options, scale=False)
+        # chunk 0's body is scaled and (RunOptions.calibrate "auto") calibrated already
+        options = replace(options, scale=False, calibrate="off")
     return track_take(take, result, options=options, resume=state == "partial", progress=progress, **kwargs)
 
 
