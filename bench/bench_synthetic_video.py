@@ -104,32 +104,39 @@ def main() -> None:
     write_trc(init, truth.names, truth.points[:1], rate=truth.rate)
     base = SolverOptions()
     w0 = base.keypoint_weight
-    rows = [] if args.only_weights else [("masks", "truth", True, w0), ("temporal", "truth", True, w0)]
+    # (silhouettes, start, keypoint term, its weight, RunOptions.calibrate)
+    rows = [("masks", "truth", True, w0, "auto"), ("temporal", "truth", True, w0, "auto")]
+    rows = [] if args.only_weights else rows
     if segmenter.available():
         if not args.only_weights:
             rows += [
-                ("segmenter", "truth", True, w0),
-                ("segmenter", "truth", False, w0),
-                ("segmenter", "auto", True, w0),
+                ("segmenter", "truth", True, w0, "auto"),
+                ("segmenter", "truth", False, w0, "auto"),
+                ("segmenter", "auto", True, w0, "off"),
+                ("segmenter", "auto", True, w0, "auto"),  # calibrated: the automatic start's default
             ]
-        rows += [("segmenter", "truth", True, float(w)) for w in args.weights.split(",") if w]
+        rows += [("segmenter", "truth", True, float(w), "auto") for w in args.weights.split(",") if w]
     else:
         print('segmenter rows skipped: pip install -e ".[video]"')
     table = []
-    for source, start, keypoints, weight in rows:
-        name = f"{source}-{start}-{'kp' if keypoints else 'nokp'}-w{weight:g}"
+    for source, start, keypoints, weight, calibrate in rows:
+        name = f"{source}-{start}-{'kp' if keypoints else 'nokp'}-w{weight:g}-cal{calibrate}"
         solver = replace(base, keypoints=keypoints, keypoint_weight=weight)
-        options = RunOptions(silhouettes=source, tracker=TrackerOptions(solver=solver), workers=1)
+        options = RunOptions(
+            silhouettes=source, tracker=TrackerOptions(solver=solver), workers=1, calibrate=calibrate
+        )
+        calibrated = calibrate == "on" or (calibrate == "auto" and start == "auto")
+        label = f"{start}{', calibrated' if calibrated else ''}"
         t = time.perf_counter()
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 s = track_take(take, out / name, init_trc=init if start == "truth" else None, options=options)
         except TrackerError as exc:
-            table.append((source, start, keypoints, weight, None, str(exc)))
+            table.append((source, label, keypoints, weight, None, str(exc)))
             continue
         wall = time.perf_counter() - t
-        table.append((source, start, keypoints, weight, (mpjpe(out / name, truth), s, wall), ""))
+        table.append((source, label, keypoints, weight, (mpjpe(out / name, truth), s, wall), ""))
     print(
         f"machine: {platform.node()} {platform.processor() or platform.machine()}, python {platform.python_version()}"
     )
