@@ -104,28 +104,36 @@ def main() -> None:
     write_trc(init, truth.names, truth.points[:1], rate=truth.rate)
     base = SolverOptions()
     w0 = base.keypoint_weight
-    rows = [] if args.only_weights else [("masks", "truth", True, w0), ("temporal", "truth", True, w0)]
+    # (silhouettes, start, keypoint term, its weight, RunOptions.calibrate)
+    rows = [("masks", "truth", True, w0, "auto"), ("temporal", "truth", True, w0, "auto")]
+    rows = [] if args.only_weights else rows
     if segmenter.available():
         if not args.only_weights:
             rows += [
-                ("segmenter", "truth", True, w0),
-                ("segmenter", "truth", False, w0),
-                ("segmenter", "auto", True, w0),
-                ("segmenter", "auto", True, w0, {"landmarks": False}),
-                ("segmenter", "auto", True, w0, {"segmenter_video": False}),
+                ("segmenter", "truth", True, w0, "auto"),
+                ("segmenter", "truth", False, w0, "auto"),
+                ("segmenter", "auto", True, w0, "off"),
+                ("segmenter", "auto", True, w0, "auto"),  # calibrated: the automatic start's default
+                ("segmenter", "auto", True, w0, "auto", {"landmarks": False}),
+                ("segmenter", "auto", True, w0, "auto", {"segmenter_video": False}),
             ]
-        rows += [("segmenter", "truth", True, float(w)) for w in args.weights.split(",") if w]
+        rows += [("segmenter", "truth", True, float(w), "auto") for w in args.weights.split(",") if w]
     else:
         print('segmenter rows skipped: pip install -e ".[video]"')
     table = []
-    for source, start, keypoints, weight, *more in rows:
+    for source, start, keypoints, weight, calibrate, *more in rows:
         extra = more[0] if more else {}
-        name = f"{source}-{start}-{'kp' if keypoints else 'nokp'}-w{weight:g}" + "".join(
+        name = f"{source}-{start}-{'kp' if keypoints else 'nokp'}-w{weight:g}-cal{calibrate}" + "".join(
             f"-{k}" for k in extra
         )
         solver = replace(base, keypoints=keypoints, keypoint_weight=weight)
-        options = RunOptions(silhouettes=source, tracker=TrackerOptions(solver=solver), workers=1, **extra)
-        start = start + "".join(f", {k}={v}" for k, v in extra.items())
+        options = RunOptions(
+            silhouettes=source, tracker=TrackerOptions(solver=solver), workers=1, calibrate=calibrate, **extra
+        )
+        calibrated = calibrate == "on" or (calibrate == "auto" and start == "auto")
+        label = f"{start}{', calibrated' if calibrated else ''}" + "".join(
+            f", {k}={v}" for k, v in extra.items()
+        )
         t = time.perf_counter()
         try:
             with warnings.catch_warnings():
@@ -134,10 +142,10 @@ def main() -> None:
                     take, out / name, init_trc=init if start.startswith("truth") else None, options=options
                 )
         except TrackerError as exc:
-            table.append((source, start, keypoints, weight, None, str(exc)))
+            table.append((source, label, keypoints, weight, None, str(exc)))
             continue
         wall = time.perf_counter() - t
-        table.append((source, start, keypoints, weight, (mpjpe(out / name, truth), s, wall), ""))
+        table.append((source, label, keypoints, weight, (mpjpe(out / name, truth), s, wall), ""))
     print(
         f"machine: {platform.node()} {platform.processor() or platform.machine()}, python {platform.python_version()}"
     )

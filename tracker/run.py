@@ -27,6 +27,8 @@ from tracker.io.frames import TakeFrames
 from tracker.io.qcsv import read_q_csv
 from tracker.io.results import ResultWriter, read_resumable, row_values
 from tracker.io.take import open_take
+from tracker.segmenter_loop import predicted_keypoints as _predicted_keypoints
+from tracker.segmenter_loop import tracker_options_for
 from tracker.tracking import FrameOutcome, Tracker, TrackerOptions, summarise
 
 
@@ -49,10 +51,15 @@ class RunOptions:
             videos state a wrong one; None: take.json's, else the videos' own
             (``tracker.io.take.Take.frame_rate``; run.json records the rate used and its source).
         calibrate: fit the subject's shape (``tracker.calibrate_take``) before tracking: "on",
-            "off" (the default), or "auto": only for the automatic start, where no TRC or q.csv
-            gives the pose. Off by default: with a TRC the gain depends on the renderer, and on
-            the real Pose2Sim take the automatic start's calibration lost the subject (its short
-            track's frames disagreed with the silhouettes by 75-125%; docs/results.md).
+            "off", or "auto" (the default): only for the automatic start, where no TRC or q.csv
+            gives the pose. On the real Pose2Sim take it fits the girth the default body lacks
+            (silhouette disagreement 0.177 -> 0.112, keypoints 20.7 -> 17.7 px from the
+            detector's, flagged frames 8 -> 0) for ~20 s once (docs/results.md). Not with a
+            TRC: there the gain depends on the renderer, and every TRC-initialised result
+            would change.
+        calibrate_taper: the calibration fits the limb cones' taper too
+            (``CalibrationOptions.taper``). Off by default: on the real Pose2Sim take it
+            flags 3 frames against 0 without, for the same keypoint distance (docs/results.md).
         cameras: track with these cameras of the calibration only (``--cameras``; at least
             two); None: every camera. The left-out cameras' frames are not read.
         subject_near: (x, y, z) world point, metres (``--subject-near``): the automatic start
@@ -82,7 +89,8 @@ class RunOptions:
     silhouettes: str = "auto"
     start_frames: int = 10
     rate: float | None = None
-    calibrate: str = "off"
+    calibrate: str = "auto"
+    calibrate_taper: bool = False
     look_ahead: bool = False
     cameras: tuple[str, ...] | None = None
     subject_near: tuple[float, float, float] | None = None
@@ -351,27 +359,6 @@ def _read_ahead(frames: TakeFrames, indices: list[int]):
             yield i, images
 
 
-#: With a segmenter's masks the model's outline never matches the image's as closely as a
-#: rendered or subtracted silhouette (hair, clothes, shoes, a body shape that is not the
-#: default's): measured on the Pose2Sim demo's real take, the silhouette disagreement of a
-#: right fit is 0.10-0.12 and the unexplained fraction 0.10-0.20 (docs/results.md). These
-#: thresholds replace the synthetic ones there; the detected keypoints trigger the limb search.
-SEGMENTER_LIMB_TRIGGER = 0.35
-SEGMENTER_UNEXPLAINED_MAX = 0.30
-
-
-def tracker_options_for(options: TrackerOptions, source: str) -> TrackerOptions:
-    """The frame loop's settings for a silhouette source (relaxed checks for the segmenter)."""
-    if source != "segmenter":
-        return options
-    limbs = options.limbs and replace(
-        options.limbs, trigger=max(options.limbs.trigger, SEGMENTER_LIMB_TRIGGER)
-    )
-    return replace(
-        options, limbs=limbs, unexplained_max=max(options.unexplained_max, SEGMENTER_UNEXPLAINED_MAX)
-    )
-
-
 def _track(
     take,
     rig,
@@ -514,25 +501,6 @@ def _detection_writer(out_dir: Path, done, n_total: int):
     for (frame, camera), (pixels, conf) in sorted(kept.items()):
         writer.write(frame, camera, pixels, conf)
     return writer
-
-
-def _predicted_keypoints(tracker: Tracker, rig: Rig, q: np.ndarray) -> dict[str, np.ndarray]:
-    """Per camera, the keypoints at the predicted q in DETECTOR_NAMES order (NaN where the body
-    has none or the camera is behind them): the segmenter's check that it found the subject."""
-    from tracker.segmenter import DETECTOR_NAMES
-
-    body = tracker.body
-    X = tracker.body.landmarks(q)
-    out = {}
-    for cam in rig.cameras:
-        pix = np.full((len(DETECTOR_NAMES), 2), np.nan)
-        for d, name in enumerate(DETECTOR_NAMES):
-            if name in body.keypoint_names:
-                p = X[body.keypoint_names.index(name)]
-                if cam.in_front(p[None])[0]:
-                    pix[d] = cam.project(p[None])[0]
-        out[cam.name] = pix
-    return out
 
 
 def _silhouette_fault(reason: str) -> bool:
