@@ -195,3 +195,23 @@ def test_a_diverged_or_disagreeing_frame_is_not_a_calibration_start():
     assert not _usable(outcome(("jump",)))
     assert not _usable(outcome(dis=MAX_CANDIDATE_DISAGREEMENT + 0.01))
     assert not _usable(outcome(fit=False))
+
+
+def test_the_automatic_start_poses_replace_the_short_track(take, tmp_path, monkeypatch):
+    """Without a TRC, the automatic start's frames (their configurations fitted to the
+    triangulated keypoints) are the candidates: no short track runs."""
+    from tracker import calibrate_take as ct
+
+    folder, _, body = take  # the start: the body before its shape was changed
+    _, qs, _ = read_q_csv(folder / "truth_q.csv")
+    options = RunOptions(calibrate="off")
+
+    def no_short_track(*args, **kwargs):
+        raise AssertionError("the short track ran")
+
+    monkeypatch.setattr(ct, "_tracked_outcomes", no_short_track)
+    frames = np.array([0, 5, 10, 15])
+    cal = calibrate_take(folder, body, qs[0], options, "masks", start_poses=(frames, qs[frames]),
+                         calibration=CalibrationOptions(frames=3))  # fmt: skip
+    assert set(cal.frames) <= set(frames) and cal.frames[0] == 0
+    assert np.mean(cal.result.disagreement_after) < np.mean(cal.result.disagreement_before)

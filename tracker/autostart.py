@@ -37,6 +37,8 @@ class AutoStart:
         people: the triangulation of each frame used (the first one is frame 0).
         frames: the frame indices used.
         residual_m: mean distance between the fitted and the triangulated keypoints at frame 0.
+        qs: (len(frames), nq) each used frame's configuration fitted to its triangulation
+            (with the landmarks placed; only the first frame's otherwise).
     """
 
     body: Body
@@ -44,6 +46,7 @@ class AutoStart:
     people: tuple[TriangulatedPerson, ...]
     frames: tuple[int, ...]
     residual_m: float
+    qs: np.ndarray | None = None
 
 
 def body_targets(body: Body, person: TriangulatedPerson) -> dict[str, np.ndarray]:
@@ -238,6 +241,7 @@ def auto_start(
         if scale:
             body = body.scaled(segments=detector_segments(body, targets))
         q = robust_fit(body, targets[0]).q
+        qs = [q]
         if landmarks:
             body, qs = place_landmarks(body, targets, q)
             q = qs[0]
@@ -245,4 +249,4 @@ def auto_start(
         raise TrackingError(f"automatic start, frame {used[0]}: {exc}") from None
     fitted = dict(zip(body.keypoint_names, body.landmarks(q), strict=True))
     dist = [np.linalg.norm(fitted[n] - p) for n, p in targets[0].items()]
-    return AutoStart(body, q, tuple(people), tuple(used), float(np.mean(dist)))
+    return AutoStart(body, q, tuple(people), tuple(used), float(np.mean(dist)), np.array(qs))

@@ -61,7 +61,7 @@ def _trc_poses(body: Body, trc_path: Path, indices: np.ndarray) -> np.ndarray | 
 class _Source:
     """A take opened at the run's processing scale, with the run's silhouette source."""
 
-    def __init__(self, take_dir: Path, options, source: str):
+    def __init__(self, take_dir: Path, options, source: str, segmenters=None):
         from tracker.evidence.builder import EvidenceBuilder
         from tracker.io.take import open_take
 
@@ -69,9 +69,12 @@ class _Source:
         self.frames, self.rig, self.source = self.opened.frames, self.opened.rig, source
         if source == "segmenter":
             from tracker.evidence.segmented import SegmenterEvidence
-            from tracker.segmenter import MediaPipeSegmenter
+            from tracker.segmenter_loop import segmenter_models
 
-            self.builder = SegmenterEvidence(MediaPipeSegmenter(), options.evidence)
+            models, trackers = segmenters or segmenter_models(options, self.rig.names)
+            self.builder = SegmenterEvidence(
+                models, options.evidence, workers=options.workers, trackers=trackers
+            )
         else:
             self.builder = EvidenceBuilder.from_take(
                 self.frames, options.evidence, use_masks=source == "masks"
@@ -184,6 +187,8 @@ def calibrate_take(
     init_trc=None,
     frames=None,
     calibration: CalibrationOptions | None = None,
+    segmenters=None,
+    start_poses: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> TakeCalibration:
     """Fit the subject's shape (radii and lengths) on a take.
 
@@ -198,6 +203,10 @@ def calibrate_take(
         calibration: the solver's settings (default: ``CalibrationOptions()``, without the
             lengths when ``init_trc`` scaled them, ``options.scale``; with the tapers when
             ``options.calibrate_taper``).
+        segmenters: the run's segmenter models (``segmenter_models``), made here when None.
+        start_poses: (frame indices, (N, nq) configurations) of the automatic start's frames
+            (``AutoStart.qs``: fitted to their triangulated keypoints): the candidates, in
+            place of the short track (which then does not run).
 
     Raises:
         TrackingError: frame indices outside the take.
@@ -219,10 +228,14 @@ def calibrate_take(
         if len(frames) == 0 or frames.min() < 0 or frames.max() >= n:
             raise TrackingError(f"calibrate: frames must lie in 0..{n - 1}, got {list(frames)}")
         candidates = frames
+    elif start_poses is not None and init_trc is None:
+        candidates = np.asarray(start_poses[0], int)
     else:
         candidates = np.arange(0, min(n, CANDIDATE_SPAN), CANDIDATE_STEP)
     qs = _trc_poses(body, Path(init_trc), candidates) if init_trc is not None else None
-    src = _Source(take_dir, options, source)
+    if qs is None and frames is None and start_poses is not None:
+        qs = np.asarray(start_poses[1], float)
+    src = _Source(take_dir, options, source, segmenters)
     try:
         if qs is None or len(qs) != len(candidates):
             outcomes = _tracked_outcomes(src, body, q0, options, int(candidates.max()) + 1)

@@ -28,7 +28,7 @@ from tracker.io.qcsv import read_q_csv
 from tracker.io.results import ResultWriter, read_resumable, row_values
 from tracker.io.take import open_take
 from tracker.segmenter_loop import predicted_keypoints as _predicted_keypoints
-from tracker.segmenter_loop import tracker_options_for
+from tracker.segmenter_loop import segmenter_models, tracker_options_for
 from tracker.tracking import FrameOutcome, Tracker, TrackerOptions, summarise
 
 
@@ -224,7 +224,7 @@ def track_take(
         raise TrackingError(
             f"{take_dir}: tracking needs at least two cameras, the calibration has {len(rig)} ({', '.join(rig.names)})"
         )
-    segmenters = None
+    segmenters = start_poses = None
     try:
         rate = take.frame_rate  # decided (or refused) before any work
         frames_source = opened.frames
@@ -247,8 +247,8 @@ def track_take(
             if init_trc is not None:
                 body, q0 = initial_pose_from_trc(body, Path(init_trc), scale=options.scale)
             elif init_q is None:
-                segmenters = _segmenters(options, rig.names)  # the loop goes on with them
-                body, q0 = _auto_start(take_dir, rig, body, options, take.n_frames, segmenters)
+                segmenters = segmenter_models(options, rig.names)  # the loop goes on with them
+                body, q0, start_poses = _auto_start(take_dir, rig, body, options, take.n_frames, segmenters)
             elif init_q is not None:
                 _, qs, _ = read_q_csv(init_q)
                 if qs.shape[0] == 0 or qs.shape[1] != body.nq:
@@ -260,7 +260,16 @@ def track_take(
             ):
                 from tracker.calibrate_take import calibrate_take
 
-                cal = calibrate_take(take_dir, body, q0, options, source, init_trc=init_trc)
+                cal = calibrate_take(
+                    take_dir,
+                    body,
+                    q0,
+                    options,
+                    source,
+                    init_trc=init_trc,
+                    segmenters=segmenters,
+                    start_poses=start_poses,
+                )
                 body, q0, calibration = cal.result.body, cal.q0, cal.report
             out_dir.mkdir(parents=True, exist_ok=True)
             if (out_dir / ".resume").is_dir():  # left by an older interrupted resume
@@ -304,8 +313,9 @@ def track_take(
 
 
 def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions, n_frames: int, models=None):
-    """Body and first pose from the take's first frames' detected keypoints (no TRC);
-    ``models``: the run's segmenters (``_segmenters``), made here when None."""
+    """Body, first pose and (frames, configurations) of the start frames, from the take's
+    first frames' detected keypoints (no TRC); ``models``: the run's segmenters
+    (``segmenter_models``), made here when None."""
     from tracker import segmenter as seg
     from tracker.autostart import auto_start
 
@@ -318,7 +328,7 @@ def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions
     step = max(1, min(5, n_frames // max(count, 1)))  # 5: varied postures, read by decoding
     indices = list(range(0, min(n_frames, step * count), step))[:count]
     near = None if options.subject_near is None else np.array(options.subject_near)
-    models = models or _segmenters(options, rig.names)
+    models = models or segmenter_models(options, rig.names)
     from tracker.segmenter import ModelPool
 
     with (
@@ -336,17 +346,8 @@ def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions
             trackers=models[1],
             pool=pool if options.workers > 1 else None,
         )
-    return start.body, start.q
-
-
-def _segmenters(options: RunOptions, cameras) -> tuple[list, dict | None]:
-    """The segmenter path's models: ``options.workers`` in image mode, and with
-    ``options.segmenter_video`` one per camera in video mode (``SegmenterEvidence``)."""
-    from tracker.segmenter import MediaPipeSegmenter
-
-    models = [MediaPipeSegmenter() for _ in range(max(1, options.workers))]
-    trackers = {n: MediaPipeSegmenter(video=True) for n in cameras} if options.segmenter_video else None
-    return models, trackers
+    poses = (np.array(start.frames), start.qs) if start.qs is not None and len(start.qs) > 1 else None
+    return start.body, start.q, poses
 
 
 def _read_ahead(frames: TakeFrames, indices: list[int]):
@@ -379,7 +380,7 @@ def _track(
     if source == "segmenter":
         from tracker.evidence.segmented import SegmenterEvidence
 
-        models, trackers = segmenters or _segmenters(options, rig.names)
+        models, trackers = segmenters or segmenter_models(options, rig.names)
         builder = SegmenterEvidence(models, options.evidence, workers=options.workers, trackers=trackers)
     else:
         builder = EvidenceBuilder.from_take(
@@ -602,5 +603,5 @@ def calibration_start(take_dir, options: RunOptions, *, init_trc=None, init_q=No
             raise TrackingError(f"{init_q}: needs rows of {body.nq} q values, got shape {qs.shape}")
         q0 = qs[0]
     else:
-        body, q0 = _auto_start(take_dir, rig, body, options, n)
+        body, q0, _ = _auto_start(take_dir, rig, body, options, n)
     return body, q0, source

@@ -51,3 +51,14 @@ def predicted_keypoints(tracker: Tracker, rig: Rig, q: np.ndarray) -> dict[str, 
                     pix[d] = cam.project(p[None])[0]
         out[cam.name] = pix
     return out
+
+
+def segmenter_models(options, cameras) -> tuple[list, dict | None]:
+    """The segmenter path's models (``RunOptions``): ``options.workers`` in image mode, and
+    with ``options.segmenter_video`` one per camera in video mode (``SegmenterEvidence``).
+    One set serves a whole run: the automatic start, the calibration's short track, the loop."""
+    from tracker.segmenter import MediaPipeSegmenter  # noqa: PLC0415 - optional extra "video"
+
+    models = [MediaPipeSegmenter() for _ in range(max(1, options.workers))]
+    trackers = {n: MediaPipeSegmenter(video=True) for n in cameras} if options.segmenter_video else None
+    return models, trackers
