@@ -122,6 +122,9 @@ def main() -> None:
     ap.add_argument("--wheel", help="pose2sim-0.10.49-py3-none-any.whl")
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--out", default=None, help="keep the detections cache and result folders here")
+    ap.add_argument(
+        "--landmarks", action="store_true", help="RunOptions(landmarks=True): place the detector's landmarks"
+    )
     ap.add_argument("--left-out", default=None, help="cameras to leave out in turn (default: each)")
     args = ap.parse_args()
     take = demo_take(args)
@@ -144,14 +147,14 @@ def main() -> None:
         kept = tuple(n for n in rig.names if n != k)
         sub = Rig(tuple(rig[n] for n in kept))
         ref3 = reference(sub, [{n: per[n] for n in kept} for per in found], near=subject)
-        folder = out / f"without_{k}"
+        folder = out / (f"without_{k}" + ("_landmarks" if args.landmarks else ""))
         t = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             summary = track_take(
                 take,
                 folder,
-                options=RunOptions(cameras=kept, subject_near=tuple(subject)),
+                options=RunOptions(cameras=kept, subject_near=tuple(subject), landmarks=args.landmarks),
                 frames=args.frames,
             )
         wall = time.perf_counter() - t

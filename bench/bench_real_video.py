@@ -160,6 +160,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--out", default=None, help="keep the result folders here")
     ap.add_argument("--variants", default="both,chamfer,keypoints")
+    ap.add_argument(
+        "--landmarks", action="store_true", help="RunOptions(landmarks=True): place the detector's landmarks"
+    )
     ap.add_argument("--keypoint-weight", type=float, default=None, help="SolverOptions.keypoint_weight")
     ap.add_argument(
         "--calibrate",
@@ -203,6 +206,7 @@ def main() -> None:
             tracker=TrackerOptions(solver=variants[variant]),
             calibrate=calibrate,
             calibrate_taper=args.calibrate == "taper",
+            landmarks=args.landmarks,
         )
         suffix = {"off": "", "on": "+calibrated"}[calibrate] + ("+taper" if args.calibrate == "taper" else "")
         name = variant + suffix if calibrate == "on" else variant

@@ -22,7 +22,7 @@ import numpy as np
 from tracker.body import Body, segment_lengths_of
 from tracker.camera import Rig
 from tracker.errors import TrackingError
-from tracker.landmarks import place_landmarks
+from tracker.landmarks import fit_frames, place_landmarks
 from tracker.segmenter import DETECTOR_NAMES, Segmenter
 from tracker.triangulation import Candidate, TriangulatedPerson, triangulate_person
 
@@ -38,7 +38,7 @@ class AutoStart:
         frames: the frame indices used.
         residual_m: mean distance between the fitted and the triangulated keypoints at frame 0.
         qs: (len(frames), nq) each used frame's configuration fitted to its triangulation
-            (with the landmarks placed; only the first frame's otherwise).
+            (to the landmarks, when placed).
     """
 
     body: Body
@@ -186,7 +186,7 @@ def auto_start(
     segmenter: Segmenter,
     scale: bool = True,
     near: np.ndarray | None = None,
-    landmarks: bool = True,
+    landmarks: bool = False,
     trackers: Mapping[str, Segmenter] | None = None,
     pool: Executor | None = None,
 ) -> AutoStart:
@@ -241,10 +241,11 @@ def auto_start(
         if scale:
             body = body.scaled(segments=detector_segments(body, targets))
         q = robust_fit(body, targets[0]).q
-        qs = [q]
         if landmarks:
             body, qs = place_landmarks(body, targets, q)
-            q = qs[0]
+        else:
+            qs = [q, *fit_frames(body, targets[1:], q)]
+        q = qs[0]
     except TrackingError as exc:
         raise TrackingError(f"automatic start, frame {used[0]}: {exc}") from None
     fitted = dict(zip(body.keypoint_names, body.landmarks(q), strict=True))

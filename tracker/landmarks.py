@@ -51,19 +51,12 @@ def place_landmarks(
         The body with its landmarks placed (``Body.with_landmarks``), and each start frame's
         configuration fitted to the landmarks.
     """
-    from tracker.ik import fit_keypoints
-
     names = [n for n in DETECTOR_NAMES if n in body.keypoint_names]
     frame_ids = {n: body.frame_id(n) for n in names}
     offsets = {n: np.zeros(3) for n in names}
-    qs: list[np.ndarray | None] = [None] * len(targets)
+    qs: list[np.ndarray] | None = None
     for _ in range(max(1, int(rounds))):
-        q_prev = np.asarray(q_first, float)
-        for f, points in enumerate(targets):
-            start = qs[f] if qs[f] is not None else q_prev
-            moved = _moved_targets(body, start, points, offsets, frame_ids)
-            qs[f] = _fit_robust(body, moved, start, fit_keypoints)
-            q_prev = qs[f]
+        qs = fit_frames(body, targets, q_first, offsets, qs)
         local: dict[str, list[np.ndarray]] = {n: [] for n in names}
         for q, points in zip(qs, targets, strict=True):
             body.keypoints(q)  # frame placements at q
@@ -80,6 +73,30 @@ def place_landmarks(
             offsets[n] = o if norm <= MAX_OFFSET_M else o * (MAX_OFFSET_M / norm)
     placed = body.with_landmarks(offsets)
     return placed, [np.asarray(q) for q in qs]
+
+
+def fit_frames(
+    body: Body,
+    targets: Sequence[Mapping[str, np.ndarray]],
+    q_first: np.ndarray,
+    offsets: Mapping[str, np.ndarray] | None = None,
+    qs: Sequence[np.ndarray] | None = None,
+) -> list[np.ndarray]:
+    """Each frame's configuration fitted to its triangulated keypoints (IK without outliers),
+    warm-started from ``qs`` when given, else from the frame before (``q_first`` for the first);
+    with ``offsets`` (keypoint name -> (3,) metres in its frame), to the landmarks they place."""
+    from tracker.ik import fit_keypoints
+
+    offsets = dict(offsets or {})
+    frame_ids = {n: body.frame_id(n) for n in offsets}
+    out: list[np.ndarray] = []
+    q_prev = np.asarray(q_first, float)
+    for f, points in enumerate(targets):
+        start = qs[f] if qs is not None else q_prev
+        moved = _moved_targets(body, start, points, offsets, frame_ids) if offsets else dict(points)
+        q_prev = _fit_robust(body, moved, start, fit_keypoints)
+        out.append(q_prev)
+    return out
 
 
 def _moved_targets(body: Body, q: np.ndarray, points: Mapping[str, np.ndarray], offsets, frame_ids) -> dict:

@@ -67,6 +67,10 @@ class RunOptions:
             nearest where the cameras aim (``tracker.triangulation``).
         landmarks: the automatic start places the detector's landmarks on the body
             (``tracker.landmarks``; saved in body.urdf), which the keypoint term then fits.
+            Off by default: on the real Pose2Sim take they change nothing measurable (a
+            held-out camera's keypoints 19-33 px away with them and without; disagreement
+            0.128 against 0.116), and on the synthetic take made to look like real video
+            the limbs were 56 against 40 mm off with them (docs/results.md).
         segmenter_video: with the segmenter, one model per camera in MediaPipe's video mode
             makes each view's first detection of a frame (``SegmenterEvidence.trackers``):
             it skips the person detector, the largest cost of a frame on real video. Its
@@ -94,7 +98,7 @@ class RunOptions:
     look_ahead: bool = False
     cameras: tuple[str, ...] | None = None
     subject_near: tuple[float, float, float] | None = None
-    landmarks: bool = True
+    landmarks: bool = False
     segmenter_video: bool = True
 
     def __post_init__(self):
