@@ -45,6 +45,18 @@ and crosses zero on the pixel edge, so ``s^2`` is smooth there and the fit is un
 edges ``|s|`` is the distance to the edge as before, and outside the silhouette it still grows
 twice as fast as inside (the paper's single minimum across a limb). Robust losses use ``|s|``.
 Three transforms instead of one: about +0.4 ms per 250 x 150 crop.
+
+Reproducible to the bit. OpenCV's exact transform is right to about one float32 ulp, but which
+way it rounds depends on its thread count and on the memory state of the process (measured with
+OpenCV 5.1: the same mask gave different last bits in 1 call in 2 after unrelated allocations,
+in another thread, or with 1 against 2 OpenCV threads; up to 1.5e-5 px at 100 px). Those last
+bits grow through the fit to ~1e-9 in q after some tens of frames, so the same take tracked in
+another process (a Dask worker), with other ``--workers`` or BLAS threads gave other last digits.
+Every exact distance is the square root of an integer (a squared pixel offset), and OpenCV's
+error is far below half a unit on the square, so ``exact_distances`` snaps each value to
+``sqrt(rint(d * d))``, correctly rounded: the same float32 whatever the rounding was. Exact
+while ``d * d < 2**23`` (d < 2896 px, more than an HD image's diagonal); ~0.03 ms per 320 x 240
+crop, 4% of the transform.
 """
 
 from __future__ import annotations
@@ -100,6 +112,22 @@ def silhouette_boundary(silhouette: np.ndarray) -> np.ndarray:
     return cv2.subtract(mask, cv2.erode(mask, _CROSS3))
 
 
+def exact_distances(distance: np.ndarray) -> np.ndarray:
+    """Snap an exact Euclidean transform to ``sqrt(rint(d * d))``, in place (module docstring:
+    OpenCV's last bit depends on its threads and the process's memory; this value does not).
+
+    Args:
+        distance: (h, w) float32 output of ``cv2.distanceTransform(..., DIST_L2,
+            DIST_MASK_PRECISE)``, pixels; values below 2896 px are snapped exactly.
+
+    Returns:
+        ``distance`` itself, each value the correctly rounded square root of an integer.
+    """
+    np.multiply(distance, distance, out=distance)
+    np.rint(distance, out=distance)
+    return np.sqrt(distance, out=distance)
+
+
 def distance_to(features: np.ndarray) -> np.ndarray:
     """Exact Euclidean distance of every pixel to the nearest nonzero pixel of ``features``.
 
@@ -107,14 +135,15 @@ def distance_to(features: np.ndarray) -> np.ndarray:
         features: (h, w) uint8 or bool mask with at least one nonzero pixel.
 
     Returns:
-        (h, w) float32 distances, pixels (0 on the features).
+        (h, w) float32 distances, pixels (0 on the features), reproducible to the bit
+        (``exact_distances``).
     """
     mask = _as_mask(features, "features")
     if not cv2.countNonZero(mask):
         raise EvidenceError("distance_to: the feature mask is empty; the distance is undefined")
     # compare() rather than bitwise_not(): masks may hold any nonzero value, not only 255.
     outside = cv2.compare(mask, 0, cv2.CMP_EQ)
-    return cv2.distanceTransform(outside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return exact_distances(cv2.distanceTransform(outside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE))
 
 
 def gradient_maps(distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -205,7 +234,7 @@ def signed_chamfer_from_crops(silhouette: np.ndarray, edges: np.ndarray, roi: Ro
     if count == inside.size:
         raise EvidenceError("signed chamfer: the silhouette fills the region: it has no outline")
     # the array border is not a feature of distanceTransform: a cut crop border is no outline.
-    depth = cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # 0 outside
+    depth = exact_distances(cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE))  # 0 outside
     distance = distance_to(inside)  # 0 inside
     distance *= 2.0
     distance -= 1.5
