@@ -120,3 +120,27 @@ def test_automatic_start_chunks_wait_for_chunk_0s_body(long_take, tmp_path, monk
     # chunk 0 first (its automatic start scales the body), then every chunk; the later ones
     # start with chunk 0's body (tracked again, chunk 0 is skipped as finished)
     assert calls == [(0, None), (0, None), (1, body)]
+
+
+def test_chunk_take_of_a_video_take_decodes_the_same_pixels(long_take, tmp_path):
+    import cv2
+
+    videos = tmp_path / "video_take"
+    (videos / "videos").mkdir(parents=True)
+    shutil.copy(long_take / "calibration.toml", videos / "calibration.toml")
+    with open_take(long_take) as whole:
+        for name in whole.take.rig.names:
+            first = whole.frames.read_camera(name, 0)
+            size = (first.shape[1], first.shape[0])
+            writer = cv2.VideoWriter(
+                str(videos / "videos" / f"{name}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30, size
+            )
+            for i in range(12):
+                writer.write(whole.frames.read_camera(name, i))
+            writer.release()
+    view = chunk_take(videos, 7, 11, tmp_path / "chunk")
+    with open_take(view) as chunk, open_take(videos) as whole:
+        assert chunk.take.n_frames == 4 and not chunk.take.videos
+        for i in range(4):
+            for name, image in whole.frames.read(7 + i).items():  # decoded as tracker track does
+                assert np.array_equal(chunk.frames.read(i)[name], image)

@@ -16,7 +16,8 @@ A take of F frames is cut into chunks starting every ``chunk`` frames; each chun
 at the frame where their keypoints agree best (smallest mean distance), and reports the worst
 keypoint jump there (``Seam``). The result folder is the one ``tracker track`` writes, plus
 ``chunks.json`` (the chunks and the seams) and ``chunks/NNN/`` (each chunk's own result).
-Image-folder takes only (a video cannot be linked frame by frame).
+A video cannot be linked frame by frame: a chunk of a video take gets its frames decoded into
+lossless PNG files (``extract_frames``), the same pixels ``tracker track`` decodes.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import numpy as np
 
 from tracker.errors import OptionError, TrackingError
 from tracker.tasks import FrameReporter, one_line, result_state
+from tracker.threads import single_threaded
 
 #: Frames each chunk tracks into the next one, by default.
 OVERLAP = 10
@@ -72,24 +74,24 @@ def _frame_files(folder: Path) -> list[Path]:
 
 def chunk_take(take_dir, start: int, end: int, folder) -> Path:
     """A take folder holding frames [start, end) of ``take_dir``, renumbered from 0: symbolic
-    links to the take's image and mask files, its background/ folders, its calibration
-    (written as calibration.toml) and a take.json with the frame count and the take's rate.
+    links to the take's image and mask files (a video camera's frames decoded into PNG files,
+    ``extract_frames``), its background/ folders, its calibration (written as
+    calibration.toml) and a take.json with the frame count and the take's rate.
 
     Raises:
-        TrackingError: a video take, or a camera folder with a gap in its numbering.
+        TrackingError: a camera folder with a gap in its numbering.
+        ImageReadError: a video that cannot be decoded up to ``end``.
     """
     from tracker.io.take import open_take
 
     take_dir, folder = Path(take_dir).resolve(), Path(folder)
     with open_take(take_dir) as opened:
         take = opened.take
-        if take.videos:
-            raise TrackingError(
-                f"{take_dir}: --chunk needs image folders, cameras {', '.join(take.videos)} are videos"
-            )
         rate = take.frame_rate.hz
     folder.mkdir(parents=True, exist_ok=True)
     take.rig.save(folder / "calibration.toml")
+    for camera, video in take.videos.items():
+        extract_frames(video, start, end, folder / "images" / camera)
     for kind, mapping in (("images", take.images), ("masks", take.masks)):
         for camera, source in mapping.items():
             files = _frame_files(source)[start:end]
@@ -107,6 +109,41 @@ def chunk_take(take_dir, start: int, end: int, folder) -> Path:
     meta = {"format": "tracker-take", "version": 1, "n_frames": end - start, "rate": rate,
             "cameras": list(take.rig.names), "chunk_of": str(take_dir), "frames": [start, end]}  # fmt: skip
     (folder / "take.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return folder
+
+
+def extract_frames(video, start: int, end: int, folder) -> Path:
+    """Frames [start, end) of a video as lossless PNG files ``folder/000000.png`` ..., decoded
+    from the first frame on as ``tracker track`` decodes them (no seek: some containers seek
+    inexactly), so a chunk sees the very pixels of the whole take. A folder already holding
+    every frame is kept (a resumed chunk).
+
+    Raises:
+        ImageReadError: the video cannot be opened, or ends before ``end``.
+    """
+    import cv2
+
+    from tracker.errors import ImageReadError
+
+    folder = Path(folder)
+    if len(list(folder.glob("*.png"))) == end - start:
+        return folder
+    folder.mkdir(parents=True, exist_ok=True)
+    capture = cv2.VideoCapture(str(video))
+    if not capture.isOpened():
+        raise ImageReadError(Path(video), "cannot open video")
+    try:
+        for index in range(end):
+            ok, image = (capture.grab(), None) if index < start else capture.read()
+            if not ok or (index >= start and image is None):
+                raise ImageReadError(Path(video), f"cannot decode frame {index} (a chunk up to {end})")
+            if image is not None:
+                path = folder / f"{index - start:06d}.png"
+                partial = path.with_name(f".{path.name}")  # a whole file or none
+                cv2.imwrite(str(partial), image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                os.replace(partial, path)
+    finally:
+        capture.release()
     return folder
 
 
@@ -304,8 +341,9 @@ def run_chunk_task(job, index: int, span, options, body_urdf=None, after=None) -
     t0 = time.perf_counter()
     row = {"status": "done", "chunk": index}
     try:
-        summary = track_chunk(job.take_dir, job.out_dir, index, span, init_trc=job.init_trc, options=options,
-                              body_urdf=body_urdf, progress=FrameReporter(f"{job.name}[{index}]"))  # fmt: skip
+        with single_threaded():  # one chunk per core (tracker.threads)
+            summary = track_chunk(job.take_dir, job.out_dir, index, span, init_trc=job.init_trc, options=options,
+                                  body_urdf=body_urdf, progress=FrameReporter(f"{job.name}[{index}]"))  # fmt: skip
         row["resumed_from"] = summary.get("resumed_from", 0)
     except Exception as exc:
         row.update(status="error", error=one_line(exc))
