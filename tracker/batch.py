@@ -119,12 +119,16 @@ def find_takes(root, out) -> list[TakeJob]:
 # The task (runs on a worker)
 
 
-def run_take_task(job: TakeJob, options, frames: int | None = None) -> dict:
+def run_take_task(job: TakeJob, options, frames: int | None = None, one_thread: bool = True) -> dict:
     """Track one take into ``job.out_dir``, or skip or resume it (see the module): batch.csv's
     row (``BATCH_FIELDS``) with ``status`` done, skipped or ``error`` (the driver retries an
-    error once, then marks it failed). Never raises for a take's own fault."""
+    error once, then marks it failed). Never raises for a take's own fault. ``one_thread``:
+    OpenCV and the BLAS on one thread meanwhile (``tracker.threads``)."""
+    from contextlib import nullcontext
+
     from tracker.io.take import open_take
     from tracker.run import track_take
+    from tracker.threads import single_threaded
 
     t0 = time.perf_counter()
     row = {"take": job.name, "start": job.start, "status": "error", "run": ""}
@@ -137,7 +141,7 @@ def run_take_task(job: TakeJob, options, frames: int | None = None) -> dict:
             summary = json.loads((job.out_dir / "summary.json").read_text())
             row.update(status="skipped", run="skipped")
         else:
-            with warnings.catch_warnings():
+            with warnings.catch_warnings(), single_threaded() if one_thread else nullcontext():
                 warnings.simplefilter("ignore")  # the worker's log is nobody's console
                 summary = track_take(
                     job.take_dir,
@@ -317,13 +321,15 @@ def run_batch(
     overlap: int | None = None,
     progress: bool = True,
     wait_s: float = 60.0,
+    one_thread: bool = True,
 ) -> BatchReport:
     """Track every take under ``root`` into ``out`` on Dask (see the module).
 
     Args:
         root: the folder searched for takes (``find_takes``).
         out: the results' folder: ``out/<take>/`` per take, and ``out/batch.csv``.
-        options: ``tracker.run.RunOptions`` of every take (default: ``tracker track``'s).
+        options: ``tracker.run.RunOptions`` of every take (default: ``tracker track``'s, with
+            one evidence thread, ``workers=1``: one take per core; docs/batch.md).
         frames: track only the first ``frames`` frames of each take.
         scheduler: address or scheduler file of an existing Dask cluster; None: a
             ``LocalCluster`` of ``n_workers`` processes (default one per core).
@@ -334,6 +340,9 @@ def run_batch(
         overlap: frames each chunk tracks into the next (default ``tracker.chunks.OVERLAP``).
         progress: progress bars on a terminal.
         wait_s: how long to wait for a first worker, seconds.
+        one_thread: run OpenCV and the BLAS on one thread in each task (``tracker.threads``),
+            right when a worker has one core per take; False: they keep one thread per core
+            (a worker given several cores for one take). The results are the same either way.
 
     Raises:
         TrackerError: Dask is not installed, no worker joined, or a worker cannot reach a
@@ -344,7 +353,7 @@ def run_batch(
 
     overlap = OVERLAP if overlap is None else overlap
     t0 = time.perf_counter()
-    options = options or RunOptions()
+    options = options or RunOptions(workers=1)
     root, out = Path(root).resolve(), Path(out).resolve()
     jobs = find_takes(root, out)
     if not jobs:
@@ -384,11 +393,11 @@ def run_batch(
         def submit(job: TakeJob, index: int | None = None, after=None):
             attempts[job.name, index] = attempts.get((job.name, index), 0) + 1
             if index is None:
-                future = client.submit(run_take_task, job, options, frames, pure=False)
+                future = client.submit(run_take_task, job, options, frames, one_thread, pure=False)
             else:
                 plan = plans[job.name]
                 future = client.submit(run_chunk_task, job, index, plan.spans[index], options,
-                                       plan.body_urdf(job, index), after, pure=False)  # fmt: skip
+                                       plan.body_urdf(job, index), after, one_thread, pure=False)  # fmt: skip
             pending[future] = (job, index)
             return future
 

@@ -333,15 +333,19 @@ def plan_take(job, chunk: int, overlap: int = OVERLAP, frames: int | None = None
     return ChunkPlan(spans, job.init_trc is None, finished)
 
 
-def run_chunk_task(job, index: int, span, options, body_urdf=None, after=None) -> dict:
+def run_chunk_task(
+    job, index: int, span, options, body_urdf=None, after=None, one_thread: bool = True
+) -> dict:
     """On a worker: track chunk ``index`` of a batch's take; a row with ``status`` done or
     error (never raises for the chunk's own fault). ``after``: chunk 0's row, when this chunk
-    needs its body (Dask runs the task once that is known)."""
+    needs its body (Dask runs the task once that is known). ``one_thread``: OpenCV and the
+    BLAS on one thread meanwhile (``tracker.threads``)."""
+    from contextlib import nullcontext
 
     t0 = time.perf_counter()
     row = {"status": "done", "chunk": index}
     try:
-        with single_threaded():  # one chunk per core (tracker.threads)
+        with single_threaded() if one_thread else nullcontext():
             summary = track_chunk(job.take_dir, job.out_dir, index, span, init_trc=job.init_trc, options=options,
                                   body_urdf=body_urdf, progress=FrameReporter(f"{job.name}[{index}]"))  # fmt: skip
         row["resumed_from"] = summary.get("resumed_from", 0)

@@ -471,7 +471,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--quiet", action="store_true", help="no progress bars")
     _solver_args(s)
-    s.set_defaults(func=cmd_batch)
+    s.set_defaults(func=cmd_batch, workers=1)  # one take per core: one evidence thread (docs/batch.md)
 
     s = sub.add_parser("eval", help="compare a result with ground truth")
     s.add_argument("result", help="result folder")
