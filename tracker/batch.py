@@ -8,8 +8,8 @@ under ROOT as tasks on Dask (``dask.distributed``, extra ``batch``; docs/batch.m
       P02/jump/images/...
 
 A take folder holds images/ or videos/ and a calibration: its own, or one shared by a folder
-above (``tracker.io.take.calibration_path``, Pose2Sim's session layout). Its start is its
-``init.trc`` when it has one, else the automatic start (extra ``video``).
+above (``tracker.sessions``, Pose2Sim's session layout). Its start is its ``init.trc`` when it
+has one, else the automatic start (extra ``video``).
 
 Each take is one task. A task decides from the take's result folder what to do: a finished
 result is skipped, an interrupted one resumed (``track_take(resume=True)``: the same result,
@@ -27,17 +27,20 @@ import json
 import os
 import threading
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 from tracker.errors import FormatError, TrackerError
-from tracker.tasks import PROGRESS_TOPIC, result_state
-from tracker.tasks import FrameReporter as _FrameReporter
+from tracker.sessions import INIT_TRC, TakeJob, find_takes  # noqa: F401 (INIT_TRC: kept importable here)
+from tracker.tasks import (
+    PROGRESS_TOPIC,
+    check_paths,
+    result_state,  # noqa: F401 (kept importable here)
+    run_take_task,
+    tracker_location,
+)
 from tracker.tasks import one_line as _one_line
 
-#: The file a take folder's own start pose is read from (its first frame, by IK).
-INIT_TRC = "init.trc"
 #: The batch's table, in OUT.
 BATCH_CSV = "batch.csv"
 #: batch.csv's columns: ``status`` is done, skipped (finished by an earlier run) or failed;
@@ -49,134 +52,7 @@ BATCH_FIELDS = (
     "take", "status", "run", "attempts", "frames", "flagged_frames", "rms_px", "fps", "time_s", "start",
     "seam_mm", "error",
 )  # fmt: skip
-#: Folders of a take that are never takes themselves, nor searched for takes.
-_NOT_TAKES = frozenset({"calibration", "images", "videos", "masks", "background"})
 INSTALL_HINT = 'pip install -e ".[batch]"  (dask[distributed])'
-
-
-@dataclass(frozen=True)
-class TakeJob:
-    """One take of a batch.
-
-    Attributes:
-        name: the take folder relative to ROOT, ``/``-separated (``P01/walk_1``).
-        take_dir: the take folder, absolute.
-        out_dir: its result folder, ``OUT/<name>``, absolute.
-        init_trc: its ``init.trc``, or None (the automatic start).
-        problem: why the folder cannot be tracked (no calibration, ...), or None.
-    """
-
-    name: str
-    take_dir: Path
-    out_dir: Path
-    init_trc: Path | None = None
-    problem: str | None = None
-
-    @property
-    def start(self) -> str:
-        """``init.trc`` or ``auto``: how the take starts."""
-        return INIT_TRC if self.init_trc is not None else "auto"
-
-
-def find_takes(root, out) -> list[TakeJob]:
-    """Every take folder under ``root`` (``root`` itself included), in name order.
-
-    A take folder has ``images/`` or ``videos/``; its calibration is found by
-    ``calibration_path`` (the take's own, or a parent's shared one). A folder with images but
-    no usable calibration is returned with its ``problem``. Take folders are not searched
-    further, nor hidden folders, a take's own subfolders or ``out``.
-
-    Raises:
-        FormatError: ``root`` is not a folder.
-    """
-    from tracker.io.take import calibration_path
-
-    root, out = Path(root).resolve(), Path(out).resolve()
-    if not root.is_dir():
-        raise FormatError(f"{root}: no such folder (the batch's ROOT)")
-    jobs = []
-    for folder, subdirs, _ in os.walk(root):
-        here = Path(folder)
-        if here == out:
-            subdirs[:] = []
-            continue
-        if (here / "images").is_dir() or (here / "videos").is_dir():
-            subdirs[:] = []
-            name = here.relative_to(root).as_posix()
-            problem = None
-            try:
-                calibration_path(here)
-            except FormatError as exc:
-                problem = str(exc)
-            init = here / INIT_TRC
-            jobs.append(TakeJob(name, here, out / name, init if init.is_file() else None, problem))
-            continue
-        subdirs[:] = sorted(d for d in subdirs if not d.startswith(".") and d not in _NOT_TAKES)
-    return sorted(jobs, key=lambda j: j.name)
-
-
-# ---------------------------------------------------------------------------------------------
-# The task (runs on a worker)
-
-
-def run_take_task(job: TakeJob, options, frames: int | None = None, one_thread: bool = True) -> dict:
-    """Track one take into ``job.out_dir``, or skip or resume it (see the module): batch.csv's
-    row (``BATCH_FIELDS``) with ``status`` done, skipped or ``error`` (the driver retries an
-    error once, then marks it failed). Never raises for a take's own fault. ``one_thread``:
-    OpenCV and the BLAS on one thread meanwhile (``tracker.threads``)."""
-    from contextlib import nullcontext
-
-    from tracker.io.take import open_take
-    from tracker.run import track_take
-    from tracker.threads import single_threaded
-
-    t0 = time.perf_counter()
-    row = {"take": job.name, "start": job.start, "status": "error", "run": ""}
-    try:
-        with open_take(job.take_dir) as opened:
-            n_take = opened.take.n_frames
-        n_total = n_take if frames is None else min(int(frames), n_take)
-        state = result_state(job.out_dir, n_total)
-        if state == "finished":
-            summary = json.loads((job.out_dir / "summary.json").read_text())
-            row.update(status="skipped", run="skipped")
-        else:
-            with warnings.catch_warnings(), single_threaded() if one_thread else nullcontext():
-                warnings.simplefilter("ignore")  # the worker's log is nobody's console
-                summary = track_take(
-                    job.take_dir,
-                    job.out_dir,
-                    init_trc=job.init_trc,
-                    options=options,
-                    frames=frames,
-                    resume=state == "partial",
-                    progress=_FrameReporter(job.name),
-                )
-            resumed = summary.get("resumed_from", 0)
-            row.update(status="done", run=f"resumed from frame {resumed}" if resumed else "tracked")
-        row.update(
-            frames=summary["frames"],
-            flagged_frames=summary["flagged_frames"],
-            rms_px=f"{summary['rms_px_mean']:.3f}",
-            fps=f"{summary['fps']:.2f}",
-        )
-    except Exception as exc:  # the take's fault (or the worker's): a row, not a lost batch
-        row["error"] = _one_line(exc)
-    row["time_s"] = f"{time.perf_counter() - t0:.1f}"
-    return row
-
-
-def check_paths(paths: list[str], writable: list[str]) -> list[str]:
-    """On a worker: the paths it cannot read (``paths``) or write into (``writable``)."""
-    bad = [p for p in paths if not os.path.isdir(p)]
-    bad += [p for p in writable if not (os.path.isdir(p) and os.access(p, os.W_OK))]
-    return bad
-
-
-def _tracker_location() -> str:
-    import tracker
-
-    return str(Path(tracker.__file__).resolve().parent)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -252,9 +128,9 @@ def _check_cluster(client, jobs: list[TakeJob], out: Path, wait_s: float) -> lis
                 f"batch: worker {worker} cannot reach {bad[0]}{more}: the takes and --out must be "
                 "paths every worker reaches (a shared filesystem; docs/batch.md)"
             )
-    here = _tracker_location()
+    here = tracker_location()
     notes = []
-    for worker, there in sorted(client.run(_tracker_location).items()):
+    for worker, there in sorted(client.run(tracker_location).items()):
         if there != here:
             notes.append(f"worker {worker} imports tracker from {there}, this process from {here}")
     return notes

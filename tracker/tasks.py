@@ -1,11 +1,14 @@
-"""What a task of ``tracker batch`` needs on its worker (``tracker.batch``, ``tracker.chunks``):
-the state of a result folder (finished, resumable, new), errors as one line, and the frame
-progress reported to the batch as Dask events."""
+"""What runs on a worker of ``tracker batch`` (``tracker.batch``, ``tracker.chunks``): a take's
+task (``run_take_task``), the state of a result folder (finished, resumable, new), errors as
+one line, the frame progress reported to the batch as Dask events, and the submit-time checks
+(paths the worker reaches, where it imports tracker from)."""
 
 from __future__ import annotations
 
 import json
+import os
 import time
+import warnings
 from pathlib import Path
 
 from tracker.errors import TrackerError
@@ -66,3 +69,65 @@ class FrameReporter:
             return
         self._last = now
         self._worker.log_event(PROGRESS_TOPIC, {"take": self.name, "done": done, "total": total})
+
+
+def run_take_task(job, options, frames: int | None = None, one_thread: bool = True) -> dict:
+    """Track one take (a ``tracker.sessions.TakeJob``) into ``job.out_dir``, or skip or resume
+    it (``tracker.batch``): batch.csv's row (``BATCH_FIELDS``) with ``status`` done, skipped or
+    ``error`` (the driver retries an error once, then marks it failed). Never raises for a
+    take's own fault. ``one_thread``: OpenCV and the BLAS on one thread meanwhile
+    (``tracker.threads``)."""
+    from contextlib import nullcontext
+
+    from tracker.io.take import open_take
+    from tracker.run import track_take
+    from tracker.threads import single_threaded
+
+    t0 = time.perf_counter()
+    row = {"take": job.name, "start": job.start, "status": "error", "run": ""}
+    try:
+        with open_take(job.take_dir) as opened:
+            n_take = opened.take.n_frames
+        n_total = n_take if frames is None else min(int(frames), n_take)
+        state = result_state(job.out_dir, n_total)
+        if state == "finished":
+            summary = json.loads((job.out_dir / "summary.json").read_text())
+            row.update(status="skipped", run="skipped")
+        else:
+            with warnings.catch_warnings(), single_threaded() if one_thread else nullcontext():
+                warnings.simplefilter("ignore")  # the worker's log is nobody's console
+                summary = track_take(
+                    job.take_dir,
+                    job.out_dir,
+                    init_trc=job.init_trc,
+                    options=options,
+                    frames=frames,
+                    resume=state == "partial",
+                    progress=FrameReporter(job.name),
+                )
+            resumed = summary.get("resumed_from", 0)
+            row.update(status="done", run=f"resumed from frame {resumed}" if resumed else "tracked")
+        row.update(
+            frames=summary["frames"],
+            flagged_frames=summary["flagged_frames"],
+            rms_px=f"{summary['rms_px_mean']:.3f}",
+            fps=f"{summary['fps']:.2f}",
+        )
+    except Exception as exc:  # the take's fault (or the worker's): a row, not a lost batch
+        row["error"] = one_line(exc)
+    row["time_s"] = f"{time.perf_counter() - t0:.1f}"
+    return row
+
+
+def check_paths(paths: list[str], writable: list[str]) -> list[str]:
+    """On a worker: the paths it cannot read (``paths``) or write into (``writable``)."""
+    bad = [p for p in paths if not os.path.isdir(p)]
+    bad += [p for p in writable if not (os.path.isdir(p) and os.access(p, os.W_OK))]
+    return bad
+
+
+def tracker_location() -> str:
+    """The folder this process imports ``tracker`` from (a worker's is compared with the driver's)."""
+    import tracker
+
+    return str(Path(tracker.__file__).resolve().parent)
