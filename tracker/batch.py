@@ -212,7 +212,7 @@ def run_batch(
         client: an existing ``distributed.Client`` instead (e.g. of a dask-jobqueue cluster).
         retries: how many times a failed take (or chunk) is sent again before it is marked failed.
         chunk: track takes longer than this many frames in chunks, in parallel, stitched
-            (``tracker.chunks``; image-folder takes only).
+            (``tracker.chunks``; a video take's chunks get their frames as PNG files).
         overlap: frames each chunk tracks into the next (default ``tracker.chunks.OVERLAP``).
         progress: progress bars on a terminal.
         wait_s: how long to wait for a first worker, seconds.

@@ -465,7 +465,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--n-workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
     s.add_argument("--frames", type=int, default=None, help="track only the first N frames of each take")
     s.add_argument("--chunk", type=int, default=None, metavar="N",
-                   help="track takes longer than N frames in chunks of N, in parallel, stitched (image takes)")  # fmt: skip
+                   help="track takes longer than N frames in chunks of N, in parallel, stitched (video takes: frames decoded to PNG)")  # fmt: skip
     s.add_argument(
         "--overlap", type=int, default=None, help="frames each chunk tracks into the next (default 10)"
     )
