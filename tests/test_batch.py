@@ -171,3 +171,32 @@ def test_submit_check_names_a_path_the_workers_cannot_reach(tmp_path, client):
     (tmp_path / "out").mkdir()
     with pytest.raises(TrackerError, match=f"cannot reach {missing}"):
         _check_cluster(client, [job], tmp_path / "out", wait_s=10)
+
+
+@needs_dask
+def test_long_takes_go_to_different_workers_whatever_their_order(tmp_path, monkeypatch):
+    """Tasks are sent one per worker thread as workers free up (Dask alone hands a 1-thread
+    worker two tasks at once: measured, tasks of 3, 0.5, 3, 0.5 s took 5.9 s on 2 workers)."""
+    import time
+
+    from distributed import Client, LocalCluster, get_worker
+
+    import tracker.batch as batch
+
+    for name in ("a_long", "b_short", "c_long", "d_short"):
+        (tmp_path / "root" / name / "images").mkdir(parents=True)
+        (tmp_path / "root" / name / "calibration.toml").write_text("")
+
+    def fake_task(job, options, frames, one_thread):
+        time.sleep(1.0 if "long" in job.name else 0.2)
+        return {"take": job.name, "start": job.start, "status": "done", "worker": get_worker().address}
+
+    monkeypatch.setattr(batch, "run_take_task", fake_task)
+    with (
+        LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster,
+        Client(cluster) as client,
+    ):
+        report = batch.run_batch(tmp_path / "root", tmp_path / "out", client=client, progress=False)
+    ran = {r["take"]: r["worker"] for r in report.rows}
+    assert [r["status"] for r in report.rows] == ["done"] * 4
+    assert ran["a_long"] != ran["c_long"]

@@ -27,6 +27,7 @@ import json
 import os
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -265,46 +266,59 @@ def run_batch(
         attempts: dict[tuple[str, int | None], int] = {}
         pending: dict = {}
         plans: dict = {}  # chunked takes: their ChunkPlan
+        waiting: deque = deque()  # (job, chunk index or None), not sent yet
+        queue = distributed.as_completed()
 
-        def submit(job: TakeJob, index: int | None = None, after=None):
+        def submit(job: TakeJob, index: int | None = None) -> None:
             attempts[job.name, index] = attempts.get((job.name, index), 0) + 1
             if index is None:
                 future = client.submit(run_take_task, job, options, frames, one_thread, pure=False)
             else:
                 plan = plans[job.name]
                 future = client.submit(run_chunk_task, job, index, plan.spans[index], options,
-                                       plan.body_urdf(job, index), after, one_thread, pure=False)  # fmt: skip
+                                       plan.body_urdf(job, index), None, one_thread, pure=False)  # fmt: skip
             pending[future] = (job, index)
-            return future
+            queue.add(future)
 
-        first = []
+        def send_waiting() -> None:
+            # One task per worker thread, the next sent when one finishes: Dask would hand out
+            # every task at once, two per single-threaded worker, so that a worker could get two
+            # long takes while another ran two short ones (docs/batch.md, "What limits").
+            while waiting and len(pending) < _worker_threads(client):
+                job, index = waiting.popleft()
+                if job.name not in rows:  # not a chunk of a take that already failed
+                    submit(job, index)
+
         for job in runnable:
             plan = _plan(job, chunk, overlap, frames) if chunk else None
             if isinstance(plan, dict):  # the take cannot be planned: failed
                 rows[job.name] = plan
             elif plan is None:
-                first.append(submit(job))
+                waiting.append((job, None))
             elif plan.finished:
                 rows[job.name] = _finished_row(job)
             else:
                 plans[job.name] = plan
-                head = submit(job, 0)
-                first += [head] + [
-                    submit(job, k, head if plan.auto else None) for k in range(1, len(plan.spans))
-                ]
+                # an automatic start's later chunks need chunk 0's body: sent once it is done
+                waiting.extend((job, k) for k in (range(1) if plan.auto else range(len(plan.spans))))
         bars.takes.update(len(rows))
-        queue = distributed.as_completed(first)
+        send_waiting()
         for future in queue:
             job, index = pending.pop(future)
             if job.name in rows:  # a chunk of a take that already failed
+                send_waiting()
                 continue
             try:
                 row = future.result()
             except Exception as exc:  # the task itself was lost (a worker died, ...)
                 row = {"status": "error", "error": _one_line(exc), "time_s": 0.0}
             if row["status"] == "error" and attempts[job.name, index] <= retries:
-                queue.add(submit(job, index))
+                waiting.appendleft((job, index))
+                send_waiting()
                 continue
+            if index == 0 and row["status"] != "error" and plans[job.name].auto:
+                waiting.extendleft((job, k) for k in reversed(range(1, len(plans[job.name].spans))))
+            send_waiting()
             if index is not None:
                 plan = plans[job.name]
                 if row["status"] == "error":
@@ -335,6 +349,12 @@ def run_batch(
     ordered = tuple(rows[j.name] for j in jobs)
     write_batch_csv(csv_path, ordered)
     return BatchReport(ordered, csv_path, time.perf_counter() - t0, n_workers_seen, tuple(notes))
+
+
+def _worker_threads(client) -> int:
+    """The threads of the cluster's workers now (at least 1: tasks wait for a worker)."""
+    workers = client.scheduler_info().get("workers", {})
+    return max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
 
 
 def _plan(job: TakeJob, chunk: int, overlap: int, frames: int | None):
