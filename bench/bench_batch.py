@@ -115,7 +115,11 @@ def main() -> None:
                         "--out",
                         str(folder / take.name),
                     ]
-                    subprocess.run([sys.executable, "-m", "tracker.cli", *cmd, "--quiet"], check=True)
+                    subprocess.run(
+                        [sys.executable, "-m", "tracker.cli", *cmd, "--quiet"],
+                        check=True,
+                        stdout=subprocess.DEVNULL,
+                    )
                 wall, per = time.perf_counter() - t0, ""
             else:
                 report = run_batch(root, folder, options=batch[0], one_thread=batch[1], n_workers=args.workers,
