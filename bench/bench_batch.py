@@ -12,7 +12,8 @@ round to round (medians reported, each ratio also per round):
   BLAS on one thread, one evidence thread), and with the previous defaults (2 evidence threads,
   OpenCV on one thread per core: ``one_thread=False``).
 
-Before each run the bench samples how busy the cores are (``/proc/stat`` over 1 s, nothing of
+First it measures what the cores give two CPU-bound processes at once (a pure-Python loop,
+alone then two at once: 2.00x on two free cores). Before each run the bench samples how busy the cores are (``/proc/stat`` over 1 s, nothing of
 the bench running), and during each run how many cores the other processes used (the cores'
 busy time from ``/proc/stat`` less this run's own CPU time, workers included, over the wall
 time): on a shared machine that says which figures to trust. Every q.csv is compared with the
@@ -59,6 +60,24 @@ def busy_percent(seconds: float = 1.0) -> float:
     return 100.0 * (_cores_busy_s() - b0) / (seconds * (os.cpu_count() or 1))
 
 
+_SPIN = "s = 0\nfor i in range(12_000_000):\n    s += i * i"
+
+
+def capacity(n: int) -> str:
+    """What ``n`` CPU-bound processes at once get from the cores: a pure-Python loop run
+    alone, then ``n`` at once; the throughput of the ``n`` over one's, and the others' load."""
+    walls, others = [], []
+    for count in (1, n):
+        b0, c0, t0 = _cores_busy_s(), _own_cpu_s(), time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-c", _SPIN]) for _ in range(count)]
+        for proc in procs:
+            proc.wait()
+        walls.append(time.perf_counter() - t0)
+        others.append(max(0.0, _cores_busy_s() - b0 - (_own_cpu_s() - c0)) / walls[-1])
+    return (f"{n} CPU-bound processes at once: {n * walls[0] / walls[1]:.2f}x the throughput of one "
+            f"({walls[1]:.2f} s against {walls[0]:.2f} s; other processes {others[0]:.2f} / {others[1]:.2f} cores)")  # fmt: skip
+
+
 def machine() -> str:
     return f"load {os.getloadavg()[0]:.2f}, cores {busy_percent():.0f}% busy before"
 
@@ -83,6 +102,7 @@ def main() -> None:
     print(f"# bench_batch: {args.takes} takes x {args.frames} frames, 4 cameras 320x240, masks")
     print(f"# {platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"python {platform.python_version()}")  # fmt: skip
+    print(f"# {capacity(args.workers or os.cpu_count() or 1)}")
     runs = {
         "sequential track_take, tracker track's defaults": None,
         "sequential, one `tracker track` process per take": "cli",
