@@ -337,9 +337,10 @@ def run_chunk_task(
     job, index: int, span, options, body_urdf=None, after=None, one_thread: bool = True
 ) -> dict:
     """On a worker: track chunk ``index`` of a batch's take; a row with ``status`` done or
-    error (never raises for the chunk's own fault). ``after``: chunk 0's row, when this chunk
-    needs its body (Dask runs the task once that is known). ``one_thread``: OpenCV and the
-    BLAS on one thread meanwhile (``tracker.threads``)."""
+    error (never raises for the chunk's own fault). ``after``: unused, kept for callers that
+    pass chunk 0's future as a Dask dependency (``tracker batch`` now sends an automatic
+    start's later chunks once chunk 0 is done). ``one_thread``: OpenCV and the BLAS on one
+    thread meanwhile (``tracker.threads``)."""
     from contextlib import nullcontext
 
     t0 = time.perf_counter()
