@@ -8,8 +8,8 @@ under ROOT as tasks on Dask (``dask.distributed``, extra ``batch``; docs/batch.m
       P02/jump/images/...
 
 A take folder holds images/ or videos/ and a calibration: its own, or one shared by a folder
-above (``tracker.io.take.calibration_path``, Pose2Sim's session layout). Its start is its
-``init.trc`` when it has one, else the automatic start (extra ``video``).
+above (``tracker.sessions``, Pose2Sim's session layout). Its start is its ``init.trc`` when it
+has one, else the automatic start (extra ``video``).
 
 Each take is one task. A task decides from the take's result folder what to do: a finished
 result is skipped, an interrupted one resumed (``track_take(resume=True)``: the same result,
@@ -27,17 +27,21 @@ import json
 import os
 import threading
 import time
-import warnings
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
 from tracker.errors import FormatError, TrackerError
-from tracker.tasks import PROGRESS_TOPIC, result_state
-from tracker.tasks import FrameReporter as _FrameReporter
+from tracker.sessions import INIT_TRC, TakeJob, find_takes  # noqa: F401 (INIT_TRC: kept importable here)
+from tracker.tasks import (
+    PROGRESS_TOPIC,
+    check_paths,
+    result_state,  # noqa: F401 (kept importable here)
+    run_take_task,
+    tracker_location,
+)
 from tracker.tasks import one_line as _one_line
 
-#: The file a take folder's own start pose is read from (its first frame, by IK).
-INIT_TRC = "init.trc"
 #: The batch's table, in OUT.
 BATCH_CSV = "batch.csv"
 #: batch.csv's columns: ``status`` is done, skipped (finished by an earlier run) or failed;
@@ -49,130 +53,7 @@ BATCH_FIELDS = (
     "take", "status", "run", "attempts", "frames", "flagged_frames", "rms_px", "fps", "time_s", "start",
     "seam_mm", "error",
 )  # fmt: skip
-#: Folders of a take that are never takes themselves, nor searched for takes.
-_NOT_TAKES = frozenset({"calibration", "images", "videos", "masks", "background"})
 INSTALL_HINT = 'pip install -e ".[batch]"  (dask[distributed])'
-
-
-@dataclass(frozen=True)
-class TakeJob:
-    """One take of a batch.
-
-    Attributes:
-        name: the take folder relative to ROOT, ``/``-separated (``P01/walk_1``).
-        take_dir: the take folder, absolute.
-        out_dir: its result folder, ``OUT/<name>``, absolute.
-        init_trc: its ``init.trc``, or None (the automatic start).
-        problem: why the folder cannot be tracked (no calibration, ...), or None.
-    """
-
-    name: str
-    take_dir: Path
-    out_dir: Path
-    init_trc: Path | None = None
-    problem: str | None = None
-
-    @property
-    def start(self) -> str:
-        """``init.trc`` or ``auto``: how the take starts."""
-        return INIT_TRC if self.init_trc is not None else "auto"
-
-
-def find_takes(root, out) -> list[TakeJob]:
-    """Every take folder under ``root`` (``root`` itself included), in name order.
-
-    A take folder has ``images/`` or ``videos/``; its calibration is found by
-    ``calibration_path`` (the take's own, or a parent's shared one). A folder with images but
-    no usable calibration is returned with its ``problem``. Take folders are not searched
-    further, nor hidden folders, a take's own subfolders or ``out``.
-
-    Raises:
-        FormatError: ``root`` is not a folder.
-    """
-    from tracker.io.take import calibration_path
-
-    root, out = Path(root).resolve(), Path(out).resolve()
-    if not root.is_dir():
-        raise FormatError(f"{root}: no such folder (the batch's ROOT)")
-    jobs = []
-    for folder, subdirs, _ in os.walk(root):
-        here = Path(folder)
-        if here == out:
-            subdirs[:] = []
-            continue
-        if (here / "images").is_dir() or (here / "videos").is_dir():
-            subdirs[:] = []
-            name = here.relative_to(root).as_posix()
-            problem = None
-            try:
-                calibration_path(here)
-            except FormatError as exc:
-                problem = str(exc)
-            init = here / INIT_TRC
-            jobs.append(TakeJob(name, here, out / name, init if init.is_file() else None, problem))
-            continue
-        subdirs[:] = sorted(d for d in subdirs if not d.startswith(".") and d not in _NOT_TAKES)
-    return sorted(jobs, key=lambda j: j.name)
-
-
-# ---------------------------------------------------------------------------------------------
-# The task (runs on a worker)
-
-
-def run_take_task(job: TakeJob, options, frames: int | None = None) -> dict:
-    """Track one take into ``job.out_dir``, or skip or resume it (see the module): batch.csv's
-    row (``BATCH_FIELDS``) with ``status`` done, skipped or ``error`` (the driver retries an
-    error once, then marks it failed). Never raises for a take's own fault."""
-    from tracker.io.take import open_take
-    from tracker.run import track_take
-
-    t0 = time.perf_counter()
-    row = {"take": job.name, "start": job.start, "status": "error", "run": ""}
-    try:
-        with open_take(job.take_dir) as opened:
-            n_take = opened.take.n_frames
-        n_total = n_take if frames is None else min(int(frames), n_take)
-        state = result_state(job.out_dir, n_total)
-        if state == "finished":
-            summary = json.loads((job.out_dir / "summary.json").read_text())
-            row.update(status="skipped", run="skipped")
-        else:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # the worker's log is nobody's console
-                summary = track_take(
-                    job.take_dir,
-                    job.out_dir,
-                    init_trc=job.init_trc,
-                    options=options,
-                    frames=frames,
-                    resume=state == "partial",
-                    progress=_FrameReporter(job.name),
-                )
-            resumed = summary.get("resumed_from", 0)
-            row.update(status="done", run=f"resumed from frame {resumed}" if resumed else "tracked")
-        row.update(
-            frames=summary["frames"],
-            flagged_frames=summary["flagged_frames"],
-            rms_px=f"{summary['rms_px_mean']:.3f}",
-            fps=f"{summary['fps']:.2f}",
-        )
-    except Exception as exc:  # the take's fault (or the worker's): a row, not a lost batch
-        row["error"] = _one_line(exc)
-    row["time_s"] = f"{time.perf_counter() - t0:.1f}"
-    return row
-
-
-def check_paths(paths: list[str], writable: list[str]) -> list[str]:
-    """On a worker: the paths it cannot read (``paths``) or write into (``writable``)."""
-    bad = [p for p in paths if not os.path.isdir(p)]
-    bad += [p for p in writable if not (os.path.isdir(p) and os.access(p, os.W_OK))]
-    return bad
-
-
-def _tracker_location() -> str:
-    import tracker
-
-    return str(Path(tracker.__file__).resolve().parent)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -248,9 +129,9 @@ def _check_cluster(client, jobs: list[TakeJob], out: Path, wait_s: float) -> lis
                 f"batch: worker {worker} cannot reach {bad[0]}{more}: the takes and --out must be "
                 "paths every worker reaches (a shared filesystem; docs/batch.md)"
             )
-    here = _tracker_location()
+    here = tracker_location()
     notes = []
-    for worker, there in sorted(client.run(_tracker_location).items()):
+    for worker, there in sorted(client.run(tracker_location).items()):
         if there != here:
             notes.append(f"worker {worker} imports tracker from {there}, this process from {here}")
     return notes
@@ -317,23 +198,28 @@ def run_batch(
     overlap: int | None = None,
     progress: bool = True,
     wait_s: float = 60.0,
+    one_thread: bool = True,
 ) -> BatchReport:
     """Track every take under ``root`` into ``out`` on Dask (see the module).
 
     Args:
         root: the folder searched for takes (``find_takes``).
         out: the results' folder: ``out/<take>/`` per take, and ``out/batch.csv``.
-        options: ``tracker.run.RunOptions`` of every take (default: ``tracker track``'s).
+        options: ``tracker.run.RunOptions`` of every take (default: ``tracker track``'s, with
+            one evidence thread, ``workers=1``: one take per core; docs/batch.md).
         frames: track only the first ``frames`` frames of each take.
         scheduler: address or scheduler file of an existing Dask cluster; None: a
             ``LocalCluster`` of ``n_workers`` processes (default one per core).
         client: an existing ``distributed.Client`` instead (e.g. of a dask-jobqueue cluster).
         retries: how many times a failed take (or chunk) is sent again before it is marked failed.
         chunk: track takes longer than this many frames in chunks, in parallel, stitched
-            (``tracker.chunks``; image-folder takes only).
+            (``tracker.chunks``; a video take's chunks get their frames as PNG files).
         overlap: frames each chunk tracks into the next (default ``tracker.chunks.OVERLAP``).
         progress: progress bars on a terminal.
         wait_s: how long to wait for a first worker, seconds.
+        one_thread: run OpenCV and the BLAS on one thread in each task (``tracker.threads``),
+            right when a worker has one core per take; False: they keep one thread per core
+            (a worker given several cores for one take). The results are the same either way.
 
     Raises:
         TrackerError: Dask is not installed, no worker joined, or a worker cannot reach a
@@ -344,7 +230,7 @@ def run_batch(
 
     overlap = OVERLAP if overlap is None else overlap
     t0 = time.perf_counter()
-    options = options or RunOptions()
+    options = options or RunOptions(workers=1)
     root, out = Path(root).resolve(), Path(out).resolve()
     jobs = find_takes(root, out)
     if not jobs:
@@ -380,46 +266,59 @@ def run_batch(
         attempts: dict[tuple[str, int | None], int] = {}
         pending: dict = {}
         plans: dict = {}  # chunked takes: their ChunkPlan
+        waiting: deque = deque()  # (job, chunk index or None), not sent yet
+        queue = distributed.as_completed()
 
-        def submit(job: TakeJob, index: int | None = None, after=None):
+        def submit(job: TakeJob, index: int | None = None) -> None:
             attempts[job.name, index] = attempts.get((job.name, index), 0) + 1
             if index is None:
-                future = client.submit(run_take_task, job, options, frames, pure=False)
+                future = client.submit(run_take_task, job, options, frames, one_thread, pure=False)
             else:
                 plan = plans[job.name]
                 future = client.submit(run_chunk_task, job, index, plan.spans[index], options,
-                                       plan.body_urdf(job, index), after, pure=False)  # fmt: skip
+                                       plan.body_urdf(job, index), None, one_thread, pure=False)  # fmt: skip
             pending[future] = (job, index)
-            return future
+            queue.add(future)
 
-        first = []
+        def send_waiting() -> None:
+            # One task per worker thread, the next sent when one finishes: Dask would hand out
+            # every task at once, two per single-threaded worker, so that a worker could get two
+            # long takes while another ran two short ones (docs/batch.md, "What limits").
+            while waiting and len(pending) < _worker_threads(client):
+                job, index = waiting.popleft()
+                if job.name not in rows:  # not a chunk of a take that already failed
+                    submit(job, index)
+
         for job in runnable:
             plan = _plan(job, chunk, overlap, frames) if chunk else None
             if isinstance(plan, dict):  # the take cannot be planned: failed
                 rows[job.name] = plan
             elif plan is None:
-                first.append(submit(job))
+                waiting.append((job, None))
             elif plan.finished:
                 rows[job.name] = _finished_row(job)
             else:
                 plans[job.name] = plan
-                head = submit(job, 0)
-                first += [head] + [
-                    submit(job, k, head if plan.auto else None) for k in range(1, len(plan.spans))
-                ]
+                # an automatic start's later chunks need chunk 0's body: sent once it is done
+                waiting.extend((job, k) for k in (range(1) if plan.auto else range(len(plan.spans))))
         bars.takes.update(len(rows))
-        queue = distributed.as_completed(first)
+        send_waiting()
         for future in queue:
             job, index = pending.pop(future)
             if job.name in rows:  # a chunk of a take that already failed
+                send_waiting()
                 continue
             try:
                 row = future.result()
             except Exception as exc:  # the task itself was lost (a worker died, ...)
                 row = {"status": "error", "error": _one_line(exc), "time_s": 0.0}
             if row["status"] == "error" and attempts[job.name, index] <= retries:
-                queue.add(submit(job, index))
+                waiting.appendleft((job, index))
+                send_waiting()
                 continue
+            if index == 0 and row["status"] != "error" and plans[job.name].auto:
+                waiting.extendleft((job, k) for k in reversed(range(1, len(plans[job.name].spans))))
+            send_waiting()
             if index is not None:
                 plan = plans[job.name]
                 if row["status"] == "error":
@@ -450,6 +349,12 @@ def run_batch(
     ordered = tuple(rows[j.name] for j in jobs)
     write_batch_csv(csv_path, ordered)
     return BatchReport(ordered, csv_path, time.perf_counter() - t0, n_workers_seen, tuple(notes))
+
+
+def _worker_threads(client) -> int:
+    """The threads of the cluster's workers now (at least 1: tasks wait for a worker)."""
+    workers = client.scheduler_info().get("workers", {})
+    return max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
 
 
 def _plan(job: TakeJob, chunk: int, overlap: int, frames: int | None):
