@@ -282,6 +282,8 @@ def test_cameras_option_tracks_with_the_named_cameras_only(small_take, tmp_path)
                    options=RunOptions(cameras=("cam0", "cam9")))  # fmt: skip
     with pytest.raises(OptionError, match="two or more different camera names"):
         open_take(small_take, cameras=("cam0",))
+    with pytest.raises(OptionError, match="RunOptions.cameras must be a sequence of camera names"):
+        RunOptions(cameras="cam0,cam1")
     with pytest.raises(OptionError, match="RunOptions.subject_near must be three finite numbers"):
         RunOptions(subject_near=(0.0, 1.0))
 

@@ -113,6 +113,8 @@ class RunOptions:
                 )
             object.__setattr__(self, "subject_near", point)
         if self.cameras is not None:
+            if isinstance(self.cameras, str):
+                raise OptionError("RunOptions.cameras", "a sequence of camera names", self.cameras)
             object.__setattr__(self, "cameras", tuple(str(c) for c in self.cameras))
         if self.calibrate not in ("auto", "on", "off"):
             raise OptionError("RunOptions.calibrate", "'auto', 'on' or 'off'", self.calibrate)
