@@ -1,0 +1,114 @@
+"""The next frame's evidence built beside the current fit (``tracker.evidence.ahead``): the same
+computation serial, threaded and across --resume, and the look-ahead used only where it holds
+the loop's box."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tracker.body import Body
+from tracker.evidence.ahead import EvidenceAhead, grow_box, holds
+from tracker.evidence.builder import EvidenceBuilder, EvidenceOptions
+from tracker.io.take import open_take
+from tracker.run import RunOptions, track_take
+from tracker.synth.clip import synthesise_take
+from tracker.tracking import Tracker
+
+FRAMES = 8
+
+
+@pytest.fixture(scope="module")
+def walk_take(tmp_path_factory) -> Path:
+    """An 8-frame walk, 3 cameras 160x120, with background frames and its truth as init.trc."""
+    take = tmp_path_factory.mktemp("ahead") / "walk"
+    synthesise_take("walk", take, cameras=3, size=(160, 120), frames=FRAMES, seed=4)
+    shutil.copy(take / "truth.trc", take / "init.trc")
+    return take
+
+
+#: A narrow margin and no growth: the regions' borders then show in the fit, so a look-ahead
+#: region that depended on the thread timing (or a resume that lost it) would change q.csv.
+NARROW = EvidenceOptions(margin=4.0, grow_steps=0)
+
+
+def _run(take, out, workers, look_ahead=True, frames=None, resume=False, evidence=NARROW) -> bytes:
+    options = RunOptions(workers=workers, silhouettes="background", look_ahead=look_ahead, evidence=evidence)
+    init = None if resume else take / "init.trc"
+    track_take(take, out, init_trc=init, options=options, frames=frames, resume=resume)
+    return (out / "q.csv").read_bytes()
+
+
+def test_look_ahead_evidence_gives_the_same_q_csv_serial_threaded_and_resumed(walk_take, tmp_path):
+    serial = _run(walk_take, tmp_path / "serial", workers=1)
+    threaded = _run(walk_take, tmp_path / "threaded", workers=2)
+    assert serial == threaded
+    assert serial.count(b"\n") == FRAMES + 1  # header and every frame
+    _run(walk_take, tmp_path / "resumed", workers=2, frames=4)
+    assert _run(walk_take, tmp_path / "resumed", workers=2, resume=True) == threaded
+    # the look-ahead's regions do show: without it the result differs
+    assert _run(walk_take, tmp_path / "plain", workers=2, look_ahead=False) != threaded
+
+
+def test_look_ahead_evidence_tracks_like_the_plain_path(walk_take, tmp_path):
+    """Its regions are larger (the two-frame prediction, grown by ``pad``) but hold the plain
+    path's: the fitted poses agree to well under a millimetre-sized change of q."""
+    from tracker.io.qcsv import read_q_csv
+
+    _run(walk_take, tmp_path / "ahead", workers=2, evidence=EvidenceOptions())
+    _run(walk_take, tmp_path / "plain", workers=2, look_ahead=False, evidence=EvidenceOptions())
+    _, q_ahead, _ = read_q_csv(tmp_path / "ahead" / "q.csv")
+    _, q_plain, _ = read_q_csv(tmp_path / "plain" / "q.csv")
+    assert q_ahead.shape == q_plain.shape == (FRAMES, Body.from_urdf().nq)
+    assert np.abs(q_ahead - q_plain).max() < 1e-3  # rad or m
+
+
+def test_look_ahead_is_used_where_it_holds_the_box_and_rebuilt_where_not(walk_take):
+    with open_take(walk_take) as opened:
+        frames, rig = opened.frames, opened.rig
+        images = frames.read(1)
+        builder = EvidenceBuilder.from_take(frames, use_masks=False)
+    from tracker.ik import initial_pose_from_trc
+
+    body, q0 = initial_pose_from_trc(Body.from_urdf(), walk_take / "init.trc")
+    boxes = Tracker(body, rig, q0).predicted_boxes(q0)
+    first, second, *rest = rig.names
+    moved = dict(boxes)
+    x0, y0, x1, y1 = boxes[second]
+    moved[second] = (x0 + 30, y0, x1 + 30, y1)  # outside its look-ahead box grown by pad
+    for threaded in (False, True):
+        ahead = EvidenceAhead(builder, pad=5.0, threaded=threaded)
+        ahead.start(1, lambda: (images, None), boxes)
+        out = ahead.frame(1, images, moved)
+        assert list(out) == list(images)
+        assert ahead.views == len(rig) and ahead.rebuilt == 1
+        plain = builder.frame(images, moved, skip_unboxed=True)
+        assert out[second].roi == plain[second].roi  # rebuilt around the loop's box
+        a, b = out[first].roi, plain[first].roi  # the look-ahead's region holds the plain one
+        assert holds((a.x0, a.y0, a.x1, a.y1), (b.x0, b.y0, b.x1, b.y1))
+        assert (a.x1 - a.x0) * (a.y1 - a.y0) > (b.x1 - b.x0) * (b.y1 - b.y0)
+        ahead.close()
+
+
+def test_a_look_ahead_for_another_frame_is_not_used(walk_take):
+    with open_take(walk_take) as opened:
+        frames = opened.frames
+        images = frames.read(2)
+        builder = EvidenceBuilder.from_take(frames, use_masks=False)
+    boxes = {n: (40.0, 10.0, 120.0, 110.0) for n in images}
+    ahead = EvidenceAhead(builder, threaded=True)
+    ahead.start(1, lambda: (images, None), boxes)
+    ahead.frame(2, images, boxes)
+    assert ahead.views == 0  # built afresh
+    ahead.close()
+
+
+def test_box_helpers():
+    assert grow_box((1.0, 2.0, 3.0, 4.0), 2.0) == (-1.0, 0.0, 5.0, 6.0)
+    assert grow_box(None, 2.0) is None
+    assert holds((0, 0, 10, 10), (1, 1, 9, 10))
+    assert not holds((0, 0, 10, 10), (1, 1, 11, 9))
+    assert not holds(None, (1, 1, 2, 2))
