@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import threading
 import time
 import warnings
 from collections.abc import Callable
@@ -20,6 +21,7 @@ import numpy as np
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.errors import OptionError, TrackingError
+from tracker.evidence.ahead import EvidenceAhead
 from tracker.evidence.builder import Evidence, EvidenceBuilder, EvidenceOptions
 from tracker.evidence.roi import Roi
 from tracker.ik.start import initial_pose_from_trc
@@ -76,12 +78,20 @@ class RunOptions:
             it skips the person detector, the largest cost of a frame on real video. Its
             detections depend on the ones before, so a ``--resume``d run differs (slightly)
             from an unbroken one; False: every detection independent, and resuming exact.
-        look_ahead: with the segmenter, detect frame i + 1 beside frame i's fit, around the
-            prediction two frames ahead (``SegmenterEvidence.lookahead``; the same results
-            with 1 or 2 workers and across --resume). Off by default: on the real Pose2Sim take
-            on a quiet 2-core machine it is slower (4.7-4.8 fps in the frame loop against
-            6.0-6.5 without: the look-ahead's detections compete with the frame's own for the
-            two cores, and the fit it overlaps is only ~20 ms).
+        look_ahead: start frame i + 1's silhouettes beside frame i's fit, around the
+            prediction two frames ahead made before that fit; the same results with 1 or 2
+            workers and across --resume. With the segmenter, its detections
+            (``SegmenterEvidence.lookahead``); with masks or background subtraction, the
+            whole evidence (``tracker.evidence.ahead``; a view whose box the look-ahead
+            region does not hold is built again). Off by default: on a quiet 2-core machine
+            it is not faster. Segmenter, real Pose2Sim take: 4.7-4.8 fps in the frame loop
+            against 6.0-6.5 without (the look-ahead's detections compete with the frame's own
+            for the two cores). Background subtraction, 6 x 640x480 from memory
+            (bench_tracking --stages numba --look-ahead both, same run): walk 48.3 against
+            50.9 fps, run 22.1/24.2, kick 31.8/34.1, punch 31.7/31.5, dance_a 39.8/44.2: the
+            plain path already keeps both cores busy (two evidence threads and OpenCV's
+            own), and beside the evidence thread the Python-bound fit is ~3 ms slower (the
+            GIL). MPJPE within 0.15 mm of without on every clip (docs/results.md).
     """
 
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
@@ -392,6 +402,9 @@ def _track(
         )
     use_masks = source == "masks"
     reader = FramePrefetcher(take, use_masks=use_masks)
+    ahead = None
+    if source != "segmenter" and options.look_ahead:
+        ahead = EvidenceAhead(builder, threaded=options.workers > 1)
     backup = out_dir / ".resume"
     writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, rate)
     start = 0
@@ -401,15 +414,23 @@ def _track(
     accepted: dict = {}
 
     def look_ahead(j: int) -> None:
-        """The segmenter's detections of frame j, started now around the prediction two frames
-        ahead (``SegmenterEvidence.lookahead``)."""
+        """Frame j's segmenter detections (``SegmenterEvidence.lookahead``) or evidence
+        (``EvidenceAhead``), started now around the prediction two frames ahead."""
         q2 = tracker.predict(steps=2)
 
         def images():
             frame_images, _, bad = reader.peek(j)
             return {n: im for n, im in frame_images.items() if n not in bad}
 
-        builder.lookahead(j, images, tracker.predicted_boxes(q2), _predicted_keypoints(tracker, rig, q2))
+        def inputs():
+            frame_images, masks, bad = reader.peek(j)
+            good = {n: im for n, im in frame_images.items() if n not in bad}
+            return good, masks and {n: m for n, m in masks.items() if n not in bad}
+
+        if ahead is not None:
+            ahead.start(j, inputs, tracker.predicted_boxes(q2))
+        else:
+            builder.lookahead(j, images, tracker.predicted_boxes(q2), _predicted_keypoints(tracker, rig, q2))
 
     try:
         if done is not None:
@@ -417,7 +438,7 @@ def _track(
             start = min(len(frames_done), n_total)
             for i in range(start):
                 writer.write(int(frames_done[i]), qs[i], body.keypoints(qs[i]), row_values(rows[i]))
-            if source == "segmenter" and options.look_ahead and 0 < start < n_total:
+            if options.look_ahead and 0 < start < n_total:
                 # the look-ahead detections of frame `start`, as the unbroken run made them
                 # at frame start - 1 (from the state after start - 2): --resume stays exact
                 tracker.restore(qs[: start - 1], writer.records[: start - 1])
@@ -442,6 +463,10 @@ def _track(
                 evidence = builder.frame(good, boxes, predicted, index=i)
                 if options.look_ahead and boxes and i + 1 < n_total:
                     look_ahead(i + 1)  # runs beside this frame's fit
+            elif ahead is not None:  # the look-ahead's evidence where it holds the boxes
+                evidence = ahead.frame(i, good, boxes, kept_masks)
+                if boxes and i + 1 < n_total:
+                    look_ahead(i + 1)  # built beside this frame's fit
             else:  # tracking.EvidenceFn: boxes None = no prediction, every camera's whole image
                 evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=True)
             for name in bad:
@@ -486,6 +511,8 @@ def _track(
         summary = _summary(writer, time.perf_counter() - wall0, take_dir, rig, start)
         writer.write_summary(summary)
     finally:
+        if ahead is not None:
+            ahead.close()
         reader.close()
         writer.close()
         builder.close()
@@ -565,24 +592,31 @@ class FramePrefetcher:
         self.use_masks = use_masks and any(take.has_masks(n) for n in take.cameras)
         self._pool = ThreadPoolExecutor(1)
         self._pending: dict[int, Future] = {}
+        self._got = -1  # the last frame ``get`` returned
+        self._lock = threading.Lock()  # peek may run in a look-ahead thread
 
     def _read(self, i: int):
         return self.take.read_available(i, masks=self.use_masks)
 
     def peek(self, i: int):
         """(images, masks or None, problems) of frame i, which stays to be ``get``; it is read
-        now unless it is being read already."""
-        if i not in self._pending:
-            self._pending[i] = self._pool.submit(self._read, i)
-        result = self._pending[i].result()
+        now unless it is being read already (a frame ``get`` has returned already is read
+        again, and not kept)."""
+        with self._lock:
+            future = self._pending.get(i)
+            if future is None and i > self._got:
+                future = self._pending[i] = self._pool.submit(self._read, i)
+        result = future.result() if future is not None else self._read(i)
         return result.images, result.masks, result.problems
 
     def get(self, i: int, next_index: int | None = None):
         """(images, masks or None, problems) of frame i; starts reading ``next_index``."""
-        future = self._pending.pop(i, None)
+        with self._lock:
+            future = self._pending.pop(i, None)
+            self._got = max(self._got, i)
+            if next_index is not None and next_index not in self._pending:
+                self._pending[next_index] = self._pool.submit(self._read, next_index)
         result = future.result() if future is not None else self._read(i)
-        if next_index is not None and next_index not in self._pending:
-            self._pending[next_index] = self._pool.submit(self._read, next_index)
         return result.images, result.masks, result.problems
 
     def close(self) -> None:
