@@ -17,7 +17,9 @@ under the same limit (threadpoolctl, of the dev extra): scipy's ratio moves seve
 ``--stages numba numpy`` prints instead, per clip and contour backend (measured in turn on the
 same frames in memory), the median per-frame time of each stage: evidence, contours (every
 ``extremal_contours`` call of the fit), the rest of the fit (sampling, normal equations, steps)
-and the lost-limb search (per call).
+and the lost-limb search (per call). ``--look-ahead both`` runs each clip without and then with
+frame i + 1's evidence built beside frame i's fit (``tracker.evidence.ahead``), in the same run
+(``on``: with it only, in every table).
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ import pinocchio as pin
 from tracker.body import Body
 from tracker.contours import extremal_contours
 from tracker.evaluation import evaluate_run
+from tracker.evidence.ahead import EvidenceAhead, ahead_evidence_fn
 from tracker.evidence.builder import EvidenceBuilder, EvidenceOptions
 from tracker.io.qcsv import read_q_csv
 from tracker.io.results import read_results
@@ -76,7 +79,13 @@ def clip_path(name: str) -> Path:
 
 
 def track(
-    take: Path, out: Path, sliding: bool = True, subpixel: bool = True, limbs: bool = True, image_scale=1.0
+    take: Path,
+    out: Path,
+    sliding: bool = True,
+    subpixel: bool = True,
+    limbs: bool = True,
+    image_scale=1.0,
+    look_ahead: bool = False,
 ) -> dict:
     tracker = TrackerOptions(solver=SolverOptions(sliding=sliding))
     if not limbs:
@@ -87,6 +96,7 @@ def track(
         use_masks=False,
         workers=2,
         image_scale=image_scale,
+        look_ahead=look_ahead,
     )
     summary = track_take(take, out, init_trc=take / "truth.trc", options=options)
     ev = evaluate_run(read_results(out), read_trc(take / "truth.trc"), read_q_csv(take / "truth_q.csv"))
@@ -96,10 +106,13 @@ def track(
                 it_median=float(np.median(its)), it_mean=float(np.mean(its)), max_frame_mm=float(ev.per_frame_mm.max()))  # fmt: skip
 
 
-def track_in_memory(take: Path, sliding: bool = True, image_scale: float = 1.0) -> dict:
+def track_in_memory(
+    take: Path, sliding: bool = True, image_scale: float = 1.0, look_ahead: bool = False
+) -> dict:
     """fps of the tracker on frames already decoded in memory (as from a live camera driver):
     evidence (silhouettes, edges, chamfer maps) + fit, without PNG decoding (nor, at a reduced
-    image scale, the resizing, which a camera driver's binning would do)."""
+    image scale, the resizing, which a camera driver's binning would do); ``look_ahead``: frame
+    i + 1's evidence built beside frame i's fit (``tracker.evidence.ahead``)."""
     from tracker.ik import initial_pose_from_trc
     from tracker.tracking import Tracker
 
@@ -109,11 +122,16 @@ def track_in_memory(take: Path, sliding: bool = True, image_scale: float = 1.0) 
     builder = EvidenceBuilder.from_take(tf, use_masks=False, workers=2)
     body, q0 = initial_pose_from_trc(Body.from_urdf(), take / "truth.trc")
     tracker = Tracker(body, rig, q0, TrackerOptions(solver=SolverOptions(sliding=sliding)))
+    ahead = EvidenceAhead(builder) if look_ahead else None
+    if ahead is not None:
+        evidence_fn = ahead_evidence_fn(tracker, ahead, lambda i: (frames[i], None), len(frames))
+    else:
+        evidence_fn = lambda i, boxes: builder.frame(frames[i], boxes, skip_unboxed=True)  # noqa: E731
     t0 = time.perf_counter()
-    outcomes = tracker.run(
-        range(len(frames)), lambda i, boxes: builder.frame(frames[i], boxes, skip_unboxed=True)
-    )
+    outcomes = tracker.run(range(len(frames)), evidence_fn)
     wall = time.perf_counter() - t0
+    if ahead is not None:
+        ahead.close()
     builder.close()
     tf.close()
     ev_ms = 1e3 * float(np.median([o.evidence_s for o in outcomes]))
@@ -128,12 +146,14 @@ def stages_in_memory(
     solver: SolverOptions | None = None,
     length: int | None = None,
     on_frame=None,
+    look_ahead: bool = False,
 ) -> dict:
     """Per-frame stage times (ms, medians) of the tracker on frames in memory with one contour
     backend: the fit's ``extremal_contours`` calls and the lost-limb searches are timed by
     wrapping them (the wrappers cost ~1 us a call). ``length``: frames tracked, the take played
     forward and backward as often as needed (default: once through); ``on_frame(i)`` is called
-    after each."""
+    after each; ``look_ahead``: frame i + 1's evidence built beside frame i's fit
+    (``tracker.evidence.ahead``; "evidence" is then the wait for it plus any rebuild)."""
     import tracker.solver
     import tracker.tracking
     from tracker.ik import initial_pose_from_trc
@@ -167,15 +187,21 @@ def stages_in_memory(
     builder = EvidenceBuilder.from_take(tf, use_masks=False, workers=2)
     body, q0 = initial_pose_from_trc(Body.from_urdf(), take / "truth.trc")
     per_frame, qs = [], []
+    ahead = None
     tracker.solver.extremal_contours, tracker.tracking.search_limbs = timed_contours, timed_search
     saved = os.environ.get("TRACKER_CONTOURS")
     os.environ["TRACKER_CONTOURS"] = backend  # every contour call of the tracker, not only the fit's
     try:
         trk = Tracker(body, rig, q0, TrackerOptions(solver=solver or SolverOptions()))
+        ahead = EvidenceAhead(builder) if look_ahead else None
+        if ahead is not None:
+            evidence_fn = ahead_evidence_fn(trk, ahead, lambda k: (frames[order[k]], None), len(order))
+        else:
+            evidence_fn = lambda k, boxes: builder.frame(frames[order[k]], boxes, skip_unboxed=True)  # noqa: E731
         t0 = time.perf_counter()
-        for k, i in enumerate(order):
+        for k in range(len(order)):
             clock["contours"], clock["search"] = 0.0, 0.0
-            (o,) = trk.run([k], lambda _, boxes, i=i: builder.frame(frames[i], boxes, skip_unboxed=True))
+            (o,) = trk.run([k], evidence_fn)
             per_frame.append((o.evidence_s, o.fit_s, clock["contours"], clock["search"]))
             qs.append(o.q)
             if on_frame is not None:
@@ -187,13 +213,15 @@ def stages_in_memory(
         else:
             os.environ["TRACKER_CONTOURS"] = saved
         tracker.solver.extremal_contours, tracker.tracking.search_limbs = contours, search
+        if ahead is not None:
+            ahead.close()
         builder.close()
         tf.close()
     ev, fit, con, sea = (1e3 * np.array(v) for v in zip(*per_frame, strict=True))
     return {"fps": len(order) / wall, "evidence_ms": float(np.median(ev)), "fit_ms": float(np.median(fit)),
             "contours_ms": float(np.median(con)), "solve_ms": float(np.median(fit - con - sea)),
             "searches": len(clock["searches"]), "search_ms": 1e3 * float(np.median(clock["searches"] or [np.nan])),
-            "q": np.array(qs)}  # fmt: skip
+            "q": np.array(qs), "rebuilt": f"{ahead.rebuilt}/{ahead.views}" if ahead is not None else ""}  # fmt: skip
 
 
 def scipy_baseline(take: Path, frames: list[int]) -> dict:
@@ -266,6 +294,9 @@ def main() -> None:
     parser.add_argument("--out", default="bench_out/tracking")
     parser.add_argument("--stages", nargs="+", choices=("numba", "numpy"), default=None,
                         help="only the per-stage times with these contour backends (frames in memory)")  # fmt: skip
+    parser.add_argument("--look-ahead", choices=("off", "on", "both"), default="off",
+                        help="build frame i + 1's evidence beside frame i's fit (tracker.evidence.ahead); "
+                             "both: without and with, in turn, in the same run")  # fmt: skip
     args = parser.parse_args()
     w, h = (int(v) for v in args.size.split("x"))
     root = Path(args.out)
@@ -295,9 +326,13 @@ def main() -> None:
             noise=args.noise,
             seed=1,
         )
-        on = track(take, root / clip / "sliding", sliding=True)
-        off = track(take, root / clip / "no_sliding", sliding=False)
-        on["memory"] = track_in_memory(take)
+        ahead = args.look_ahead == "on"
+        on = track(take, root / clip / "sliding", sliding=True, look_ahead=ahead)
+        off = track(take, root / clip / "no_sliding", sliding=False, look_ahead=ahead)
+        on["memory"] = track_in_memory(take, look_ahead=ahead)
+        if args.look_ahead == "both":
+            on["ahead"] = track(take, root / clip / "look_ahead", look_ahead=True)
+            on["ahead"]["memory"] = track_in_memory(take, look_ahead=True)
         on["paper_map"] = track(take, root / clip / "paper_map", subpixel=False)
         on["no_limbs"] = track(take, root / clip / "no_limb_search", limbs=False)
         on["paper_no_limbs"] = track(
@@ -333,6 +368,15 @@ def main() -> None:
     for clip, on, _ in rows:
         m = on["memory"]
         print(f"{clip:<8} {m['fps']:6.1f} {m['evidence_ms']:11.1f} {m['fit_ms']:7.1f}")
+    if args.look_ahead == "both":
+        print()
+        print("look-ahead (frame i + 1's evidence beside frame i's fit) against without, same run:")
+        print(f"{'clip':<8} {'MPJPE mm':>8} {'ahead':>6} {'max mm':>7} {'ahead':>6} {'lost':>4} {'ahead':>5} "
+              f"{'fps mem':>7} {'ahead':>6}")  # fmt: skip
+        for clip, on, _ in rows:
+            a = on["ahead"]
+            print(f"{clip:<8} {on['mpjpe']:8.2f} {a['mpjpe']:6.2f} {on['max_frame_mm']:7.1f} {a['max_frame_mm']:6.1f} "
+                  f"{on['lost']:4d} {a['lost']:5d} {on['memory']['fps']:7.1f} {a['memory']['fps']:6.1f}")  # fmt: skip
     if baseline:
         print()
         print(f"{'clip':<8} {'BLAS thr':>8} {'start mm':>8} {'ours ms':>8} {'ours mm':>8} {'scipy ms':>9} {'scipy mm':>9} "
@@ -371,22 +415,26 @@ def stage_table(args, root: Path, size: tuple[int, int]) -> None:
     """The ``--stages`` table: per clip, each backend in turn on the same take."""
     print(f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}; per frame medians, ms; "
           "search: per call; contour backends in turn on the same frames in memory")  # fmt: skip
-    print(f"{'clip':<8} {'backend':<7} {'fps':>6} {'evidence':>8} {'fit':>6} {'contours':>8} {'solve':>6} "
-          f"{'searches':>8} {'search':>7}")  # fmt: skip
+    print(f"{'clip':<8} {'backend':<13} {'fps':>6} {'evidence':>8} {'fit':>6} {'contours':>8} {'solve':>6} "
+          f"{'searches':>8} {'search':>7} {'rebuilt':>9}")  # fmt: skip
     for clip in args.clips:
         take = root / clip / "take"
         synthesise_take(clip_path(clip), take, cameras=args.cameras, size=size, frames=args.frames,
                         noise=args.noise, seed=1)  # fmt: skip
         results = {}
+        modes = {"off": (False,), "on": (True,), "both": (False, True)}[args.look_ahead]
         for backend in args.stages:
             stages_in_memory(take, backend, length=2)  # warm-up: compiled kernels loaded from the cache
-            r = results[backend] = stages_in_memory(take, backend)
-            print(f"{clip:<8} {backend:<7} {r['fps']:6.1f} {r['evidence_ms']:8.1f} {r['fit_ms']:6.1f} "
-                  f"{r['contours_ms']:8.1f} {r['solve_ms']:6.1f} {r['searches']:8d} {r['search_ms']:7.0f}")  # fmt: skip
+            for ahead in modes:
+                r = results[backend, ahead] = stages_in_memory(take, backend, look_ahead=ahead)
+                label = backend + ("+ahead" if ahead else "")
+                print(f"{clip:<8} {label:<13} {r['fps']:6.1f} {r['evidence_ms']:8.1f} {r['fit_ms']:6.1f} "
+                      f"{r['contours_ms']:8.1f} {r['solve_ms']:6.1f} {r['searches']:8d} {r['search_ms']:7.0f} "
+                      f"{r['rebuilt']:>9}")  # fmt: skip
         if len(results) > 1:
             qs = [r["q"] for r in results.values()]
             print(
-                f"{clip:<8} q of every frame, max abs difference between backends: {np.abs(qs[0] - qs[1]).max():.1e}"
+                f"{clip:<8} q of every frame, max abs difference between runs: {np.abs(qs[0] - qs[1]).max():.1e}"
             )
     print(f"load average after {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
