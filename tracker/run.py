@@ -604,19 +604,21 @@ class FramePrefetcher:
         again, and not kept)."""
         with self._lock:
             future = self._pending.get(i)
-            if future is None and i > self._got:
-                future = self._pending[i] = self._pool.submit(self._read, i)
-        result = future.result() if future is not None else self._read(i)
+            if future is None:  # every read in the one reading thread: decoders are not thread-safe
+                future = self._pool.submit(self._read, i)
+                if i > self._got:
+                    self._pending[i] = future
+        result = future.result()
         return result.images, result.masks, result.problems
 
     def get(self, i: int, next_index: int | None = None):
         """(images, masks or None, problems) of frame i; starts reading ``next_index``."""
         with self._lock:
-            future = self._pending.pop(i, None)
+            future = self._pending.pop(i, None) or self._pool.submit(self._read, i)
             self._got = max(self._got, i)
             if next_index is not None and next_index not in self._pending:
                 self._pending[next_index] = self._pool.submit(self._read, next_index)
-        result = future.result() if future is not None else self._read(i)
+        result = future.result()
         return result.images, result.masks, result.problems
 
     def close(self) -> None:
