@@ -1,7 +1,8 @@
 """Track a whole take folder into a result folder (what ``tracker track`` runs).
 
 The result folder also keeps ``body.urdf`` (the subject-scaled body the run used) and
-``calibration.toml``, so that a result can be viewed, exported or resumed on its own.
+``calibration.toml``, so that a result can be viewed, exported or resumed on its own. The
+settings are ``tracker.run_options.RunOptions`` (also importable from here).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import time
 import warnings
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,175 +23,17 @@ from tracker.body import Body
 from tracker.camera import Rig
 from tracker.errors import OptionError, TrackingError
 from tracker.evidence.ahead import EvidenceAhead
-from tracker.evidence.builder import Evidence, EvidenceBuilder, EvidenceOptions
+from tracker.evidence.builder import Evidence, EvidenceBuilder
 from tracker.evidence.roi import Roi
 from tracker.ik.start import initial_pose_from_trc
 from tracker.io.frames import TakeFrames
 from tracker.io.qcsv import read_q_csv
 from tracker.io.results import ResultWriter, read_resumable, row_values
 from tracker.io.take import open_take
+from tracker.run_options import SILHOUETTE_SOURCES, RunOptions, options_dict, silhouette_source  # noqa: F401 - re-exported
 from tracker.segmenter_loop import predicted_keypoints as _predicted_keypoints
 from tracker.segmenter_loop import segmenter_models, tracker_options_for
-from tracker.tracking import FrameOutcome, Tracker, TrackerOptions, summarise
-
-
-@dataclass(frozen=True)
-class RunOptions:
-    """Settings of a tracking run.
-
-    Attributes:
-        tracker: frame loop and solver settings.
-        evidence: image evidence settings.
-        scale: scale the body's segments to the subject from the init TRC (IK) first.
-        workers: threads building the cameras' evidence in parallel (the result does not depend
-            on it).
-        use_masks: use the take's masks/ when present; False: background subtraction always.
-        image_scale: process the images at this fraction of their resolution (the cameras are
-            scaled to match, ``Rig.scaled``); "auto": the largest of 1, 1/2, 1/3, ... that
-            brings every image to at most ``tracker.io.take.AUTO_MAX_HEIGHT`` rows, which
-            keeps HD takes near the cost of VGA ones (``tracker.io.take.resolve_image_scale``).
-        rate: the take's frame rate, Hz (``--rate``), for a take that states none or whose
-            videos state a wrong one; None: take.json's, else the videos' own
-            (``tracker.io.take.Take.frame_rate``; run.json records the rate used and its source).
-        calibrate: fit the subject's shape (``tracker.calibrate_take``) before tracking: "on",
-            "off", or "auto" (the default): only for the automatic start, where no TRC or q.csv
-            gives the pose. On the real Pose2Sim take it fits the girth the default body lacks
-            (silhouette disagreement 0.177 -> 0.112, keypoints 20.7 -> 17.7 px from the
-            detector's, flagged frames 8 -> 0) for ~20 s once (docs/results.md). Not with a
-            TRC: there the gain depends on the renderer, and every TRC-initialised result
-            would change.
-        calibrate_taper: the calibration fits the limb cones' taper too
-            (``CalibrationOptions.taper``). Off by default: on the real Pose2Sim take it
-            flags 3 frames against 0 without, for the same keypoint distance (docs/results.md).
-        cameras: track with these cameras of the calibration only (``--cameras``; at least
-            two); None: every camera. The left-out cameras' frames are not read.
-        subject_near: (x, y, z) world point, metres (``--subject-near``): the automatic start
-            tracks the person whose pelvis is nearest it in the first frame; None: the person
-            nearest where the cameras aim (``tracker.triangulation``).
-        landmarks: the automatic start places the detector's landmarks on the body
-            (``tracker.landmarks``; saved in body.urdf), which the keypoint term then fits.
-            Off by default: on the real Pose2Sim take they change nothing measurable (a
-            held-out camera's keypoints 19-33 px away with them and without; disagreement
-            0.128 against 0.116), and on the synthetic take made to look like real video
-            the limbs were 56 against 40 mm off with them (docs/results.md).
-        segmenter_video: with the segmenter, one model per camera in MediaPipe's video mode
-            makes each view's first detection of a frame (``SegmenterEvidence.trackers``):
-            it skips the person detector, the largest cost of a frame on real video. Its
-            detections depend on the ones before, so a ``--resume``d run differs (slightly)
-            from an unbroken one; False: every detection independent, and resuming exact.
-        look_ahead: start frame i + 1's silhouettes beside frame i's fit, around the
-            prediction two frames ahead made before that fit; the same results with 1 or 2
-            workers and across --resume. With the segmenter, its detections
-            (``SegmenterEvidence.lookahead``); with masks or background subtraction, the
-            whole evidence (``tracker.evidence.ahead``; a view whose box the look-ahead
-            region does not hold is built again). Off by default: on a quiet 2-core machine
-            it is not faster. Segmenter, real Pose2Sim take: 4.7-4.8 fps in the frame loop
-            against 6.0-6.5 without (the look-ahead's detections compete with the frame's own
-            for the two cores). Background subtraction, 6 x 640x480 from memory
-            (bench_tracking --stages numba --look-ahead both, same run): walk 48.3 against
-            50.9 fps, run 22.1/24.2, kick 31.8/34.1, punch 31.7/31.5, dance_a 39.8/44.2: the
-            plain path already keeps both cores busy (two evidence threads and OpenCV's
-            own), and beside the evidence thread the Python-bound fit is ~3 ms slower (the
-            GIL). MPJPE within 0.15 mm of without on every clip (docs/results.md).
-    """
-
-    tracker: TrackerOptions = field(default_factory=TrackerOptions)
-    evidence: EvidenceOptions = field(default_factory=EvidenceOptions)
-    scale: bool = True
-    workers: int = 2
-    use_masks: bool = True
-    image_scale: float | str = "auto"
-    silhouettes: str = "auto"
-    start_frames: int = 10
-    rate: float | None = None
-    calibrate: str = "auto"
-    calibrate_taper: bool = False
-    look_ahead: bool = False
-    cameras: tuple[str, ...] | None = None
-    subject_near: tuple[float, float, float] | None = None
-    landmarks: bool = False
-    segmenter_video: bool = True
-
-    def __post_init__(self):
-        if self.subject_near is not None:
-            try:
-                point = tuple(float(v) for v in self.subject_near)
-            except (TypeError, ValueError):
-                point = ()
-            if len(point) != 3 or not np.isfinite(point).all():
-                raise OptionError(
-                    "RunOptions.subject_near", "three finite numbers (x, y, z metres)", self.subject_near
-                )
-            object.__setattr__(self, "subject_near", point)
-        if self.cameras is not None:
-            if isinstance(self.cameras, str):
-                raise OptionError("RunOptions.cameras", "a sequence of camera names", self.cameras)
-            object.__setattr__(self, "cameras", tuple(str(c) for c in self.cameras))
-        if self.calibrate not in ("auto", "on", "off"):
-            raise OptionError("RunOptions.calibrate", "'auto', 'on' or 'off'", self.calibrate)
-        if self.silhouettes not in SILHOUETTE_SOURCES:
-            raise TrackingError(
-                f"silhouettes must be one of {', '.join(SILHOUETTE_SOURCES)}, got {self.silhouettes!r}"
-            )
-        if int(self.start_frames) < 1:
-            raise TrackingError(f"start_frames must be >= 1, got {self.start_frames}")
-        if not (isinstance(self.workers, int) and self.workers >= 1):
-            raise OptionError("RunOptions.workers", "an integer >= 1 (threads)", self.workers)
-        if self.rate is not None and (
-            isinstance(self.rate, bool)
-            or not isinstance(self.rate, (int, float))
-            or not (np.isfinite(self.rate) and self.rate > 0)
-        ):
-            raise OptionError("RunOptions.rate", "a positive number of Hz", self.rate)
-        # image_scale is checked by image_scale_for, against the rig
-
-
-#: Silhouette sources, "auto" first; the others in the order "auto" tries them.
-SILHOUETTE_SOURCES = ("auto", "masks", "background", "segmenter", "temporal")
-
-
-def silhouette_source(take: TakeFrames, setting: str, video: bool, use_masks: bool = True) -> str:
-    """The silhouette source a run uses (``RunOptions.silhouettes``).
-
-    Raises:
-        TrackingError: a forced source the take or the installation lacks (with what to do).
-        SegmenterUnavailable: "segmenter" asked without the ``video`` extra (install command).
-    """
-    from tracker import segmenter
-
-    names = list(take.cameras)
-    has_masks = use_masks and all(take.has_masks(n) for n in names)
-    has_background = all(take.background_frames(n) for n in names)
-    if setting == "masks" and not all(take.has_masks(n) for n in names):
-        lacking = [n for n in names if not take.has_masks(n)]
-        raise TrackingError(f"--silhouettes masks: no masks/ for camera(s) {', '.join(lacking)}")
-    if setting == "background" and not has_background:
-        lacking = [n for n in names if not take.background_frames(n)]
-        raise TrackingError(
-            f"--silhouettes background: no background/ frames for camera(s) {', '.join(lacking)}"
-        )
-    if setting == "segmenter" and not segmenter.available():
-        raise segmenter.SegmenterUnavailable()
-    if setting != "auto":
-        return setting
-    if has_masks:
-        return "masks"
-    if has_background:
-        return "background"
-    if segmenter.available():
-        return "segmenter"
-    if video:
-        warnings.warn(
-            "no masks, no empty-scene frames and no segmenter: silhouettes from a background "
-            "estimated over the take itself, which fails when the scene has no empty frame or "
-            f"other people move; for real video install the segmenter: {segmenter.INSTALL_HINT}",
-            stacklevel=3,
-        )
-    return "temporal"
-
-
-def _options_dict(options: RunOptions) -> dict:
-    return json.loads(json.dumps(asdict(options), default=str))
+from tracker.tracking import FrameOutcome, Tracker, summarise
 
 
 def track_take(
@@ -298,7 +141,7 @@ def track_take(
             (out_dir / "run.json").write_text(
                 json.dumps(
                     {
-                        "options": _options_dict(options),
+                        "options": options_dict(options),
                         "silhouettes": source,
                         "rate": rate.hz,
                         "rate_source": rate.source,
@@ -563,7 +406,7 @@ def _check_resume(out_dir: Path, options: RunOptions) -> None:
     meta = out_dir / "run.json"
     if meta.is_file():
         saved = json.loads(meta.read_text()).get("options", {})
-        now = _options_dict(options)
+        now = options_dict(options)
         diff = sorted(_diff_keys(saved, now))
         if diff:
             warnings.warn(
