@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import pickle
 import platform
 import sys
 import tempfile
@@ -42,7 +41,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_real_video import demo_take, detections, reference  # noqa: E402
+from bench_real_video import cached_detections, demo_take, reference  # noqa: E402
 
 from tracker.body import Body  # noqa: E402
 from tracker.camera import Rig  # noqa: E402
@@ -131,13 +130,7 @@ def main() -> None:
     with open_take(take) as opened:
         rig = opened.rig
     out = Path(args.out or tempfile.mkdtemp(prefix="bench_heldout_"))
-    out.mkdir(parents=True, exist_ok=True)
-    cache = out / f"detections_{args.frames}.pkl"
-    if cache.is_file():  # the detections depend only on the take and the detector
-        found = pickle.loads(cache.read_bytes())
-    else:
-        found = detections(take, rig, args.frames)
-        cache.write_bytes(pickle.dumps(found))
+    found = cached_detections(take, rig, args.frames, out)
     ref4 = reference(rig, found)
     first = next(r for r in ref4 if r is not None)[0]
     hips = [DETECTOR_NAMES.index("RHip"), DETECTOR_NAMES.index("LHip")]

@@ -77,6 +77,18 @@ def detections(take: Path, rig: Rig, frames: int) -> list[dict[str, list[Candida
         src.close()
 
 
+def cached_detections(take: Path, rig: Rig, frames: int, out: Path) -> list[dict[str, list[Candidate]]]:
+    """``detections``, kept in ``out/detections_<frames>.pkl`` (they depend only on the take
+    and the detector, and take minutes)."""
+    out.mkdir(parents=True, exist_ok=True)
+    cache = out / f"detections_{frames}.pkl"
+    if cache.is_file():
+        return pickle.loads(cache.read_bytes())
+    found = detections(take, rig, frames)
+    cache.write_bytes(pickle.dumps(found))
+    return found
+
+
 def reference(rig: Rig, per_frame: list[dict[str, list[Candidate]]], near: np.ndarray | None = None):
     """Per frame: the subject triangulated robustly from the whole-image detections, followed
     through the take as Pose2Sim's tracking does (frame 0: the person nearest where the cameras
@@ -178,12 +190,7 @@ def main() -> None:
         rig = opened.rig
     out = Path(args.out or tempfile.mkdtemp(prefix="bench_real_"))
     t0 = time.perf_counter()
-    cache = out / f"detections_{args.frames}.pkl"
-    if cache.is_file():  # the detections depend only on the take and the detector
-        found = pickle.loads(cache.read_bytes())
-    else:
-        found = detections(take, rig, args.frames)
-        cache.write_bytes(pickle.dumps(found))
+    found = cached_detections(take, rig, args.frames, out)
     ref = reference(rig, found)
     ref_s = time.perf_counter() - t0
     base = (

@@ -117,6 +117,7 @@ class Body:
         #: (K, 3) metres, in each keypoint's frame: where a 2-D detector's keypoint of that name
         #: lies on this subject (``tracker.landmarks``); zero where the URDF places none
         self.landmark_offsets = np.array([desc.landmarks.get(k, (0.0, 0.0, 0.0)) for k in order], float)
+        self._has_landmarks = bool(np.any(self.landmark_offsets))
         self._cone_ids = np.array([c.frame_id for c in self.cones], dtype=int)
         self.cone_params = ConeParams.stack([c.shape for c in self.cones])
         self.joint_names: tuple[str, ...] = tuple(model.names[2:])
@@ -244,6 +245,8 @@ class Body:
     def landmarks(self, q: np.ndarray) -> np.ndarray:
         """The detector's landmarks at q, (K, 3) metres, world: each keypoint moved by its
         ``landmark_offsets`` in its frame (the keypoints themselves where the offset is zero)."""
+        if not self._has_landmarks:
+            return self.keypoints(q)
         pin.framesForwardKinematics(self.model, self.data, q)
         return np.array(
             [
@@ -255,6 +258,8 @@ class Body:
     def landmark_jacobians(self, q: np.ndarray) -> np.ndarray:
         """Jacobians of ``landmarks`` w.r.t. the tangent of q, (K, 3, nv): the keypoint frame's
         LOCAL_WORLD_ALIGNED linear rows minus [R o]x times its angular rows."""
+        if not self._has_landmarks:
+            return self.keypoint_jacobians(q)
         m, d = self.model, self.data
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacements(m, d)
