@@ -147,13 +147,17 @@ def stages_in_memory(
     length: int | None = None,
     on_frame=None,
     look_ahead: bool = False,
+    evidence: EvidenceOptions | None = None,
 ) -> dict:
     """Per-frame stage times (ms, medians) of the tracker on frames in memory with one contour
     backend: the fit's ``extremal_contours`` calls and the lost-limb searches are timed by
     wrapping them (the wrappers cost ~1 us a call). ``length``: frames tracked, the take played
     forward and backward as often as needed (default: once through); ``on_frame(i)`` is called
     after each; ``look_ahead``: frame i + 1's evidence built beside frame i's fit
-    (``tracker.evidence.ahead``; "evidence" is then the wait for it plus any rebuild)."""
+    (``tracker.evidence.ahead``; "evidence" is then the wait for it plus any rebuild);
+    ``evidence``: the evidence settings (default ``EvidenceOptions()``). Also returns the
+    MPJPE (mm) of the model's keypoints against the true body's at the true pose, when the
+    take is played once through."""
     import tracker.solver
     import tracker.tracking
     from tracker.ik import initial_pose_from_trc
@@ -184,16 +188,17 @@ def stages_in_memory(
     n = len(frames)
     order = [i % (2 * n - 2) for i in range(length or n)] if n > 1 else [0] * (length or 1)
     order = [i if i < n else 2 * n - 2 - i for i in order]  # forward, then backward
-    builder = EvidenceBuilder.from_take(tf, use_masks=False, workers=2)
+    builder = EvidenceBuilder.from_take(tf, evidence, use_masks=False, workers=2)
     body, q0 = initial_pose_from_trc(Body.from_urdf(), take / "truth.trc")
     per_frame, qs = [], []
     ahead = None
+    if look_ahead:
+        ahead = EvidenceAhead(builder, process=look_ahead == "process")  # the process starts before the clock
     tracker.solver.extremal_contours, tracker.tracking.search_limbs = timed_contours, timed_search
     saved = os.environ.get("TRACKER_CONTOURS")
     os.environ["TRACKER_CONTOURS"] = backend  # every contour call of the tracker, not only the fit's
     try:
         trk = Tracker(body, rig, q0, TrackerOptions(solver=solver or SolverOptions()))
-        ahead = EvidenceAhead(builder) if look_ahead else None
         if ahead is not None:
             evidence_fn = ahead_evidence_fn(trk, ahead, lambda k: (frames[order[k]], None), len(order))
         else:
@@ -218,7 +223,13 @@ def stages_in_memory(
         builder.close()
         tf.close()
     ev, fit, con, sea = (1e3 * np.array(v) for v in zip(*per_frame, strict=True))
-    return {"fps": len(order) / wall, "evidence_ms": float(np.median(ev)), "fit_ms": float(np.median(fit)),
+    mpjpe = float("nan")
+    if length is None or length == n:
+        truth_body = Body.from_urdf(take / "truth_body.urdf")
+        _, qt, _ = read_q_csv(take / "truth_q.csv")
+        mpjpe = 1e3 * float(np.mean([np.linalg.norm(body.keypoints(q) - truth_body.keypoints(qt[i]), axis=1).mean()
+                                     for i, q in zip(order, qs, strict=True)]))  # fmt: skip
+    return {"mpjpe": mpjpe, "fps": len(order) / wall, "evidence_ms": float(np.median(ev)), "fit_ms": float(np.median(fit)),
             "contours_ms": float(np.median(con)), "solve_ms": float(np.median(fit - con - sea)),
             "searches": len(clock["searches"]), "search_ms": 1e3 * float(np.median(clock["searches"] or [np.nan])),
             "q": np.array(qs), "rebuilt": f"{ahead.rebuilt}/{ahead.views}" if ahead is not None else ""}  # fmt: skip
@@ -294,7 +305,11 @@ def main() -> None:
     parser.add_argument("--out", default="bench_out/tracking")
     parser.add_argument("--stages", nargs="+", choices=("numba", "numpy"), default=None,
                         help="only the per-stage times with these contour backends (frames in memory)")  # fmt: skip
-    parser.add_argument("--look-ahead", choices=("off", "on", "both"), default="off",
+    parser.add_argument("--distances", nargs="+", choices=("exact", "fast"), default=["exact"],
+                        help="--stages: the evidence's distance transforms, each in turn: exact Euclidean, "
+                             "or fast (OpenCV's 5x5 chamfer mask, EvidenceOptions.exact_distances=False)")  # fmt: skip
+    parser.add_argument("--repeat", type=int, default=1, help="--stages: interleaved runs per variant (medians)")
+    parser.add_argument("--look-ahead", choices=("off", "on", "both", "process", "all"), default="off",
                         help="build frame i + 1's evidence beside frame i's fit (tracker.evidence.ahead); "
                              "both: without and with, in turn, in the same run")  # fmt: skip
     args = parser.parse_args()
@@ -412,30 +427,42 @@ def main() -> None:
 
 
 def stage_table(args, root: Path, size: tuple[int, int]) -> None:
-    """The ``--stages`` table: per clip, each backend in turn on the same take."""
+    """The ``--stages`` table: per clip, each variant (contour backend x look-ahead x distance
+    transform) in turn on the same take, ``--repeat`` times interleaved; medians of the runs."""
     print(f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}; per frame medians, ms; "
-          "search: per call; contour backends in turn on the same frames in memory")  # fmt: skip
-    print(f"{'clip':<8} {'backend':<13} {'fps':>6} {'evidence':>8} {'fit':>6} {'contours':>8} {'solve':>6} "
-          f"{'searches':>8} {'search':>7} {'rebuilt':>9}")  # fmt: skip
+          f"search: per call; variants in turn on the same frames in memory, median of {args.repeat} "
+          "interleaved runs (fps range in brackets); MPJPE: keypoints vs the true body's")  # fmt: skip
+    print(f"{'clip':<8} {'variant':<19} {'fps':>6} {'(range)':>13} {'evidence':>8} {'fit':>6} {'contours':>8} "
+          f"{'solve':>6} {'searches':>8} {'search':>7} {'MPJPE':>6} {'rebuilt':>9}")  # fmt: skip
+    modes = {"off": (False,), "on": (True,), "both": (False, True), "process": ("process",),
+             "all": (False, True, "process")}[args.look_ahead]  # fmt: skip
     for clip in args.clips:
         take = root / clip / "take"
         synthesise_take(clip_path(clip), take, cameras=args.cameras, size=size, frames=args.frames,
                         noise=args.noise, seed=1)  # fmt: skip
-        results = {}
-        modes = {"off": (False,), "on": (True,), "both": (False, True)}[args.look_ahead]
+        variants = [(b, a, d) for b in args.stages for a in modes for d in args.distances]
         for backend in args.stages:
             stages_in_memory(take, backend, length=2)  # warm-up: compiled kernels loaded from the cache
-            for ahead in modes:
-                r = results[backend, ahead] = stages_in_memory(take, backend, look_ahead=ahead)
-                label = backend + ("+ahead" if ahead else "")
-                print(f"{clip:<8} {label:<13} {r['fps']:6.1f} {r['evidence_ms']:8.1f} {r['fit_ms']:6.1f} "
-                      f"{r['contours_ms']:8.1f} {r['solve_ms']:6.1f} {r['searches']:8d} {r['search_ms']:7.0f} "
-                      f"{r['rebuilt']:>9}")  # fmt: skip
-        if len(results) > 1:
-            qs = [r["q"] for r in results.values()]
-            print(
-                f"{clip:<8} q of every frame, max abs difference between runs: {np.abs(qs[0] - qs[1]).max():.1e}"
-            )
+        runs: dict = {v: [] for v in variants}
+        for _ in range(args.repeat):
+            for v in variants:
+                backend, ahead, dist = v
+                runs[v].append(stages_in_memory(take, backend, look_ahead=ahead,
+                                                evidence=EvidenceOptions(exact_distances=dist == "exact")))  # fmt: skip
+        for v in variants:
+            backend, ahead, dist = v
+            rs = runs[v]
+            med = {k: float(np.median([r[k] for r in rs])) for k in ("fps", "evidence_ms", "fit_ms", "contours_ms",
+                                                                     "solve_ms", "search_ms", "mpjpe")}  # fmt: skip
+            fps = [r["fps"] for r in rs]
+            label = backend + {False: "", True: "+ahead", "process": "+process"}[ahead] + ("" if dist == "exact" else "+5x5")
+            print(f"{clip:<8} {label:<19} {med['fps']:6.1f} {f'({min(fps):.1f}-{max(fps):.1f})':>13} "
+                  f"{med['evidence_ms']:8.1f} {med['fit_ms']:6.1f} {med['contours_ms']:8.1f} {med['solve_ms']:6.1f} "
+                  f"{rs[0]['searches']:8d} {med['search_ms']:7.0f} {med['mpjpe']:6.2f} {rs[0]['rebuilt']:>9}")  # fmt: skip
+        if len(variants) > 1:
+            qs = [runs[v][0]["q"] for v in variants]
+            print(f"{clip:<8} q of every frame, max abs difference from the first variant: "
+                  + ", ".join(f"{np.abs(q - qs[0]).max():.1e}" for q in qs[1:]))  # fmt: skip
     print(f"load average after {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 

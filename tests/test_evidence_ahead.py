@@ -35,8 +35,16 @@ def walk_take(tmp_path_factory) -> Path:
 NARROW = EvidenceOptions(margin=4.0, grow_steps=0)
 
 
-def _run(take, out, workers, look_ahead=True, frames=None, resume=False, evidence=NARROW) -> bytes:
-    options = RunOptions(workers=workers, silhouettes="background", look_ahead=look_ahead, evidence=evidence)
+def _run(
+    take, out, workers, look_ahead=True, frames=None, resume=False, evidence=NARROW, process=False
+) -> bytes:
+    options = RunOptions(
+        workers=workers,
+        silhouettes="background",
+        look_ahead=look_ahead,
+        evidence=evidence,
+        evidence_process=process,
+    )
     init = None if resume else take / "init.trc"
     track_take(take, out, init_trc=init, options=options, frames=frames, resume=resume)
     return (out / "q.csv").read_bytes()
@@ -51,6 +59,47 @@ def test_look_ahead_evidence_gives_the_same_q_csv_serial_threaded_and_resumed(wa
     assert _run(walk_take, tmp_path / "resumed", workers=2, resume=True) == threaded
     # the look-ahead's regions do show: without it the result differs
     assert _run(walk_take, tmp_path / "plain", workers=2, look_ahead=False) != threaded
+
+
+def test_look_ahead_in_a_process_gives_the_same_q_csv_as_in_a_thread_and_resumed(walk_take, tmp_path):
+    """tracker.evidence.process: the same evidence built in another interpreter (its arrays
+    through shared memory), so the same q.csv, also across --resume and with the 5x5 mask."""
+    threaded = _run(walk_take, tmp_path / "threaded", workers=2)
+    assert _run(walk_take, tmp_path / "process", workers=2, look_ahead=False, process=True) == threaded
+    _run(walk_take, tmp_path / "resumed", workers=1, look_ahead=False, process=True, frames=5)
+    resumed = _run(walk_take, tmp_path / "resumed", workers=1, look_ahead=False, process=True, resume=True)
+    assert resumed == threaded
+    fast = EvidenceOptions(margin=4.0, grow_steps=0, exact_distances=False)
+    serial_fast = _run(walk_take, tmp_path / "serial_fast", workers=1, evidence=fast)
+    assert _run(walk_take, tmp_path / "process_fast", workers=2, process=True, evidence=fast) == serial_fast
+    assert serial_fast != threaded  # the mask's distances do show
+
+
+def test_a_dead_evidence_process_costs_a_warning_and_no_evidence(walk_take):
+    """The server killed with a frame pending: that frame and the later ones are built in this
+    process, the same evidence as the builder's own."""
+    with open_take(walk_take) as opened:
+        frames = opened.frames
+        images = [frames.read(i) for i in (1, 2)]
+        builder = EvidenceBuilder.from_take(frames, use_masks=False)
+    boxes = {n: (40.0, 10.0, 120.0, 110.0) for n in images[0]}
+    ahead = EvidenceAhead(builder, process=True)
+    try:
+        ahead.start(1, lambda: (images[0], None), boxes)
+        ahead.frame(1, images[0], boxes)  # served
+        assert ahead.rebuilt == 0
+        ahead._server._process.kill()
+        ahead._server._process.wait()
+        ahead.start(2, lambda: (images[1], None), boxes)
+        with pytest.warns(UserWarning, match="evidence process failed"):
+            out = ahead.frame(2, images[1], boxes)
+        plain = builder.frame(images[1], {n: grow_box(b, ahead.pad) for n, b in boxes.items()})
+        for name in images[1]:
+            assert out[name].roi == plain[name].roi
+            np.testing.assert_array_equal(out[name].distance, plain[name].distance)
+        assert ahead._server.failed
+    finally:
+        ahead.close()
 
 
 def test_look_ahead_evidence_tracks_like_the_plain_path(walk_take, tmp_path):

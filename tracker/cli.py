@@ -103,6 +103,12 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
                    help="leave the segmenter's 2-D keypoints out of the fit (chamfer term only)")  # fmt: skip
     g.add_argument("--workers", type=int, default=run.workers,
                    help="threads building the cameras' evidence (default %(default)s)")  # fmt: skip
+    g.add_argument("--look-ahead", choices=["off", "thread", "process"], default="off",
+                   help="build frame i + 1's evidence beside frame i's fit, in a thread or in a separate "
+                        "process (masks or background subtraction; the same results; default %(default)s)")  # fmt: skip
+    g.add_argument("--fast-distances", action="store_true",
+                   help="OpenCV's 5x5 chamfer mask for the distance maps (within 2%% of the exact "
+                        "Euclidean ones, about half their cost)")  # fmt: skip
     g.add_argument("--image-scale", default=run.image_scale, type=_image_scale,
                    help="process images at this fraction of their size, or 'auto': at most 600 rows, "
                         "e.g. 1920x1080 -> 960x540 (default %(default)s)")  # fmt: skip
@@ -146,10 +152,12 @@ def _run_options(args):
         tracker = TrackerOptions(solver=solver, prediction=args.prediction, limbs=None)
     return RunOptions(
         tracker=tracker,
-        evidence=EvidenceOptions(subpixel=not args.paper_chamfer),
+        evidence=EvidenceOptions(subpixel=not args.paper_chamfer, exact_distances=not args.fast_distances),
         scale=not (getattr(args, "no_scale", False) or getattr(args, "body", None)),
         use_masks=not args.ignore_masks,
         workers=args.workers,
+        look_ahead=args.look_ahead == "thread",
+        evidence_process=args.look_ahead == "process",
         image_scale=args.image_scale,
         silhouettes=args.silhouettes,
         rate=getattr(args, "rate", None),

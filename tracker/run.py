@@ -248,8 +248,9 @@ def _track(
     use_masks = source == "masks"
     reader = FramePrefetcher(take, use_masks=use_masks)
     ahead = None
-    if source != "segmenter" and options.look_ahead:
-        ahead = EvidenceAhead(builder, threaded=options.workers > 1)
+    look_ahead_on = options.look_ahead or (options.evidence_process and source != "segmenter")
+    if source != "segmenter" and look_ahead_on:
+        ahead = EvidenceAhead(builder, threaded=options.workers > 1, process=options.evidence_process)
     backup = out_dir / ".resume"
     writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, rate)
     start = 0
@@ -283,7 +284,7 @@ def _track(
             start = min(len(frames_done), n_total)
             for i in range(start):
                 writer.write(int(frames_done[i]), qs[i], body.keypoints(qs[i]), row_values(rows[i]))
-            if options.look_ahead and 0 < start < n_total:
+            if look_ahead_on and 0 < start < n_total:
                 # the look-ahead detections of frame `start`, as the unbroken run made them
                 # at frame start - 1 (from the state after start - 2): --resume stays exact
                 tracker.restore(qs[: start - 1], writer.records[: start - 1])

@@ -75,6 +75,10 @@ class RunOptions:
             plain path already keeps both cores busy (two evidence threads and OpenCV's
             own), and beside the evidence thread the Python-bound fit is ~3 ms slower (the
             GIL). MPJPE within 0.15 mm of without on every clip (docs/results.md).
+        evidence_process: with masks or background subtraction, build that look-ahead in a
+            separate process instead of a thread (``tracker.evidence.process``: no GIL shared
+            with the fit); turns the look-ahead on for those sources, the same results as
+            ``look_ahead`` (and as exact across --resume). No effect with the segmenter.
     """
 
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
@@ -89,6 +93,7 @@ class RunOptions:
     calibrate: str = "auto"
     calibrate_taper: bool = False
     look_ahead: bool = False
+    evidence_process: bool = False
     cameras: tuple[str, ...] | None = None
     subject_near: tuple[float, float, float] | None = None
     landmarks: bool = False

@@ -56,6 +56,9 @@ class EvidenceAhead:
             else the view is built again around the loop's box.
         threaded: build the look-ahead in a background thread; False: when its frame asks
             (the same result, for a one-worker run).
+        process: build the look-ahead in a separate process instead
+            (``tracker.evidence.process``: no GIL shared with the fit; the same result).
+        process_workers: threads of that process's builder.
 
     Attributes:
         views: views given evidence through ``frame`` with a look-ahead pending.
@@ -63,7 +66,13 @@ class EvidenceAhead:
     """
 
     def __init__(
-        self, builder: EvidenceBuilder, pad: float = 8.0, slack: float = 10.0, threaded: bool = True
+        self,
+        builder: EvidenceBuilder,
+        pad: float = 8.0,
+        slack: float = 10.0,
+        threaded: bool = True,
+        process: bool = False,
+        process_workers: int = 1,
     ):
         for name, value in (("pad", pad), ("slack", slack)):
             if not (np.isfinite(value) and value >= 0):
@@ -71,8 +80,13 @@ class EvidenceAhead:
         self.builder = builder
         self.pad = float(pad)
         self.slack = float(slack)
-        self._pool = ThreadPoolExecutor(1) if threaded else None
-        self._job: _Job | None = None
+        self._server = None
+        if process:
+            from tracker.evidence.process import EvidenceServer
+
+            self._server = EvidenceServer(builder, process_workers)
+        self._pool = ThreadPoolExecutor(1) if threaded and not process else None
+        self._job = None
         self.views = 0
         self.rebuilt = 0
 
@@ -80,7 +94,13 @@ class EvidenceAhead:
         """Start building ``frame``'s evidence around ``boxes`` (per camera, the box of the
         prediction two frames ahead, pixels), grown by ``pad``; replaces any pending one."""
         self._finish()
-        self._job = _Job(frame, self.builder, inputs, {n: grow_box(b, self.pad) for n, b in boxes.items()})
+        grown = {n: grow_box(b, self.pad) for n, b in boxes.items()}
+        if self._server is not None:
+            from tracker.evidence.process import ProcessJob
+
+            self._job = ProcessJob(frame, self._server, inputs, grown)
+            return
+        self._job = _Job(frame, self.builder, inputs, grown)
         if self._pool is not None:
             self._pool.submit(self._job.work)
 
@@ -139,10 +159,15 @@ class EvidenceAhead:
         return {n: out[n] for n in images}
 
     def close(self) -> None:
-        """Stop the background thread."""
+        """Stop the background thread or process."""
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+        if self._server is not None:
+            if self._job is not None:
+                self._job.work()  # its reply must be read before the process is told to stop
+            self._server.close()
+            self._server = None
         self._job = None
 
 

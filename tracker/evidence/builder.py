@@ -71,6 +71,8 @@ class EvidenceOptions:
             first region plus the silhouette's bounding box and ``margin``.
         grow_min_pixels: silhouette pixels on a cut side that make it "cut" (fewer are
             segmentation specks).
+        exact_distances: True: Euclidean distance transforms; False: OpenCV's 5 x 5 chamfer
+            mask, within 2% of them and about half their cost (``chamfer.transform``).
     """
 
     margin: float = 20.0
@@ -83,6 +85,7 @@ class EvidenceOptions:
     grow_steps: int = 3
     grow_fraction: float = 0.25
     grow_min_pixels: int = 3
+    exact_distances: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -302,11 +305,13 @@ def build_evidence(
     if not cv2.countNonZero(edges):
         return Evidence.none(camera, image_size, roi, "silhouette fills the region: no edge", silhouette)
     if options.subpixel:
-        chamfer = signed_chamfer_from_crops(silhouette, edges, roi)
+        chamfer = signed_chamfer_from_crops(silhouette, edges, roi, options.exact_distances)
     else:
         # band 0: detect_edges keeps edges inside the silhouette and adds its boundary, both
         # masks in {0, 255}, so the one-transform path needs no check.
-        chamfer = chamfer_from_crops(silhouette, edges, roi, True if options.edges.band == 0 else None)
+        chamfer = chamfer_from_crops(
+            silhouette, edges, roi, True if options.edges.band == 0 else None, options.exact_distances
+        )
     return Evidence(camera, image_size, roi, silhouette, edges, chamfer)
 
 

@@ -62,6 +62,7 @@ crop, 4% of the transform.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -84,17 +85,31 @@ class ChamferMap:
         roi: the region; element ``[i, j]`` of every map is at image point
             ``(roi.x0 + j, roi.y0 + i)``, pixels.
         distance: (h, w) float32 chamfer distance ``D``, pixels.
-        gradient_x: (h, w) float32 forward difference of ``D`` along x (columns), pixels/pixel.
-        gradient_y: (h, w) float32 forward difference of ``D`` along y (rows), pixels/pixel.
         signed: True for the sub-pixel signed map (negative inside the silhouette, zero on its
             outline's pixel edges and on inner edges), False for ``D >= 0``.
+
+    ``gradient_x`` / ``gradient_y`` ((h, w) float32 forward differences of ``D`` along x and
+    y, pixels/pixel) are computed on first use: the fit samples ``distance`` alone
+    (``tracker.evidence.sampling``), so the frame loop never pays for them.
     """
 
     roi: Roi
     distance: np.ndarray
-    gradient_x: np.ndarray
-    gradient_y: np.ndarray
     signed: bool = False
+
+    @cached_property
+    def _gradients(self) -> tuple[np.ndarray, np.ndarray]:
+        return gradient_maps(self.distance)
+
+    @property
+    def gradient_x(self) -> np.ndarray:
+        """(h, w) float32 forward difference of ``distance`` along x (last column 0)."""
+        return self._gradients[0]
+
+    @property
+    def gradient_y(self) -> np.ndarray:
+        """(h, w) float32 forward difference of ``distance`` along y (last row 0)."""
+        return self._gradients[1]
 
 
 def silhouette_boundary(silhouette: np.ndarray) -> np.ndarray:
@@ -128,22 +143,41 @@ def exact_distances(distance: np.ndarray) -> np.ndarray:
     return np.sqrt(distance, out=distance)
 
 
-def distance_to(features: np.ndarray) -> np.ndarray:
-    """Exact Euclidean distance of every pixel to the nearest nonzero pixel of ``features``.
+def transform(mask: np.ndarray, exact: bool = True) -> np.ndarray:
+    """Distance of every nonzero pixel of ``mask`` to the nearest zero pixel (0 on zeros).
+
+    Args:
+        mask: (h, w) uint8, nonzero = where distances are wanted.
+        exact: True: Euclidean (``DIST_MASK_PRECISE``), snapped by ``exact_distances``; False:
+            OpenCV's 5 x 5 chamfer mask (steps 1, 1.4, 2.1969: within 2% of Euclidean,
+            exact on 4-neighbours; about 2x faster on one thread, sequential and integer
+            inside, so reproducible to the bit as it is).
+
+    Returns:
+        (h, w) float32 distances, pixels.
+    """
+    if exact:
+        return exact_distances(cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE))
+    return cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_5)
+
+
+def distance_to(features: np.ndarray, exact: bool = True) -> np.ndarray:
+    """Distance of every pixel to the nearest nonzero pixel of ``features``.
 
     Args:
         features: (h, w) uint8 or bool mask with at least one nonzero pixel.
+        exact: True: Euclidean, reproducible to the bit (``exact_distances``); False: the
+            5 x 5 chamfer mask (``transform``).
 
     Returns:
-        (h, w) float32 distances, pixels (0 on the features), reproducible to the bit
-        (``exact_distances``).
+        (h, w) float32 distances, pixels (0 on the features).
     """
     mask = _as_mask(features, "features")
     if not cv2.countNonZero(mask):
         raise EvidenceError("distance_to: the feature mask is empty; the distance is undefined")
     # compare() rather than bitwise_not(): masks may hold any nonzero value, not only 255.
     outside = cv2.compare(mask, 0, cv2.CMP_EQ)
-    return exact_distances(cv2.distanceTransform(outside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE))
+    return transform(outside, exact)
 
 
 def gradient_maps(distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -165,7 +199,11 @@ def gradient_maps(distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def chamfer_from_crops(
-    silhouette: np.ndarray, edges: np.ndarray, roi: Roi, edges_in_silhouette: bool | None = None
+    silhouette: np.ndarray,
+    edges: np.ndarray,
+    roi: Roi,
+    edges_in_silhouette: bool | None = None,
+    exact: bool = True,
 ) -> ChamferMap:
     """Chamfer map from a silhouette and edges already cropped to ``roi``.
 
@@ -179,6 +217,7 @@ def chamfer_from_crops(
             the silhouette, its boundary among them). True: the caller guarantees it and that
             both masks are uint8 in {0, 255} (``detect_edges`` with ``band = 0`` does), which
             saves the checks. False: always two transforms.
+        exact: Euclidean transforms (True) or the 5 x 5 chamfer mask (``transform``).
 
     Returns:
         The chamfer map of the crop.
@@ -198,15 +237,16 @@ def chamfer_from_crops(
     if edges_in_silhouette:
         # Edges inside the silhouette (with its boundary): DT(not S) = DT(not E) outside S and
         # 0 inside it, so one transform gives D exactly (module docstring).
-        distance = distance_to(edges)
+        distance = distance_to(edges, exact)
         cv2.add(distance, distance, dst=distance, mask=cv2.compare(silhouette, 0, cv2.CMP_EQ))
     else:
-        distance = cv2.add(distance_to(silhouette), distance_to(edges))
-    gx, gy = gradient_maps(distance)
-    return ChamferMap(roi=roi, distance=distance, gradient_x=gx, gradient_y=gy)
+        distance = cv2.add(distance_to(silhouette, exact), distance_to(edges, exact))
+    return ChamferMap(roi=roi, distance=distance)
 
 
-def signed_chamfer_from_crops(silhouette: np.ndarray, edges: np.ndarray, roi: Roi) -> ChamferMap:
+def signed_chamfer_from_crops(
+    silhouette: np.ndarray, edges: np.ndarray, roi: Roi, exact: bool = True
+) -> ChamferMap:
     """Sub-pixel signed chamfer map from a silhouette and edges already cropped to ``roi``.
 
     See the module docstring: ``s = 2 DT(not S) - 1.5`` outside the silhouette and
@@ -218,6 +258,9 @@ def signed_chamfer_from_crops(silhouette: np.ndarray, edges: np.ndarray, roi: Ro
         edges: (h, w) uint8 or bool, nonzero = edge (the silhouette boundary may be among them:
             only edges deeper than ``INNER_EDGE_DEPTH`` are used).
         roi: where the crop sits in the image.
+        exact: Euclidean transforms (True) or the 5 x 5 chamfer mask (``transform``); the
+            mask's distances 1 and 2.1969 / 2.8 classify ``INNER_EDGE_DEPTH`` as the exact
+            ones do.
 
     Returns:
         The chamfer map, ``signed=True``.
@@ -234,18 +277,17 @@ def signed_chamfer_from_crops(silhouette: np.ndarray, edges: np.ndarray, roi: Ro
     if count == inside.size:
         raise EvidenceError("signed chamfer: the silhouette fills the region: it has no outline")
     # the array border is not a feature of distanceTransform: a cut crop border is no outline.
-    depth = exact_distances(cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE))  # 0 outside
-    distance = distance_to(inside)  # 0 inside
+    depth = transform(inside, exact)  # 0 outside
+    distance = distance_to(inside, exact)  # 0 inside
     distance *= 2.0
     distance -= 1.5
     deep = cv2.compare(depth, INNER_EDGE_DEPTH, cv2.CMP_GE)
     inner = cv2.bitwise_and(cv2.compare(_as_mask(edges, "edges"), 0, cv2.CMP_GT), deep)
     depth -= 0.5
     if cv2.countNonZero(inner):
-        np.minimum(depth, distance_to(inner), out=depth)
+        np.minimum(depth, distance_to(inner, exact), out=depth)
     np.negative(depth, out=distance, where=inside > 0)
-    gx, gy = gradient_maps(distance)
-    return ChamferMap(roi=roi, distance=distance, gradient_x=gx, gradient_y=gy, signed=True)
+    return ChamferMap(roi=roi, distance=distance, signed=True)
 
 
 def compute_chamfer(silhouette: np.ndarray, edges: np.ndarray, roi: Roi | None = None) -> ChamferMap:
