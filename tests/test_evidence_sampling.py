@@ -24,6 +24,7 @@ from tracker.evidence import (
     truncated_quadratic_loss,
     truncated_quadratic_weights,
 )
+from tracker.evidence.sampling import sample_map_numpy
 
 WIDTH, HEIGHT = 160, 120
 
@@ -203,3 +204,24 @@ def test_robust_functions_reject_a_scale_that_is_not_positive(scale):
         huber_weights(np.zeros(3), scale)
     with pytest.raises(EvidenceError, match="> 0 pixels"):
         truncated_quadratic_weights(np.zeros(3), scale)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_compiled_sampler_equals_its_numpy_reference_to_the_bit(dtype):
+    """``sample_map`` (Numba) against ``sample_map_numpy``: random points on and off the map,
+    on its last row and column, non-finite ones; float32 and float64 maps; and a non-contiguous
+    map (which takes the NumPy path)."""
+    rng = np.random.default_rng(3)
+    field = rng.normal(scale=20.0, size=(60, 45)).astype(dtype)
+    offset = (12, -7)
+    points = rng.uniform(-20.0, 80.0, size=(500, 2))
+    points[:4] = [[12 + 44, -7 + 59], [12, -7], [12 + 44.0, 0.0], [30.0, -7 + 59]]  # corners, edges
+    points[4:8] = [[np.nan, 3.0], [3.0, np.inf], [-np.inf, 0.0], [np.nan, np.nan]]
+    for got, want in zip(sample_map(field, offset, points), sample_map_numpy(field, offset, points), strict=True):
+        assert got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)
+    strided = np.asfortranarray(field)
+    for got, want in zip(sample_map(strided, offset, points), sample_map_numpy(field, offset, points), strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert sample_map(field, offset, points).valid[:4].all()
+    assert not sample_map(field, offset, points).valid[4:8].any()

@@ -21,6 +21,7 @@ points (the hull's edges between them are straight, a sub-pixel error on these s
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import cv2
@@ -45,6 +46,23 @@ LIMB_JOINTS = {
 }
 
 _SHIFT = 4  # fillConvexPoly fractional bits: 1/16 pixel
+
+#: per body, per points per ellipse: the (C, 2 n, 3) end-ellipse points (the frame loop builds
+#: a silhouette model every frame; the cones' shapes do not change within a body)
+_RINGS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def end_rings(body: Body, ellipse_points: int) -> np.ndarray:
+    """(C, 2 n, 3) points of every cone's two end ellipses in its frame, metres (cached)."""
+    per_body = _RINGS.setdefault(body, {})
+    if ellipse_points not in per_body:
+        theta = np.linspace(0.0, 2.0 * np.pi, ellipse_points, endpoint=False)
+        rings = []
+        for cone in body.cones:
+            s = cone.shape
+            rings.append(np.concatenate([s.surface(theta, np.full_like(theta, z)) for z in (s.z1, s.z2)]))
+        per_body[ellipse_points] = np.stack(rings)
+    return per_body[ellipse_points]
 
 
 @dataclass(frozen=True)
@@ -183,12 +201,7 @@ class SilhouetteModel:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
         self._outside = [1 - cv2.dilate(o, kernel) for o in self.observed]  # surely background
         self._inside = [cv2.erode(o, kernel, borderValue=1) for o in self.observed]  # surely person
-        theta = np.linspace(0.0, 2.0 * np.pi, ellipse_points, endpoint=False)
-        rings = []  # per cone (2 n, 3) end-ellipse points in the cone frame
-        for cone in body.cones:
-            s = cone.shape
-            rings.append(np.concatenate([s.surface(theta, np.full_like(theta, z)) for z in (s.z1, s.z2)]))
-        self._rings = np.stack(rings)  # (C, 2n, 3)
+        self._rings = end_rings(body, ellipse_points)  # (C, 2n, 3) in the cone frames
         cams = [rig.cameras[j] for j, _ in self.views]
         self._cams = (
             np.array([c.R for c in cams], float).reshape(-1, 3, 3),

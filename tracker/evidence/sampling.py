@@ -15,7 +15,9 @@ smooth; on a cell edge (integer ``x'`` or ``y'``) the gradient is that of the ce
 below (the last row and column use the cell before them).
 
 ``cv2.remap`` is not used on purpose: it quantises sub-pixel positions to 1/32 pixel, so its values
-would not match this gradient. The NumPy gather below costs about 0.1 ms for 4,000 points.
+would not match this gradient. ``sample_map`` runs a compiled loop (Numba); ``sample_map_numpy``
+is its NumPy reference, the same operations in the same order (tests/test_evidence_sampling.py
+checks they agree to the bit).
 
 Points outside the map (outside the image or the region of interest), and non-finite points, get
 the value ``outside_value`` (default ``OUTSIDE_DISTANCE``), a zero gradient and ``valid = False``.
@@ -27,6 +29,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from tracker.errors import EvidenceError
 from tracker.evidence.chamfer import ChamferMap
@@ -98,6 +101,27 @@ def sample_map(
     m = len(points)
     if height < 2 or width < 2 or m == 0:
         return _all_outside(m, outside_value)
+    if field.dtype in (np.float32, np.float64) and field.ndim == 2 and field.flags.c_contiguous:
+        values, gradients, valid = _sample_kernel(
+            field, float(offset[0]), float(offset[1]), np.ascontiguousarray(points), float(outside_value)
+        )
+        return ChamferSamples(values, gradients, valid)
+    return sample_map_numpy(field, offset, points, outside_value)
+
+
+def sample_map_numpy(
+    field: np.ndarray,
+    offset: tuple[int, int],
+    points_image: np.ndarray,
+    outside_value: float = OUTSIDE_DISTANCE,
+) -> ChamferSamples:
+    """``sample_map`` in NumPy: the reference of the compiled ``_sample_kernel`` (the same
+    operations in the same order, so the same bits) and the path for other map types."""
+    points = _check_points(points_image)
+    height, width = field.shape[:2]
+    m = len(points)
+    if height < 2 or width < 2 or m == 0:
+        return _all_outside(m, outside_value)
     with np.errstate(invalid="ignore"):
         x = points[:, 0] - offset[0]
         y = points[:, 1] - offset[1]
@@ -126,6 +150,41 @@ def sample_map(
     values[~valid] = outside_value
     gradients[~valid] = 0.0
     return ChamferSamples(values, gradients, valid)
+
+
+@njit(cache=True, nogil=True)
+def _sample_kernel(field, x0, y0, points, outside):
+    """Compiled ``sample_map_numpy`` for a C-contiguous float map (about 10x less overhead
+    than its ~20 NumPy calls on a view's few hundred points: the fit samples every view at
+    every iteration)."""
+    height, width = field.shape
+    m = points.shape[0]
+    values = np.empty(m)
+    gradients = np.zeros((m, 2))
+    valid = np.zeros(m, np.bool_)
+    for k in range(m):
+        x = points[k, 0] - x0
+        y = points[k, 1] - y0
+        if not (x >= 0.0 and x <= width - 1 and y >= 0.0 and y <= height - 1):
+            values[k] = outside
+            continue
+        valid[k] = True
+        j = min(int(x), width - 2)
+        i = min(int(y), height - 2)
+        a = x - j
+        b = y - i
+        d00 = np.float64(field[i, j])
+        d01 = np.float64(field[i, j + 1])
+        d10 = np.float64(field[i + 1, j])
+        d11 = np.float64(field[i + 1, j + 1])
+        slope_top = d01 - d00
+        slope_bottom = d11 - d10
+        top = d00 + a * slope_top
+        bottom = d10 + a * slope_bottom
+        values[k] = top + b * (bottom - top)
+        gradients[k, 0] = slope_top + b * (slope_bottom - slope_top)
+        gradients[k, 1] = bottom - top
+    return values, gradients, valid
 
 
 def inside_image(points_image: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
