@@ -41,6 +41,7 @@ from tracker.io.trc import Trc, read_trc
 from tracker.run import RunOptions, calibration_start, track_take
 from tracker.synth.capsules import write_capsule_take
 from tracker.synth.clip import shipped_clip
+from tracker.synth.rigs import irregular_rig
 from tracker.synth.scene import SynthOptions
 from tracker.synth.subject import changed_body, shape_errors
 from tracker.synth.writer import write_synthetic_take
@@ -63,18 +64,19 @@ def mpjpe(result: Path, truth: Trc, split: bool = False):
     return float(err.mean()), float(err[:, arms].mean()), float(err[:, ~arms].mean())
 
 
-def make_take(out: Path, clip: str, frames: int, cameras: int, seed: int, renderer: str = "cones"):
+def make_take(out: Path, clip: str, frames: int, cameras: int, seed: int, renderer: str = "cones",
+              rig: str = "ring", masks: bool = True):  # fmt: skip
     trc = read_trc(shipped_clip(clip))
     n = min(frames, trc.points.shape[0])
     trc = Trc(trc.names, trc.points[:n], trc.times[:n], trc.frame_numbers[:n], trc.rate, trc.units)
     clip_body, _, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
     true, _ = changed_body(clip_body, np.random.default_rng(seed))
     _, qs, _ = fit_sequence(true, trc, scale=False, restart=None)
-    rig = Rig.ring(cameras, (320, 240))
+    rig = irregular_rig((320, 240)) if rig == "irregular" else Rig.ring(cameras, (320, 240))
     if renderer == "capsules":
-        write_capsule_take(out, true, qs, rig, rate=trc.rate, seed=seed)
+        write_capsule_take(out, true, qs, rig, rate=trc.rate, seed=seed, masks=masks)
     else:
-        opts = SynthOptions(noise_sigma=2.0, seed=seed)
+        opts = SynthOptions(noise_sigma=2.0, seed=seed, masks=masks, background_frames=0 if masks else 1)
         write_synthetic_take(out, true, qs, rig, rate=trc.rate, options=opts, overwrite=True)
     return true, qs
 

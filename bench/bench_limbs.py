@@ -13,7 +13,8 @@ draws one case's silhouette disagreement before and after (docs/img/limb_search.
 
 ``--prune`` also runs, on the same cases, the pruned search (``LimbSearchOptions(prune=True)``:
 only promising limbs refitted, a round stopped once the silhouettes are explained) and prints
-its found rates and times beside the default's.
+its found rates and times beside the default's; ``--variant girdle_grid=0,min_gain=0.05`` does
+the same for any other ``LimbSearchOptions`` fields.
 """
 
 from __future__ import annotations
@@ -89,6 +90,8 @@ def main() -> None:
     parser.add_argument("--work", default="bench_out/limbs")
     parser.add_argument("--figure", default="docs/img/limb_search.png")
     parser.add_argument("--prune", action="store_true", help="also the pruned search, same cases")
+    parser.add_argument("--variant", default="", help="also a search with these LimbSearchOptions, "
+                        "name=value[,name=value], same cases (instead of --prune's)")  # fmt: skip
     args = parser.parse_args()
     root = Path(args.work)
     print("# bench_limbs")
@@ -99,6 +102,10 @@ def main() -> None:
           "region of interest (grown where cut), truth body, found = end keypoint within 5 cm")  # fmt: skip
     options = LimbSearchOptions()
     pruned = LimbSearchOptions(prune=True)
+    if args.variant:
+        fields = dict(kv.split("=") for kv in args.variant.split(","))
+        pruned = LimbSearchOptions(**{k: type(getattr(options, k))(v) for k, v in fields.items()})
+        print(f"variant: {fields}")
     rows, rows_x, drawn = [], [], False
     for clip in args.clips:
         take = take_for(clip, root)
@@ -128,7 +135,7 @@ def main() -> None:
                 dt = time.perf_counter() - t0
                 final = found.q if found is not None else alone.q
                 rows.append((clip, limb, err(lost), err(alone.q), err(final), dt, limb in changed))
-                if args.prune:
+                if args.prune or args.variant:
                     t0 = time.perf_counter()
                     found_x, *_ = search_limbs(solver, alone.q, per, pruned)
                     dt_x = time.perf_counter() - t0
@@ -157,11 +164,11 @@ def main() -> None:
     if rows_x:
         x = np.array([[r[4], r[5]] for r in rows_x])
         arms = np.array([r[1] in ("left_arm", "right_arm") for r in rows])
-        print(f"pruned search, same {len(rows_x)} cases: found {np.mean(x[:, 0] < 5):.2f} "
+        print(f"{'variant' if args.variant else 'pruned'} search, same {len(rows_x)} cases: found {np.mean(x[:, 0] < 5):.2f} "
               f"(arms {np.mean(x[arms, 0] < 5):.2f}, legs {np.mean(x[~arms, 0] < 5):.2f}); median "
               f"{1e3 * np.median(x[:, 1]):.0f} ms (max {1e3 * x[:, 1].max():.0f} ms); default: arms "
               f"{np.mean(a[arms, 2] < 5):.2f}, legs {np.mean(a[~arms, 2] < 5):.2f}; median time ratio "
-              f"default / pruned {np.median(a[:, 3] / x[:, 1]):.1f}")  # fmt: skip
+              f"default / other {np.median(a[:, 3] / x[:, 1]):.1f}")  # fmt: skip
     print(f"load average after {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     if drawn:
         print(

@@ -99,6 +99,58 @@ def test_the_search_finds_an_arm_the_chamfer_fit_cannot(body, rig4, prune):
     assert body.within_limits(fit.q)
 
 
+def test_the_search_brings_back_an_arm_whose_clavicle_is_knocked_off(body, rig4):
+    """The real left shoulder is raised and drawn back (clavicle elevation 0.6, protraction
+    -0.3 rad), the arm out sideways; the model's clavicle is knocked the other way (-0.15, 0.3:
+    the shoulder 16 cm off), its arm's joint angles right. The chamfer fit alone leaves the
+    shoulder 14 cm off; the search without its clavicle stage (``girdle_grid=0``) changes
+    nothing (no arm posture from the wrong shoulder explains the silhouettes by 15 %); with it
+    (the default) the disagreement halves, the wrist comes within 2 cm and the shoulder within
+    8 cm. Not closer: the 3 x 3 clavicle grid's steps are 18 and 17 degrees, and the refit
+    settles with the clavicle less raised and the upper arm more abducted (199 px of 4 views'
+    silhouettes still disagree)."""
+    truth = posed(body, clavicle_l_elevation=0.6, clavicle_l_protraction=-0.3, shoulder_l_abduction=1.5,
+                  elbow_l_flexion=0.2)  # fmt: skip
+    knocked = truth.copy()
+    knocked[7 + body.joint_names.index("clavicle_l_elevation")] = -0.15
+    knocked[7 + body.joint_names.index("clavicle_l_protraction")] = 0.3
+    evidence = views(body, truth, rig4)
+    solver = FrameSolver(body, rig4)
+
+    def error(q, name):
+        k = body.keypoint_names.index(name)
+        return float(np.linalg.norm(body.keypoints(q)[k] - body.keypoints(truth)[k]))
+
+    alone = solver.fit(knocked, evidence)
+    assert error(alone.q, "LShoulder") > 0.12
+    fit, before, after, _ = search_limbs(solver, alone.q, evidence, LimbSearchOptions(girdle_grid=0))
+    assert fit is None and after == before
+    fit, before, after, changed = search_limbs(solver, alone.q, evidence, LimbSearchOptions())
+    assert fit is not None and changed[0] == "left_arm"
+    assert after < 0.5 * before
+    assert error(fit.q, "LWrist") < 0.02
+    assert error(fit.q, "LShoulder") < 0.08
+    assert body.within_limits(fit.q)
+
+
+def test_the_clavicle_stage_is_searched_only_with_a_grid(body, rig4):
+    """girdle_grid=0 searches the arms' current clavicles only: every candidate keeps them;
+    the default's candidates include others, and negative grids are refused."""
+    from tracker.errors import OptionError
+    from tracker.limbs import LIMB_GIRDLE, limb_candidates
+
+    q = posed(body, shoulder_l_abduction=1.0)
+    model = SilhouetteModel(body, rig4, views(body, q, rig4))
+    clavicle = [7 + body.joint_names.index(n) for n in LIMB_GIRDLE["left_arm"]]
+    off, _ = limb_candidates(model, "left_arm", q, LimbSearchOptions(girdle_grid=0))
+    on, _ = limb_candidates(model, "left_arm", q, LimbSearchOptions())
+    assert np.all(off[:, clavicle] == q[clavicle])
+    assert np.any(on[:, clavicle] != q[clavicle])
+    assert len(on) == len(off) + LimbSearchOptions().girdle_keep * LimbSearchOptions().lower_grid ** 2
+    with pytest.raises(OptionError, match="girdle_grid"):
+        LimbSearchOptions(girdle_grid=-1)
+
+
 def test_the_search_moves_no_limb_that_is_right(body, rig4):
     """Slightly off the truth (0.05 rad at three joints), the search may refine the pose but
     must not move any limb away: every keypoint stays within 2 cm of the truth."""

@@ -41,6 +41,14 @@ LIMB_JOINTS = {
     "right_leg": ("hip_r_flexion", "hip_r_abduction", "hip_r_rotation", "knee_r_flexion"),
 }
 
+#: The joints that place a limb's root (the shoulder's centre: the clavicle's elevation and
+#: protraction), searched for the best upper-segment candidates when ``girdle_grid`` is set.
+#: The clavicle's own cone lies inside the torso's silhouette: only the arm it carries shows it.
+LIMB_GIRDLE = {
+    "left_arm": ("clavicle_l_elevation", "clavicle_l_protraction"),
+    "right_arm": ("clavicle_r_elevation", "clavicle_r_protraction"),
+}
+
 
 @dataclass(frozen=True)
 class LimbSearchOptions:
@@ -52,6 +60,11 @@ class LimbSearchOptions:
         lower_grid: grid steps over each of the last two joints, for every kept upper
             candidate.
         upper_keep: upper-segment candidates kept for the second stage.
+        girdle_grid: grid steps over each of the limb's root joints (``LIMB_GIRDLE``: the
+            clavicle's elevation and protraction) for every kept upper candidate. 0: the root
+            is not searched.
+        girdle_keep: of these, the best go to the second stage too, beside the
+            ``upper_keep`` candidates with the current root.
         refine: best samples per limb fitted with the solver.
         min_gain: the search's pose is kept when it lowers the disagreement by at least this
             fraction.
@@ -86,6 +99,8 @@ class LimbSearchOptions:
     upper_grid: int = 9
     lower_grid: int = 7
     upper_keep: int = 3
+    girdle_grid: int = 3
+    girdle_keep: int = 1
     refine: int = 2
     min_gain: float = 0.15
     tolerance_px: int = 1
@@ -102,9 +117,11 @@ class LimbSearchOptions:
         unknown = [limb for limb in self.limbs if limb not in LIMB_JOINTS]
         if unknown:
             raise OptionError("LimbSearchOptions.limbs", f"names among {sorted(LIMB_JOINTS)}", unknown)
-        for name in ("upper_grid", "lower_grid", "upper_keep", "refine", "ellipse_points"):
+        for name in ("upper_grid", "lower_grid", "upper_keep", "girdle_keep", "refine", "ellipse_points"):
             if getattr(self, name) < 1:
                 raise OptionError(f"LimbSearchOptions.{name}", "an integer >= 1", getattr(self, name))
+        if self.girdle_grid < 0:
+            raise OptionError("LimbSearchOptions.girdle_grid", "an integer >= 0", self.girdle_grid)
         if not 0 < self.scale <= 1:
             raise OptionError("LimbSearchOptions.scale", "in (0, 1]", self.scale)
         if self.tolerance_px < 0 or self.min_rows < 0:
@@ -144,28 +161,47 @@ def _grid(body: Body, index: int, steps: int) -> np.ndarray:
 def limb_candidates(model: SilhouetteModel, limb: str, q: np.ndarray, options: LimbSearchOptions):
     """(N, nq) configurations of the limb's joints ranked by silhouette disagreement, best first,
     with their disagreements (N,): q with the upper segment on a grid (scored alone: the rest
-    of the limb is what its other joints fold), then the lower joints on a grid for each of
-    the best upper candidates (scored with the whole limb)."""
+    of the limb is what its other joints fold); with ``girdle_grid``, the limb's root
+    (``LIMB_GIRDLE``) on a grid for each of the best upper candidates (the upper segment scored
+    again); then the lower joints on a grid for each of the best upper candidates (scored with
+    the whole limb)."""
     body = model.body
     joints = LIMB_JOINTS[limb]
     index = [7 + body.joint_names.index(n) for n in joints]
     cones = limb_cones(body, joints)
     upper_cone = [c for c in cones if body.model.frames[body.cones[c].frame_id].parentJoint
                   == body.model.getJointId(joints[2])]  # fmt: skip
+    # the root's own cone (a clavicle) stays drawn where it was: it lies inside the torso's image
     rest = model.gains(model.draw(q, [c for c in range(len(body.cones)) if c not in cones]))
     a, b = np.meshgrid(_grid(body, index[0], options.upper_grid), _grid(body, index[1], options.upper_grid))
-    uppers = []
+    uppers = []  # (score, q)
     for u, v in zip(a.ravel(), b.ravel(), strict=True):
         qq = q.copy()
         qq[index[0]], qq[index[1]] = u, v
-        uppers.append((model.score_over(qq, upper_cone or cones, rest), u, v))
+        uppers.append((model.score_over(qq, upper_cone or cones, rest), qq))
     uppers.sort(key=lambda x: x[0])
+    uppers = uppers[: options.upper_keep]
+    if options.girdle_grid and limb in LIMB_GIRDLE:
+        root = [7 + body.joint_names.index(n) for n in LIMB_GIRDLE[limb]]
+        e, f = np.meshgrid(
+            _grid(body, root[0], options.girdle_grid), _grid(body, root[1], options.girdle_grid)
+        )
+        rooted = []
+        for _, qu in uppers:
+            for u, v in zip(e.ravel(), f.ravel(), strict=True):
+                qq = qu.copy()
+                qq[root[0]], qq[root[1]] = u, v
+                rooted.append((model.score_over(qq, upper_cone or cones, rest), qq))
+        rooted.sort(key=lambda x: x[0])
+        # beside the current root's candidates, not instead: the upper segment's score alone
+        # cannot tell a moved root from a moved segment, the whole limb's can
+        uppers = uppers + rooted[: options.girdle_keep]
     c, d = np.meshgrid(_grid(body, index[2], options.lower_grid), _grid(body, index[3], options.lower_grid))
     qs, scores = [], []
-    for _, u, v in uppers[: options.upper_keep]:
+    for _, qu in uppers:
         for w, x in zip(c.ravel(), d.ravel(), strict=True):
-            qq = q.copy()
-            qq[index] = (u, v, w, x)
+            qq = qu.copy()
+            qq[index[2]], qq[index[3]] = w, x
             qs.append(qq)
             scores.append(model.score_over(qq, cones, rest))
     order = np.argsort(scores, kind="stable")

@@ -48,13 +48,14 @@ def capsule_mask(body: Body, q: np.ndarray, camera: Camera, points: int = 24) ->
 
 
 def write_capsule_take(
-    out: Path, body: Body, qs: np.ndarray, rig: Rig, *, rate: float, seed: int = 0
+    out: Path, body: Body, qs: np.ndarray, rig: Rig, *, rate: float, seed: int = 0, masks: bool = True
 ) -> None:
     """A take folder like ``write_synthetic_take``'s whose images and masks show the
-    round-cone body (flat grey, shaded by a vertical ramp, on the scene's empty background)."""
+    round-cone body (flat grey, shaded by a vertical ramp, on the scene's empty background).
+    Without ``masks`` there is no masks/ folder: a run subtracts the empty-scene frame."""
     out = Path(out)
-    write_synthetic_take(out, body, qs, rig, rate=rate, overwrite=True,
-                         options=SynthOptions(noise_sigma=2.0, seed=seed, background_frames=1))  # fmt: skip
+    opts = SynthOptions(noise_sigma=2.0, seed=seed, background_frames=1, masks=masks)
+    write_synthetic_take(out, body, qs, rig, rate=rate, overwrite=True, options=opts)
     rng = np.random.default_rng(seed)
     for cam in rig.cameras:
         bg_dir = out / "background" / cam.name
@@ -67,4 +68,5 @@ def write_capsule_take(
             image = np.where(mask[..., None] > 0, ramp, background) + noise
             name = f"{i:06d}.png"
             cv2.imwrite(str(out / "images" / cam.name / name), np.clip(image, 0, 255).astype(np.uint8))
-            cv2.imwrite(str(out / "masks" / cam.name / name), mask)
+            if masks:
+                cv2.imwrite(str(out / "masks" / cam.name / name), mask)
