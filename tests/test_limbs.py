@@ -134,21 +134,24 @@ def test_the_search_brings_back_an_arm_whose_clavicle_is_knocked_off(body, rig4)
 
 
 def test_the_clavicle_stage_is_searched_only_with_a_grid(body, rig4):
-    """girdle_grid=0 searches the arms' current clavicles only: every candidate keeps them;
-    the default's candidates include others, and negative grids are refused."""
+    """girdle_grid=0 searches the arms' current clavicles only: every candidate keeps them.
+    With the grid (the default), the best moved clavicle is searched beside them (one upper
+    candidate more: 7 x 7 samples). Settings below their minimum are refused."""
     from tracker.errors import OptionError
     from tracker.limbs import LIMB_GIRDLE, limb_candidates
 
-    q = posed(body, shoulder_l_abduction=1.0)
+    q = posed(body, shoulder_l_abduction=1.0, clavicle_l_elevation=0.4)
     model = SilhouetteModel(body, rig4, views(body, q, rig4))
     clavicle = [7 + body.joint_names.index(n) for n in LIMB_GIRDLE["left_arm"]]
     off, _ = limb_candidates(model, "left_arm", q, LimbSearchOptions(girdle_grid=0))
     on, _ = limb_candidates(model, "left_arm", q, LimbSearchOptions())
     assert np.all(off[:, clavicle] == q[clavicle])
+    assert len(on) == len(off) + 7 * 7
     assert np.any(on[:, clavicle] != q[clavicle])
-    assert len(on) == len(off) + LimbSearchOptions().girdle_keep * LimbSearchOptions().lower_grid ** 2
     with pytest.raises(OptionError, match="girdle_grid"):
         LimbSearchOptions(girdle_grid=-1)
+    with pytest.raises(OptionError, match="girdle_keep"):
+        LimbSearchOptions(girdle_keep=0)
 
 
 def test_the_search_moves_no_limb_that_is_right(body, rig4):

@@ -4,8 +4,8 @@ The chamfer cost measures model to image only. An arm that falls inside the tors
 sits on the torso's inner edges at a low cost, while the real arm's outline, outside the model,
 pulls on nothing: no local step brings it back (the tracker's "unexplained" flag sees the
 outline left over). This module searches instead: per limb, it puts the joints that
-shape the limb's silhouette on a grid (first the upper segment's direction, then the rest of
-the limb for the best few), scores every sample by how well the body's *silhouette* then
+shape the limb's silhouette on a grid (first the upper segment's direction; for an arm, its
+clavicle, which places the shoulder, for the best few; then the rest of the limb), scores every sample by how well the body's *silhouette* then
 agrees with the observed one, and fits the best few with the frame solver. The score counts
 pixels that disagree, ``|M \\ dilate(O)| + |erode(O) \\ M|`` summed over the views (O the
 observed silhouette, M the model's, a pixel of tolerance for segmentation noise), which
@@ -64,7 +64,7 @@ class LimbSearchOptions:
             clavicle's elevation and protraction) for every kept upper candidate. 0: the root
             is not searched.
         girdle_keep: of these, the best go to the second stage too, beside the
-            ``upper_keep`` candidates with the current root.
+            ``upper_keep`` candidates with the current root (7 x 7 more samples each).
         refine: best samples per limb fitted with the solver.
         min_gain: the search's pose is kept when it lowers the disagreement by at least this
             fraction.
@@ -192,10 +192,10 @@ def limb_candidates(model: SilhouetteModel, limb: str, q: np.ndarray, options: L
                 qq = qu.copy()
                 qq[root[0]], qq[root[1]] = u, v
                 rooted.append((model.score_over(qq, upper_cone or cones, rest), qq))
-        rooted.sort(key=lambda x: x[0])
         # beside the current root's candidates, not instead: the upper segment's score alone
-        # cannot tell a moved root from a moved segment, the whole limb's can
-        uppers = uppers + rooted[: options.girdle_keep]
+        # cannot tell a moved root from a moved segment (competing for the same places, one
+        # moved an arm that was right: tests/test_limbs.py), the whole limb's can
+        uppers = uppers + sorted(rooted, key=lambda x: x[0])[: options.girdle_keep]
     c, d = np.meshgrid(_grid(body, index[2], options.lower_grid), _grid(body, index[3], options.lower_grid))
     qs, scores = [], []
     for _, qu in uppers:
