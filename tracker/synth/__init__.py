@@ -7,6 +7,9 @@
   (read back by :mod:`tracker.io.take`; the layout is documented in docs/formats.md).
 - :mod:`tracker.synth.clip`: :func:`synthesise_take`, a motion-capture clip retargeted by IK
   and rendered into a ring of cameras (what ``tracker synth`` runs).
+- :mod:`tracker.synth.capsules`: a second renderer, round cones (not the tracker's shapes).
+- :mod:`tracker.synth.rigs`: :func:`~tracker.synth.rigs.irregular_rig`, five cameras placed
+  unevenly, with lens distortion.
 """
 
 from tracker.synth.clip import shipped_clip, synthesise_take

@@ -7,7 +7,9 @@ without the inverse crime (the model cannot match the images exactly).
 
 The silhouette of a sphere of radius r at depth d is drawn as a disc of radius ``f r / d``
 (pixels; exact on the optical axis, a few per cent too narrow at the corners of a 60 degree
-field of view), and a part's silhouette is the convex hull of its two discs.
+field of view), and a part's silhouette is the convex hull of its two discs. With lens
+distortion the discs' centres are distorted and their radii are not (a sub-pixel error for the
+``tracker.synth.rigs`` cameras' k1 >= -0.25 on these sizes).
 """
 
 from __future__ import annotations
