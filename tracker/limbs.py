@@ -4,8 +4,8 @@ The chamfer cost measures model to image only. An arm that falls inside the tors
 sits on the torso's inner edges at a low cost, while the real arm's outline, outside the model,
 pulls on nothing: no local step brings it back (the tracker's "unexplained" flag sees the
 outline left over). This module searches instead: per limb, it puts the joints that
-shape the limb's silhouette on a grid (first the upper segment's direction, then the rest of
-the limb for the best few), scores every sample by how well the body's *silhouette* then
+shape the limb's silhouette on a grid (first the upper segment's direction; for an arm, its
+clavicle, which places the shoulder, for the best few; then the rest of the limb), scores every sample by how well the body's *silhouette* then
 agrees with the observed one, and fits the best few with the frame solver. The score counts
 pixels that disagree, ``|M \\ dilate(O)| + |erode(O) \\ M|`` summed over the views (O the
 observed silhouette, M the model's, a pixel of tolerance for segmentation noise), which
@@ -13,26 +13,22 @@ charges a limb both for covering background and for leaving person pixels uncove
 part-aware, two-sided measure the chamfer cost lacks. The samples are a fixed grid, so a
 resumed run repeats an unbroken one exactly.
 
-Model silhouettes are drawn in closed form: a truncated cone is convex, so its image (in front
-of a pinhole camera) is the convex hull of its two projected end ellipses, drawn with
-``cv2.fillConvexPoly`` at 1/16 pixel precision. Lens distortion is applied to the hull's
-points (the hull's edges between them are straight, a sub-pixel error on these sizes).
+Model silhouettes are drawn in closed form (``tracker.limb_silhouette``).
 """
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
-import pinocchio as pin
 
 from tracker.body import Body
-from tracker.camera import MIN_DEPTH as CAMERA_MIN_DEPTH
 from tracker.camera import Rig
 from tracker.errors import OptionError
-from tracker.limb_kernel import count_gain, ring_pixels
+from tracker.limb_silhouette import SilhouetteModel
+
+__all__ = ["LIMB_JOINTS", "LimbSearchOptions", "SilhouetteModel", "limb_candidates", "limb_cones",
+           "search_limbs", "silhouette_model"]  # fmt: skip
 
 #: The limbs searched, each named by the joints that shape its silhouette, root first: the
 #: first two place the upper segment (upper arm, thigh), the last two fold the rest (the axial
@@ -45,24 +41,13 @@ LIMB_JOINTS = {
     "right_leg": ("hip_r_flexion", "hip_r_abduction", "hip_r_rotation", "knee_r_flexion"),
 }
 
-_SHIFT = 4  # fillConvexPoly fractional bits: 1/16 pixel
-
-#: per body, per points per ellipse: the (C, 2 n, 3) end-ellipse points (the frame loop builds
-#: a silhouette model every frame; the cones' shapes do not change within a body)
-_RINGS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def end_rings(body: Body, ellipse_points: int) -> np.ndarray:
-    """(C, 2 n, 3) points of every cone's two end ellipses in its frame, metres (cached)."""
-    per_body = _RINGS.setdefault(body, {})
-    if ellipse_points not in per_body:
-        theta = np.linspace(0.0, 2.0 * np.pi, ellipse_points, endpoint=False)
-        rings = []
-        for cone in body.cones:
-            s = cone.shape
-            rings.append(np.concatenate([s.surface(theta, np.full_like(theta, z)) for z in (s.z1, s.z2)]))
-        per_body[ellipse_points] = np.stack(rings)
-    return per_body[ellipse_points]
+#: The joints that place a limb's root (the shoulder's centre: the clavicle's elevation and
+#: protraction), searched for the best upper-segment candidates when ``girdle_grid`` is set.
+#: The clavicle's own cone lies inside the torso's silhouette: only the arm it carries shows it.
+LIMB_GIRDLE = {
+    "left_arm": ("clavicle_l_elevation", "clavicle_l_protraction"),
+    "right_arm": ("clavicle_r_elevation", "clavicle_r_protraction"),
+}
 
 
 @dataclass(frozen=True)
@@ -75,6 +60,11 @@ class LimbSearchOptions:
         lower_grid: grid steps over each of the last two joints, for every kept upper
             candidate.
         upper_keep: upper-segment candidates kept for the second stage.
+        girdle_grid: grid steps over each of the limb's root joints (``LIMB_GIRDLE``: the
+            clavicle's elevation and protraction) for every kept upper candidate. 0: the root
+            is not searched.
+        girdle_keep: of these, the best go to the second stage too, beside the
+            ``upper_keep`` candidates with the current root (7 x 7 more samples each).
         refine: best samples per limb fitted with the solver.
         min_gain: the search's pose is kept when it lowers the disagreement by at least this
             fraction.
@@ -109,6 +99,8 @@ class LimbSearchOptions:
     upper_grid: int = 9
     lower_grid: int = 7
     upper_keep: int = 3
+    girdle_grid: int = 3
+    girdle_keep: int = 1
     refine: int = 2
     min_gain: float = 0.15
     tolerance_px: int = 1
@@ -125,9 +117,11 @@ class LimbSearchOptions:
         unknown = [limb for limb in self.limbs if limb not in LIMB_JOINTS]
         if unknown:
             raise OptionError("LimbSearchOptions.limbs", f"names among {sorted(LIMB_JOINTS)}", unknown)
-        for name in ("upper_grid", "lower_grid", "upper_keep", "refine", "ellipse_points"):
+        for name in ("upper_grid", "lower_grid", "upper_keep", "girdle_keep", "refine", "ellipse_points"):
             if getattr(self, name) < 1:
                 raise OptionError(f"LimbSearchOptions.{name}", "an integer >= 1", getattr(self, name))
+        if self.girdle_grid < 0:
+            raise OptionError("LimbSearchOptions.girdle_grid", "an integer >= 0", self.girdle_grid)
         if not 0 < self.scale <= 1:
             raise OptionError("LimbSearchOptions.scale", "in (0, 1]", self.scale)
         if self.tolerance_px < 0 or self.min_rows < 0:
@@ -143,143 +137,6 @@ class LimbSearchOptions:
     def trigger_for(self, rows: int) -> float:
         """The disagreement trigger for images of ``rows`` rows (fraction of the observed area)."""
         return self.trigger * float(np.clip(rows / self.trigger_rows, 0.5, 1.0))
-
-
-class SilhouetteModel:
-    """Draws the body's silhouette in each view's region of interest and counts disagreement.
-
-    Disagreement of a model silhouette M with the observed O, per view: ``|M \\ dilate(O)| +
-    |erode(O) \\ M|`` (model drawn on background, person left uncovered), the dilation and
-    erosion by ``tolerance_px``, so that the outline's pixel-level noise counts nothing.
-
-    Args:
-        body: the body.
-        rig: the cameras, in the order of ``evidence``.
-        evidence: per camera an Evidence (or None / empty: the view is skipped).
-        tolerance_px: see above, pixels of the compared (scaled) masks.
-        ellipse_points: points per projected end ellipse.
-        scale: masks are drawn and compared at this fraction of the evidence's resolution.
-        min_rows: per view, the scale is raised (up to 1) so that the whole image would have at
-            least this many rows.
-    """
-
-    def __init__(
-        self,
-        body: Body,
-        rig: Rig,
-        evidence: list,
-        tolerance_px: int = 1,
-        ellipse_points: int = 12,
-        scale: float = 1.0,
-        min_rows: int = 0,
-    ):
-        self.body = body
-        self.rig = rig
-        self.scale = float(scale)
-        self.views = [(j, ev) for j, ev in enumerate(evidence) if ev is not None and not ev.empty]
-        self.observed = []  # per view (h', w') uint8 {0, 1}: scaled, padded on cut sides
-        self._maps = []  # per view (x0, y0, sx, sy, pad_left, pad_top): image -> mask pixels
-        for _, ev in self.views:
-            mask = (ev.silhouette > 0).astype(np.uint8)
-            h, w = mask.shape
-            scale = min(1.0, max(self.scale, min_rows / ev.image_size[1]))
-            size = (max(1, round(w * scale)), max(1, round(h * scale)))
-            if size != (w, h):
-                mask = (cv2.resize(mask * 255, size, interpolation=cv2.INTER_AREA) >= 128).astype(np.uint8)
-            # A region cut inside the image (its silhouette does not reach the cut: the builder
-            # grows it until it does not) has background beyond the cut: pad those sides, so a
-            # limb drawn past them is charged as on background, not lost off the canvas.
-            pad = max(size) // 4
-            width, height = ev.image_size
-            left, top = pad * (ev.roi.x0 > 0), pad * (ev.roi.y0 > 0)
-            right, bottom = pad * (ev.roi.x1 < width), pad * (ev.roi.y1 < height)
-            mask = cv2.copyMakeBorder(mask, top, bottom, left, right, cv2.BORDER_CONSTANT, value=0)
-            self.observed.append(mask)
-            self._maps.append((ev.roi.x0, ev.roi.y0, size[0] / w, size[1] / h, left, top))
-        self.area = sum(int(cv2.countNonZero(o)) for o in self.observed)
-        size = 2 * max(int(tolerance_px), 0) + 1
-        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-        self._outside = [1 - cv2.dilate(o, kernel) for o in self.observed]  # surely background
-        self._inside = [cv2.erode(o, kernel, borderValue=1) for o in self.observed]  # surely person
-        self._rings = end_rings(body, ellipse_points)  # (C, 2n, 3) in the cone frames
-        cams = [rig.cameras[j] for j, _ in self.views]
-        self._cams = (
-            np.array([c.R for c in cams], float).reshape(-1, 3, 3),
-            np.array([c.t for c in cams], float).reshape(-1, 3),
-            np.array([(c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2]) for c in cams], float).reshape(-1, 4),
-            np.array([c.dist for c in cams], float).reshape(-1, 5),
-            np.array([c.has_distortion for c in cams], bool),
-            np.array(self._maps, float).reshape(-1, 6),
-        )
-
-    def _pixels(self, q: np.ndarray, cones: list[int]):
-        """Fixed-point canvas hulls (V, K, 2n + 1, 2), their vertex counts (V, K) (0: not drawn)
-        and boxes (V, 4) of ``cones`` at q (``tracker.limb_kernel.ring_pixels``). Only those cones' frames are
-        placed (forward kinematics, then their frame placements)."""
-        m, d = self.body.model, self.body.data
-        pin.forwardKinematics(m, d, q)
-        world = np.empty((len(cones), self._rings.shape[1], 3))
-        for i, c in enumerate(cones):
-            M = pin.updateFramePlacement(m, d, int(self.body.cones[c].frame_id))
-            world[i] = self._rings[c] @ M.rotation.T + M.translation
-        # a cone through the camera plane has no convex image: not drawn
-        return ring_pixels(world, *self._cams, CAMERA_MIN_DEPTH, _SHIFT)
-
-    def draw(self, q: np.ndarray, cones=None, base: list[np.ndarray] | None = None) -> list[np.ndarray]:
-        """Per view, the uint8 {0, 1} silhouette of the given cones (default: all) at q, on the
-        canvas of ``observed``, drawn over a copy of ``base`` (per view masks) when given."""
-        cones = list(range(len(self.body.cones))) if cones is None else list(cones)
-        hulls, counts, _ = self._pixels(q, cones)
-        out = []
-        for v, obs in enumerate(self.observed):
-            mask = np.zeros_like(obs) if base is None else base[v].copy()
-            for k, n in enumerate(counts[v]):
-                if n:
-                    cv2.fillConvexPoly(mask, hulls[v, k, :n], 1, lineType=cv2.LINE_8, shift=_SHIFT)
-            out.append(mask)
-        return out
-
-    def gains(self, base: list[np.ndarray]) -> tuple[int, list[tuple[np.ndarray, np.ndarray]]]:
-        """What drawing more over ``base`` (per view masks) changes: the score of ``base`` and,
-        per view, the pixels where a drawn pixel adds (background not covered by ``base``) or
-        removes (person not covered by ``base``) one from it, uint8 {0, 1} masks."""
-        out = []
-        for m, outside, inside in zip(base, self._outside, self._inside, strict=True):
-            free = 1 - m
-            out.append((cv2.bitwise_and(outside, free), cv2.bitwise_and(inside, free)))
-        return self.score(base), out
-
-    def score_over(self, q: np.ndarray, cones: list[int], gains) -> int:
-        """``score(draw(q, cones, base))`` for the ``gains(base)`` given, without drawing whole
-        masks: the cones are drawn on a canvas cut to their box (the same pixels, translated)
-        and only that box is counted."""
-        total, per_view = gains
-        hulls, counts, box = self._pixels(q, cones)
-        for v, (gain_out, gain_in) in enumerate(per_view):
-            h, w = gain_out.shape
-            x0, y0 = max(int(box[v, 0]), 0), max(int(box[v, 1]), 0)
-            x1, y1 = min(int(box[v, 2]), w), min(int(box[v, 3]), h)
-            if x1 <= x0 or y1 <= y0:
-                continue
-            canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            offset = np.array([x0, y0], np.int32) << _SHIFT
-            for k, n in enumerate(counts[v]):
-                if n:
-                    cv2.fillConvexPoly(canvas, hulls[v, k, :n] - offset, 1, lineType=cv2.LINE_8, shift=_SHIFT)
-            total += count_gain(canvas, gain_out, gain_in, x0, y0)
-        return int(total)
-
-    def score(self, masks: list[np.ndarray]) -> int:
-        """Disagreement of per-view model masks with the observed silhouettes, pixels."""
-        total = 0
-        for m, outside, inside in zip(masks, self._outside, self._inside, strict=True):
-            total += int(cv2.countNonZero(cv2.bitwise_and(m, outside)))
-            total += int(cv2.countNonZero(cv2.subtract(inside, m)))
-        return total
-
-    def disagreement(self, q: np.ndarray) -> int:
-        """Disagreement of the whole body at q, pixels summed over the views."""
-        return self.score(self.draw(q))
 
 
 def silhouette_model(body: Body, rig: Rig, evidence: list, options: LimbSearchOptions) -> SilhouetteModel:
@@ -304,28 +161,47 @@ def _grid(body: Body, index: int, steps: int) -> np.ndarray:
 def limb_candidates(model: SilhouetteModel, limb: str, q: np.ndarray, options: LimbSearchOptions):
     """(N, nq) configurations of the limb's joints ranked by silhouette disagreement, best first,
     with their disagreements (N,): q with the upper segment on a grid (scored alone: the rest
-    of the limb is what its other joints fold), then the lower joints on a grid for each of
-    the best upper candidates (scored with the whole limb)."""
+    of the limb is what its other joints fold); with ``girdle_grid``, the limb's root
+    (``LIMB_GIRDLE``) on a grid for each of the best upper candidates (the upper segment scored
+    again); then the lower joints on a grid for each of the best upper candidates (scored with
+    the whole limb)."""
     body = model.body
     joints = LIMB_JOINTS[limb]
     index = [7 + body.joint_names.index(n) for n in joints]
     cones = limb_cones(body, joints)
     upper_cone = [c for c in cones if body.model.frames[body.cones[c].frame_id].parentJoint
                   == body.model.getJointId(joints[2])]  # fmt: skip
+    # the root's own cone (a clavicle) stays drawn where it was: it lies inside the torso's image
     rest = model.gains(model.draw(q, [c for c in range(len(body.cones)) if c not in cones]))
     a, b = np.meshgrid(_grid(body, index[0], options.upper_grid), _grid(body, index[1], options.upper_grid))
-    uppers = []
+    uppers = []  # (score, q)
     for u, v in zip(a.ravel(), b.ravel(), strict=True):
         qq = q.copy()
         qq[index[0]], qq[index[1]] = u, v
-        uppers.append((model.score_over(qq, upper_cone or cones, rest), u, v))
+        uppers.append((model.score_over(qq, upper_cone or cones, rest), qq))
     uppers.sort(key=lambda x: x[0])
+    uppers = uppers[: options.upper_keep]
+    if options.girdle_grid and limb in LIMB_GIRDLE:
+        root = [7 + body.joint_names.index(n) for n in LIMB_GIRDLE[limb]]
+        e, f = np.meshgrid(
+            _grid(body, root[0], options.girdle_grid), _grid(body, root[1], options.girdle_grid)
+        )
+        rooted = []
+        for _, qu in uppers:
+            for u, v in zip(e.ravel(), f.ravel(), strict=True):
+                qq = qu.copy()
+                qq[root[0]], qq[root[1]] = u, v
+                rooted.append((model.score_over(qq, upper_cone or cones, rest), qq))
+        # beside the current root's candidates, not instead: the upper segment's score alone
+        # cannot tell a moved root from a moved segment (competing for the same places, one
+        # moved an arm that was right: tests/test_limbs.py), the whole limb's can
+        uppers = uppers + sorted(rooted, key=lambda x: x[0])[: options.girdle_keep]
     c, d = np.meshgrid(_grid(body, index[2], options.lower_grid), _grid(body, index[3], options.lower_grid))
     qs, scores = [], []
-    for _, u, v in uppers[: options.upper_keep]:
+    for _, qu in uppers:
         for w, x in zip(c.ravel(), d.ravel(), strict=True):
-            qq = q.copy()
-            qq[index] = (u, v, w, x)
+            qq = qu.copy()
+            qq[index[2]], qq[index[3]] = w, x
             qs.append(qq)
             scores.append(model.score_over(qq, cones, rest))
     order = np.argsort(scores, kind="stable")
