@@ -94,9 +94,6 @@ class LimbSearchOptions:
             less than ``done_fraction`` unexplained. Off by default: on bench/bench_limbs.py's
             141 induced losses it is 1.5x faster but re-finds 76% of the lost arms instead of
             81% (legs 100% either way; docs/results.md).
-        early_stop: stop refitting a limb's candidates (``refine``) at the first whose fit
-            leaves less than ``done_fraction`` of the area unexplained (the silhouettes are
-            explained; the next candidate could only score lower by a few pixels).
     """
 
     upper_grid: int = 9
@@ -115,7 +112,6 @@ class LimbSearchOptions:
     trigger_rows: int = 480
     limbs: tuple[str, ...] = field(default_factory=lambda: tuple(LIMB_JOINTS))
     prune: bool = False
-    early_stop: bool = False
 
     def __post_init__(self):
         unknown = [limb for limb in self.limbs if limb not in LIMB_JOINTS]
@@ -216,10 +212,7 @@ def _best_for_limb(solver, model: SilhouetteModel, candidates: np.ndarray, evide
     """The best refined fit from the best of the limb's candidates (ranked, best first) and its
     disagreement (None, inf if none)."""
     best, best_score = None, np.inf
-    done = options.done_fraction * model.area
     for start in candidates[: options.refine]:
-        if options.early_stop and best_score <= done:
-            break
         try:
             with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
                 fit = solver.fit(start, evidence)
