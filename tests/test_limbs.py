@@ -9,6 +9,7 @@ import pytest
 
 from tracker.camera import Rig
 from tracker.evidence import EvidenceOptions, build_evidence
+from tracker.limb_kernel import FILL_PAD
 from tracker.limbs import LIMB_JOINTS, LimbSearchOptions, SilhouetteModel, limb_cones, search_limbs
 from tracker.solver import FrameSolver
 from tracker.synth.render import render
@@ -103,12 +104,14 @@ def test_the_search_brings_back_an_arm_whose_clavicle_is_knocked_off(body, rig4)
     """The real left shoulder is raised and drawn back (clavicle elevation 0.6, protraction
     -0.3 rad), the arm out sideways; the model's clavicle is knocked the other way (-0.15, 0.3:
     the shoulder 16 cm off), its arm's joint angles right. The chamfer fit alone leaves the
-    shoulder 14 cm off; the search without its clavicle stage (``girdle_grid=0``) changes
-    nothing (no arm posture from the wrong shoulder explains the silhouettes by 15 %); with it
-    (the default) the disagreement halves, the wrist comes within 2 cm and the shoulder within
-    8 cm. Not closer: the 3 x 3 clavicle grid's steps are 18 and 17 degrees, and the refit
-    settles with the clavicle less raised and the upper arm more abducted (199 px of 4 views'
-    silhouettes still disagree)."""
+    shoulder 14 cm off; the search without its clavicle stage (``girdle_grid=0``) leaves it more
+    than 10 cm off (no arm posture from the wrong shoulder explains the silhouettes: with
+    ``fill_convex`` it folds the arm, 448 -> 320 px, the shoulder 12 cm off; with the
+    ``cv2.fillConvexPoly`` drawing of before it changed nothing); with it (the default) the
+    disagreement halves, the wrist comes within 2 cm and the shoulder within 8 cm (measured
+    with ``fill_convex``: 448 -> 74 px, 0.3 and 0.8 cm; with ``cv2.fillConvexPoly``, 2 and 8 cm:
+    the 3 x 3 clavicle grid's steps are 18 and 17 degrees, and the refit may settle with the
+    clavicle less raised and the upper arm more abducted)."""
     truth = posed(body, clavicle_l_elevation=0.6, clavicle_l_protraction=-0.3, shoulder_l_abduction=1.5,
                   elbow_l_flexion=0.2)  # fmt: skip
     knocked = truth.copy()
@@ -124,7 +127,7 @@ def test_the_search_brings_back_an_arm_whose_clavicle_is_knocked_off(body, rig4)
     alone = solver.fit(knocked, evidence)
     assert error(alone.q, "LShoulder") > 0.12
     fit, before, after, _ = search_limbs(solver, alone.q, evidence, LimbSearchOptions(girdle_grid=0))
-    assert fit is None and after == before
+    assert fit is None or error(fit.q, "LShoulder") > 0.1
     fit, before, after, changed = search_limbs(solver, alone.q, evidence, LimbSearchOptions())
     assert fit is not None and changed[0] == "left_arm"
     assert after < 0.5 * before
@@ -308,9 +311,38 @@ def _reference_draw(model, q, cones, base=None):
         px = cam.project(world) - (x0, y0)
         px = np.rint(((px + 0.5) * (sx, sy) - 0.5 + (left, top)) * 16)
         for k in np.flatnonzero(front & np.all(np.abs(px) < 1e8, axis=(1, 2))):
-            cv2.fillConvexPoly(mask, cv2.convexHull(px[k].astype(np.int32)), 1, lineType=cv2.LINE_8, shift=4)
+            _fill_by_half_planes(mask, cv2.convexHull(px[k].astype(np.int32))[:, 0, :] / 16.0)
         out.append(mask)
     return out
+
+
+def _fill_by_half_planes(mask, hull, pad=FILL_PAD):
+    """The fill rule of ``limb_kernel.fill_convex``, computed another way: the cross section of
+    the polygon at a row's height is where every edge's half-plane holds (not where the edges
+    cross the row), widened by ``pad``."""
+    h, w = mask.shape
+    if len(hull) < 3:
+        for x, y in hull:
+            i, j = int(np.floor(y + 0.5)), int(np.floor(x + 0.5))
+            if 0 <= i < h and 0 <= j < w:
+                mask[i, j] = 1
+        return
+    a, b = hull, np.roll(hull, -1, axis=0)
+    orient = np.sign(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
+    ymin, ymax = hull[:, 1].min(), hull[:, 1].max()
+    for i in range(max(int(np.ceil(ymin - pad)), 0), min(int(np.floor(ymax + pad)), h - 1) + 1):
+        y = min(max(float(i), ymin), ymax)
+        # orient * cross(b - a, (x, y) - a) >= 0 is c1 * x + c0 >= 0 for each edge
+        c1 = -orient * (b[:, 1] - a[:, 1])
+        c0 = orient * ((b[:, 0] - a[:, 0]) * (y - a[:, 1]) + (b[:, 1] - a[:, 1]) * a[:, 0])
+        lo = np.max(-c0[c1 > 0] / c1[c1 > 0], initial=-np.inf)
+        hi = np.min(-c0[c1 < 0] / c1[c1 < 0], initial=np.inf)
+        if not np.isfinite(lo) or not np.isfinite(hi):  # a horizontal edge at y: its extent
+            on = np.isclose(a[:, 1], y) | np.isclose(b[:, 1], y)
+            xs = np.concatenate([a[on, 0], b[on, 0]]) if on.any() else np.array([np.nan])
+            lo, hi = (min(lo, xs.min()), max(hi, xs.max())) if not np.isfinite(lo) else (lo, hi)
+        j0, j1 = max(int(np.ceil(lo - pad)), 0), min(int(np.floor(hi + pad)), w - 1)
+        mask[i, j0 : j1 + 1] = 1
 
 
 def test_compiled_drawing_and_box_scoring_give_the_same_pixels_as_whole_masks(body):
@@ -327,7 +359,10 @@ def test_compiled_drawing_and_box_scoring_give_the_same_pixels_as_whole_masks(bo
     for _ in range(20):
         qq = body.random_configuration(rng, spread=0.8)
         ours, ref = model.draw(qq), _reference_draw(model, qq, list(range(len(body.cones))))
-        assert all(np.array_equal(a, b) for a, b in zip(ours, ref, strict=True))
+        # the same rule computed two ways: equal but for a row-end pixel where float rounding
+        # falls on the other side of a half-pixel bound
+        differ = sum(int(np.count_nonzero(a != b)) for a, b in zip(ours, ref, strict=True))
+        assert differ <= 2, differ
         rest = model.draw(q, rest_cones)
         expected = model.score(model.draw(qq, cones, rest))
         assert model.score_over(qq, cones, model.gains(rest)) == expected

@@ -8,10 +8,11 @@ and cones, and the count is restricted to the pixels the limb covers, using
     score(rest + limb) = score(rest) + |limb & out & ~rest| - |limb & in & ~rest|
 
 (``out``: surely background, ``in``: surely person, per view), which is exact. The hulls are
-computed here (the same vertices, in the same cyclic order, as ``cv2.convexHull``; the fill does
-not depend on the starting vertex) and still filled by ``cv2.fillConvexPoly``, on a canvas cut
-to the limb's box and translated by whole pixels, which sets the same pixels: the scores are
-the same integers as drawing whole masks (tests/test_limbs.py).
+computed here (the same vertices, in the same cyclic order, as ``cv2.convexHull``) and filled
+here (``fill_convex``), on a canvas cut to the limb's box and translated by whole pixels, which
+sets the same pixels: the scores are the same integers as drawing whole masks
+(tests/test_limbs.py). The fill and the count are one compiled call per sample
+(``score_hulls``): ``cv2.fillConvexPoly`` per cone and view, as before, was most of a search.
 """
 
 from __future__ import annotations
@@ -138,14 +139,102 @@ def ring_pixels(world, cam_R, cam_t, cam_f, cam_dist, has_dist, maps, min_depth,
     return hulls, counts, box
 
 
+FILL_PAD = 0.75
+"""Pixels drawn around a polygon's exact outline by ``fill_convex``, pixels."""
+
+
 @njit(cache=True, nogil=True)
-def count_gain(drawn, gain_out, gain_in, x0, y0):
-    """``|drawn & gain_out| - |drawn & gain_in|`` with ``drawn`` (h, w) placed at (x0, y0) of
-    the full-canvas masks ``gain_out``, ``gain_in`` (uint8 {0, 1})."""
-    h, w = drawn.shape
+def fill_convex(canvas, hull, n, ox, oy, shift):
+    """Draw a convex polygon with value 1 into a (h, w) uint8 canvas.
+
+    The rule: on every row whose centre lies within ``FILL_PAD`` pixels of the polygon's
+    vertical extent, the pixels whose centre is within ``FILL_PAD`` of the polygon's cross
+    section at that row's height (clamped into the extent). Deterministic from the fixed-point
+    vertices. ``cv2.fillConvexPoly`` (``LINE_8``), which the search used before, also draws the
+    outline; with ``FILL_PAD = 0.75`` the areas agree on average (150 random hulls of ~190 px:
+    1 px smaller a hull, 12 px differing, all on the outline; 0.5 px: 8 px smaller).
+
+    Args:
+        canvas: (h, w) uint8, modified.
+        hull: (>= n, 2) int32 vertices in 1 / 2**shift pixel, in order around the polygon.
+        n: vertex count (1 or 2: the vertices' nearest pixels).
+        ox, oy: the canvas's origin, whole pixels (subtracted from the vertices).
+        shift: fractional bits.
+    """
+    h, w = canvas.shape
+    one = float(1 << shift)
+    if n < 3:
+        for p in range(n):
+            j = int(math.floor(hull[p, 0] / one + 0.5)) - ox
+            i = int(math.floor(hull[p, 1] / one + 0.5)) - oy
+            if 0 <= i < h and 0 <= j < w:
+                canvas[i, j] = 1
+        return
+    xs = np.empty(n)
+    ys = np.empty(n)
+    ymin, ymax = np.inf, -np.inf
+    for p in range(n):
+        xs[p] = hull[p, 0] / one - ox
+        ys[p] = hull[p, 1] / one - oy
+        ymin = min(ymin, ys[p])
+        ymax = max(ymax, ys[p])
+    i0 = max(int(math.ceil(ymin - FILL_PAD)), 0)
+    i1 = min(int(math.floor(ymax + FILL_PAD)), h - 1)
+    for i in range(i0, i1 + 1):
+        y = min(max(float(i), ymin), ymax)
+        lo, hi = np.inf, -np.inf
+        for p in range(n):
+            r = p + 1 if p + 1 < n else 0
+            ya, yb = ys[p], ys[r]
+            if (ya <= y <= yb) or (yb <= y <= ya):
+                xa, xb = xs[p], xs[r]
+                if ya == yb:
+                    lo = min(lo, xa, xb)
+                    hi = max(hi, xa, xb)
+                else:
+                    x = xa + (y - ya) * (xb - xa) / (yb - ya)
+                    lo = min(lo, x)
+                    hi = max(hi, x)
+        j0 = max(int(math.ceil(lo - FILL_PAD)), 0)
+        j1 = min(int(math.floor(hi + FILL_PAD)), w - 1)
+        for j in range(j0, j1 + 1):
+            canvas[i, j] = 1
+
+
+@njit(cache=True, nogil=True)
+def draw_hulls(canvas, hulls, counts, ox, oy, shift):
+    """``fill_convex`` of every hull ``k`` with ``counts[k] > 0``: hulls (K, P, 2), counts (K,)."""
+    for k in range(hulls.shape[0]):
+        if counts[k] > 0:
+            fill_convex(canvas, hulls[k], counts[k], ox, oy, shift)
+
+
+@njit(cache=True, nogil=True)
+def score_hulls(hulls, counts, box, gains_out, gains_in, shapes, offsets, shift):
+    """The disagreement change of drawing the hulls in every view, counted in their boxes.
+
+    Args:
+        hulls, counts, box: ``ring_pixels``'s (V, K, P, 2), (V, K), (V, 4).
+        gains_out, gains_in: every view's gain masks (uint8 {0, 1}) flattened one after the
+            other; view v's is ``shapes[v]`` (h, w) at ``offsets[v]``.
+        shift: fractional bits.
+
+    Returns:
+        ``sum_v |drawn_v & out_v| - |drawn_v & in_v|``.
+    """
     total = 0
-    for i in range(h):
-        for j in range(w):
-            if drawn[i, j]:
-                total += np.int64(gain_out[y0 + i, x0 + j]) - np.int64(gain_in[y0 + i, x0 + j])
+    for v in range(hulls.shape[0]):
+        h, w = shapes[v, 0], shapes[v, 1]
+        x0, y0 = max(box[v, 0], 0), max(box[v, 1], 0)
+        x1, y1 = min(box[v, 2], w), min(box[v, 3], h)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        draw_hulls(canvas, hulls[v], counts[v], x0, y0, shift)
+        base = offsets[v]
+        for i in range(y1 - y0):
+            row = base + (y0 + i) * w + x0
+            for j in range(x1 - x0):
+                if canvas[i, j]:
+                    total += np.int64(gains_out[row + j]) - np.int64(gains_in[row + j])
     return total

@@ -2,7 +2,8 @@
 
 The lost-limb search (``tracker.limbs``) scores its samples with it. A truncated cone is
 convex, so its image (in front of a pinhole camera) is the convex hull of its two projected end
-ellipses, drawn with ``cv2.fillConvexPoly`` at 1/16 pixel precision. Lens distortion is applied
+ellipses, drawn by ``tracker.limb_kernel.fill_convex`` from vertices at 1/16 pixel precision (in
+compiled code, with the count of a sample's pixels in the same call). Lens distortion is applied
 to the hull's points (the hull's edges between them are straight, a sub-pixel error on these
 sizes).
 """
@@ -18,7 +19,7 @@ import pinocchio as pin
 from tracker.body import Body
 from tracker.camera import MIN_DEPTH as CAMERA_MIN_DEPTH
 from tracker.camera import Rig
-from tracker.limb_kernel import count_gain, ring_pixels
+from tracker.limb_kernel import draw_hulls, ring_pixels, score_hulls
 
 #: per body, per points per ellipse: the (C, 2 n, 3) end-ellipse points (the frame loop builds
 #: a silhouette model every frame; the cones' shapes do not change within a body)
@@ -37,7 +38,7 @@ def end_rings(body: Body, ellipse_points: int) -> np.ndarray:
         per_body[ellipse_points] = np.stack(rings)
     return per_body[ellipse_points]
 
-_SHIFT = 4  # fillConvexPoly fractional bits: 1/16 pixel
+_SHIFT = 4  # fractional bits of the hulls' vertices: 1/16 pixel
 
 
 class SilhouetteModel:
@@ -128,41 +129,34 @@ class SilhouetteModel:
         out = []
         for v, obs in enumerate(self.observed):
             mask = np.zeros_like(obs) if base is None else base[v].copy()
-            for k, n in enumerate(counts[v]):
-                if n:
-                    cv2.fillConvexPoly(mask, hulls[v, k, :n], 1, lineType=cv2.LINE_8, shift=_SHIFT)
+            draw_hulls(mask, hulls[v], counts[v], 0, 0, _SHIFT)
             out.append(mask)
         return out
 
-    def gains(self, base: list[np.ndarray]) -> tuple[int, list[tuple[np.ndarray, np.ndarray]]]:
-        """What drawing more over ``base`` (per view masks) changes: the score of ``base`` and,
-        per view, the pixels where a drawn pixel adds (background not covered by ``base``) or
-        removes (person not covered by ``base``) one from it, uint8 {0, 1} masks."""
+    def gains(self, base: list[np.ndarray]) -> tuple:
+        """What drawing more over ``base`` (per view masks) changes: the score of ``base``,
+        per view the pixels where a drawn pixel adds (background not covered by ``base``) or
+        removes (person not covered by ``base``) one from it (uint8 {0, 1} masks), and those
+        masks packed for ``score_over``'s compiled count."""
         out = []
         for m, outside, inside in zip(base, self._outside, self._inside, strict=True):
             free = 1 - m
             out.append((cv2.bitwise_and(outside, free), cv2.bitwise_and(inside, free)))
-        return self.score(base), out
+        shapes = np.array([g.shape for g, _ in out], np.int64).reshape(-1, 2)
+        offsets = np.concatenate([[0], np.cumsum(shapes[:, 0] * shapes[:, 1])[:-1]]).astype(np.int64)
+        flat_out = np.concatenate([g.ravel() for g, _ in out]) if out else np.zeros(0, np.uint8)
+        flat_in = np.concatenate([g.ravel() for _, g in out]) if out else np.zeros(0, np.uint8)
+        return self.score(base), out, (flat_out, flat_in, shapes, offsets)
 
     def score_over(self, q: np.ndarray, cones: list[int], gains) -> int:
         """``score(draw(q, cones, base))`` for the ``gains(base)`` given, without drawing whole
         masks: the cones are drawn on a canvas cut to their box (the same pixels, translated)
-        and only that box is counted."""
-        total, per_view = gains
+        and only that box is counted, in one compiled call (``limb_kernel.score_hulls``)."""
+        total, _, (flat_out, flat_in, shapes, offsets) = gains
+        if not len(shapes):
+            return int(total)
         hulls, counts, box = self._pixels(q, cones)
-        for v, (gain_out, gain_in) in enumerate(per_view):
-            h, w = gain_out.shape
-            x0, y0 = max(int(box[v, 0]), 0), max(int(box[v, 1]), 0)
-            x1, y1 = min(int(box[v, 2]), w), min(int(box[v, 3]), h)
-            if x1 <= x0 or y1 <= y0:
-                continue
-            canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            offset = np.array([x0, y0], np.int32) << _SHIFT
-            for k, n in enumerate(counts[v]):
-                if n:
-                    cv2.fillConvexPoly(canvas, hulls[v, k, :n] - offset, 1, lineType=cv2.LINE_8, shift=_SHIFT)
-            total += count_gain(canvas, gain_out, gain_in, x0, y0)
-        return int(total)
+        return int(total + score_hulls(hulls, counts, box, flat_out, flat_in, shapes, offsets, _SHIFT))
 
     def score(self, masks: list[np.ndarray]) -> int:
         """Disagreement of per-view model masks with the observed silhouettes, pixels."""
