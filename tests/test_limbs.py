@@ -104,14 +104,12 @@ def test_the_search_brings_back_an_arm_whose_clavicle_is_knocked_off(body, rig4)
     """The real left shoulder is raised and drawn back (clavicle elevation 0.6, protraction
     -0.3 rad), the arm out sideways; the model's clavicle is knocked the other way (-0.15, 0.3:
     the shoulder 16 cm off), its arm's joint angles right. The chamfer fit alone leaves the
-    shoulder 14 cm off; the search without its clavicle stage (``girdle_grid=0``) leaves it more
-    than 10 cm off (no arm posture from the wrong shoulder explains the silhouettes: with
-    ``fill_convex`` it folds the arm, 448 -> 320 px, the shoulder 12 cm off; with the
-    ``cv2.fillConvexPoly`` drawing of before it changed nothing); with it (the default) the
-    disagreement halves, the wrist comes within 2 cm and the shoulder within 8 cm (measured
-    with ``fill_convex``: 448 -> 74 px, 0.3 and 0.8 cm; with ``cv2.fillConvexPoly``, 2 and 8 cm:
-    the 3 x 3 clavicle grid's steps are 18 and 17 degrees, and the refit may settle with the
-    clavicle less raised and the upper arm more abducted)."""
+    shoulder 14 cm off; the search without its clavicle stage (``girdle_grid=0``) changes
+    nothing (no arm posture from the wrong shoulder explains the silhouettes by 15 %); with it
+    (the default) the disagreement halves, the wrist comes within 2 cm and the shoulder within
+    8 cm. Not closer: the 3 x 3 clavicle grid's steps are 18 and 17 degrees, and the refit
+    settles with the clavicle less raised and the upper arm more abducted (199 px of 4 views'
+    silhouettes still disagree)."""
     truth = posed(body, clavicle_l_elevation=0.6, clavicle_l_protraction=-0.3, shoulder_l_abduction=1.5,
                   elbow_l_flexion=0.2)  # fmt: skip
     knocked = truth.copy()
@@ -127,7 +125,7 @@ def test_the_search_brings_back_an_arm_whose_clavicle_is_knocked_off(body, rig4)
     alone = solver.fit(knocked, evidence)
     assert error(alone.q, "LShoulder") > 0.12
     fit, before, after, _ = search_limbs(solver, alone.q, evidence, LimbSearchOptions(girdle_grid=0))
-    assert fit is None or error(fit.q, "LShoulder") > 0.1
+    assert fit is None and after == before
     fit, before, after, changed = search_limbs(solver, alone.q, evidence, LimbSearchOptions())
     assert fit is not None and changed[0] == "left_arm"
     assert after < 0.5 * before
@@ -297,9 +295,14 @@ def test_region_growth_keeps_the_first_region_and_backs_off_when_growing_fills_i
         assert ev.roi.x1 >= first.x1 and ev.roi.y1 >= first.y1
 
 
-def _reference_draw(model, q, cones, base=None):
+def _opencv_fill(mask, hull_px16):
+    cv2.fillConvexPoly(mask, hull_px16.astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+
+
+def _reference_draw(model, q, cones, base=None, fill=None):
     """SilhouetteModel.draw as it was before the compiled helpers: NumPy projection per view,
-    cv2.convexHull, whole masks."""
+    cv2.convexHull, whole masks; ``fill(mask, hull)`` fills a hull given in pixels (default:
+    cv2.fillConvexPoly)."""
     R, t = model.body.cone_poses(q)
     world = np.einsum("cij,ckj->cki", R[cones], model._rings[cones]) + t[cones, None, :]
     out = []
@@ -311,9 +314,34 @@ def _reference_draw(model, q, cones, base=None):
         px = cam.project(world) - (x0, y0)
         px = np.rint(((px + 0.5) * (sx, sy) - 0.5 + (left, top)) * 16)
         for k in np.flatnonzero(front & np.all(np.abs(px) < 1e8, axis=(1, 2))):
-            _fill_by_half_planes(mask, cv2.convexHull(px[k].astype(np.int32))[:, 0, :] / 16.0)
+            hull = cv2.convexHull(px[k].astype(np.int32))[:, 0, :]
+            if fill is None:
+                _opencv_fill(mask, hull)
+            else:
+                fill(mask, hull / 16.0)
         out.append(mask)
     return out
+
+
+def test_compiled_drawing_and_box_scoring_give_the_same_pixels_as_whole_masks(body):
+    # distorted cameras, a cropped half-scale region with padding: every mapping is exercised
+    from conftest import random_rig
+
+    rng = np.random.default_rng(8)
+    rig = random_rig(rng, n=3, size=(320, 240))
+    q = body.random_configuration(rng, spread=0.4)
+    evidence = views(body, q, rig, bbox=(40, 20, 280, 230))
+    model = SilhouetteModel(body, rig, evidence, tolerance_px=1, scale=0.5)
+    cones = limb_cones(body, LIMB_JOINTS["right_arm"])
+    rest_cones = [c for c in range(len(body.cones)) if c not in cones]
+    for _ in range(20):
+        qq = body.random_configuration(rng, spread=0.8)
+        ours, ref = model.draw(qq), _reference_draw(model, qq, list(range(len(body.cones))))
+        assert all(np.array_equal(a, b) for a, b in zip(ours, ref, strict=True))
+        rest = model.draw(q, rest_cones)
+        expected = model.score(model.draw(qq, cones, rest))
+        assert model.score_over(qq, cones, model.gains(rest)) == expected
+    assert expected > 0
 
 
 def _fill_by_half_planes(mask, hull, pad=FILL_PAD):
@@ -345,25 +373,31 @@ def _fill_by_half_planes(mask, hull, pad=FILL_PAD):
         mask[i, j0 : j1 + 1] = 1
 
 
-def test_compiled_drawing_and_box_scoring_give_the_same_pixels_as_whole_masks(body):
-    # distorted cameras, a cropped half-scale region with padding: every mapping is exercised
+def test_the_compiled_fill_draws_its_rule_and_scores_what_it_draws(body):
+    """``compiled_fill``: ``fill_convex`` sets the pixels of its rule (computed another way, by
+    half-planes), scoring a sample in its box gives the whole masks' score, and the drawn area
+    is within 8 % of ``cv2.fillConvexPoly``'s (a pixel along each outline; the silhouettes here are
+    ~2,000 px at half scale)."""
     from conftest import random_rig
 
     rng = np.random.default_rng(8)
     rig = random_rig(rng, n=3, size=(320, 240))
     q = body.random_configuration(rng, spread=0.4)
     evidence = views(body, q, rig, bbox=(40, 20, 280, 230))
-    model = SilhouetteModel(body, rig, evidence, tolerance_px=1, scale=0.5)
+    compiled = SilhouetteModel(body, rig, evidence, tolerance_px=1, scale=0.5, compiled_fill=True)
+    opencv = SilhouetteModel(body, rig, evidence, tolerance_px=1, scale=0.5)
     cones = limb_cones(body, LIMB_JOINTS["right_arm"])
     rest_cones = [c for c in range(len(body.cones)) if c not in cones]
     for _ in range(20):
         qq = body.random_configuration(rng, spread=0.8)
-        ours, ref = model.draw(qq), _reference_draw(model, qq, list(range(len(body.cones))))
-        # the same rule computed two ways: equal but for a row-end pixel where float rounding
-        # falls on the other side of a half-pixel bound
-        differ = sum(int(np.count_nonzero(a != b)) for a, b in zip(ours, ref, strict=True))
-        assert differ <= 2, differ
-        rest = model.draw(q, rest_cones)
-        expected = model.score(model.draw(qq, cones, rest))
-        assert model.score_over(qq, cones, model.gains(rest)) == expected
+        ours = compiled.draw(qq)
+        ref = _reference_draw(compiled, qq, list(range(len(body.cones))), fill=_fill_by_half_planes)
+        # the same rule two ways: equal but where float rounding falls on the other side of a
+        # half-pixel bound at a row's end
+        assert sum(int(np.count_nonzero(a != b)) for a, b in zip(ours, ref, strict=True)) <= 2
+        area, area_cv = sum(int(m.sum()) for m in ours), sum(int(m.sum()) for m in opencv.draw(qq))
+        assert abs(area - area_cv) <= 0.08 * max(area_cv, 1)  # ~1 px along the outlines at 0.5 scale
+        rest = compiled.draw(q, rest_cones)
+        expected = compiled.score(compiled.draw(qq, cones, rest))
+        assert compiled.score_over(qq, cones, compiled.gains(rest)) == expected
     assert expected > 0

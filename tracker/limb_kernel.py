@@ -8,11 +8,13 @@ and cones, and the count is restricted to the pixels the limb covers, using
     score(rest + limb) = score(rest) + |limb & out & ~rest| - |limb & in & ~rest|
 
 (``out``: surely background, ``in``: surely person, per view), which is exact. The hulls are
-computed here (the same vertices, in the same cyclic order, as ``cv2.convexHull``) and filled
-here (``fill_convex``), on a canvas cut to the limb's box and translated by whole pixels, which
-sets the same pixels: the scores are the same integers as drawing whole masks
-(tests/test_limbs.py). The fill and the count are one compiled call per sample
-(``score_hulls``): ``cv2.fillConvexPoly`` per cone and view, as before, was most of a search.
+computed here (the same vertices, in the same cyclic order, as ``cv2.convexHull``; the fill does
+not depend on the starting vertex) and filled by ``cv2.fillConvexPoly`` (the default) or here
+(``fill_convex``, ``LimbSearchOptions.compiled_fill``), on a canvas cut to the limb's box and
+translated by whole pixels, which sets the same pixels: the scores are the same integers as
+drawing whole masks (tests/test_limbs.py). With the compiled fill, the fill and the count are
+one compiled call per sample (``score_hulls``); ``cv2.fillConvexPoly`` per cone and view is
+most of a search otherwise.
 """
 
 from __future__ import annotations
@@ -137,6 +139,19 @@ def ring_pixels(world, cam_R, cam_t, cam_f, cam_dist, has_dist, maps, min_depth,
         else:
             box[v, 0], box[v, 1], box[v, 2], box[v, 3] = 0, 0, 0, 0
     return hulls, counts, box
+
+
+@njit(cache=True, nogil=True)
+def count_gain(drawn, gain_out, gain_in, x0, y0):
+    """``|drawn & gain_out| - |drawn & gain_in|`` with ``drawn`` (h, w) placed at (x0, y0) of
+    the full-canvas masks ``gain_out``, ``gain_in`` (uint8 {0, 1})."""
+    h, w = drawn.shape
+    total = 0
+    for i in range(h):
+        for j in range(w):
+            if drawn[i, j]:
+                total += np.int64(gain_out[y0 + i, x0 + j]) - np.int64(gain_in[y0 + i, x0 + j])
+    return total
 
 
 FILL_PAD = 0.75

@@ -2,8 +2,9 @@
 
 The lost-limb search (``tracker.limbs``) scores its samples with it. A truncated cone is
 convex, so its image (in front of a pinhole camera) is the convex hull of its two projected end
-ellipses, drawn by ``tracker.limb_kernel.fill_convex`` from vertices at 1/16 pixel precision (in
-compiled code, with the count of a sample's pixels in the same call). Lens distortion is applied
+ellipses, drawn with ``cv2.fillConvexPoly`` from vertices at 1/16 pixel precision (or, with
+``compiled_fill``, by ``tracker.limb_kernel.fill_convex``, with the count of a sample's pixels in
+the same compiled call). Lens distortion is applied
 to the hull's points (the hull's edges between them are straight, a sub-pixel error on these
 sizes).
 """
@@ -19,7 +20,7 @@ import pinocchio as pin
 from tracker.body import Body
 from tracker.camera import MIN_DEPTH as CAMERA_MIN_DEPTH
 from tracker.camera import Rig
-from tracker.limb_kernel import draw_hulls, ring_pixels, score_hulls
+from tracker.limb_kernel import count_gain, draw_hulls, ring_pixels, score_hulls
 
 #: per body, per points per ellipse: the (C, 2 n, 3) end-ellipse points (the frame loop builds
 #: a silhouette model every frame; the cones' shapes do not change within a body)
@@ -57,6 +58,8 @@ class SilhouetteModel:
         scale: masks are drawn and compared at this fraction of the evidence's resolution.
         min_rows: per view, the scale is raised (up to 1) so that the whole image would have at
             least this many rows.
+        compiled_fill: draw with ``limb_kernel.fill_convex`` and score a sample in one compiled
+            call (``score_hulls``) instead of ``cv2.fillConvexPoly`` per cone and view.
     """
 
     def __init__(
@@ -68,8 +71,10 @@ class SilhouetteModel:
         ellipse_points: int = 12,
         scale: float = 1.0,
         min_rows: int = 0,
+        compiled_fill: bool = False,
     ):
         self.body = body
+        self.compiled_fill = bool(compiled_fill)
         self.rig = rig
         self.scale = float(scale)
         self.views = [(j, ev) for j, ev in enumerate(evidence) if ev is not None and not ev.empty]
@@ -129,7 +134,12 @@ class SilhouetteModel:
         out = []
         for v, obs in enumerate(self.observed):
             mask = np.zeros_like(obs) if base is None else base[v].copy()
-            draw_hulls(mask, hulls[v], counts[v], 0, 0, _SHIFT)
+            if self.compiled_fill:
+                draw_hulls(mask, hulls[v], counts[v], 0, 0, _SHIFT)
+            else:
+                for k, n in enumerate(counts[v]):
+                    if n:
+                        cv2.fillConvexPoly(mask, hulls[v, k, :n], 1, lineType=cv2.LINE_8, shift=_SHIFT)
             out.append(mask)
         return out
 
@@ -151,12 +161,27 @@ class SilhouetteModel:
     def score_over(self, q: np.ndarray, cones: list[int], gains) -> int:
         """``score(draw(q, cones, base))`` for the ``gains(base)`` given, without drawing whole
         masks: the cones are drawn on a canvas cut to their box (the same pixels, translated)
-        and only that box is counted, in one compiled call (``limb_kernel.score_hulls``)."""
-        total, _, (flat_out, flat_in, shapes, offsets) = gains
+        and only that box is counted (with ``compiled_fill``, in one compiled call:
+        ``limb_kernel.score_hulls``)."""
+        total, per_view, (flat_out, flat_in, shapes, offsets) = gains
         if not len(shapes):
             return int(total)
         hulls, counts, box = self._pixels(q, cones)
-        return int(total + score_hulls(hulls, counts, box, flat_out, flat_in, shapes, offsets, _SHIFT))
+        if self.compiled_fill:
+            return int(total + score_hulls(hulls, counts, box, flat_out, flat_in, shapes, offsets, _SHIFT))
+        for v, (gain_out, gain_in) in enumerate(per_view):
+            h, w = gain_out.shape
+            x0, y0 = max(int(box[v, 0]), 0), max(int(box[v, 1]), 0)
+            x1, y1 = min(int(box[v, 2]), w), min(int(box[v, 3]), h)
+            if x1 <= x0 or y1 <= y0:
+                continue
+            canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            offset = np.array([x0, y0], np.int32) << _SHIFT
+            for k, n in enumerate(counts[v]):
+                if n:
+                    cv2.fillConvexPoly(canvas, hulls[v, k, :n] - offset, 1, lineType=cv2.LINE_8, shift=_SHIFT)
+            total += count_gain(canvas, gain_out, gain_in, x0, y0)
+        return int(total)
 
     def score(self, masks: list[np.ndarray]) -> int:
         """Disagreement of per-view model masks with the observed silhouettes, pixels."""

@@ -88,6 +88,12 @@ class LimbSearchOptions:
             lost limb covers fewer pixels beyond the tolerance band. At 320x240 (trigger 1.5%)
             good fits read 0.04-0.26% and a lost forearm 1.9-2.8%; at 160x120 good fits reach
             0.8%; 640x480 and larger keep ``trigger``.
+        compiled_fill: draw the model silhouettes with ``limb_kernel.fill_convex`` and score
+            a sample in one compiled call instead of ``cv2.fillConvexPoly`` per cone and view
+            (about a pixel differs along each outline). Off by default: on bench_limbs.py's
+            104 induced losses the same limbs are found in 110 ms per search instead of 159,
+            but on the run clip the clavicle stage then re-finds the right arm with a wrong
+            shoulder (MPJPE 8.6 against 5.9 mm; docs/results.md).
         limbs: the limbs searched, keys of ``LIMB_JOINTS``.
         prune: refit a limb only when its best sample's disagreement is below the current
             one, the limbs best sample first, and stop a round at the first refit that leaves
@@ -101,6 +107,7 @@ class LimbSearchOptions:
     upper_keep: int = 3
     girdle_grid: int = 3
     girdle_keep: int = 1
+    compiled_fill: bool = False
     refine: int = 2
     min_gain: float = 0.15
     tolerance_px: int = 1
@@ -142,7 +149,7 @@ class LimbSearchOptions:
 def silhouette_model(body: Body, rig: Rig, evidence: list, options: LimbSearchOptions) -> SilhouetteModel:
     """The ``SilhouetteModel`` of a frame's evidence with a search's tolerance, points and scale."""
     return SilhouetteModel(body, rig, evidence, options.tolerance_px, options.ellipse_points, options.scale,
-                           options.min_rows)  # fmt: skip
+                           options.min_rows, options.compiled_fill)  # fmt: skip
 
 
 def limb_cones(body: Body, joints: tuple[str, ...]) -> list[int]:
