@@ -58,13 +58,14 @@ from tracker.synth.subject import changed_body, shape_errors
 from tracker.synth.writer import write_synthetic_take
 from tracker.tracking import TrackerOptions
 
-#: Lost-limb searches compared on the calibrated runs: before issue 15's clavicle stage, the
-#: default, and the default accepting a search's pose for a 5 % gain (instead of 15 %) with
-#: three clavicle candidates kept.
+#: Lost-limb searches compared on the calibrated runs: without issue 15's clavicle stage (the
+#: default), with it (``girdle_grid=3``), and with it accepting a search's pose for a 5 % gain
+#: (instead of 15 %) with three clavicle candidates kept.
 SEARCHES = {
     "before": LimbSearchOptions(girdle_grid=0),
     "default": LimbSearchOptions(),
-    "gain5": LimbSearchOptions(min_gain=0.05, girdle_keep=3),
+    "girdle": LimbSearchOptions(girdle_grid=3),
+    "gain5": LimbSearchOptions(girdle_grid=3, min_gain=0.05, girdle_keep=3),
 }
 
 #: Keypoints of the arms (``mpjpe``'s split): on the capsule takes they carry the error.

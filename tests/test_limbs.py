@@ -106,7 +106,7 @@ def test_the_search_brings_back_an_arm_whose_clavicle_is_knocked_off(body, rig4)
     the shoulder 16 cm off), its arm's joint angles right. The chamfer fit alone leaves the
     shoulder 14 cm off; the search without its clavicle stage (``girdle_grid=0``) changes
     nothing (no arm posture from the wrong shoulder explains the silhouettes by 15 %); with it
-    (the default) the disagreement halves, the wrist comes within 2 cm and the shoulder within
+    (``girdle_grid=3``) the disagreement halves, the wrist comes within 2 cm and the shoulder within
     8 cm. Not closer: the 3 x 3 clavicle grid's steps are 18 and 17 degrees, and the refit
     settles with the clavicle less raised and the upper arm more abducted (199 px of 4 views'
     silhouettes still disagree)."""
@@ -126,7 +126,7 @@ def test_the_search_brings_back_an_arm_whose_clavicle_is_knocked_off(body, rig4)
     assert error(alone.q, "LShoulder") > 0.12
     fit, before, after, _ = search_limbs(solver, alone.q, evidence, LimbSearchOptions(girdle_grid=0))
     assert fit is None and after == before
-    fit, before, after, changed = search_limbs(solver, alone.q, evidence, LimbSearchOptions())
+    fit, before, after, changed = search_limbs(solver, alone.q, evidence, LimbSearchOptions(girdle_grid=3))
     assert fit is not None and changed[0] == "left_arm"
     assert after < 0.5 * before
     assert error(fit.q, "LWrist") < 0.02
@@ -136,7 +136,7 @@ def test_the_search_brings_back_an_arm_whose_clavicle_is_knocked_off(body, rig4)
 
 def test_the_clavicle_stage_is_searched_only_with_a_grid(body, rig4):
     """girdle_grid=0 searches the arms' current clavicles only: every candidate keeps them.
-    With the grid (the default), the best moved clavicle is searched beside them (one upper
+    With the grid (``girdle_grid=3``), the best moved clavicle is searched beside them (one upper
     candidate more: 7 x 7 samples). Settings below their minimum are refused."""
     from tracker.errors import OptionError
     from tracker.limbs import LIMB_GIRDLE, limb_candidates
@@ -145,7 +145,7 @@ def test_the_clavicle_stage_is_searched_only_with_a_grid(body, rig4):
     model = SilhouetteModel(body, rig4, views(body, q, rig4))
     clavicle = [7 + body.joint_names.index(n) for n in LIMB_GIRDLE["left_arm"]]
     off, _ = limb_candidates(model, "left_arm", q, LimbSearchOptions(girdle_grid=0))
-    on, _ = limb_candidates(model, "left_arm", q, LimbSearchOptions())
+    on, _ = limb_candidates(model, "left_arm", q, LimbSearchOptions(girdle_grid=3))
     assert np.all(off[:, clavicle] == q[clavicle])
     assert len(on) == len(off) + 7 * 7
     assert np.any(on[:, clavicle] != q[clavicle])

@@ -61,8 +61,13 @@ class LimbSearchOptions:
             candidate.
         upper_keep: upper-segment candidates kept for the second stage.
         girdle_grid: grid steps over each of the limb's root joints (``LIMB_GIRDLE``: the
-            clavicle's elevation and protraction) for every kept upper candidate. 0: the root
-            is not searched.
+            clavicle's elevation and protraction) for every kept upper candidate. 0 (the
+            default): the root is not searched. 3 (steps of 18 and 17 degrees) re-finds a
+            knocked-off clavicle (tests/test_limbs.py) and brings the capsule takes of
+            bench_calibrate.py from 24.3 / 25.0 to 21.8 / 24.1 mm, but it is 13-20 % slower
+            and fragile on the run clip: with the 5 x 5 distances or the compiled fill, a
+            small change of the silhouettes, it re-finds the right arm with a wrong shoulder
+            there (MPJPE 8.6-8.8 against 5.1-5.9 mm; docs/results.md).
         girdle_keep: of these, the best go to the second stage too, beside the
             ``upper_keep`` candidates with the current root (7 x 7 more samples each).
         refine: best samples per limb fitted with the solver.
@@ -105,7 +110,7 @@ class LimbSearchOptions:
     upper_grid: int = 9
     lower_grid: int = 7
     upper_keep: int = 3
-    girdle_grid: int = 3
+    girdle_grid: int = 0
     girdle_keep: int = 1
     compiled_fill: bool = False
     refine: int = 2
