@@ -87,3 +87,25 @@ def test_track_options_switch_off_the_limb_search_and_the_signed_map():
     )
     off = _run_options(args)
     assert off.tracker.limbs is None and not off.evidence.subpixel
+
+
+def test_track_fast_distances_and_look_ahead_in_a_process_run_and_are_recorded(tmp_path):
+    """``--fast-distances`` and ``--look-ahead process`` (README, docs/conventions.md): a short
+    take tracked end to end with both, recorded in run.json; the parser's defaults are off."""
+    import json
+
+    from tracker.cli import _run_options, build_parser
+    from tracker.synth.clip import synthesise_take
+
+    args = build_parser().parse_args(["track", "take", "--init", "i.trc", "--out", "r"])
+    default = _run_options(args)
+    assert default.evidence.exact_distances and not default.look_ahead and not default.evidence_process
+    take = tmp_path / "walk"
+    synthesise_take("walk", take, cameras=2, size=(160, 120), frames=3, seed=2)
+    out = tmp_path / "result"
+    argv = ["track", str(take), "--init", str(take / "truth.trc"), "--out", str(out), "--quiet",
+            "--ignore-masks", "--fast-distances", "--look-ahead", "process"]  # fmt: skip
+    assert main(argv) == 0
+    options = json.loads((out / "run.json").read_text())["options"]
+    assert options["evidence"]["exact_distances"] is False and options["evidence_process"] is True
+    assert (out / "q.csv").read_text().count("\n") == 4  # header and 3 frames
