@@ -37,6 +37,7 @@ import numpy as np
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.errors import TrackingError
+from tracker.evidence.builder import EvidenceOptions
 from tracker.io.qcsv import read_q_csv
 from tracker.io.take import open_take
 from tracker.run import RunOptions, track_take
@@ -176,6 +177,8 @@ def main() -> None:
         "--landmarks", action="store_true", help="RunOptions(landmarks=True): place the detector's landmarks"
     )
     ap.add_argument("--keypoint-weight", type=float, default=None, help="SolverOptions.keypoint_weight")
+    ap.add_argument("--fast-distances", action="store_true",
+                    help="EvidenceOptions(exact_distances=False): OpenCV's 5x5 chamfer mask")  # fmt: skip
     ap.add_argument(
         "--calibrate",
         nargs="?",
@@ -214,6 +217,7 @@ def main() -> None:
             calibrate=calibrate,
             calibrate_taper=args.calibrate == "taper",
             landmarks=args.landmarks,
+            evidence=EvidenceOptions(exact_distances=not args.fast_distances),
         )
         suffix = {"off": "", "on": "+calibrated"}[calibrate] + ("+taper" if args.calibrate == "taper" else "")
         name = variant + suffix if calibrate == "on" else variant
