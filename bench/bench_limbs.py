@@ -104,7 +104,15 @@ def main() -> None:
     pruned = LimbSearchOptions(prune=True)
     if args.variant:
         fields = dict(kv.split("=") for kv in args.variant.split(","))
-        pruned = LimbSearchOptions(**{k: type(getattr(options, k))(v) for k, v in fields.items()})
+        def value(name, text):  # the field's type; "False" is not bool("False")
+            kind = type(getattr(options, name))
+            if kind is bool:
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise SystemExit(f"--variant {name}: true or false, got {text!r}")
+                return text.lower() in ("true", "1")
+            return kind(text)
+
+        pruned = LimbSearchOptions(**{k: value(k, v) for k, v in fields.items()})
         print(f"variant: {fields}")
     rows, rows_x, drawn = [], [], False
     for clip in args.clips:

@@ -47,8 +47,8 @@ def test_limb_cones_are_the_kinematic_subtree_of_the_limb(body):
 
 def test_drawn_silhouettes_match_the_ray_cast_renderer(body, rig4):
     """Convex hulls of the projected end ellipses against per-pixel ray casting (independent):
-    every disagreeing pixel lies on the rendered outline (within 1 px; fillConvexPoly also
-    fills the pixels its edges cross, and the hull of 12 points per ellipse cuts the ellipse
+    every disagreeing pixel lies on the rendered outline (within 1 px; the fill also sets the
+    pixels within 0.75 px of the polygon along a row, ``limb_kernel.FILL_PAD``, and the hull of 12 points per ellipse cuts the ellipse
     by 3.4% of its radius, < 0.5 px here), IoU > 0.9 on these thin 320 x 240 figures."""
     rng = np.random.default_rng(3)
     for _ in range(3):
@@ -104,8 +104,10 @@ def test_the_search_brings_back_an_arm_whose_clavicle_is_knocked_off(body, rig4)
     """The real left shoulder is raised and drawn back (clavicle elevation 0.6, protraction
     -0.3 rad), the arm out sideways; the model's clavicle is knocked the other way (-0.15, 0.3:
     the shoulder 16 cm off), its arm's joint angles right. The chamfer fit alone leaves the
-    shoulder 14 cm off; the search without its clavicle stage (``girdle_grid=0``) changes
-    nothing (no arm posture from the wrong shoulder explains the silhouettes by 15 %); with it
+    shoulder 14 cm off; the search without its clavicle stage (``girdle_grid=0``) leaves it more
+    than 10 cm off (no arm posture from the wrong shoulder explains the silhouettes: with the
+    compiled fill it folds the arm, 448 -> 320 px, the shoulder 12 cm off; with
+    ``cv2.fillConvexPoly`` it changed nothing); with it
     (``girdle_grid=3``) the disagreement halves, the wrist comes within 2 cm and the shoulder within
     8 cm. Not closer: the 3 x 3 clavicle grid's steps are 18 and 17 degrees, and the refit
     settles with the clavicle less raised and the upper arm more abducted (199 px of 4 views'
@@ -125,7 +127,7 @@ def test_the_search_brings_back_an_arm_whose_clavicle_is_knocked_off(body, rig4)
     alone = solver.fit(knocked, evidence)
     assert error(alone.q, "LShoulder") > 0.12
     fit, before, after, _ = search_limbs(solver, alone.q, evidence, LimbSearchOptions(girdle_grid=0))
-    assert fit is None and after == before
+    assert fit is None or error(fit.q, "LShoulder") > 0.1
     fit, before, after, changed = search_limbs(solver, alone.q, evidence, LimbSearchOptions(girdle_grid=3))
     assert fit is not None and changed[0] == "left_arm"
     assert after < 0.5 * before
@@ -331,7 +333,7 @@ def test_compiled_drawing_and_box_scoring_give_the_same_pixels_as_whole_masks(bo
     rig = random_rig(rng, n=3, size=(320, 240))
     q = body.random_configuration(rng, spread=0.4)
     evidence = views(body, q, rig, bbox=(40, 20, 280, 230))
-    model = SilhouetteModel(body, rig, evidence, tolerance_px=1, scale=0.5)
+    model = SilhouetteModel(body, rig, evidence, tolerance_px=1, scale=0.5, compiled_fill=False)
     cones = limb_cones(body, LIMB_JOINTS["right_arm"])
     rest_cones = [c for c in range(len(body.cones)) if c not in cones]
     for _ in range(20):
@@ -385,7 +387,7 @@ def test_the_compiled_fill_draws_its_rule_and_scores_what_it_draws(body):
     q = body.random_configuration(rng, spread=0.4)
     evidence = views(body, q, rig, bbox=(40, 20, 280, 230))
     compiled = SilhouetteModel(body, rig, evidence, tolerance_px=1, scale=0.5, compiled_fill=True)
-    opencv = SilhouetteModel(body, rig, evidence, tolerance_px=1, scale=0.5)
+    opencv = SilhouetteModel(body, rig, evidence, tolerance_px=1, scale=0.5, compiled_fill=False)
     cones = limb_cones(body, LIMB_JOINTS["right_arm"])
     rest_cones = [c for c in range(len(body.cones)) if c not in cones]
     for _ in range(20):

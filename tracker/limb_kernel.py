@@ -9,12 +9,12 @@ and cones, and the count is restricted to the pixels the limb covers, using
 
 (``out``: surely background, ``in``: surely person, per view), which is exact. The hulls are
 computed here (the same vertices, in the same cyclic order, as ``cv2.convexHull``; the fill does
-not depend on the starting vertex) and filled by ``cv2.fillConvexPoly`` (the default) or here
-(``fill_convex``, ``LimbSearchOptions.compiled_fill``), on a canvas cut to the limb's box and
+not depend on the starting vertex) and filled here (``fill_convex``, the default) or by
+``cv2.fillConvexPoly`` (``LimbSearchOptions.compiled_fill=False``), on a canvas cut to the limb's box and
 translated by whole pixels, which sets the same pixels: the scores are the same integers as
 drawing whole masks (tests/test_limbs.py). With the compiled fill, the fill and the count are
-one compiled call per sample (``score_hulls``); ``cv2.fillConvexPoly`` per cone and view is
-most of a search otherwise.
+one compiled call per sample (``score_hulls``); ``cv2.fillConvexPoly`` per cone and view was
+most of a search (150 against 103 ms, docs/results.md).
 """
 
 from __future__ import annotations

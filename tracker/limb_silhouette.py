@@ -2,9 +2,9 @@
 
 The lost-limb search (``tracker.limbs``) scores its samples with it. A truncated cone is
 convex, so its image (in front of a pinhole camera) is the convex hull of its two projected end
-ellipses, drawn with ``cv2.fillConvexPoly`` from vertices at 1/16 pixel precision (or, with
-``compiled_fill``, by ``tracker.limb_kernel.fill_convex``, with the count of a sample's pixels in
-the same compiled call). Lens distortion is applied
+ellipses, drawn by ``tracker.limb_kernel.fill_convex`` from vertices at 1/16 pixel precision,
+with the count of a sample's pixels in the same compiled call (``compiled_fill=False``:
+``cv2.fillConvexPoly``). Lens distortion is applied
 to the hull's points (the hull's edges between them are straight, a sub-pixel error on these
 sizes).
 """
@@ -59,7 +59,7 @@ class SilhouetteModel:
         min_rows: per view, the scale is raised (up to 1) so that the whole image would have at
             least this many rows.
         compiled_fill: draw with ``limb_kernel.fill_convex`` and score a sample in one compiled
-            call (``score_hulls``) instead of ``cv2.fillConvexPoly`` per cone and view.
+            call (``score_hulls``; the default); False: ``cv2.fillConvexPoly`` per cone and view.
     """
 
     def __init__(
@@ -71,7 +71,7 @@ class SilhouetteModel:
         ellipse_points: int = 12,
         scale: float = 1.0,
         min_rows: int = 0,
-        compiled_fill: bool = False,
+        compiled_fill: bool = True,
     ):
         self.body = body
         self.compiled_fill = bool(compiled_fill)

@@ -94,11 +94,13 @@ class LimbSearchOptions:
             good fits read 0.04-0.26% and a lost forearm 1.9-2.8%; at 160x120 good fits reach
             0.8%; 640x480 and larger keep ``trigger``.
         compiled_fill: draw the model silhouettes with ``limb_kernel.fill_convex`` and score
-            a sample in one compiled call instead of ``cv2.fillConvexPoly`` per cone and view
-            (about a pixel differs along each outline). Off by default: on bench_limbs.py's
-            104 induced losses the same limbs are found in 110 ms per search instead of 159,
-            but on the run clip the clavicle stage then re-finds the right arm with a wrong
-            shoulder (MPJPE 8.6 against 5.9 mm; docs/results.md).
+            a sample in one compiled call (default), instead of ``cv2.fillConvexPoly`` per cone
+            and view (False; about a pixel differs along each outline). On bench_limbs.py's 104
+            induced losses: the same legs and 0.80 against 0.81 of the arms found, in 103 ms
+            per search instead of 150; the shared clips' MPJPE within 0.3 mm (punch 5.29
+            against 5.01, the others equal); the real take's figures unchanged. With the
+            clavicle stage on, the run clip then re-found its right arm with a wrong shoulder
+            (8.6 against 5.9 mm): one reason that stage is off (docs/results.md).
         limbs: the limbs searched, keys of ``LIMB_JOINTS``.
         prune: refit a limb only when its best sample's disagreement is below the current
             one, the limbs best sample first, and stop a round at the first refit that leaves
@@ -112,7 +114,7 @@ class LimbSearchOptions:
     upper_keep: int = 3
     girdle_grid: int = 0
     girdle_keep: int = 1
-    compiled_fill: bool = False
+    compiled_fill: bool = True
     refine: int = 2
     min_gain: float = 0.15
     tolerance_px: int = 1
