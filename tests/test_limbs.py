@@ -402,4 +402,7 @@ def test_the_compiled_fill_draws_its_rule_and_scores_what_it_draws(body):
         rest = compiled.draw(q, rest_cones)
         expected = compiled.score(compiled.draw(qq, cones, rest))
         assert compiled.score_over(qq, cones, compiled.gains(rest)) == expected
+        # one cone: counted from its pixel runs, without a canvas
+        one = compiled.score(compiled.draw(qq, cones[:1], rest))
+        assert compiled.score_over(qq, cones[:1], compiled.gains(rest)) == one
     assert expected > 0

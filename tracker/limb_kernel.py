@@ -63,6 +63,25 @@ def _convex_hull(pts, n, out):
 
 
 @njit(cache=True, nogil=True)
+def place_rings(rings, cones, rotations, translations):
+    """(K, P, 3) world points of the end-ellipse rings ``rings[cones[k]]`` (cone frames) placed by
+    ``rotations`` (K, 3, 3) and ``translations`` (K, 3): ``R p + t``, metres."""
+    K, P = cones.shape[0], rings.shape[1]
+    world = np.empty((K, P, 3))
+    for k in range(K):
+        c = cones[k]
+        for p in range(P):
+            for a in range(3):
+                world[k, p, a] = (
+                    rotations[k, a, 0] * rings[c, p, 0]
+                    + rotations[k, a, 1] * rings[c, p, 1]
+                    + rotations[k, a, 2] * rings[c, p, 2]
+                    + translations[k, a]
+                )
+    return world
+
+
+@njit(cache=True, nogil=True)
 def ring_pixels(world, cam_R, cam_t, cam_f, cam_dist, has_dist, maps, min_depth, shift):
     """Fixed-point canvas coordinates of the cones' end-ellipse points in every view.
 
@@ -159,32 +178,19 @@ FILL_PAD = 0.75
 
 
 @njit(cache=True, nogil=True)
-def fill_convex(canvas, hull, n, ox, oy, shift):
-    """Draw a convex polygon with value 1 into a (h, w) uint8 canvas.
-
-    The rule: on every row whose centre lies within ``FILL_PAD`` pixels of the polygon's
-    vertical extent, the pixels whose centre is within ``FILL_PAD`` of the polygon's cross
-    section at that row's height (clamped into the extent). Deterministic from the fixed-point
-    vertices. ``cv2.fillConvexPoly`` (``LINE_8``), which the search used before, also draws the
-    outline; with ``FILL_PAD = 0.75`` the areas agree on average (150 random hulls of ~190 px:
-    1 px smaller a hull, 12 px differing, all on the outline; 0.5 px: 8 px smaller).
-
-    Args:
-        canvas: (h, w) uint8, modified.
-        hull: (>= n, 2) int32 vertices in 1 / 2**shift pixel, in order around the polygon.
-        n: vertex count (1 or 2: the vertices' nearest pixels).
-        ox, oy: the canvas's origin, whole pixels (subtracted from the vertices).
-        shift: fractional bits.
-    """
-    h, w = canvas.shape
+def convex_spans(hull, n, ox, oy, h, w, shift, spans):
+    """The pixel runs ``fill_convex`` sets, as rows ``spans[r] = (i, j0, j1)`` (inclusive, inside
+    the (h, w) canvas); returns their number. ``spans``: (max(h, 2), 3) int64, written."""
     one = float(1 << shift)
+    count = 0
     if n < 3:
         for p in range(n):
             j = int(math.floor(hull[p, 0] / one + 0.5)) - ox
             i = int(math.floor(hull[p, 1] / one + 0.5)) - oy
             if 0 <= i < h and 0 <= j < w:
-                canvas[i, j] = 1
-        return
+                spans[count, 0], spans[count, 1], spans[count, 2] = i, j, j
+                count += 1
+        return count
     xs = np.empty(n)
     ys = np.empty(n)
     ymin, ymax = np.inf, -np.inf
@@ -212,6 +218,34 @@ def fill_convex(canvas, hull, n, ox, oy, shift):
                     hi = max(hi, x)
         j0 = max(int(math.ceil(lo - FILL_PAD)), 0)
         j1 = min(int(math.floor(hi + FILL_PAD)), w - 1)
+        if j0 <= j1:
+            spans[count, 0], spans[count, 1], spans[count, 2] = i, j0, j1
+            count += 1
+    return count
+
+
+@njit(cache=True, nogil=True)
+def fill_convex(canvas, hull, n, ox, oy, shift):
+    """Draw a convex polygon with value 1 into a (h, w) uint8 canvas.
+
+    The rule: on every row whose centre lies within ``FILL_PAD`` pixels of the polygon's
+    vertical extent, the pixels whose centre is within ``FILL_PAD`` of the polygon's cross
+    section at that row's height (clamped into the extent). Deterministic from the fixed-point
+    vertices. ``cv2.fillConvexPoly`` (``LINE_8``), which the search used before, also draws the
+    outline; with ``FILL_PAD = 0.75`` the areas agree on average (150 random hulls of ~190 px:
+    1 px smaller a hull, 12 px differing, all on the outline; 0.5 px: 8 px smaller).
+
+    Args:
+        canvas: (h, w) uint8, modified.
+        hull: (>= n, 2) int32 vertices in 1 / 2**shift pixel, in order around the polygon.
+        n: vertex count (1 or 2: the vertices' nearest pixels).
+        ox, oy: the canvas's origin, whole pixels (subtracted from the vertices).
+        shift: fractional bits.
+    """
+    h, w = canvas.shape
+    spans = np.empty((max(h, 2), 3), np.int64)
+    for r in range(convex_spans(hull, n, ox, oy, h, w, shift, spans)):
+        i, j0, j1 = spans[r, 0], spans[r, 1], spans[r, 2]
         for j in range(j0, j1 + 1):
             canvas[i, j] = 1
 
@@ -244,9 +278,21 @@ def score_hulls(hulls, counts, box, gains_out, gains_in, shapes, offsets, shift)
         x1, y1 = min(box[v, 2], w), min(box[v, 3], h)
         if x1 <= x0 or y1 <= y0:
             continue
+        base = offsets[v]
+        drawn, last = 0, 0
+        for k in range(hulls.shape[1]):
+            if counts[v, k] > 0:
+                drawn += 1
+                last = k
+        if drawn == 1:  # one hull: its runs are the drawn pixels, no canvas needed
+            spans = np.empty((max(y1 - y0, 2), 3), np.int64)
+            for r in range(convex_spans(hulls[v, last], counts[v, last], x0, y0, y1 - y0, x1 - x0, shift, spans)):
+                row = base + (y0 + spans[r, 0]) * w + x0
+                for j in range(spans[r, 1], spans[r, 2] + 1):
+                    total += np.int64(gains_out[row + j]) - np.int64(gains_in[row + j])
+            continue
         canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
         draw_hulls(canvas, hulls[v], counts[v], x0, y0, shift)
-        base = offsets[v]
         for i in range(y1 - y0):
             row = base + (y0 + i) * w + x0
             for j in range(x1 - x0):

@@ -20,7 +20,7 @@ import pinocchio as pin
 from tracker.body import Body
 from tracker.camera import MIN_DEPTH as CAMERA_MIN_DEPTH
 from tracker.camera import Rig
-from tracker.limb_kernel import count_gain, draw_hulls, ring_pixels, score_hulls
+from tracker.limb_kernel import count_gain, draw_hulls, place_rings, ring_pixels, score_hulls
 
 #: per body, per points per ellipse: the (C, 2 n, 3) end-ellipse points (the frame loop builds
 #: a silhouette model every frame; the cones' shapes do not change within a body)
@@ -119,10 +119,12 @@ class SilhouetteModel:
         placed (forward kinematics, then their frame placements)."""
         m, d = self.body.model, self.body.data
         pin.forwardKinematics(m, d, q)
-        world = np.empty((len(cones), self._rings.shape[1], 3))
+        rotations = np.empty((len(cones), 3, 3))
+        translations = np.empty((len(cones), 3))
         for i, c in enumerate(cones):
             M = pin.updateFramePlacement(m, d, int(self.body.cones[c].frame_id))
-            world[i] = self._rings[c] @ M.rotation.T + M.translation
+            rotations[i], translations[i] = M.rotation, M.translation
+        world = place_rings(self._rings, np.asarray(cones, np.int64), rotations, translations)
         # a cone through the camera plane has no convex image: not drawn
         return ring_pixels(world, *self._cams, CAMERA_MIN_DEPTH, _SHIFT)
 
