@@ -161,3 +161,20 @@ def test_box_helpers():
     assert holds((0, 0, 10, 10), (1, 1, 9, 10))
     assert not holds((0, 0, 10, 10), (1, 1, 11, 9))
     assert not holds(None, (1, 1, 2, 2))
+
+
+def test_an_evidence_process_that_cannot_start_is_a_clear_error_at_once(walk_take, monkeypatch):
+    """A child that exits at start-up (here: the interpreter replaced by ``false``) is reported
+    within the listener's one-second poll, with its exit code, not after the 60 s timeout."""
+    import sys
+    import time
+
+    from tracker.errors import EvidenceError
+
+    with open_take(walk_take) as opened:
+        builder = EvidenceBuilder.from_take(opened.frames, use_masks=False)
+    monkeypatch.setattr(sys, "executable", shutil.which("false") or "/bin/false")
+    t0 = time.perf_counter()
+    with pytest.raises(EvidenceError, match="did not start .exit code 1"):
+        EvidenceAhead(builder, process=True)
+    assert time.perf_counter() - t0 < 10.0

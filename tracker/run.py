@@ -250,7 +250,12 @@ def _track(
     ahead = None
     look_ahead_on = options.look_ahead or (options.evidence_process and source != "segmenter")
     if source != "segmenter" and look_ahead_on:
-        ahead = EvidenceAhead(builder, threaded=options.workers > 1, process=options.evidence_process)
+        try:
+            ahead = EvidenceAhead(builder, threaded=options.workers > 1, process=options.evidence_process)
+        except BaseException:  # e.g. the evidence process did not start: stop the reader too
+            reader.close()
+            builder.close()
+            raise
     backup = out_dir / ".resume"
     writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, rate)
     start = 0

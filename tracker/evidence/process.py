@@ -63,17 +63,32 @@ def _views(buffer, layout: Layout) -> dict[tuple[str, str], np.ndarray]:
 
 
 def _accept(listener: Listener, process: subprocess.Popen, timeout: float = 60.0):
-    """The server's connection, or an ``EvidenceError`` if it exits or does not connect."""
+    """The server's connection, or an ``EvidenceError`` if it exits or does not connect in
+    ``timeout`` seconds (the listener is polled once a second, so a child that dies at start-up,
+    e.g. on an import error printed to stderr, is reported at once)."""
     import socket
 
-    listener._listener._socket.settimeout(timeout)  # noqa: SLF001 - the stdlib has no public timeout
-    try:
+    sock = getattr(getattr(listener, "_listener", None), "_socket", None)  # the stdlib has no public timeout
+    if sock is None:
         return listener.accept()
-    except (OSError, socket.timeout) as exc:
-        process.kill()
-        raise EvidenceError(
-            f"the evidence process did not start (exit code {process.poll()}): {exc}"
-        ) from None
+    deadline = time.monotonic() + timeout
+    sock.settimeout(1.0)
+    while True:
+        try:
+            conn = listener.accept()
+        except (socket.timeout, TimeoutError):
+            if process.poll() is not None or time.monotonic() > deadline:
+                process.kill()
+                raise EvidenceError(
+                    f"the evidence process did not start (exit code {process.poll()}); see its "
+                    "messages above, or track without --look-ahead process"
+                ) from None
+            continue
+        except OSError as exc:
+            process.kill()
+            raise EvidenceError(f"the evidence process did not connect: {exc}") from None
+        sock.settimeout(None)
+        return conn
 
 
 def _attach(name: str) -> shared_memory.SharedMemory:
