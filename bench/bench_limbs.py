@@ -104,6 +104,7 @@ def main() -> None:
     pruned = LimbSearchOptions(prune=True)
     if args.variant:
         fields = dict(kv.split("=") for kv in args.variant.split(","))
+
         def value(name, text):  # the field's type; "False" is not bool("False")
             kind = type(getattr(options, name))
             if kind is bool:

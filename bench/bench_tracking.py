@@ -308,7 +308,9 @@ def main() -> None:
     parser.add_argument("--distances", nargs="+", choices=("exact", "fast"), default=["exact"],
                         help="--stages: the evidence's distance transforms, each in turn: exact Euclidean, "
                              "or fast (OpenCV's 5x5 chamfer mask, EvidenceOptions.exact_distances=False)")  # fmt: skip
-    parser.add_argument("--repeat", type=int, default=1, help="--stages: interleaved runs per variant (medians)")
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="--stages: interleaved runs per variant (medians)"
+    )
     parser.add_argument("--look-ahead", choices=("off", "on", "both", "process", "all"), default="off",
                         help="build frame i + 1's evidence beside frame i's fit (tracker.evidence.ahead); "
                              "both: without and with, in turn, in the same run")  # fmt: skip
@@ -455,7 +457,11 @@ def stage_table(args, root: Path, size: tuple[int, int]) -> None:
             med = {k: float(np.median([r[k] for r in rs])) for k in ("fps", "evidence_ms", "fit_ms", "contours_ms",
                                                                      "solve_ms", "search_ms", "mpjpe")}  # fmt: skip
             fps = [r["fps"] for r in rs]
-            label = backend + {False: "", True: "+ahead", "process": "+process"}[ahead] + ("" if dist == "exact" else "+5x5")
+            label = (
+                backend
+                + {False: "", True: "+ahead", "process": "+process"}[ahead]
+                + ("" if dist == "exact" else "+5x5")
+            )
             print(f"{clip:<8} {label:<19} {med['fps']:6.1f} {f'({min(fps):.1f}-{max(fps):.1f})':>13} "
                   f"{med['evidence_ms']:8.1f} {med['fit_ms']:6.1f} {med['contours_ms']:8.1f} {med['solve_ms']:6.1f} "
                   f"{rs[0]['searches']:8d} {med['search_ms']:7.0f} {med['mpjpe']:6.2f} {rs[0]['rebuilt']:>9}")  # fmt: skip

@@ -217,11 +217,15 @@ def test_the_compiled_sampler_equals_its_numpy_reference_to_the_bit(dtype):
     points = rng.uniform(-20.0, 80.0, size=(500, 2))
     points[:4] = [[12 + 44, -7 + 59], [12, -7], [12 + 44.0, 0.0], [30.0, -7 + 59]]  # corners, edges
     points[4:8] = [[np.nan, 3.0], [3.0, np.inf], [-np.inf, 0.0], [np.nan, np.nan]]
-    for got, want in zip(sample_map(field, offset, points), sample_map_numpy(field, offset, points), strict=True):
+    for got, want in zip(
+        sample_map(field, offset, points), sample_map_numpy(field, offset, points), strict=True
+    ):
         assert got.dtype == want.dtype
         np.testing.assert_array_equal(got, want)
     strided = np.asfortranarray(field)
-    for got, want in zip(sample_map(strided, offset, points), sample_map_numpy(field, offset, points), strict=True):
+    for got, want in zip(
+        sample_map(strided, offset, points), sample_map_numpy(field, offset, points), strict=True
+    ):
         np.testing.assert_array_equal(got, want)
     assert sample_map(field, offset, points).valid[:4].all()
     assert not sample_map(field, offset, points).valid[4:8].any()

@@ -286,7 +286,9 @@ def score_hulls(hulls, counts, box, gains_out, gains_in, shapes, offsets, shift)
                 last = k
         if drawn == 1:  # one hull: its runs are the drawn pixels, no canvas needed
             spans = np.empty((max(y1 - y0, 2), 3), np.int64)
-            for r in range(convex_spans(hulls[v, last], counts[v, last], x0, y0, y1 - y0, x1 - x0, shift, spans)):
+            for r in range(
+                convex_spans(hulls[v, last], counts[v, last], x0, y0, y1 - y0, x1 - x0, shift, spans)
+            ):
                 row = base + (y0 + spans[r, 0]) * w + x0
                 for j in range(spans[r, 1], spans[r, 2] + 1):
                     total += np.int64(gains_out[row + j]) - np.int64(gains_in[row + j])

@@ -39,6 +39,7 @@ def end_rings(body: Body, ellipse_points: int) -> np.ndarray:
         per_body[ellipse_points] = np.stack(rings)
     return per_body[ellipse_points]
 
+
 _SHIFT = 4  # fractional bits of the hulls' vertices: 1/16 pixel
 
 
@@ -149,28 +150,31 @@ class SilhouetteModel:
         """What drawing more over ``base`` (per view masks) changes: the score of ``base``,
         per view the pixels where a drawn pixel adds (background not covered by ``base``) or
         removes (person not covered by ``base``) one from it (uint8 {0, 1} masks), and those
-        masks packed for ``score_over``'s compiled count."""
+        masks packed for ``score_over``'s compiled count (None without ``compiled_fill``)."""
         out = []
         for m, outside, inside in zip(base, self._outside, self._inside, strict=True):
             free = 1 - m
             out.append((cv2.bitwise_and(outside, free), cv2.bitwise_and(inside, free)))
-        shapes = np.array([g.shape for g, _ in out], np.int64).reshape(-1, 2)
-        offsets = np.concatenate([[0], np.cumsum(shapes[:, 0] * shapes[:, 1])[:-1]]).astype(np.int64)
-        flat_out = np.concatenate([g.ravel() for g, _ in out]) if out else np.zeros(0, np.uint8)
-        flat_in = np.concatenate([g.ravel() for _, g in out]) if out else np.zeros(0, np.uint8)
-        return self.score(base), out, (flat_out, flat_in, shapes, offsets)
+        packed = None
+        if self.compiled_fill and out:
+            shapes = np.array([g.shape for g, _ in out], np.int64)
+            offsets = np.concatenate([[0], np.cumsum(shapes[:, 0] * shapes[:, 1])[:-1]]).astype(np.int64)
+            flat_out = np.concatenate([g.ravel() for g, _ in out])
+            flat_in = np.concatenate([g.ravel() for _, g in out])
+            packed = (flat_out, flat_in, shapes, offsets)
+        return self.score(base), out, packed
 
     def score_over(self, q: np.ndarray, cones: list[int], gains) -> int:
         """``score(draw(q, cones, base))`` for the ``gains(base)`` given, without drawing whole
         masks: the cones are drawn on a canvas cut to their box (the same pixels, translated)
         and only that box is counted (with ``compiled_fill``, in one compiled call:
         ``limb_kernel.score_hulls``)."""
-        total, per_view, (flat_out, flat_in, shapes, offsets) = gains
-        if not len(shapes):
+        total, per_view, packed = gains
+        if not per_view:
             return int(total)
         hulls, counts, box = self._pixels(q, cones)
-        if self.compiled_fill:
-            return int(total + score_hulls(hulls, counts, box, flat_out, flat_in, shapes, offsets, _SHIFT))
+        if packed is not None:
+            return int(total + score_hulls(hulls, counts, box, *packed, _SHIFT))
         for v, (gain_out, gain_in) in enumerate(per_view):
             h, w = gain_out.shape
             x0, y0 = max(int(box[v, 0]), 0), max(int(box[v, 1]), 0)

@@ -247,15 +247,8 @@ def _track(
         )
     use_masks = source == "masks"
     reader = FramePrefetcher(take, use_masks=use_masks)
-    ahead = None
+    ahead = None  # made inside the try below: if it cannot start, the finally closes the rest
     look_ahead_on = options.look_ahead or (options.evidence_process and source != "segmenter")
-    if source != "segmenter" and look_ahead_on:
-        try:
-            ahead = EvidenceAhead(builder, threaded=options.workers > 1, process=options.evidence_process)
-        except BaseException:  # e.g. the evidence process did not start: stop the reader too
-            reader.close()
-            builder.close()
-            raise
     backup = out_dir / ".resume"
     writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, rate)
     start = 0
@@ -284,6 +277,8 @@ def _track(
             builder.lookahead(j, images, tracker.predicted_boxes(q2), _predicted_keypoints(tracker, rig, q2))
 
     try:
+        if source != "segmenter" and look_ahead_on:
+            ahead = EvidenceAhead(builder, threaded=options.workers > 1, process=options.evidence_process)
         if done is not None:
             frames_done, qs, rows = done
             start = min(len(frames_done), n_total)

@@ -66,7 +66,6 @@ def _accept(listener: Listener, process: subprocess.Popen, timeout: float = 60.0
     """The server's connection, or an ``EvidenceError`` if it exits or does not connect in
     ``timeout`` seconds (the listener is polled once a second, so a child that dies at start-up,
     e.g. on an import error printed to stderr, is reported at once)."""
-    import socket
 
     sock = getattr(getattr(listener, "_listener", None), "_socket", None)  # the stdlib has no public timeout
     if sock is None:
@@ -76,7 +75,7 @@ def _accept(listener: Listener, process: subprocess.Popen, timeout: float = 60.0
     while True:
         try:
             conn = listener.accept()
-        except (socket.timeout, TimeoutError):
+        except TimeoutError:
             if process.poll() is not None or time.monotonic() > deadline:
                 process.kill()
                 raise EvidenceError(
@@ -238,8 +237,12 @@ class EvidenceServer:
 
     def _send(self, inputs, boxes):
         images, masks = inputs()
-        arrays = {("image", n): np.ascontiguousarray(a) for n, a in images.items() if boxes.get(n) is not None}
-        arrays.update({("mask", n): np.ascontiguousarray(m) for n, m in (masks or {}).items() if ("image", n) in arrays})
+        arrays = {
+            ("image", n): np.ascontiguousarray(a) for n, a in images.items() if boxes.get(n) is not None
+        }
+        arrays.update(
+            {("mask", n): np.ascontiguousarray(m) for n, m in (masks or {}).items() if ("image", n) in arrays}
+        )
         with self._lock:
             if self.failed is not None:
                 return ("local", images, masks, boxes)
@@ -285,7 +288,9 @@ class EvidenceServer:
                     del views
         masks = masks or {}
         return {
-            n: self.builder.camera(n, images[n], boxes[n], masks.get(n)) for n in images if boxes.get(n) is not None
+            n: self.builder.camera(n, images[n], boxes[n], masks.get(n))
+            for n in images
+            if boxes.get(n) is not None
         }
 
     def _fail(self, why: str) -> None:
