@@ -232,7 +232,7 @@ def stages_in_memory(
     return {"mpjpe": mpjpe, "fps": len(order) / wall, "evidence_ms": float(np.median(ev)), "fit_ms": float(np.median(fit)),
             "contours_ms": float(np.median(con)), "solve_ms": float(np.median(fit - con - sea)),
             "searches": len(clock["searches"]), "search_ms": 1e3 * float(np.median(clock["searches"] or [np.nan])),
-            "q": np.array(qs), "rebuilt": f"{ahead.rebuilt}/{ahead.views}" if ahead is not None else ""}  # fmt: skip
+            "q": np.array(qs), "per_frame_ms": 1e3 * np.array(per_frame), "rebuilt": f"{ahead.rebuilt}/{ahead.views}" if ahead is not None else ""}  # fmt: skip
 
 
 def scipy_baseline(take: Path, frames: list[int]) -> dict:

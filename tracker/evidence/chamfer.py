@@ -44,7 +44,9 @@ second zero inside the outline). Across the outline the bilinear interpolant run
 and crosses zero on the pixel edge, so ``s^2`` is smooth there and the fit is unbiased; on inner
 edges ``|s|`` is the distance to the edge as before, and outside the silhouette it still grows
 twice as fast as inside (the paper's single minimum across a limb). Robust losses use ``|s|``.
-Three transforms instead of one: about +0.4 ms per 250 x 150 crop.
+Three transforms instead of one: about +0.4 ms per 250 x 150 crop with OpenCV; the exact map
+is built in one compiled call instead (``tracker.evidence.edt_kernel``: the same values to the
+bit, about half the time on one thread), the OpenCV path kept as its reference.
 
 Reproducible to the bit. OpenCV's exact transform is right to about one float32 ulp, but which
 way it rounds depends on its thread count and on the memory state of the process (measured with
@@ -68,6 +70,7 @@ import cv2
 import numpy as np
 
 from tracker.errors import EvidenceError
+from tracker.evidence.edt_kernel import signed_map
 from tracker.evidence.roi import Roi
 
 _CROSS3 = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
@@ -75,6 +78,7 @@ _CROSS3 = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 INNER_EDGE_DEPTH = 2.5
 """Edges count as inner occluding contours in the signed map when they lie at least this far
 (pixels, ``DT(S)``) inside the silhouette; nearer ones are the outline's own image edge."""
+_INNER_EDGE_DEPTH32 = np.float32(INNER_EDGE_DEPTH)
 
 
 @dataclass(frozen=True, eq=False)
@@ -245,7 +249,7 @@ def chamfer_from_crops(
 
 
 def signed_chamfer_from_crops(
-    silhouette: np.ndarray, edges: np.ndarray, roi: Roi, exact: bool = True
+    silhouette: np.ndarray, edges: np.ndarray, roi: Roi, exact: bool = True, compiled: bool = True
 ) -> ChamferMap:
     """Sub-pixel signed chamfer map from a silhouette and edges already cropped to ``roi``.
 
@@ -261,6 +265,9 @@ def signed_chamfer_from_crops(
         exact: Euclidean transforms (True) or the 5 x 5 chamfer mask (``transform``); the
             mask's distances 1 and 2.1969 / 2.8 classify ``INNER_EDGE_DEPTH`` as the exact
             ones do.
+        compiled: with ``exact``, the whole map in one compiled call
+            (``tracker.evidence.edt_kernel.signed_map``: equal to the bit, about 2x faster on
+            one thread); False: three ``cv2.distanceTransform`` calls, the reference.
 
     Returns:
         The chamfer map, ``signed=True``.
@@ -276,6 +283,9 @@ def signed_chamfer_from_crops(
         raise EvidenceError("signed chamfer: the silhouette is empty in the region")
     if count == inside.size:
         raise EvidenceError("signed chamfer: the silhouette fills the region: it has no outline")
+    if exact and compiled:
+        edge_mask = _as_mask(edges, "edges")
+        return ChamferMap(roi=roi, distance=signed_map(inside, edge_mask, _INNER_EDGE_DEPTH32), signed=True)
     # the array border is not a feature of distanceTransform: a cut crop border is no outline.
     depth = transform(inside, exact)  # 0 outside
     distance = distance_to(inside, exact)  # 0 inside
