@@ -33,6 +33,7 @@ import numpy as np
 
 from tracker.errors import EvidenceError
 from tracker.evidence.roi import Roi
+from tracker.evidence.segment_kernel import foreground
 
 
 @dataclass(frozen=True)
@@ -150,12 +151,15 @@ class GaussianBackground:
         median, mad = _median_mad(_stack(_spread(frames, max_frames), "frames"))
         return cls(median, 1.4826 * mad, options)
 
-    def segment(self, image: np.ndarray, roi: Roi) -> np.ndarray:
+    def segment(self, image: np.ndarray, roi: Roi, compiled: bool = True) -> np.ndarray:
         """Foreground mask inside ``roi``, shadows excluded, before clean-up.
 
         Args:
             image: (H, W[, C]) uint8 image with the model's size and channels.
             roi: region to classify.
+            compiled: True: the per-pixel test in one compiled pass
+                (``tracker.evidence.segment_kernel``, the same mask, about 3x faster); False:
+                OpenCV's whole-crop calls, the reference.
 
         Returns:
             (roi.height, roi.width) uint8 in {0, 255}.
@@ -165,6 +169,8 @@ class GaussianBackground:
         gain = self.gain(crop, roi)
         if abs(gain - 1.0) > 0.02:  # smaller changes are well inside the noise band
             crop = cv2.convertScaleAbs(crop, alpha=1.0 / gain)
+        if compiled:
+            return self._segment_compiled(crop, roi)
         inside = cv2.inRange(crop, roi.crop(self._low), roi.crop(self._high))
         foreground = cv2.bitwise_not(inside)
         if self.options.shadow:
@@ -207,6 +213,25 @@ class GaussianBackground:
         gain = float(np.median(dot * inv))
         limit = self.options.max_gain
         return min(max(gain, 1.0 / limit), limit)
+
+    def _segment_compiled(self, crop: np.ndarray, roi: Roi) -> np.ndarray:
+        """``segment``'s band and shadow tests on a (gain-corrected) crop, in one compiled pass."""
+
+        def three(a: np.ndarray) -> np.ndarray:  # (h, w) grey -> (h, w, 1) view
+            return a if a.ndim == 3 else a[:, :, None]
+
+        low, high = self.options.shadow_brightness
+        return foreground(
+            three(crop),
+            three(roi.crop(self._low)),
+            three(roi.crop(self._high)),
+            three(roi.crop(self._mean8)),
+            roi.crop(self._inv_mu2),
+            roi.crop(self._chroma2),
+            np.float32(low),
+            np.float32(high),
+            bool(self.options.shadow),
+        )
 
     def _shadow(self, crop: np.ndarray, roi: Roi) -> np.ndarray:
         """Pixels of ``crop`` that look like a darkened background, uint8 {0, 255}."""
