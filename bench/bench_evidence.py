@@ -1,10 +1,14 @@
 """Benchmark of the image-evidence pipeline: 6 cameras, 640x480, one synthetic person.
 
 Per frame and for all cameras: silhouette (per-pixel Gaussian background, shadow test, clean-up)
-+ edges (Canny inside the dilated silhouette, plus its boundary) + chamfer map + gradient maps,
-on the whole image (the baseline) and in the region of interest (predicted box + margin); then
-bilinear sampling of 4,000 points. Prints the machine, the settings, the median of several runs
-and the ratio region-of-interest / whole image. Target: <= 10 ms per frame with the region.
++ edges (Canny inside the dilated silhouette, plus its boundary) + chamfer map (its gradient
+maps are made on first use, which the frame loop never needs), on the whole image (the
+baseline) and in the region of interest (predicted box + margin); then bilinear sampling of
+4,000 points. Prints the machine, the settings, the median of several runs and the ratio
+region-of-interest / whole image. Target: <= 10 ms per frame with the region. The stage rows
+time the compiled segmentation and signed map against their OpenCV references
+(``segment(..., compiled=False)``, ``signed_chamfer_from_crops(..., compiled=False)``),
+interleaved, on one OpenCV thread.
 
 Run: ``python bench/bench_evidence.py [--repeats 30] [--workers 2]``
 """
@@ -138,19 +142,35 @@ def median_ms(fn, repeats: int) -> float:
 
 def stage_times(cameras, options: EvidenceOptions, repeats: int) -> dict[str, float]:
     """Median time of each stage summed over the cameras, region of interest, ms per frame."""
-    stages = {"segment": 0.0, "clean-up": 0.0, "edges": 0.0, "chamfer+gradients": 0.0}
+    stages = {"segment": 0.0, "segment, OpenCV reference": 0.0, "clean-up": 0.0, "edges": 0.0}
+    stages.update({"chamfer": 0.0, "chamfer, OpenCV reference": 0.0})
     for model, frame, bbox, _ in cameras.values():
         roi = Roi.from_bbox(bbox, options.margin, (WIDTH, HEIGHT))
         raw = model.segment(frame, roi)
         sil = clean_mask(raw, options.silhouette)
         edges = detect_edges(roi.crop(frame), sil, options.edges)
-        stages["segment"] += median_ms(lambda m=model, f=frame, r=roi: m.segment(f, r), repeats)
+        # the compiled kernels and their OpenCV references, interleaved, on one OpenCV thread
+        configs = (
+            {
+                "segment": lambda m=model, f=frame, r=roi: m.segment(f, r),
+                "segment, OpenCV reference": lambda m=model, f=frame, r=roi: m.segment(f, r, compiled=False),
+                "chamfer": lambda s=sil, e=edges, r=roi: signed_chamfer_from_crops(s, e, r),
+                "chamfer, OpenCV reference": lambda s=sil, e=edges, r=roi: signed_chamfer_from_crops(
+                    s, e, r, compiled=False
+                ),
+            }
+            if options.subpixel
+            else {}
+        )
+        pair = with_cv2_threads(1, lambda c=configs: timings_ms(c, repeats))
+        for name, (ms, _) in pair.items():
+            stages[name] += ms
         stages["clean-up"] += median_ms(lambda r=raw: clean_mask(r, options.silhouette), repeats)
         stages["edges"] += median_ms(
             lambda f=frame, s=sil, r=roi: detect_edges(r.crop(f), s, options.edges), repeats
         )
-        chamfer = signed_chamfer_from_crops if options.subpixel else chamfer_from_crops
-        stages["chamfer+gradients"] += median_ms(lambda s=sil, e=edges, r=roi, c=chamfer: c(s, e, r), repeats)
+        if not options.subpixel:
+            stages["chamfer"] += median_ms(lambda s=sil, e=edges, r=roi: chamfer_from_crops(s, e, r), repeats)
     return stages
 
 
@@ -225,8 +245,8 @@ def main() -> None:
     full_ms = frame_times["full"][0]
     print(f"{'per frame, all cameras':52s} {'median':>8s} {'min':>8s} {'vs full':>8s}")
     rows = [
-        ("silhouette+edges+chamfer+gradients, full", frame_times["full"], full_ms),
-        ("silhouette+edges+chamfer+gradients, ROI", frame_times["roi"], full_ms),
+        ("silhouette+edges+chamfer, full", frame_times["full"], full_ms),
+        ("silhouette+edges+chamfer, ROI", frame_times["roi"], full_ms),
         (f"  same, full, {args.workers} threads", frame_times["full_threads"], full_ms),
         (f"  same, ROI, {args.workers} threads", frame_times["roi_threads"], full_ms),
         (
