@@ -28,14 +28,17 @@ up from there when the evidence returns.
 The loop's state (previous poses, velocity, last good pose, RMS history) is a function of the
 frames written so far (their q and frames.csv rows): ``restore`` replays them, so a resumed run
 continues exactly as an unbroken one.
+
+The loop's settings are ``tracker.tracker_options.TrackerOptions``; what it records of a frame
+(``FrameOutcome``, ``FrameRecord``, the flag sets) and ``summarise`` are in
+``tracker.frame_record``. All are importable from here too.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from dataclasses import replace
 
 import numpy as np
 import pinocchio as pin
@@ -44,10 +47,18 @@ from tracker.body import Body
 from tracker.camera import Rig
 from tracker.checks import capture_counts, unexplained_fraction
 from tracker.contours import extremal_contours
-from tracker.errors import OptionError, TrackingError
-from tracker.limbs import LimbSearchOptions, search_limbs, silhouette_model
+from tracker.errors import TrackingError
+from tracker.frame_record import (  # noqa: F401 - FAILURE_FLAGS, FrameRecord, summarise: re-exported
+    DIVERGENCE_FLAGS,
+    FAILURE_FLAGS,
+    FrameOutcome,
+    FrameRecord,
+    summarise,
+)
+from tracker.limbs import search_limbs, silhouette_model
 from tracker.segmenter import DETECTOR_NAMES
-from tracker.solver import FitResult, FrameSolver, SolverOptions
+from tracker.solver import FitResult, FrameSolver
+from tracker.tracker_options import TrackerOptions
 
 EvidenceFn = Callable[[int, Mapping[str, tuple | None] | None], Mapping[str, object]]
 """The evidence callback of the frame loop: ``evidence_fn(frame, boxes) -> {camera: Evidence}``.
@@ -67,182 +78,6 @@ Args:
 Returns:
     Evidence per camera name; a camera left out is a view without evidence.
 """
-
-
-@dataclass(frozen=True)
-class TrackerOptions:
-    """Settings of the frame loop.
-
-    Attributes:
-        solver: the per-frame fit settings.
-        prediction: "velocity" (constant velocity on the manifold) or "previous".
-        jump_factor: a frame whose RMS chamfer distance exceeds this multiple of the median of
-            the last frames (and ``jump_min_px``) is flagged "jump".
-        jump_min_px: RMS below this is never a jump, pixels.
-        history: frames in the running median of the RMS.
-        retry_factor: when a fit's cost per point exceeds this multiple of the recent median,
-            the frame is fitted again from the previous pose (the constant-velocity guess can
-            overshoot into another minimum) and the better fit is kept; 0 disables it.
-        extra_iter: a fit that stops at the solver's iteration cap is continued for up to
-            this many more iterations; 0 disables it.
-        coast_decay: velocity kept per frame without evidence (1: constant velocity, 0: hold).
-        recover: redo suspect fits from the last good pose (more damping; coarse to fine).
-        recovery_damping: initial LM damping of the recovery fit (the solver's is 1e-3).
-        coarse_scale: robust-loss scale factor of the coarse pass of the recovery.
-        volume_views: a keypoint is in the capture volume when it lies in front of and inside
-            the image of at least this many cameras (at most the rig's size); 0 disables the
-            test. Three, not two: a ring's two-camera volume reaches far out along the axes of
-            opposite cameras, where two nearly collinear views cannot fix the depth.
-        limit_jump: this many joints newly at a limit (compared with the last good pose) is
-            a divergence; 0 disables the test.
-        unexplained_max: a fit whose contour generators leave more than this fraction of the
-            silhouettes' boundary pixels farther than ``unexplained_px`` from any of them is
-            flagged "unexplained": a limb lost inside the torso leaves the image's limb
-            unexplained, which the one-sided chamfer cost cannot see (at the true pose the
-            fraction is 0.03-0.06 on the synthetic takes, a lost arm 0.12-0.17); 0 disables.
-        unexplained_px: distance from the model's contour generators beyond which a
-            silhouette boundary pixel is unexplained, pixels.
-        limbs: settings of the silhouette test and the lost-limb search (``tracker.limbs``):
-            the search runs (with ``recover``) on fits whose silhouette disagreement exceeds
-            ``limbs.trigger`` or that are still "unexplained" after the recovery; None disables
-            both (no "mismatch" flag, no disagreement column).
-        keypoint_far: with detected 2-D keypoints (a segmenter's), the lost-limb search runs
-            when a detected wrist or ankle is farther than this many keypoint-term scales
-            (``SolverOptions.keypoint_scale``) from the model's in two views, in place of the
-            "unexplained" trigger (a segmenter's outline never matches the model's as closely);
-            0 disables it.
-    """
-
-    solver: SolverOptions = field(default_factory=SolverOptions)
-    prediction: str = "velocity"
-    jump_factor: float = 3.0
-    jump_min_px: float = 2.0
-    history: int = 15
-    retry_factor: float = 2.0
-    extra_iter: int = 20
-    coast_decay: float = 0.5
-    recover: bool = True
-    recovery_damping: float = 1.0
-    coarse_scale: float = 4.0
-    volume_views: int = 3
-    limit_jump: int = 4
-    unexplained_max: float = 0.10
-    unexplained_px: float = 4.0
-    limbs: LimbSearchOptions | None = field(default_factory=LimbSearchOptions)
-    keypoint_far: float = 3.0
-
-    def __post_init__(self):
-        if self.prediction not in ("velocity", "previous"):
-            raise OptionError("TrackerOptions.prediction", "'velocity' or 'previous'", self.prediction)
-        if not 0.0 <= self.coast_decay <= 1.0:
-            raise OptionError("TrackerOptions.coast_decay", "in [0, 1]", self.coast_decay)
-        for name in ("extra_iter", "volume_views", "limit_jump"):
-            if getattr(self, name) < 0:
-                raise OptionError(f"TrackerOptions.{name}", "an integer >= 0", getattr(self, name))
-        if not self.coarse_scale > 0:
-            raise OptionError("TrackerOptions.coarse_scale", "a number > 0", self.coarse_scale)
-        if self.history < 1:
-            raise OptionError("TrackerOptions.history", "an integer >= 1 (frames)", self.history)
-
-
-#: Flags that mark a frame as failed; the others are notes: "recovered", "dropped:<camera>" (its
-#: frame unreadable), "empty:<camera>" (a view predicted to show the person had no silhouette).
-FAILURE_FLAGS = (
-    "no_evidence", "few_points", "jump", "outside_volume", "limits", "unexplained", "mismatch", "solver_error",
-)  # fmt: skip
-#: Failure flags after which the fit is not trusted for the prediction (no velocity from it; the
-#: last good pose stays the recovery's start). "unexplained" and "mismatch" alone are reported
-#: but trusted: the fit converged, part of the image is just not matched (a limb lost, or a
-#: garbage view).
-DIVERGENCE_FLAGS = ("jump", "outside_volume", "limits")
-
-
-@dataclass(frozen=True)
-class FrameOutcome:
-    """One tracked frame.
-
-    Attributes:
-        frame: frame index in the take.
-        q: (nq,) estimated configuration (the prediction when the frame had no evidence).
-        keypoints: (K, 3) 3-D keypoints at q, metres.
-        fit: the solver's result (None when there was no evidence to fit).
-        n_views: cameras with evidence.
-        fit_s, evidence_s: seconds spent fitting and building the evidence.
-        flags: why the frame is suspect (FAILURE_FLAGS) and notes ("recovered",
-            "dropped:<camera>", "empty:<camera>"); empty if fine.
-        retried: the frame was fitted a second time from the previous pose, and that fit kept.
-        disagreement: silhouette disagreement of the output pose (``tracker.limbs``), as a
-            fraction of the observed silhouettes' area; None without a fit or with the limb
-            search disabled.
-    """
-
-    frame: int
-    q: np.ndarray
-    keypoints: np.ndarray
-    fit: FitResult | None
-    n_views: int
-    fit_s: float
-    evidence_s: float
-    flags: tuple[str, ...]
-    retried: bool = False
-    disagreement: float | None = None
-
-    @property
-    def failed(self) -> bool:
-        """True when the frame carries a failure flag (FAILURE_FLAGS)."""
-        return any(f in FAILURE_FLAGS for f in self.flags)
-
-    def record(self) -> FrameRecord:
-        """The frame as the loop's history keeps it."""
-        f = self.fit
-        return FrameRecord(
-            self.flags,
-            _finite(f.rms_px) if f else None,
-            _finite(f.cost / max(f.n_points, 1)) if f else None,
-            f.iterations if f else 0,
-            1e3 * self.fit_s,
-            1e3 * self.evidence_s,
-        )
-
-    def diagnostics(self) -> dict:
-        """The frames.csv fields of this frame (blank, never NaN, where there was no fit)."""
-        f = self.fit
-        return {
-            "iterations": f.iterations if f else 0,
-            "evaluations": f.evaluations if f else 0,
-            "rms_px": f.rms_px if f else "",
-            "cost_per_point": f.cost / max(f.n_points, 1) if f else "",
-            "n_points": f.n_points if f else 0,
-            "n_views": self.n_views,
-            "fit_ms": 1e3 * self.fit_s,
-            "evidence_ms": 1e3 * self.evidence_s,
-            "failed": self.failed,
-            "flags": "|".join(self.flags),
-            "retried": self.retried,
-            "disagreement": "" if self.disagreement is None else self.disagreement,
-        }
-
-
-class FrameRecord(NamedTuple):
-    """What the frame loop keeps of a tracked frame: enough to restore its state (``restore``)
-    and to total a run (``summarise``). ``FrameOutcome.record`` makes one;
-    ``tracker.io.results.frame_record`` reads one back from a frames.csv row.
-
-    Attributes:
-        flags: the frame's flags (FAILURE_FLAGS and notes).
-        rms_px: RMS chamfer distance of the fit, pixels; None without a fit.
-        cost_per_point: the fit's cost per contour point; None without a fit.
-        iterations: the fit's iterations (0 without a fit).
-        fit_ms: milliseconds spent fitting; None when unknown.
-        evidence_ms: milliseconds spent building the evidence; None when unknown.
-    """
-
-    flags: tuple[str, ...] = ()
-    rms_px: float | None = None
-    cost_per_point: float | None = None
-    iterations: int = 0
-    fit_ms: float | None = None
-    evidence_ms: float | None = None
 
 
 class Tracker:
@@ -571,43 +406,3 @@ class Tracker:
                 on_frame(outcome)
             out.append(outcome)
         return out
-
-
-def _finite(value: float) -> float | None:
-    v = float(value)
-    return v if np.isfinite(v) else None
-
-
-def summarise(outcomes: Sequence[FrameOutcome | FrameRecord], wall_s: float | None = None) -> dict:
-    """Totals of a run: frames, flagged frames, iterations, RMS px, timings and fps.
-
-    Args:
-        outcomes: FrameOutcome objects, or FrameRecords (e.g. a resumed run's).
-        wall_s: wall-clock seconds of the run (default: fit plus evidence time).
-    """
-    records = [o.record() if isinstance(o, FrameOutcome) else o for o in outcomes]
-    fitted = [r for r in records if r.rms_px is not None]
-    its = [float(r.iterations) for r in fitted]
-    rms = [r.rms_px for r in fitted]
-    fit_s = sum(r.fit_ms or 0.0 for r in records) / 1e3
-    ev_s = sum(r.evidence_ms or 0.0 for r in records) / 1e3
-    n = len(records)
-    total = wall_s if wall_s is not None else fit_s + ev_s
-    flags = [set(r.flags) for r in records]
-    failed = [bool(f & set(FAILURE_FLAGS)) for f in flags]
-    return {
-        "frames": n,
-        "flagged_frames": sum(failed),
-        "flags": sorted(set().union(*flags)) if flags else [],
-        "flag_counts": {k: sum(1 for f in flags if k in f) for k in sorted(set().union(*flags))}
-        if flags
-        else {},
-        "median_iterations": float(np.median(its)) if its else 0.0,
-        "mean_iterations": float(np.mean(its)) if its else 0.0,
-        "rms_px_mean": float(np.mean(rms)) if rms else 0.0,
-        "rms_px_median": float(np.median(rms)) if rms else 0.0,
-        "fit_ms_per_frame": 1e3 * fit_s / max(n, 1),
-        "evidence_ms_per_frame": 1e3 * ev_s / max(n, 1),
-        "fps": n / total if total > 0 else 0.0,
-        "fps_fit_only": n / fit_s if fit_s > 0 else 0.0,
-    }
