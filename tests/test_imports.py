@@ -77,7 +77,7 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def test_the_import_graph_sees_lazy_imports():
     graph = import_graph()
-    assert "viz.cli" in graph["tracker.cli"]  # imported inside build_parser
+    assert "viz.cli" in graph["tracker.cli_parser"]  # imported inside build_parser
     assert "tracker.io.frames" in graph["tracker.io.take"]
 
 

@@ -1,7 +1,7 @@
 """argparse types shared by the ``tracker`` command line and the ``viz`` commands it hosts.
 
-They live here, not in ``tracker.cli``, so that ``viz.cli`` (which ``tracker.cli`` loads to add
-its commands) does not import ``tracker.cli`` back.
+They live here, not in ``tracker.cli_parser``, so that ``viz.cli`` (which ``tracker.cli_parser``
+loads to add its commands) does not import the ``tracker`` command line back.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``tracker view`` and ``tracker overlay`` (registered by tracker.cli when viz imports).
+"""``tracker view`` and ``tracker overlay`` (registered by tracker.cli_parser when viz imports).
 
     tracker view result/                         live meshcat viewer; prints its URL
     tracker view result/ --html out.html         one self-contained page, nothing opened
