@@ -307,10 +307,14 @@ def main() -> None:
                         help="only the per-stage times with these contour backends (frames in memory)")  # fmt: skip
     parser.add_argument("--distances", nargs="+", choices=("exact", "fast"), default=["exact"],
                         help="--stages: the evidence's distance transforms, each in turn: exact Euclidean, "
-                             "or fast (OpenCV's 5x5 chamfer mask, EvidenceOptions.exact_distances=False)")  # fmt: skip
+                             "fast (OpenCV's 5x5 chamfer mask, EvidenceOptions.exact_distances=False), or "
+                             "opencv (exact, with OpenCV's calls instead of the compiled kernels: "
+                             "EvidenceOptions.compiled_kernels=False, the same evidence)")  # fmt: skip
     parser.add_argument(
         "--repeat", type=int, default=1, help="--stages: interleaved runs per variant (medians)"
     )
+    parser.add_argument("--scipy-only", action="store_true",
+                        help="only the scipy comparison, on the takes already in --out (made if missing)")  # fmt: skip
     parser.add_argument("--look-ahead", choices=("off", "on", "both", "process", "all"), default="off",
                         help="build frame i + 1's evidence beside frame i's fit (tracker.evidence.ahead); "
                              "both: without and with, in turn, in the same run")  # fmt: skip
@@ -330,6 +334,9 @@ def main() -> None:
         args.blas_threads = ["default"]
     if args.stages:
         stage_table(args, root, (w, h))
+        return
+    if args.scipy_only:
+        scipy_table(args, root, (w, h))
         return
     rows, baseline = [], []
     for clip in args.clips:
@@ -428,6 +435,27 @@ def main() -> None:
                                                    for c, on, off in rows}, indent=2))  # fmt: skip
 
 
+def scipy_table(args, root: Path, size: tuple[int, int]) -> None:
+    """``--scipy-only``: our solver against scipy's from the same starts, per clip and BLAS
+    thread limit (both solvers under it), on the takes of ``root`` (synthesised if missing)."""
+    print(
+        f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}; frames {2}-{1 + args.scipy_frames} of each clip"
+    )
+    print(f"{'clip':<8} {'BLAS thr':>8} {'start mm':>8} {'ours ms':>8} {'ours mm':>8} {'scipy ms':>9} {'scipy mm':>9} "
+          f"{'scipy nfev':>10} {'speed-up':>8}   (median over frames; both solvers under the same thread limit)")  # fmt: skip
+    for clip in args.clips:
+        take = root / clip / "take"
+        if not (take / "take.json").is_file():
+            synthesise_take(clip_path(clip), take, cameras=args.cameras, size=size, frames=args.frames,
+                            noise=args.noise, seed=1)  # fmt: skip
+        for threads in args.blas_threads:
+            with thread_limit(threads):
+                b = scipy_baseline(take, list(range(2, 2 + args.scipy_frames)))
+            print(f"{clip:<8} {threads:>8} {b['start_mm']:8.1f} {1e3 * b['ours_s']:8.1f} {b['ours_mm']:8.1f} "
+                  f"{1e3 * b['scipy_s']:9.0f} {b['scipy_mm']:9.1f} {b['nfev']:10.0f} {b['scipy_s'] / b['ours_s']:8.1f}x", flush=True)  # fmt: skip
+    print(f"load average after {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+
+
 def stage_table(args, root: Path, size: tuple[int, int]) -> None:
     """The ``--stages`` table: per clip, each variant (contour backend x look-ahead x distance
     transform) in turn on the same take, ``--repeat`` times interleaved; medians of the runs."""
@@ -449,8 +477,8 @@ def stage_table(args, root: Path, size: tuple[int, int]) -> None:
         for _ in range(args.repeat):
             for v in variants:
                 backend, ahead, dist = v
-                runs[v].append(stages_in_memory(take, backend, look_ahead=ahead,
-                                                evidence=EvidenceOptions(exact_distances=dist == "exact")))  # fmt: skip
+                evidence = EvidenceOptions(exact_distances=dist != "fast", compiled_kernels=dist != "opencv")
+                runs[v].append(stages_in_memory(take, backend, look_ahead=ahead, evidence=evidence))
         for v in variants:
             backend, ahead, dist = v
             rs = runs[v]
@@ -460,7 +488,7 @@ def stage_table(args, root: Path, size: tuple[int, int]) -> None:
             label = (
                 backend
                 + {False: "", True: "+ahead", "process": "+process"}[ahead]
-                + ("" if dist == "exact" else "+5x5")
+                + {"exact": "", "fast": "+5x5", "opencv": "+opencv"}[dist]
             )
             print(f"{clip:<8} {label:<19} {med['fps']:6.1f} {f'({min(fps):.1f}-{max(fps):.1f})':>13} "
                   f"{med['evidence_ms']:8.1f} {med['fit_ms']:6.1f} {med['contours_ms']:8.1f} {med['solve_ms']:6.1f} "

@@ -58,3 +58,25 @@ def test_compiled_segment_equals_opencv_under_a_global_gain():
     roi = Roi(0, 0, 80, 60)
     assert abs(model.gain(image, roi) - 1.0) > 0.02
     assert np.array_equal(model.segment(image, roi, compiled=True), model.segment(image, roi, compiled=False))
+
+
+def test_builder_gives_the_same_evidence_with_and_without_the_compiled_kernels():
+    """``EvidenceOptions.compiled_kernels`` changes only the time: the silhouette, edges and
+    signed map of a view are equal to the bit (segmentation and distances both switched)."""
+    import cv2
+
+    from tracker.evidence.builder import EvidenceOptions, build_evidence
+
+    rng = np.random.default_rng(2)
+    mean, std, _ = _scene(rng, 120, 160, 3)
+    model = GaussianBackground(mean, std)
+    image = np.clip(np.rint(mean + rng.normal(0, 1, mean.shape) * std), 0, 255).astype(np.uint8)
+    cv2.ellipse(image, (80, 60), (25, 45), 10.0, 0, 360, (40, 90, 200), -1)  # a person-like blob
+    cv2.rectangle(image, (70, 40), (90, 50), (200, 200, 30), -1)  # an inner edge
+    bbox = (45.0, 10.0, 115.0, 110.0)
+    fast = build_evidence(image, model, bbox, EvidenceOptions(), "cam")
+    reference = build_evidence(image, model, bbox, EvidenceOptions(compiled_kernels=False), "cam")
+    assert fast.roi == reference.roi and fast.chamfer is not None
+    assert np.array_equal(fast.silhouette, reference.silhouette)
+    assert np.array_equal(fast.edges, reference.edges)
+    assert np.array_equal(fast.chamfer.distance.view(np.int32), reference.chamfer.distance.view(np.int32))

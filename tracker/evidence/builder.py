@@ -73,6 +73,9 @@ class EvidenceOptions:
             segmentation specks).
         exact_distances: True: Euclidean distance transforms; False: OpenCV's 5 x 5 chamfer
             mask, within 2% of them and about half their cost (``chamfer.transform``).
+        compiled_kernels: True: the exact signed map and the Gaussian background's test in
+            compiled code (``edt_kernel``, ``segment_kernel``); False: their OpenCV references.
+            The same evidence to the bit either way; only the time differs.
     """
 
     margin: float = 20.0
@@ -86,6 +89,7 @@ class EvidenceOptions:
     grow_fraction: float = 0.25
     grow_min_pixels: int = 3
     exact_distances: bool = True
+    compiled_kernels: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -267,6 +271,8 @@ def build_evidence(
                 if whole is None:
                     whole = source.segment(image, Roi.full(image_size))  # checks the image size first
                 foreground = roi.crop(whole)
+            elif isinstance(source, GaussianBackground):
+                foreground = source.segment(image, roi, compiled=options.compiled_kernels)
             else:
                 foreground = source.segment(image, roi)  # checks the image size first
             _, std = cv2.meanStdDev(roi.crop(image))
@@ -305,7 +311,9 @@ def build_evidence(
     if not cv2.countNonZero(edges):
         return Evidence.none(camera, image_size, roi, "silhouette fills the region: no edge", silhouette)
     if options.subpixel:
-        chamfer = signed_chamfer_from_crops(silhouette, edges, roi, options.exact_distances)
+        chamfer = signed_chamfer_from_crops(
+            silhouette, edges, roi, options.exact_distances, options.compiled_kernels
+        )
     else:
         # band 0: detect_edges keeps edges inside the silhouette and adds its boundary, both
         # masks in {0, 255}, so the one-transform path needs no check.
