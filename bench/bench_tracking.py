@@ -305,7 +305,7 @@ def main() -> None:
     parser.add_argument("--out", default="bench_out/tracking")
     parser.add_argument("--stages", nargs="+", choices=("numba", "numpy"), default=None,
                         help="only the per-stage times with these contour backends (frames in memory)")  # fmt: skip
-    parser.add_argument("--distances", nargs="+", choices=("exact", "fast"), default=["exact"],
+    parser.add_argument("--distances", nargs="+", choices=("exact", "fast", "opencv"), default=["exact"],
                         help="--stages: the evidence's distance transforms, each in turn: exact Euclidean, "
                              "fast (OpenCV's 5x5 chamfer mask, EvidenceOptions.exact_distances=False), or "
                              "opencv (exact, with OpenCV's calls instead of the compiled kernels: "
