@@ -80,7 +80,7 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
                         "process (masks or background subtraction; the same results; default %(default)s)")  # fmt: skip
     g.add_argument("--fast-distances", action="store_true",
                    help="OpenCV's 5x5 chamfer mask for the distance maps (within 2%% of the exact "
-                        "Euclidean ones, about half their cost)")  # fmt: skip
+                        "Euclidean ones; no faster than the compiled exact map, kept for comparison)")  # fmt: skip
     g.add_argument("--image-scale", default=run.image_scale, type=_image_scale,
                    help="process images at this fraction of their size, or 'auto': at most 600 rows, "
                         "e.g. 1920x1080 -> 960x540 (default %(default)s)")  # fmt: skip

@@ -72,7 +72,8 @@ class EvidenceOptions:
         grow_min_pixels: silhouette pixels on a cut side that make it "cut" (fewer are
             segmentation specks).
         exact_distances: True: Euclidean distance transforms; False: OpenCV's 5 x 5 chamfer
-            mask, within 2% of them and about half their cost (``chamfer.transform``).
+            mask, within 2% of them (``chamfer.transform``): half the cost of OpenCV's exact
+            transforms, about the cost of the compiled exact map.
         compiled_kernels: True: the exact signed map and the Gaussian background's test in
             compiled code (``edt_kernel``, ``segment_kernel``); False: their OpenCV references.
             The same evidence to the bit either way; only the time differs.
