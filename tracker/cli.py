@@ -4,6 +4,7 @@
     tracker body [--urdf FILE]                     print the body model's summary
     tracker synth --motion walk --out take/        render a synthetic take (a shipped clip or a TRC)
     tracker track take/ --init init.trc --out result/
+    tracker calibrate take/ --out body.urdf         fit the subject's shape to the take's silhouettes
     tracker batch sessions/ --out results/         every take under sessions/, on Dask (extra batch)
     tracker eval result/ --truth take/truth.trc
     tracker export result/ --format bvh|mot|osim|trc|c3d  BVH, OpenSim, markers

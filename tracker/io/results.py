@@ -26,10 +26,10 @@ from pathlib import Path
 import numpy as np
 
 from tracker.errors import FormatError
+from tracker.frame_record import FrameRecord
 from tracker.io.atomic import write_text_atomic
 from tracker.io.qcsv import q_header, q_names, q_row, read_q_csv
 from tracker.io.trc import TrcWriter, read_trc
-from tracker.tracking import FrameRecord
 
 FRAME_FIELDS = (
     "frame", "time", "iterations", "evaluations", "rms_px", "cost_per_point", "n_points", "n_views",
