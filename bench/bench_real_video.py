@@ -179,6 +179,9 @@ def main() -> None:
     ap.add_argument("--keypoint-weight", type=float, default=None, help="SolverOptions.keypoint_weight")
     ap.add_argument("--fast-distances", action="store_true",
                     help="EvidenceOptions(exact_distances=False): OpenCV's 5x5 chamfer mask")  # fmt: skip
+    ap.add_argument("--opencv-kernels", action="store_true",
+                    help="EvidenceOptions(compiled_kernels=False): OpenCV's calls instead of the compiled "
+                         "signed map (the same evidence; to time the kernels)")  # fmt: skip
     ap.add_argument(
         "--calibrate",
         nargs="?",
@@ -217,7 +220,9 @@ def main() -> None:
             calibrate=calibrate,
             calibrate_taper=args.calibrate == "taper",
             landmarks=args.landmarks,
-            evidence=EvidenceOptions(exact_distances=not args.fast_distances),
+            evidence=EvidenceOptions(
+                exact_distances=not args.fast_distances, compiled_kernels=not args.opencv_kernels
+            ),
         )
         suffix = {"off": "", "on": "+calibrated"}[calibrate] + ("+taper" if args.calibrate == "taper" else "")
         name = variant + suffix if calibrate == "on" else variant
