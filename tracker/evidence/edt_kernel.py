@@ -114,7 +114,8 @@ def _rows(g, use, use_value, out, v, z):
 @njit(cache=True, nogil=True)
 def squared_distances(feature):
     """Exact squared Euclidean distance (float64) of every pixel to the nearest ``feature``
-    pixel ((h, w) bool with at least one True); the reference of the kernels above."""
+    pixel ((h, w) bool with at least one True): the two passes alone, which the tests check
+    against OpenCV's precise transform."""
     h, w = feature.shape
     g = np.empty((h, w))
     out = np.empty((h, w))
