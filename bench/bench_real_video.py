@@ -179,6 +179,8 @@ def main() -> None:
     ap.add_argument("--keypoint-weight", type=float, default=None, help="SolverOptions.keypoint_weight")
     ap.add_argument("--fast-distances", action="store_true",
                     help="EvidenceOptions(exact_distances=False): OpenCV's 5x5 chamfer mask")  # fmt: skip
+    ap.add_argument("--look-ahead", action="store_true",
+                    help="RunOptions(look_ahead=True): frame i + 1's segmenter run beside frame i's fit")  # fmt: skip
     ap.add_argument("--opencv-kernels", action="store_true",
                     help="EvidenceOptions(compiled_kernels=False): OpenCV's calls instead of the compiled "
                          "signed map (the same evidence; to time the kernels)")  # fmt: skip
@@ -220,6 +222,7 @@ def main() -> None:
             calibrate=calibrate,
             calibrate_taper=args.calibrate == "taper",
             landmarks=args.landmarks,
+            look_ahead=args.look_ahead,
             evidence=EvidenceOptions(
                 exact_distances=not args.fast_distances, compiled_kernels=not args.opencv_kernels
             ),

@@ -77,7 +77,10 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
                    help="threads building the cameras' evidence (default %(default)s)")  # fmt: skip
     g.add_argument("--look-ahead", choices=["off", "thread", "process"], default="off",
                    help="build frame i + 1's evidence beside frame i's fit, in a thread or in a separate "
-                        "process (masks or background subtraction; the same results; default %(default)s)")  # fmt: skip
+                        "process; its regions come from a two-frame prediction, so results differ slightly "
+                        "from off (not with who builds them). With the segmenter (real video) only thread "
+                        "applies, and it is slower there (3.7-4.2 against 6.2-7.5 fps on the Pose2Sim demo); "
+                        "default %(default)s")  # fmt: skip
     g.add_argument("--fast-distances", action="store_true",
                    help="OpenCV's 5x5 chamfer mask for the distance maps (within 2%% of the exact "
                         "Euclidean ones; no faster than the compiled exact map, kept for comparison)")  # fmt: skip
