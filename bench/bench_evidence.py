@@ -150,27 +150,23 @@ def stage_times(cameras, options: EvidenceOptions, repeats: int) -> dict[str, fl
         sil = clean_mask(raw, options.silhouette)
         edges = detect_edges(roi.crop(frame), sil, options.edges)
         # the compiled kernels and their OpenCV references, interleaved, on one OpenCV thread
-        configs = (
-            {
-                "segment": lambda m=model, f=frame, r=roi: m.segment(f, r),
-                "segment, OpenCV reference": lambda m=model, f=frame, r=roi: m.segment(f, r, compiled=False),
-                "chamfer": lambda s=sil, e=edges, r=roi: signed_chamfer_from_crops(s, e, r),
-                "chamfer, OpenCV reference": lambda s=sil, e=edges, r=roi: signed_chamfer_from_crops(
-                    s, e, r, compiled=False
-                ),
-            }
-            if options.subpixel
-            else {}
-        )
-        pair = with_cv2_threads(1, lambda c=configs: timings_ms(c, repeats))
-        for name, (ms, _) in pair.items():
+        configs = {
+            "segment": lambda m=model, f=frame, r=roi: m.segment(f, r),
+            "segment, OpenCV reference": lambda m=model, f=frame, r=roi: m.segment(f, r, compiled=False),
+        }
+        if options.subpixel:
+            configs["chamfer"] = lambda s=sil, e=edges, r=roi: signed_chamfer_from_crops(s, e, r)
+            configs["chamfer, OpenCV reference"] = lambda s=sil, e=edges, r=roi: signed_chamfer_from_crops(
+                s, e, r, compiled=False
+            )
+        else:
+            configs["chamfer"] = lambda s=sil, e=edges, r=roi: chamfer_from_crops(s, e, r)
+        for name, (ms, _) in with_cv2_threads(1, lambda c=configs: timings_ms(c, repeats)).items():
             stages[name] += ms
         stages["clean-up"] += median_ms(lambda r=raw: clean_mask(r, options.silhouette), repeats)
         stages["edges"] += median_ms(
             lambda f=frame, s=sil, r=roi: detect_edges(r.crop(f), s, options.edges), repeats
         )
-        if not options.subpixel:
-            stages["chamfer"] += median_ms(lambda s=sil, e=edges, r=roi: chamfer_from_crops(s, e, r), repeats)
     return stages
 
 

@@ -439,7 +439,7 @@ def scipy_table(args, root: Path, size: tuple[int, int]) -> None:
     """``--scipy-only``: our solver against scipy's from the same starts, per clip and BLAS
     thread limit (both solvers under it), on the takes of ``root`` (synthesised if missing)."""
     print(
-        f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}; frames {2}-{1 + args.scipy_frames} of each clip"
+        f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}; frames 2-{1 + args.scipy_frames} of each clip"
     )
     print(f"{'clip':<8} {'BLAS thr':>8} {'start mm':>8} {'ours ms':>8} {'ours mm':>8} {'scipy ms':>9} {'scipy mm':>9} "
           f"{'scipy nfev':>10} {'speed-up':>8}   (median over frames; both solvers under the same thread limit)")  # fmt: skip

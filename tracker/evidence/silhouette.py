@@ -158,8 +158,9 @@ class GaussianBackground:
             image: (H, W[, C]) uint8 image with the model's size and channels.
             roi: region to classify.
             compiled: True: the per-pixel test in one compiled pass
-                (``tracker.evidence.segment_kernel``, the same mask, about 3x faster); False:
-                OpenCV's whole-crop calls, the reference.
+                (``tracker.evidence.segment_kernel``, the same mask; 0.30 against 0.45 ms a walk
+                view on one thread, and one GIL release instead of ten in the evidence
+                threads); False: OpenCV's whole-crop calls, the reference.
 
         Returns:
             (roi.height, roi.width) uint8 in {0, 255}.
