@@ -193,7 +193,8 @@ def stages_in_memory(
     per_frame, qs = [], []
     ahead = None
     if look_ahead:
-        ahead = EvidenceAhead(builder, process=look_ahead == "process")  # the process starts before the clock
+        # the process starts before the clock; "serial": the same evidence built when its frame asks
+        ahead = EvidenceAhead(builder, process=look_ahead == "process", threaded=look_ahead != "serial")
     tracker.solver.extremal_contours, tracker.tracking.search_limbs = timed_contours, timed_search
     saved = os.environ.get("TRACKER_CONTOURS")
     os.environ["TRACKER_CONTOURS"] = backend  # every contour call of the tracker, not only the fit's
@@ -315,7 +316,7 @@ def main() -> None:
     )
     parser.add_argument("--scipy-only", action="store_true",
                         help="only the scipy comparison, on the takes already in --out (made if missing)")  # fmt: skip
-    parser.add_argument("--look-ahead", choices=("off", "on", "both", "process", "all"), default="off",
+    parser.add_argument("--look-ahead", choices=("off", "on", "both", "process", "all", "serial"), default="off",
                         help="build frame i + 1's evidence beside frame i's fit (tracker.evidence.ahead); "
                              "both: without and with, in turn, in the same run")  # fmt: skip
     args = parser.parse_args()
@@ -465,7 +466,7 @@ def stage_table(args, root: Path, size: tuple[int, int]) -> None:
     print(f"{'clip':<8} {'variant':<19} {'fps':>6} {'(range)':>13} {'evidence':>8} {'fit':>6} {'contours':>8} "
           f"{'solve':>6} {'searches':>8} {'search':>7} {'MPJPE':>6} {'rebuilt':>9}")  # fmt: skip
     modes = {"off": (False,), "on": (True,), "both": (False, True), "process": ("process",),
-             "all": (False, True, "process")}[args.look_ahead]  # fmt: skip
+             "all": (False, True, "process"), "serial": (False, "serial", True)}[args.look_ahead]  # fmt: skip
     for clip in args.clips:
         take = root / clip / "take"
         synthesise_take(clip_path(clip), take, cameras=args.cameras, size=size, frames=args.frames,
@@ -487,7 +488,7 @@ def stage_table(args, root: Path, size: tuple[int, int]) -> None:
             fps = [r["fps"] for r in rs]
             label = (
                 backend
-                + {False: "", True: "+ahead", "process": "+process"}[ahead]
+                + {False: "", True: "+ahead", "process": "+process", "serial": "+serial"}[ahead]
                 + {"exact": "", "fast": "+5x5", "opencv": "+opencv"}[dist]
             )
             print(f"{clip:<8} {label:<19} {med['fps']:6.1f} {f'({min(fps):.1f}-{max(fps):.1f})':>13} "

@@ -91,7 +91,7 @@ def test_track_options_switch_off_the_limb_search_and_the_signed_map():
 
 def test_track_fast_distances_and_look_ahead_in_a_process_run_and_are_recorded(tmp_path):
     """``--fast-distances`` and ``--look-ahead process`` (README, docs/conventions.md): a short
-    take tracked end to end with both, recorded in run.json; the parser's defaults are off."""
+    take tracked end to end with both, recorded in run.json; the parser's defaults: exact distances, look-ahead auto."""
     import json
 
     from tracker.cli import _run_options, build_parser
@@ -99,7 +99,10 @@ def test_track_fast_distances_and_look_ahead_in_a_process_run_and_are_recorded(t
 
     args = build_parser().parse_args(["track", "take", "--init", "i.trc", "--out", "r"])
     default = _run_options(args)
-    assert default.evidence.exact_distances and not default.look_ahead and not default.evidence_process
+    assert default.evidence.exact_distances and default.look_ahead is None and not default.evidence_process
+    off = _run_options(build_parser().parse_args(["track", "take", "--init", "i.trc", "--out", "r",
+                                                  "--look-ahead", "off"]))  # fmt: skip
+    assert off.look_ahead is False and not off.evidence_process
     take = tmp_path / "walk"
     synthesise_take("walk", take, cameras=2, size=(160, 120), frames=3, seed=2)
     out = tmp_path / "result"

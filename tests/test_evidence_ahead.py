@@ -5,6 +5,7 @@ the loop's box."""
 from __future__ import annotations
 
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -50,15 +51,22 @@ def _run(
     return (out / "q.csv").read_bytes()
 
 
-def test_look_ahead_evidence_gives_the_same_q_csv_serial_threaded_and_resumed(walk_take, tmp_path):
+def test_look_ahead_evidence_gives_the_same_q_csv_serial_threaded_off_and_resumed(walk_take, tmp_path):
+    """With background subtraction the regions always follow the look-ahead's rule: built in a
+    thread beside the fit (2 workers), by the frame loop when the frame asks (1 worker, or the
+    look-ahead off), or resumed halfway, q.csv is the same to the byte."""
     serial = _run(walk_take, tmp_path / "serial", workers=1)
     threaded = _run(walk_take, tmp_path / "threaded", workers=2)
     assert serial == threaded
     assert serial.count(b"\n") == FRAMES + 1  # header and every frame
+    assert _run(walk_take, tmp_path / "off", workers=2, look_ahead=False) == threaded
+    assert _run(walk_take, tmp_path / "default", workers=2, look_ahead=None) == threaded
     _run(walk_take, tmp_path / "resumed", workers=2, frames=4)
     assert _run(walk_take, tmp_path / "resumed", workers=2, resume=True) == threaded
-    # the look-ahead's regions do show: without it the result differs
-    assert _run(walk_take, tmp_path / "plain", workers=2, look_ahead=False) != threaded
+    _run(walk_take, tmp_path / "resumed_off", workers=1, frames=3, look_ahead=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # who builds the evidence is no change of options
+        assert _run(walk_take, tmp_path / "resumed_off", workers=2, resume=True) == threaded
 
 
 def test_look_ahead_in_a_process_gives_the_same_q_csv_as_in_a_thread_and_resumed(walk_take, tmp_path):
@@ -102,17 +110,36 @@ def test_a_dead_evidence_process_costs_a_warning_and_no_evidence(walk_take):
         ahead.close()
 
 
-def test_look_ahead_evidence_tracks_like_the_plain_path(walk_take, tmp_path):
-    """Its regions are larger (the two-frame prediction, grown by ``pad``) but hold the plain
-    path's: the fitted poses agree to well under a millimetre-sized change of q."""
+def test_look_ahead_regions_track_like_one_frame_regions(walk_take, tmp_path):
+    """The look-ahead's regions are larger (the two-frame prediction, grown by ``pad``) than
+    regions around the one-frame prediction alone (the frame loop with ``EvidenceBuilder.frame``
+    as its callback) and hold them: the fitted poses agree to well under a millimetre-sized
+    change of q, and the regions do show (q differs)."""
+    from tracker.ik import initial_pose_from_trc
     from tracker.io.qcsv import read_q_csv
 
     _run(walk_take, tmp_path / "ahead", workers=2, evidence=EvidenceOptions())
-    _run(walk_take, tmp_path / "plain", workers=2, look_ahead=False, evidence=EvidenceOptions())
     _, q_ahead, _ = read_q_csv(tmp_path / "ahead" / "q.csv")
-    _, q_plain, _ = read_q_csv(tmp_path / "plain" / "q.csv")
-    assert q_ahead.shape == q_plain.shape == (FRAMES, Body.from_urdf().nq)
-    assert np.abs(q_ahead - q_plain).max() < 1e-3  # rad or m
+    options = RunOptions().tracker
+    with open_take(walk_take) as opened:
+        builder = EvidenceBuilder.from_take(opened.frames, use_masks=False)
+        images = [opened.frames.read(i) for i in range(FRAMES)]
+        body, q0 = initial_pose_from_trc(Body.from_urdf(), walk_take / "init.trc")
+        tracker = Tracker(body, opened.rig, q0, options)
+        outcomes = tracker.run(range(FRAMES), lambda i, boxes: builder.frame(images[i], boxes, skip_unboxed=True))
+        builder.close()
+    q_one = np.array([o.q for o in outcomes])
+    assert q_ahead.shape == q_one.shape == (FRAMES, Body.from_urdf().nq)
+    assert np.abs(q_ahead - q_one).max() < 1e-3  # rad or m
+    # with a narrow margin (NARROW) the regions' borders show in the fit: the rule is in use
+    _run(walk_take, tmp_path / "narrow", workers=2)
+    with open_take(walk_take) as opened:
+        builder = EvidenceBuilder.from_take(opened.frames, NARROW, use_masks=False)
+        tracker = Tracker(body, opened.rig, q0, options)
+        outcomes = tracker.run(range(FRAMES), lambda i, boxes: builder.frame(images[i], boxes, skip_unboxed=True))
+        builder.close()
+    _, q_narrow, _ = read_q_csv(tmp_path / "narrow" / "q.csv")
+    assert np.abs(q_narrow - np.array([o.q for o in outcomes])).max() > 0
 
 
 def test_look_ahead_is_used_where_it_holds_the_box_and_rebuilt_where_not(walk_take):

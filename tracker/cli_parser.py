@@ -75,12 +75,13 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
                    help="leave the segmenter's 2-D keypoints out of the fit (chamfer term only)")  # fmt: skip
     g.add_argument("--workers", type=int, default=run.workers,
                    help="threads building the cameras' evidence (default %(default)s)")  # fmt: skip
-    g.add_argument("--look-ahead", choices=["off", "thread", "process"], default="off",
-                   help="build frame i + 1's evidence beside frame i's fit, in a thread or in a separate "
-                        "process; its regions come from a two-frame prediction, so results differ slightly "
-                        "from off (not with who builds them). With the segmenter (real video) only thread "
-                        "applies, and it is slower there (3.7-4.2 against 6.2-7.5 fps on the Pose2Sim demo); "
-                        "default %(default)s")  # fmt: skip
+    g.add_argument("--look-ahead", choices=["auto", "off", "thread", "process"], default="auto",
+                   help="who builds frame i + 1's evidence: a thread beside frame i's fit (auto, thread), a "
+                        "separate process, or the frame loop when the frame asks (off). With masks or background "
+                        "subtraction the results are the same to the bit in every case. With the segmenter "
+                        "(real video) only thread starts the next detections early: it changes the results "
+                        "slightly and is slower there (3.9-4.2 against 7.2-7.6 fps on the Pose2Sim demo), so "
+                        "auto leaves it off; default %(default)s")  # fmt: skip
     g.add_argument("--fast-distances", action="store_true",
                    help="OpenCV's 5x5 chamfer mask for the distance maps (within 2%% of the exact "
                         "Euclidean ones; no faster than the compiled exact map, kept for comparison)")  # fmt: skip

@@ -64,7 +64,7 @@ def _run_options(args):
         scale=not (getattr(args, "no_scale", False) or getattr(args, "body", None)),
         use_masks=not args.ignore_masks,
         workers=args.workers,
-        look_ahead=args.look_ahead == "thread",
+        look_ahead={"auto": None, "off": False, "thread": True, "process": None}[args.look_ahead],
         evidence_process=args.look_ahead == "process",
         image_scale=args.image_scale,
         silhouettes=args.silhouettes,

@@ -248,7 +248,10 @@ def _track(
     use_masks = source == "masks"
     reader = FramePrefetcher(take, use_masks=use_masks)
     ahead = None  # made inside the try below: if it cannot start, the finally closes the rest
-    look_ahead_on = options.look_ahead or (options.evidence_process and source != "segmenter")
+    # masks / background: the regions always come from the two-frame rule of EvidenceAhead,
+    # built beside the fit (a thread or a process) or, off, when the frame asks: the same
+    # results either way. The segmenter's detections ahead are an option (they change results).
+    look_ahead_on = source != "segmenter" or bool(options.look_ahead)
     backup = out_dir / ".resume"
     writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, rate)
     start = 0
@@ -277,8 +280,9 @@ def _track(
             builder.lookahead(j, images, tracker.predicted_boxes(q2), _predicted_keypoints(tracker, rig, q2))
 
     try:
-        if source != "segmenter" and look_ahead_on:
-            ahead = EvidenceAhead(builder, threaded=options.workers > 1, process=options.evidence_process)
+        if source != "segmenter":
+            threaded = options.workers > 1 and options.look_ahead is not False
+            ahead = EvidenceAhead(builder, threaded=threaded, process=options.evidence_process)
         if done is not None:
             frames_done, qs, rows = done
             start = min(len(frames_done), n_total)
@@ -307,7 +311,7 @@ def _track(
             if source == "segmenter":
                 predicted = _predicted_keypoints(tracker, rig, tracker.predict()) if boxes else None
                 evidence = builder.frame(good, boxes, predicted, index=i)
-                if options.look_ahead and boxes and i + 1 < n_total:
+                if look_ahead_on and boxes and i + 1 < n_total:
                     look_ahead(i + 1)  # runs beside this frame's fit
             elif ahead is not None:  # the look-ahead's evidence where it holds the boxes
                 evidence = ahead.frame(i, good, boxes, kept_masks)
@@ -406,9 +410,15 @@ def _check_resume(out_dir: Path, options: RunOptions) -> None:
         raise TrackingError(f"{out_dir}: cannot resume, body.urdf is missing from the result folder")
     meta = out_dir / "run.json"
     if meta.is_file():
-        saved = json.loads(meta.read_text()).get("options", {})
+        record = json.loads(meta.read_text())
+        saved = record.get("options", {})
         now = options_dict(options)
-        diff = sorted(_diff_keys(saved, now))
+        # who builds the evidence changes no result: the workers, and with masks or background
+        # subtraction the look-ahead (tracker.evidence.ahead), in a thread or a process
+        same = {"workers", "evidence_process"}
+        if record.get("silhouettes") not in (None, "segmenter"):
+            same.add("look_ahead")
+        diff = sorted(k for k in _diff_keys(saved, now) if k not in same)
         if diff:
             warnings.warn(
                 f"{out_dir}: resuming with options that differ from the interrupted run's "

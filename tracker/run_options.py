@@ -61,20 +61,20 @@ class RunOptions:
             it skips the person detector, the largest cost of a frame on real video. Its
             detections depend on the ones before, so a ``--resume``d run differs (slightly)
             from an unbroken one; False: every detection independent, and resuming exact.
-        look_ahead: start frame i + 1's silhouettes beside frame i's fit, around the
-            prediction two frames ahead made before that fit; the same results with 1 or 2
-            workers and across --resume. With the segmenter, its detections
-            (``SegmenterEvidence.lookahead``); with masks or background subtraction, the
-            whole evidence (``tracker.evidence.ahead``; a view whose box the look-ahead
-            region does not hold is built again). Off by default: on a quiet 2-core machine
-            it is not faster. Segmenter, real Pose2Sim take: 4.7-4.8 fps in the frame loop
-            against 6.0-6.5 without (the look-ahead's detections compete with the frame's own
-            for the two cores). Background subtraction, 6 x 640x480 from memory
-            (bench_tracking --stages numba --look-ahead both, same run): walk 48.3 against
-            50.9 fps, run 22.1/24.2, kick 31.8/34.1, punch 31.7/31.5, dance_a 39.8/44.2: the
-            plain path already keeps both cores busy (two evidence threads and OpenCV's
-            own), and beside the evidence thread the Python-bound fit is ~3 ms slower (the
-            GIL). MPJPE within 0.15 mm of without on every clip (docs/results.md).
+        look_ahead: build frame i + 1's evidence beside frame i's fit. With masks or
+            background subtraction the regions of interest always come from the same rule
+            (``tracker.evidence.ahead``: the prediction two frames ahead, made before frame
+            i's fit, grown by a few pixels; a view whose box, predicted after that fit, it does
+            not hold is built again around that box), so this only says who builds them: None
+            (default) or True, a thread beside the fit when ``workers`` > 1; False, the frame
+            loop's thread when the frame asks. The results are the same to the bit either way,
+            with 1 or 2 workers and across --resume (tests/test_evidence_ahead.py). With the
+            segmenter it starts frame i + 1's detections early (``SegmenterEvidence.lookahead``):
+            only True does that, because there it changes the results slightly and is slower
+            (real Pose2Sim take: 3.9-4.2 against 7.2-7.6 fps; the look-ahead's detections
+            compete with the frame's own for the two cores). Background subtraction, 6 x
+            640x480 from memory: docs/results.md (bench_tracking --stages numba --look-ahead
+            serial).
         evidence_process: with masks or background subtraction, build that look-ahead in a
             separate process instead of a thread (``tracker.evidence.process``: no GIL shared
             with the fit); turns the look-ahead on for those sources, the same results as
@@ -92,7 +92,7 @@ class RunOptions:
     rate: float | None = None
     calibrate: str = "auto"
     calibrate_taper: bool = False
-    look_ahead: bool = False
+    look_ahead: bool | None = None
     evidence_process: bool = False
     cameras: tuple[str, ...] | None = None
     subject_near: tuple[float, float, float] | None = None

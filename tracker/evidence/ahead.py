@@ -130,12 +130,18 @@ class EvidenceAhead:
             masks: mask per camera, or None.
         """
         job, self._job = self._job, None
+        usable = job is not None and job.frame == frame and bool(boxes)
         if job is not None:
-            if job.frame == frame:
+            if usable:
                 job.provide(images, masks)  # not loaded yet (serial): this frame's own inputs
-            job.work()
+                # the cameras it would build in vain are left unbuilt (their evidence is made
+                # around the loop's box below): who builds what changes no value
+                job.keep([n for n in images if self._holds(job, n, boxes)])
+            else:
+                job.keep([])
+            job.work(all_at_once=True)
             job.wait()
-        if job is None or job.frame != frame or not boxes:
+        if not usable:
             return self.builder.frame(images, boxes, masks, skip_unboxed=True)
         out: dict[str, Evidence] = {}
         redo = []
@@ -143,7 +149,7 @@ class EvidenceAhead:
             self.views += 1
             if boxes.get(name) is None:
                 redo.append(name)  # "no predicted body box", at no cost
-            elif name in job.done and holds(grow_box(job.boxes.get(name), self.slack), boxes[name]):
+            elif self._holds(job, name, boxes) and name in job.done:
                 out[name] = job.done[name]
             else:
                 redo.append(name)
@@ -157,6 +163,10 @@ class EvidenceAhead:
             )
             out.update(again)
         return {n: out[n] for n in images}
+
+    def _holds(self, job, name: str, boxes: Mapping[str, BBox | None]) -> bool:
+        """True when camera ``name``'s look-ahead box, grown by ``slack``, holds the loop's box."""
+        return holds(grow_box(job.boxes.get(name), self.slack), boxes.get(name))
 
     def close(self) -> None:
         """Stop the background thread or process."""
@@ -185,6 +195,7 @@ class _Job:
         self._lock = threading.Lock()
         self._loaded: tuple | None = None
         self._todo: list[str] | None = None
+        self._only: set[str] | None = None  # ``keep`` before the inputs were loaded
         self._busy = 0
         self._idle = threading.Condition(self._lock)
 
@@ -195,9 +206,17 @@ class _Job:
             if self._loaded is None:
                 self._set(images, masks)
 
+    def keep(self, names) -> None:
+        """Build only these cameras from now on (those already claimed are built anyway)."""
+        with self._lock:
+            if self._todo is not None:
+                self._todo = [n for n in self._todo if n in names]
+            else:
+                self._only = set(names)
+
     def _set(self, images, masks) -> None:
         self._loaded = (images, masks or {})
-        self._todo = [n for n in images if self.boxes.get(n) is not None]
+        self._todo = [n for n in images if self.boxes.get(n) is not None and (self._only is None or n in self._only)]
 
     def _load(self):
         with self._lock:
@@ -205,9 +224,28 @@ class _Job:
                 self._set(*self.inputs())
             return self._loaded
 
-    def work(self) -> None:
-        """Build cameras until none is left to claim."""
+    def work(self, all_at_once: bool = False) -> None:
+        """Build cameras until none is left to claim; ``all_at_once``: claim every camera left
+        and build them with the builder's own workers (the frame loop's thread, which has
+        nothing else to do; the background thread claims one at a time, beside the fit)."""
         images, masks = self._load()
+        if all_at_once:
+            with self._lock:
+                names, self._todo = self._todo or [], []
+                self._busy += 1
+            built: dict[str, Evidence] = {}
+            try:
+                if names:
+                    built = self.builder.frame(
+                        {n: images[n] for n in names}, {n: self.boxes[n] for n in names},
+                        {n: masks[n] for n in names if n in masks},
+                    )  # fmt: skip
+            finally:
+                with self._lock:
+                    self.done.update(built)
+                    self._busy -= 1
+                    self._idle.notify_all()
+            return
         while True:
             with self._lock:
                 if not self._todo:

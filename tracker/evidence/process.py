@@ -326,7 +326,7 @@ class EvidenceServer:
 
 class ProcessJob:
     """One frame's look-ahead built by an ``EvidenceServer`` (``tracker.evidence.ahead``'s
-    job interface: ``frame``, ``boxes``, ``done``, ``provide``, ``work``, ``wait``)."""
+    job interface: ``frame``, ``boxes``, ``done``, ``provide``, ``keep``, ``work``, ``wait``)."""
 
     def __init__(self, frame: int, server: EvidenceServer, inputs, boxes: dict):
         self.frame = frame
@@ -339,8 +339,11 @@ class ProcessJob:
     def provide(self, images, masks) -> None:
         """Nothing to do: the sender thread reads the frame through ``inputs``."""
 
-    def work(self) -> None:
-        """Wait for the server's evidence (once)."""
+    def keep(self, names) -> None:
+        """Nothing to do: the server builds every camera it was sent."""
+
+    def work(self, all_at_once: bool = False) -> None:
+        """Wait for the server's evidence (once); ``all_at_once`` changes nothing here."""
         if not self._collected:
             self._collected = True
             try:
