@@ -17,9 +17,10 @@ under the same limit (threadpoolctl, of the dev extra): scipy's ratio moves seve
 ``--stages numba numpy`` prints instead, per clip and contour backend (measured in turn on the
 same frames in memory), the median per-frame time of each stage: evidence, contours (every
 ``extremal_contours`` call of the fit), the rest of the fit (sampling, normal equations, steps)
-and the lost-limb search (per call). ``--look-ahead both`` runs each clip without and then with
-frame i + 1's evidence built beside frame i's fit (``tracker.evidence.ahead``), in the same run
-(``on``: with it only, in every table).
+and the lost-limb search (per call). ``--look-ahead both`` runs each clip, in the same run,
+with frame i + 1's evidence built beside frame i's fit (``tracker.evidence.ahead``, the default
+path: ``on``), by the frame loop when its frame asks (``off``: the same results) and, with
+``--stages``, with regions around the one-frame prediction alone (``one-frame``).
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ def track(
     subpixel: bool = True,
     limbs: bool = True,
     image_scale=1.0,
-    look_ahead: bool = False,
+    look_ahead: bool | None = None,
 ) -> dict:
     tracker = TrackerOptions(solver=SolverOptions(sliding=sliding))
     if not limbs:
@@ -107,7 +108,7 @@ def track(
 
 
 def track_in_memory(
-    take: Path, sliding: bool = True, image_scale: float = 1.0, look_ahead: bool = False
+    take: Path, sliding: bool = True, image_scale: float = 1.0, look_ahead: bool | str = True
 ) -> dict:
     """fps of the tracker on frames already decoded in memory (as from a live camera driver):
     evidence (silhouettes, edges, chamfer maps) + fit, without PNG decoding (nor, at a reduced
@@ -122,7 +123,7 @@ def track_in_memory(
     builder = EvidenceBuilder.from_take(tf, use_masks=False, workers=2)
     body, q0 = initial_pose_from_trc(Body.from_urdf(), take / "truth.trc")
     tracker = Tracker(body, rig, q0, TrackerOptions(solver=SolverOptions(sliding=sliding)))
-    ahead = EvidenceAhead(builder) if look_ahead else None
+    ahead = EvidenceAhead(builder, threaded=look_ahead is True) if look_ahead != "one-frame" else None
     if ahead is not None:
         evidence_fn = ahead_evidence_fn(tracker, ahead, lambda i: (frames[i], None), len(frames))
     else:
@@ -146,7 +147,7 @@ def stages_in_memory(
     solver: SolverOptions | None = None,
     length: int | None = None,
     on_frame=None,
-    look_ahead: bool = False,
+    look_ahead: bool | str = True,
     evidence: EvidenceOptions | None = None,
 ) -> dict:
     """Per-frame stage times (ms, medians) of the tracker on frames in memory with one contour
@@ -192,9 +193,9 @@ def stages_in_memory(
     body, q0 = initial_pose_from_trc(Body.from_urdf(), take / "truth.trc")
     per_frame, qs = [], []
     ahead = None
-    if look_ahead:
+    if look_ahead != "one-frame":
         # the process starts before the clock; "serial": the same evidence built when its frame asks
-        ahead = EvidenceAhead(builder, process=look_ahead == "process", threaded=look_ahead != "serial")
+        ahead = EvidenceAhead(builder, process=look_ahead == "process", threaded=look_ahead is True)
     tracker.solver.extremal_contours, tracker.tracking.search_limbs = timed_contours, timed_search
     saved = os.environ.get("TRACKER_CONTOURS")
     os.environ["TRACKER_CONTOURS"] = backend  # every contour call of the tracker, not only the fit's
@@ -316,9 +317,12 @@ def main() -> None:
     )
     parser.add_argument("--scipy-only", action="store_true",
                         help="only the scipy comparison, on the takes already in --out (made if missing)")  # fmt: skip
-    parser.add_argument("--look-ahead", choices=("off", "on", "both", "process", "all", "serial"), default="off",
-                        help="build frame i + 1's evidence beside frame i's fit (tracker.evidence.ahead); "
-                             "both: without and with, in turn, in the same run")  # fmt: skip
+    parser.add_argument("--look-ahead", choices=("on", "off", "one-frame", "both", "process", "all"), default="on",
+                        help="who builds frame i + 1's evidence (tracker.evidence.ahead): on (the default path): a "
+                             "thread beside frame i's fit; off: the frame loop when the frame asks (the same "
+                             "results); one-frame (--stages): regions around the one-frame prediction alone "
+                             "(EvidenceBuilder.frame as the loop's callback, session 6's default); both: "
+                             "each in turn, in the same run")  # fmt: skip
     args = parser.parse_args()
     w, h = (int(v) for v in args.size.split("x"))
     root = Path(args.out)
@@ -465,8 +469,8 @@ def stage_table(args, root: Path, size: tuple[int, int]) -> None:
           "interleaved runs (fps range in brackets); MPJPE: keypoints vs the true body's")  # fmt: skip
     print(f"{'clip':<8} {'variant':<19} {'fps':>6} {'(range)':>13} {'evidence':>8} {'fit':>6} {'contours':>8} "
           f"{'solve':>6} {'searches':>8} {'search':>7} {'MPJPE':>6} {'rebuilt':>9}")  # fmt: skip
-    modes = {"off": (False,), "on": (True,), "both": (False, True), "process": ("process",),
-             "all": (False, True, "process"), "serial": (False, "serial", True)}[args.look_ahead]  # fmt: skip
+    modes = {"off": ("serial",), "on": (True,), "one-frame": ("one-frame",), "both": ("one-frame", "serial", True),
+             "process": ("process",), "all": ("one-frame", "serial", True, "process")}[args.look_ahead]  # fmt: skip
     for clip in args.clips:
         take = root / clip / "take"
         synthesise_take(clip_path(clip), take, cameras=args.cameras, size=size, frames=args.frames,
@@ -488,7 +492,7 @@ def stage_table(args, root: Path, size: tuple[int, int]) -> None:
             fps = [r["fps"] for r in rs]
             label = (
                 backend
-                + {False: "", True: "+ahead", "process": "+process", "serial": "+serial"}[ahead]
+                + {True: "", "process": "+process", "serial": "+serial", "one-frame": "+1frame"}[ahead]
                 + {"exact": "", "fast": "+5x5", "opencv": "+opencv"}[dist]
             )
             print(f"{clip:<8} {label:<19} {med['fps']:6.1f} {f'({min(fps):.1f}-{max(fps):.1f})':>13} "

@@ -18,7 +18,7 @@ from tracker.body import Body
 from tracker.camera import Rig
 from tracker.evaluation import evaluate_run
 from tracker.evidence import EvidenceBuilder
-from tracker.evidence.builder import build_evidence
+from tracker.evidence.builder import EvidenceOptions, build_evidence
 from tracker.io.results import read_results
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
@@ -311,8 +311,9 @@ def test_resume_with_other_options_warns(take, tmp_path):
     out = tmp_path / "r"
     with pytest.raises(_Stop):
         _track(take, out, progress=_stop_after(2))
-    _, messages = _track(take, out, resume=True, options=RunOptions(workers=3))
-    assert any("differ" in m and "workers" in m for m in messages)
+    _, messages = _track(take, out, resume=True, options=RunOptions(workers=3, evidence=EvidenceOptions(margin=30.0)))
+    # the margin changes the evidence; who builds it (workers, look-ahead) changes no result
+    assert any("differ" in m and "evidence.margin" in m and "workers" not in m for m in messages)
 
 
 def test_velocity_coasting_decays(take):
