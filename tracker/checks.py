@@ -63,8 +63,8 @@ def unexplained_fraction(body: Body, rig: Rig, q: np.ndarray, evidence: list, di
     for j, ev in enumerate(evidence):
         if ev is None or ev.empty:
             continue
-        boundary = silhouette_boundary(ev.silhouette)
-        n_boundary = cv2.countNonZero(boundary)
+        cached = getattr(ev, "boundary", None)  # an Evidence computes it once
+        boundary, n_boundary = cached if cached is not None else _boundary(ev.silhouette)
         if not n_boundary:
             continue
         canvas = np.zeros(ev.silhouette.shape, np.uint8)
@@ -75,3 +75,8 @@ def unexplained_fraction(body: Body, rig: Rig, q: np.ndarray, evidence: list, di
         counts.remove(max(counts, key=lambda c: c[0] / c[1]))
     total = sum(c[1] for c in counts)
     return sum(c[0] for c in counts) / total if total else 0.0
+
+
+def _boundary(silhouette: np.ndarray) -> tuple[np.ndarray, int]:
+    boundary = silhouette_boundary(silhouette)
+    return boundary, int(cv2.countNonZero(boundary))

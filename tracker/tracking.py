@@ -108,6 +108,7 @@ class Tracker:
         self._last = body.clip(q0)  # the previous frame's output
         self._velocity: np.ndarray | None = None  # (nv,) per frame; None: unknown
         self._good = self._last  # the last pose that passed every check
+        self._good_cache: dict = {}  # what the checks compute of it (``_of_good``)
         self._coasting = 0  # frames in a row without evidence
         self._last_good = False  # the previous frame was fitted and passed the checks (q0 is
         # an initial guess: no velocity from it)
@@ -235,12 +236,12 @@ class Tracker:
         if o.volume_views > 0:
             need = min(o.volume_views, len(self.rig))
             inside = capture_counts(self.rig, self.body.keypoints(fit.q)) >= need
-            was_inside = capture_counts(self.rig, self.body.keypoints(self._good)) >= need
+            was_inside = self._of_good("inside", lambda q: capture_counts(self.rig, self.body.keypoints(q)) >= need)
             if np.any(was_inside & ~inside):
                 flags.append("outside_volume")
         if (
             o.limit_jump > 0
-            and np.count_nonzero(self._at_limit(fit.q) & ~self._at_limit(self._good)) >= o.limit_jump
+            and np.count_nonzero(self._at_limit(fit.q) & ~self._of_good("at_limit", self._at_limit)) >= o.limit_jump
         ):
             flags.append("limits")
         if evidence is not None and o.unexplained_max > 0:
@@ -275,6 +276,17 @@ class Tracker:
                 d = np.linalg.norm(cam.project(X[ok]) - kp.pixels[det][ok], axis=1)
                 far[np.flatnonzero(ok)] += d > factor * term.scale
         return bool((far >= 2).any())
+
+    def _of_good(self, name: str, f: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+        """``f(self._good)``, computed once per last good pose (the checks of a frame's
+        candidates all compare with it)."""
+        cache = self._good_cache
+        if cache.get("q") is not self._good:
+            cache.clear()
+            cache["q"] = self._good
+        if name not in cache:
+            cache[name] = f(self._good)
+        return cache[name]
 
     def _at_limit(self, q: np.ndarray) -> np.ndarray:
         tol = 1e-6

@@ -15,13 +15,19 @@ from __future__ import annotations
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from tracker.errors import EvidenceError
-from tracker.evidence.chamfer import ChamferMap, chamfer_from_crops, signed_chamfer_from_crops
+from tracker.evidence.chamfer import (
+    ChamferMap,
+    chamfer_from_crops,
+    signed_chamfer_from_crops,
+    silhouette_boundary,
+)
 from tracker.evidence.edges import EdgeOptions, detect_edges
 from tracker.evidence.roi import Roi
 from tracker.evidence.sampling import OUTSIDE_DISTANCE, ChamferSamples, sample
@@ -120,6 +126,14 @@ class Evidence:
     chamfer: ChamferMap | None
     reason: str = ""
     keypoints: Keypoints2D | None = None
+
+    @cached_property
+    def boundary(self) -> tuple[np.ndarray, int]:
+        """The silhouette's inner boundary (``chamfer.silhouette_boundary``, (h, w) uint8 {0,
+        255}) and its pixel count, computed once (the tracker's checks ask for it several
+        times a frame)."""
+        boundary = silhouette_boundary(self.silhouette)
+        return boundary, int(cv2.countNonZero(boundary))
 
     @property
     def empty(self) -> bool:
