@@ -36,6 +36,7 @@ from tracker.evidence.robust import (
     truncated_quadratic_weights,
 )
 from tracker.keypoint_term import KeypointState, KeypointTerm
+from tracker.residual_kernel import LOSS_CODES, ViewMaps, chamfer_residuals
 
 #: Name endings of the joints that spin a segment about its own axis (weakly observed).
 SPIN_JOINTS = ("_rotation", "_pronation")
@@ -74,6 +75,9 @@ class SolverOptions:
         keypoint_weight: relative weight of one keypoint against one contour point
             (dimensionless; docs/results.md gives the measurement that chose it).
         keypoint_scale: Cauchy scale of the keypoint term, pixels (at the processing scale).
+        compiled_residuals: sample every view's map, mask and take the loss in one compiled
+            call per evaluation (``tracker.residual_kernel``); False: view by view in NumPy.
+            The same values to the bit either way; only the time differs.
     """
 
     method: str = "lm"
@@ -95,6 +99,7 @@ class SolverOptions:
     chamfer: bool = True
     keypoint_weight: float = 20.0
     keypoint_scale: float = 10.0
+    compiled_residuals: bool = True
 
     def __post_init__(self):
         if self.method not in ("lm", "gn"):
@@ -207,11 +212,14 @@ class FrameSolver:
         q_prior: np.ndarray,
         held: Contours | None = None,
         keypoints: list | None = None,
+        maps: ViewMaps | None = None,
     ) -> _State:
         """Contours, residuals, weights and cost at q. ``evidence[j]`` is camera j's Evidence
         (or None / an empty Evidence: that view is skipped). With ``held``, visibility is
         taken from those contours when they have the same point layout. ``keypoints``: the
-        labelled views of the keypoint term (``KeypointTerm.choose_labels``), or None."""
+        labelled views of the keypoint term (``KeypointTerm.choose_labels``), or None.
+        ``maps``: ``ViewMaps.of(evidence)``: the residuals of all views in one compiled call
+        (``tracker.residual_kernel``, the same values); None: view by view."""
         o = self.options
         recompute = o.visibility and (held is None or o.visibility_per_iteration)
         kwargs = dict(samples_per_line=o.samples_per_line, sliding=o.sliding)
@@ -226,6 +234,24 @@ class FrameSolver:
                 con = replace(con, visible=con.visible & held.visible)
             else:
                 con = extremal_contours(self.body, q, self.rig, visibility=True, **kwargs)
+        if maps is not None and o.chamfer:
+            used, r, grad, weights, losses = chamfer_residuals(
+                con.points, con.camera, con.visible, *maps, LOSS_CODES[o.loss], o.loss_scale
+            )
+        else:
+            used, r, grad, weights, losses = self._residuals(con, evidence)
+        e = pin.difference(self.body.model, q_prior, q)
+        data_cost = float(losses.sum())
+        cost = data_cost + 0.5 * float(self._mu @ (e * e)) + 0.5 * float(self._nu[6:] @ (q[7:] ** 2))
+        kp = self.keypoint_term.evaluate(q, keypoints) if keypoints else None
+        if kp is not None:
+            cost += kp.cost
+        return _State(q, con, used, r, grad, weights, data_cost, e, cost, kp)
+
+    def _residuals(self, con: Contours, evidence: list):
+        """``evaluate``'s residuals view by view (the reference of ``chamfer_residuals``):
+        used (M,), and at the used points r, grad, weights, losses."""
+        o = self.options
         M = len(con)
         r = np.zeros(M)
         grad = np.zeros((M, 2))
@@ -242,13 +268,7 @@ class FrameSolver:
             used[:] = False
         r, grad = r[used], grad[used]
         losses, weights = _loss(o, r)
-        e = pin.difference(self.body.model, q_prior, q)
-        data_cost = float(losses.sum())
-        cost = data_cost + 0.5 * float(self._mu @ (e * e)) + 0.5 * float(self._nu[6:] @ (q[7:] ** 2))
-        kp = self.keypoint_term.evaluate(q, keypoints) if keypoints else None
-        if kp is not None:
-            cost += kp.cost
-        return _State(q, con, used, r, grad, weights, data_cost, e, cost, kp)
+        return used, r, grad, weights, losses
 
     def normal_equations(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
         """Gauss-Newton normal matrix (nv, nv) and gradient (nv,) of the cost at ``state``."""
@@ -337,7 +357,8 @@ class FrameSolver:
         q = self.body.clip(q0)
         q_prior = q if q_prior is None else self.body.clip(q_prior)
         labelled = self.keypoint_term.choose_labels(q, evidence) if o.keypoints else []
-        state = self.evaluate(q, evidence, q_prior, keypoints=labelled)
+        maps = ViewMaps.of(evidence) if o.compiled_residuals else None
+        state = self.evaluate(q, evidence, q_prior, keypoints=labelled, maps=maps)
         costs = [state.cost]
         evaluations, iterations = 1, 0
         lam = None
@@ -353,7 +374,7 @@ class FrameSolver:
                 A = H + (lam * np.diag(np.diag(H)) if o.method == "lm" else 0)
                 dv = self.bounded_step(A, g, state.q)
                 q_new = self.body.clip(pin.integrate(self.body.model, state.q, dv))
-                trial = self.evaluate(q_new, evidence, q_prior, held=state.contours, keypoints=labelled)
+                trial = self.evaluate(q_new, evidence, q_prior, held=state.contours, keypoints=labelled, maps=maps)
                 evaluations += 1
                 if o.method == "gn" or trial.cost < state.cost:
                     accepted = True

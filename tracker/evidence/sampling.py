@@ -152,38 +152,50 @@ def sample_map_numpy(
     return ChamferSamples(values, gradients, valid)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def bilinear_at(field, x0, y0, px, py):
+    """One point of ``sample_map_numpy`` (the same operations in the same order): (value,
+    d/dx, d/dy, valid) of the map ``field`` (h >= 2, w >= 2) whose element [0, 0] sits at
+    image point (x0, y0), at the image point (px, py); (nan, 0, 0, False) off the map (the
+    caller puts its outside value)."""
+    height, width = field.shape
+    x = px - x0
+    y = py - y0
+    if not (x >= 0.0 and x <= width - 1 and y >= 0.0 and y <= height - 1):
+        return np.nan, 0.0, 0.0, False
+    j = min(int(x), width - 2)
+    i = min(int(y), height - 2)
+    a = x - j
+    b = y - i
+    d00 = np.float64(field[i, j])
+    d01 = np.float64(field[i, j + 1])
+    d10 = np.float64(field[i + 1, j])
+    d11 = np.float64(field[i + 1, j + 1])
+    slope_top = d01 - d00
+    slope_bottom = d11 - d10
+    top = d00 + a * slope_top
+    bottom = d10 + a * slope_bottom
+    return top + b * (bottom - top), slope_top + b * (slope_bottom - slope_top), bottom - top, True
+
+
 @njit(cache=True, nogil=True)
 def _sample_kernel(field, x0, y0, points, outside):
     """Compiled ``sample_map_numpy`` for a C-contiguous float map (about 10x less overhead
     than its ~20 NumPy calls on a view's few hundred points: the fit samples every view at
     every iteration)."""
-    height, width = field.shape
     m = points.shape[0]
     values = np.empty(m)
     gradients = np.zeros((m, 2))
     valid = np.zeros(m, np.bool_)
     for k in range(m):
-        x = points[k, 0] - x0
-        y = points[k, 1] - y0
-        if not (x >= 0.0 and x <= width - 1 and y >= 0.0 and y <= height - 1):
+        value, gx, gy, ok = bilinear_at(field, x0, y0, points[k, 0], points[k, 1])
+        if not ok:
             values[k] = outside
             continue
         valid[k] = True
-        j = min(int(x), width - 2)
-        i = min(int(y), height - 2)
-        a = x - j
-        b = y - i
-        d00 = np.float64(field[i, j])
-        d01 = np.float64(field[i, j + 1])
-        d10 = np.float64(field[i + 1, j])
-        d11 = np.float64(field[i + 1, j + 1])
-        slope_top = d01 - d00
-        slope_bottom = d11 - d10
-        top = d00 + a * slope_top
-        bottom = d10 + a * slope_bottom
-        values[k] = top + b * (bottom - top)
-        gradients[k, 0] = slope_top + b * (slope_bottom - slope_top)
-        gradients[k, 1] = bottom - top
+        values[k] = value
+        gradients[k, 0] = gx
+        gradients[k, 1] = gy
     return values, gradients, valid
 
 
