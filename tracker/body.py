@@ -217,7 +217,9 @@ class Body:
         J = None
         if jacobians:
             rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-            J = np.stack([pin.getFrameJacobian(m, d, int(f), rf) for f in self._cone_ids])
+            J = np.empty((len(self.cones), 6, m.nv))
+            for i, fid in enumerate(self._cone_ids):
+                J[i] = pin.getFrameJacobian(m, d, int(fid), rf)
         return Kinematics(R, t, J)
 
     def cone_poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -317,7 +317,9 @@ class FrameSolver:
         dv = np.where(at_lo, lo, np.where(at_hi, hi, 0.0))
         for _ in range(4 * nv):
             f = ~fixed
-            if f.any():
+            if not fixed.any():  # the usual case: the same arithmetic without the gathers
+                dv = np.linalg.solve(A, -(g + 0.0))
+            elif f.any():
                 rhs = -(g[f] + A[np.ix_(f, fixed)] @ dv[fixed])
                 dv[f] = np.linalg.solve(A[np.ix_(f, f)], rhs)
             out = f & ((dv < lo - 1e-12) | (dv > hi + 1e-12))
@@ -325,6 +327,8 @@ class FrameSolver:
                 dv[out] = np.clip(dv[out], lo[out], hi[out])
                 fixed |= out
                 continue
+            if not fixed.any():
+                break  # nothing fixed: no multiplier to check
             grad = A @ dv + g  # multipliers of the fixed variables
             on_lo = fixed & (dv <= lo)
             release = (on_lo & (grad < -1e-12)) | (fixed & ~on_lo & (grad > 1e-12))
