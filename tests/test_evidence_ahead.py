@@ -126,7 +126,9 @@ def test_look_ahead_regions_track_like_one_frame_regions(walk_take, tmp_path):
         images = [opened.frames.read(i) for i in range(FRAMES)]
         body, q0 = initial_pose_from_trc(Body.from_urdf(), walk_take / "init.trc")
         tracker = Tracker(body, opened.rig, q0, options)
-        outcomes = tracker.run(range(FRAMES), lambda i, boxes: builder.frame(images[i], boxes, skip_unboxed=True))
+        outcomes = tracker.run(
+            range(FRAMES), lambda i, boxes: builder.frame(images[i], boxes, skip_unboxed=True)
+        )
         builder.close()
     q_one = np.array([o.q for o in outcomes])
     assert q_ahead.shape == q_one.shape == (FRAMES, Body.from_urdf().nq)
@@ -136,7 +138,9 @@ def test_look_ahead_regions_track_like_one_frame_regions(walk_take, tmp_path):
     with open_take(walk_take) as opened:
         builder = EvidenceBuilder.from_take(opened.frames, NARROW, use_masks=False)
         tracker = Tracker(body, opened.rig, q0, options)
-        outcomes = tracker.run(range(FRAMES), lambda i, boxes: builder.frame(images[i], boxes, skip_unboxed=True))
+        outcomes = tracker.run(
+            range(FRAMES), lambda i, boxes: builder.frame(images[i], boxes, skip_unboxed=True)
+        )
         builder.close()
     _, q_narrow, _ = read_q_csv(tmp_path / "narrow" / "q.csv")
     assert np.abs(q_narrow - np.array([o.q for o in outcomes])).max() > 0

@@ -311,7 +311,9 @@ def test_resume_with_other_options_warns(take, tmp_path):
     out = tmp_path / "r"
     with pytest.raises(_Stop):
         _track(take, out, progress=_stop_after(2))
-    _, messages = _track(take, out, resume=True, options=RunOptions(workers=3, evidence=EvidenceOptions(margin=30.0)))
+    _, messages = _track(
+        take, out, resume=True, options=RunOptions(workers=3, evidence=EvidenceOptions(margin=30.0))
+    )
     # the margin changes the evidence; who builds it (workers, look-ahead) changes no result
     assert any("differ" in m and "evidence.margin" in m and "workers" not in m for m in messages)
 

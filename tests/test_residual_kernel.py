@@ -66,7 +66,10 @@ def test_compiled_residuals_give_the_same_fit(frame):
     body, rig, q0, per_camera = frame
     start = q0.copy()
     start[7:] += 0.05
-    fits = [FrameSolver(body, rig, SolverOptions(compiled_residuals=c)).fit(start, per_camera) for c in (True, False)]
+    fits = [
+        FrameSolver(body, rig, SolverOptions(compiled_residuals=c)).fit(start, per_camera)
+        for c in (True, False)
+    ]
     np.testing.assert_array_equal(fits[0].q, fits[1].q)
     assert fits[0].costs == fits[1].costs and fits[0].iterations == fits[1].iterations
 

@@ -378,7 +378,9 @@ class FrameSolver:
                 A = H + (lam * np.diag(np.diag(H)) if o.method == "lm" else 0)
                 dv = self.bounded_step(A, g, state.q)
                 q_new = self.body.clip(pin.integrate(self.body.model, state.q, dv))
-                trial = self.evaluate(q_new, evidence, q_prior, held=state.contours, keypoints=labelled, maps=maps)
+                trial = self.evaluate(
+                    q_new, evidence, q_prior, held=state.contours, keypoints=labelled, maps=maps
+                )
                 evaluations += 1
                 if o.method == "gn" or trial.cost < state.cost:
                     accepted = True

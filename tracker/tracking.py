@@ -236,12 +236,15 @@ class Tracker:
         if o.volume_views > 0:
             need = min(o.volume_views, len(self.rig))
             inside = capture_counts(self.rig, self.body.keypoints(fit.q)) >= need
-            was_inside = self._of_good("inside", lambda q: capture_counts(self.rig, self.body.keypoints(q)) >= need)
+            was_inside = self._of_good(
+                "inside", lambda q: capture_counts(self.rig, self.body.keypoints(q)) >= need
+            )
             if np.any(was_inside & ~inside):
                 flags.append("outside_volume")
         if (
             o.limit_jump > 0
-            and np.count_nonzero(self._at_limit(fit.q) & ~self._of_good("at_limit", self._at_limit)) >= o.limit_jump
+            and np.count_nonzero(self._at_limit(fit.q) & ~self._of_good("at_limit", self._at_limit))
+            >= o.limit_jump
         ):
             flags.append("limits")
         if evidence is not None and o.unexplained_max > 0:

@@ -216,7 +216,9 @@ class _Job:
 
     def _set(self, images, masks) -> None:
         self._loaded = (images, masks or {})
-        self._todo = [n for n in images if self.boxes.get(n) is not None and (self._only is None or n in self._only)]
+        self._todo = [
+            n for n in images if self.boxes.get(n) is not None and (self._only is None or n in self._only)
+        ]
 
     def _load(self):
         with self._lock:
