@@ -1,16 +1,21 @@
-"""The next frame's evidence built beside the current frame's fit (masks / background path).
+"""The regions of interest of the frame loop, and the next frame's evidence built beside the fit
+(masks / background path).
 
 While frame i is fitted, frame i + 1's evidence is built in a background thread (OpenCV and
-the compiled contour kernels release the GIL). Its regions of interest come from the
-prediction two frames ahead made *before* frame i's fit (``Tracker.predict(2)`` from the
-state after frame i - 1), each box grown by ``pad`` pixels: so that evidence does not depend
-on frame i's fit, nor on whether it was built in a thread or afterwards. The serial run (one
-worker: the look-ahead is built when its frame asks for it) and the threaded one are the same
-computation, and ``--resume`` (which replays the state up to frame i - 1) stays exact.
+the compiled kernels release the GIL). Its regions of interest come from the prediction two
+frames ahead made *before* frame i's fit (``Tracker.predict(2)`` from the state after frame
+i - 1), each box grown by ``pad`` pixels: so that evidence does not depend on frame i's fit,
+nor on whether it was built in a thread or afterwards.
 
 When frame i + 1's turn comes, a camera whose box (predicted after frame i's fit, the box the
-loop gives) does not lie inside its look-ahead box is built again around that box: the
-two-frame prediction was wrong there. That test, too, depends only on the loop's state.
+loop gives) does not lie inside its look-ahead box (+ ``slack``) is built again around that
+box: the two-frame prediction was wrong there. That test, too, depends only on the loop's
+state. This is the rule of the regions of interest with masks or background subtraction
+(``tracker.run``), whoever builds them: the thread (the default), a separate process
+(``tracker.evidence.process``) or the frame loop when its frame asks (``threaded=False``, the
+serial path, which builds only the views it uses, with the builder's workers). The results are
+the same to the bit in every case, and ``--resume`` (which replays the state up to frame i - 1)
+stays exact (``tests/test_evidence_ahead.py``).
 """
 
 from __future__ import annotations
