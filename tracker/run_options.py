@@ -74,7 +74,7 @@ class RunOptions:
             (real Pose2Sim take: 3.9-4.2 against 7.2-7.6 fps; the look-ahead's detections
             compete with the frame's own for the two cores). Background subtraction, 6 x
             640x480 from memory: docs/results.md (bench_tracking --stages numba --look-ahead
-            serial).
+            both).
         evidence_process: with masks or background subtraction, build that look-ahead in a
             separate process instead of a thread (``tracker.evidence.process``: no GIL shared
             with the fit); turns the look-ahead on for those sources, the same results as
