@@ -235,6 +235,9 @@ class _Job:
         """Build cameras until none is left to claim; ``all_at_once``: claim every camera left
         and build them with the builder's own workers (the frame loop's thread, which has
         nothing else to do; the background thread claims one at a time, beside the fit)."""
+        with self._lock:
+            if self._loaded is None and self._only is not None and not self._only:
+                return  # nothing is wanted of this frame any more: its images are not read
         images, masks = self._load()
         if all_at_once:
             with self._lock:
