@@ -14,7 +14,7 @@ import numpy as np
 from tracker.body import Body
 from tracker.camera import Rig
 from tracker.contours import extremal_contours
-from tracker.evidence.chamfer import silhouette_boundary
+from tracker.evidence.chamfer import boundary_pixels
 
 
 def capture_counts(rig: Rig, points_world: np.ndarray) -> np.ndarray:
@@ -64,7 +64,7 @@ def unexplained_fraction(body: Body, rig: Rig, q: np.ndarray, evidence: list, di
         if ev is None or ev.empty:
             continue
         cached = getattr(ev, "boundary", None)  # an Evidence computes it once
-        boundary, n_boundary = cached if cached is not None else _boundary(ev.silhouette)
+        boundary, n_boundary = cached if cached is not None else boundary_pixels(ev.silhouette)
         if not n_boundary:
             continue
         canvas = np.zeros(ev.silhouette.shape, np.uint8)
@@ -75,8 +75,3 @@ def unexplained_fraction(body: Body, rig: Rig, q: np.ndarray, evidence: list, di
         counts.remove(max(counts, key=lambda c: c[0] / c[1]))
     total = sum(c[1] for c in counts)
     return sum(c[0] for c in counts) / total if total else 0.0
-
-
-def _boundary(silhouette: np.ndarray) -> tuple[np.ndarray, int]:
-    boundary = silhouette_boundary(silhouette)
-    return boundary, int(cv2.countNonZero(boundary))

@@ -24,9 +24,9 @@ import numpy as np
 from tracker.errors import EvidenceError
 from tracker.evidence.chamfer import (
     ChamferMap,
+    boundary_pixels,
     chamfer_from_crops,
     signed_chamfer_from_crops,
-    silhouette_boundary,
 )
 from tracker.evidence.edges import EdgeOptions, detect_edges
 from tracker.evidence.roi import Roi
@@ -132,8 +132,7 @@ class Evidence:
         """The silhouette's inner boundary (``chamfer.silhouette_boundary``, (h, w) uint8 {0,
         255}) and its pixel count, computed once (the tracker's checks ask for it several
         times a frame)."""
-        boundary = silhouette_boundary(self.silhouette)
-        return boundary, int(cv2.countNonZero(boundary))
+        return boundary_pixels(self.silhouette)
 
     @property
     def empty(self) -> bool:

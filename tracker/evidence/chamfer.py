@@ -131,6 +131,12 @@ def silhouette_boundary(silhouette: np.ndarray) -> np.ndarray:
     return cv2.subtract(mask, cv2.erode(mask, _CROSS3))
 
 
+def boundary_pixels(silhouette: np.ndarray) -> tuple[np.ndarray, int]:
+    """``silhouette_boundary(silhouette)`` and its number of pixels."""
+    boundary = silhouette_boundary(silhouette)
+    return boundary, int(cv2.countNonZero(boundary))
+
+
 def exact_distances(distance: np.ndarray) -> np.ndarray:
     """Snap an exact Euclidean transform to ``sqrt(rint(d * d))``, in place (module docstring:
     OpenCV's last bit depends on its threads and the process's memory; this value does not).
