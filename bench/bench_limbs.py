@@ -12,9 +12,9 @@ draws one case's silhouette disagreement before and after (docs/img/limb_search.
     python bench/bench_limbs.py [--clips walk punch ...] [--every 8] [--figure docs/img/limb_search.png]
 
 ``--prune`` also runs, on the same cases, the pruned search (``LimbSearchOptions(prune=True)``:
-only promising limbs refitted, a round stopped once the silhouettes are explained) and prints
-its found rates and times beside the default's; ``--variant girdle_grid=0,min_gain=0.05`` does
-the same for any other ``LimbSearchOptions`` fields.
+only promising limbs refitted) and prints its found rates and times beside the default's;
+``--variant girdle_grid=0,min_gain=0.05`` does the same for any other ``LimbSearchOptions``
+fields (``--variant stop_early=false``: every limb refitted in every round).
 """
 
 from __future__ import annotations

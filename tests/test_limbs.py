@@ -10,7 +10,14 @@ import pytest
 from tracker.camera import Rig
 from tracker.evidence import EvidenceOptions, build_evidence
 from tracker.limb_kernel import FILL_PAD
-from tracker.limbs import LIMB_JOINTS, LimbSearchOptions, SilhouetteModel, limb_cones, search_limbs
+from tracker.limbs import (
+    LIMB_JOINTS,
+    LimbSearchOptions,
+    SilhouetteModel,
+    limb_cones,
+    search_limbs,
+    silhouette_model,
+)
 from tracker.solver import FrameSolver
 from tracker.synth.render import render
 
@@ -74,8 +81,8 @@ def test_disagreement_is_zero_at_the_truth_and_counts_a_moved_arm(body, rig4):
     assert model.disagreement(lowered) > 0.03 * model.area
 
 
-@pytest.mark.parametrize("prune", [False, True])
-def test_the_search_finds_an_arm_the_chamfer_fit_cannot(body, rig4, prune):
+@pytest.mark.parametrize("stop_early, prune", [(True, False), (False, False), (True, True)])
+def test_the_search_finds_an_arm_the_chamfer_fit_cannot(body, rig4, stop_early, prune):
     """The real left arm is raised sideways; the model's hangs at the side. The chamfer fit
     alone stays far (the torso's edges hold the hanging arm); the search brings the wrist
     within 6 cm and names the limb it changed. Not closer: at 320 x 240 in four views other
@@ -93,11 +100,28 @@ def test_the_search_finds_an_arm_the_chamfer_fit_cannot(body, rig4, prune):
 
     alone = solver.fit(lost, evidence)
     assert wrist_error(alone.q) > 0.15
-    fit, before, after, changed = search_limbs(solver, alone.q, evidence, LimbSearchOptions(prune=prune))
+    refits = []
+    fit_once = solver.fit
+
+    def counted(*args, **kwargs):
+        refits.append(1)
+        return fit_once(*args, **kwargs)
+
+    solver.fit = counted
+    options = LimbSearchOptions(stop_early=stop_early, prune=prune)
+    fit, before, after, changed = search_limbs(solver, alone.q, evidence, options)
     assert fit is not None and changed[0] == "left_arm"
     assert after < 0.5 * before
     assert wrist_error(fit.q) < 0.06
     assert body.within_limits(fit.q)
+    # refine fits per limb tried; without the early stop every limb is refitted in the first
+    # round; with it the left arm ranks first and explains the silhouettes: one limb's refits
+    if stop_early:
+        assert after <= options.done_fraction * silhouette_model(body, rig4, evidence, options).area
+    if stop_early:
+        assert len(refits) == options.refine
+    elif not prune:
+        assert len(refits) >= len(options.limbs) * options.refine
 
 
 def test_the_search_brings_back_an_arm_whose_clavicle_is_knocked_off(body, rig4):

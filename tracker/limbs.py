@@ -102,11 +102,18 @@ class LimbSearchOptions:
             clavicle stage on, the run clip then re-found its right arm with a wrong shoulder
             (8.6 against 5.9 mm): one reason that stage is off (docs/results.md).
         limbs: the limbs searched, keys of ``LIMB_JOINTS``.
+        stop_early: refit the limbs in the order of their best sample (best first) and stop
+            a round at the first refit that leaves less than ``done_fraction`` unexplained
+            (default); False: refit every limb and keep the best. On bench/bench_limbs.py's
+            141 induced losses both re-find 81% of the lost arms and 100% of the legs, the
+            early stop in 66 instead of 101 ms per search (median); on the shared clips the
+            searches take 75 / 62 / 116 ms instead of 107 / 99 / 135 (run, kick, punch), with
+            the same MPJPE on run and punch and 7.34 against 7.55 mm on kick
+            (docs/results.md).
         prune: refit a limb only when its best sample's disagreement is below the current
-            one, the limbs best sample first, and stop a round at the first refit that leaves
-            less than ``done_fraction`` unexplained. Off by default: on bench/bench_limbs.py's
-            141 induced losses it is 1.5x faster but re-finds 76% of the lost arms instead of
-            81% (legs 100% either way; docs/results.md).
+            one. Off by default: with ``stop_early`` it is as fast (67 ms) but re-finds 78% of
+            the lost arms instead of 81%: a sample that scores worse than the current pose
+            still refits to the lost arm (docs/results.md).
     """
 
     upper_grid: int = 9
@@ -125,6 +132,7 @@ class LimbSearchOptions:
     trigger: float = 0.03
     trigger_rows: int = 480
     limbs: tuple[str, ...] = field(default_factory=lambda: tuple(LIMB_JOINTS))
+    stop_early: bool = True
     prune: bool = False
 
     def __post_init__(self):
@@ -279,15 +287,16 @@ def search_limbs(
         for limb in remaining:
             candidates, scores = limb_candidates(model, limb, current, options)
             ranked.append((scores[0] if len(scores) else np.inf, limb, candidates))
-        if options.prune:
-            # most promising first; a limb whose best sample explains less than now is not refitted
-            ranked = [r for r in sorted(ranked, key=lambda r: r[0]) if r[0] < score]
+        if options.stop_early:  # most promising first
+            ranked.sort(key=lambda r: r[0])
+        if options.prune:  # a limb whose best sample explains less than now is not refitted
+            ranked = [r for r in ranked if r[0] < score]
         fit, new_score, limb = None, np.inf, None
         for _, name, candidates in ranked:
             f, s = _best_for_limb(solver, model, candidates, evidence, options)
             if s < new_score:
                 fit, new_score, limb = f, s, name
-            if options.prune and new_score <= done:
+            if options.stop_early and new_score <= done:
                 break
         if fit is None or new_score >= (1.0 - options.min_gain) * score:
             break
