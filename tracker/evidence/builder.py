@@ -12,6 +12,7 @@ image) gives an ``Evidence`` with ``empty = True`` and a ``reason``; the tracker
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -38,6 +39,7 @@ from tracker.evidence.silhouette import (
     clean_mask,
     mask_silhouette,
 )
+from tracker.threads import OpenCVOneThread
 
 if TYPE_CHECKING:
     from tracker.io.frames import TakeFrames
@@ -344,6 +346,8 @@ class EvidenceBuilder:
         backgrounds: background model per camera (cameras with masks need none).
         options: pipeline settings.
         workers: cameras processed in parallel threads (OpenCV releases the GIL); 1: in turn.
+            With 2 or more, OpenCV runs on one thread until ``close`` (its own pool would
+            only compete with the workers: ``tracker.threads.OpenCVOneThread``).
         use_masks: read the take's masks in ``take_frame`` when it has some.
     """
 
@@ -359,6 +363,9 @@ class EvidenceBuilder:
         self.options = options or EvidenceOptions()
         self.workers = max(int(workers), 1)
         self._pool = ThreadPoolExecutor(self.workers) if self.workers > 1 else None
+        self._opencv = OpenCVOneThread() if self._pool is not None else None
+        if self._opencv is not None:  # a builder dropped without ``close`` gives it back too
+            weakref.finalize(self, self._opencv.release)
 
     @classmethod
     def from_take(
@@ -481,10 +488,12 @@ class EvidenceBuilder:
         return evidence
 
     def close(self) -> None:
-        """Stop the worker threads."""
+        """Stop the worker threads (and give OpenCV its threads back)."""
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
+        if self._opencv is not None:
+            self._opencv.release()
 
     def __enter__(self) -> EvidenceBuilder:
         return self
