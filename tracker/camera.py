@@ -248,7 +248,10 @@ class Camera:
         return self.to_camera(points_world)[..., 2] > MIN_DEPTH
 
     def _normalised(self, points_world: np.ndarray):
-        xc = self.to_camera(points_world)
+        return self._normalised_camera(self.to_camera(points_world))
+
+    @staticmethod
+    def _normalised_camera(xc: np.ndarray):
         z = np.maximum(xc[..., 2], MIN_DEPTH)
         return xc[..., 0] / z, xc[..., 1] / z, z
 
@@ -273,7 +276,12 @@ class Camera:
         Returns:
             (..., 2) pixels ``(u, v)``, (0, 0) the centre of the top-left pixel.
         """
-        x, y, _ = self._normalised(points_world)
+        return self.project_camera(self.to_camera(points_world))
+
+    def project_camera(self, points_camera: np.ndarray) -> np.ndarray:
+        """``project`` of points already in the camera frame (``to_camera``'s (..., 3), metres):
+        (..., 2) pixels, the same values."""
+        x, y, _ = self._normalised_camera(points_camera)
         if self.has_distortion:
             x, y = self._distort(x, y)
         K = self.K

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from tracker.body import Body
-from tracker.camera import Rig
+from tracker.camera import MIN_DEPTH, Rig
 from tracker.contours import extremal_contours
 from tracker.evidence.chamfer import boundary_pixels
 
@@ -26,10 +26,11 @@ def capture_counts(rig: Rig, points_world: np.ndarray) -> np.ndarray:
     """
     counts = np.zeros(len(points_world), int)
     for cam in rig.cameras:
-        px = cam.project(points_world)
+        xc = cam.to_camera(points_world)  # once for both tests (``project`` and ``in_front``)
+        px = cam.project_camera(xc)
         w, h = cam.size
         inside = (px[:, 0] >= 0) & (px[:, 1] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] <= h - 1)
-        counts += cam.in_front(points_world) & inside
+        counts += (xc[:, 2] > MIN_DEPTH) & inside
     return counts
 
 

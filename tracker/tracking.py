@@ -109,6 +109,7 @@ class Tracker:
         self._velocity: np.ndarray | None = None  # (nv,) per frame; None: unknown
         self._good = self._last  # the last pose that passed every check
         self._good_cache: dict = {}  # what the checks compute of it (``_of_good``)
+        self._inside_of: list = []  # (q, views needed, inside) of the last checked poses
         self._coasting = 0  # frames in a row without evidence
         self._last_good = False  # the previous frame was fitted and passed the checks (q0 is
         # an initial guess: no velocity from it)
@@ -235,10 +236,8 @@ class Tracker:
             flags.append("jump")
         if o.volume_views > 0:
             need = min(o.volume_views, len(self.rig))
-            inside = capture_counts(self.rig, self.body.keypoints(fit.q)) >= need
-            was_inside = self._of_good(
-                "inside", lambda q: capture_counts(self.rig, self.body.keypoints(q)) >= need
-            )
+            inside = self._inside(fit.q, need)
+            was_inside = self._of_good("inside", lambda q: self._inside(q, need))
             if np.any(was_inside & ~inside):
                 flags.append("outside_volume")
         if (
@@ -290,6 +289,16 @@ class Tracker:
         if name not in cache:
             cache[name] = f(self._good)
         return cache[name]
+
+    def _inside(self, q: np.ndarray, need: int) -> np.ndarray:
+        """Per keypoint at q, whether ``need`` cameras or more see it (``capture_counts``),
+        remembered for the last checked poses: the next frame compares with the one kept."""
+        for seen, n, inside in self._inside_of:
+            if seen is q and n == need:
+                return inside
+        inside = capture_counts(self.rig, self.body.keypoints(q)) >= need
+        self._inside_of = [*self._inside_of[-7:], (q, need, inside)]
+        return inside
 
     def _at_limit(self, q: np.ndarray) -> np.ndarray:
         tol = 1e-6
