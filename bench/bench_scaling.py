@@ -10,7 +10,9 @@ sampling, normal equations, steps, checks) and the lost-limb search (per call), 
 - the samples per contour line (6 cameras 640x480),
 
 and the process's RSS against the number of frames tracked (the take played forward and
-backward). Both contour backends can be measured (``--backends numba numpy``), in turn on the
+backward). Every case is first run on 2 frames: a camera count met for the first time compiles
+the residual kernel's version for it then (~1.5 s, once per machine: Numba's cache keeps it),
+so the timed run measures the steady state. Both contour backends can be measured (``--backends numba numpy``), in turn on the
 same frames.
 
     python bench/bench_scaling.py [--frames 20] [--cameras 2 4 6 8 12] [--samples 6 12 20 30]
@@ -51,6 +53,12 @@ def dominant(r: dict) -> str:
     return max(stages, key=stages.get)
 
 
+def measured(*args, **kwargs) -> dict:
+    """``stages_in_memory(*args, **kwargs)`` after a 2-frame warm-up (kernels compiled or loaded)."""
+    stages_in_memory(*args, **{**kwargs, "length": 2})
+    return stages_in_memory(*args, **kwargs)
+
+
 def row(label: str, backend: str, r: dict) -> str:
     return (f"{label:<28} {backend:<6} {r['fps']:6.1f} {r['evidence_ms']:8.1f} {r['contours_ms']:8.1f} "
             f"{r['solve_ms']:6.1f} {r['fit_ms']:6.1f} {r['searches']:8d} {r['search_ms']:7.0f}  {dominant(r)}")  # fmt: skip
@@ -83,15 +91,15 @@ def main() -> None:
     for n in args.cameras:
         t = take(root, n, (640, 480), args.frames)
         for b in args.backends:
-            print(row(f"{n} cameras 640x480", b, stages_in_memory(t, b)), flush=True)
+            print(row(f"{n} cameras 640x480", b, measured(t, b)), flush=True)
     if args.hd:
         t = take(root, 4, (1920, 1080), args.frames)
         for b in args.backends:
-            print(row("4 cameras 1920x1080, auto", b, stages_in_memory(t, b, image_scale="auto")), flush=True)
+            print(row("4 cameras 1920x1080, auto", b, measured(t, b, image_scale="auto")), flush=True)
     t = take(root, 6, (640, 480), args.frames)
     for s in args.samples:
         for b in args.backends:
-            r = stages_in_memory(t, b, solver=SolverOptions(samples_per_line=s))
+            r = measured(t, b, solver=SolverOptions(samples_per_line=s))
             print(row(f"6 x 640x480, {s} samples/line", b, r), flush=True)
     if args.length:
         marks = {}
