@@ -12,8 +12,8 @@ sampling, normal equations, steps, checks) and the lost-limb search (per call), 
 and the process's RSS against the number of frames tracked (the take played forward and
 backward). Every case is first run on 2 frames: a camera count met for the first time compiles
 the residual kernel's version for it then (~1.5 s, once per machine: Numba's cache keeps it),
-so the timed run measures the steady state. Both contour backends can be measured (``--backends numba numpy``), in turn on the
-same frames.
+so the timed run measures the steady state. Both contour backends can be measured
+(``--backends numba numpy``), in turn on the same frames.
 
     python bench/bench_scaling.py [--frames 20] [--cameras 2 4 6 8 12] [--samples 6 12 20 30]
         [--length 400] [--backends numba]

@@ -81,7 +81,7 @@ def test_disagreement_is_zero_at_the_truth_and_counts_a_moved_arm(body, rig4):
     assert model.disagreement(lowered) > 0.03 * model.area
 
 
-@pytest.mark.parametrize("stop_early, prune", [(True, False), (False, False), (True, True)])
+@pytest.mark.parametrize("stop_early, prune", [(True, False), (False, False), (True, True), (False, True)])
 def test_the_search_finds_an_arm_the_chamfer_fit_cannot(body, rig4, stop_early, prune):
     """The real left arm is raised sideways; the model's hangs at the side. The chamfer fit
     alone stays far (the torso's edges hold the hanging arm); the search brings the wrist
@@ -118,7 +118,6 @@ def test_the_search_finds_an_arm_the_chamfer_fit_cannot(body, rig4, stop_early, 
     # round; with it the left arm ranks first and explains the silhouettes: one limb's refits
     if stop_early:
         assert after <= options.done_fraction * silhouette_model(body, rig4, evidence, options).area
-    if stop_early:
         assert len(refits) == options.refine
     elif not prune:
         assert len(refits) >= len(options.limbs) * options.refine

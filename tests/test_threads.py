@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+from tracker import threads
 from tracker.evidence.builder import EvidenceBuilder
 from tracker.evidence.silhouette import GaussianBackground
 from tracker.threads import OpenCVOneThread
@@ -15,10 +16,14 @@ from tracker.threads import OpenCVOneThread
 
 @pytest.fixture
 def opencv_threads():
-    """OpenCV at 3 threads for the test (so that "one thread" is visible on any machine), restored."""
-    before = cv2.getNumThreads()
+    """OpenCV at 3 threads for the test (so that "one thread" is visible on any machine), with
+    no hold alive before; afterwards OpenCV's count and the holds are as they were, even when
+    the test failed half-way."""
+    before, holders = cv2.getNumThreads(), threads._opencv_holders
+    assert holders == 0, "a hold from an earlier test is still alive"
     cv2.setNumThreads(3)
     yield 3
+    threads._opencv_holders = holders
     cv2.setNumThreads(before)
 
 
@@ -48,22 +53,27 @@ def test_a_builder_dropped_without_close_gives_opencv_back(opencv_threads):
 def test_the_hold_is_idempotent(opencv_threads):
     hold = OpenCVOneThread()
     hold.release()
-    hold.release()
+    hold.release()  # counted once: the next hold is again the first one
+    assert cv2.getNumThreads() == opencv_threads
+    again = OpenCVOneThread()
+    assert cv2.getNumThreads() == 1
+    again.release()
     assert cv2.getNumThreads() == opencv_threads
 
 
 def test_the_evidence_does_not_depend_on_opencv_threads(opencv_threads):
     """The same maps to the bit with the builder's workers (OpenCV on one thread) and in turn
-    with OpenCV's pool: a person-like blob on a textured background, background subtraction."""
+    with OpenCV's pool (3 threads): a person-like blob on a textured VGA background,
+    background subtraction, one region around it and one whole image."""
     rng = np.random.default_rng(3)
-    background = rng.integers(0, 255, (120, 160, 3), dtype=np.uint8)
+    background = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)
     frames = [np.clip(background.astype(int) + rng.normal(0, 3, background.shape), 0, 255).astype(np.uint8)
               for _ in range(5)]  # fmt: skip
     image = frames[0].copy()
-    cv2.ellipse(image, (80, 60), (18, 40), 10, 0, 360, (40, 200, 90), -1)
-    cv2.line(image, (70, 40), (92, 80), (200, 30, 30), 2)
+    cv2.ellipse(image, (320, 240), (70, 160), 10, 0, 360, (40, 200, 90), -1)
+    cv2.line(image, (280, 160), (370, 320), (200, 30, 30), 6)
     model = GaussianBackground.from_frames(frames)
-    boxes = {"a": (55.0, 15.0, 105.0, 105.0), "b": (50.0, 10.0, 110.0, 110.0)}
+    boxes = {"a": (220.0, 60.0, 420.0, 420.0), "b": None}
     images = {"a": image, "b": image}
     with EvidenceBuilder({"a": model, "b": model}, workers=1) as one:
         ref = one.frame(images, boxes)

@@ -103,13 +103,13 @@ class LimbSearchOptions:
             (8.6 against 5.9 mm): one reason that stage is off (docs/results.md).
         limbs: the limbs searched, keys of ``LIMB_JOINTS``.
         stop_early: refit the limbs in the order of their best sample (best first) and stop
-            a round at the first refit that leaves less than ``done_fraction`` unexplained
+            a round at the first refit that leaves at most ``done_fraction`` unexplained
             (default); False: refit every limb and keep the best. On bench/bench_limbs.py's
             141 induced losses both re-find 81% of the lost arms and 100% of the legs, the
-            early stop in 66 instead of 101 ms per search (median); on the shared clips the
-            searches take 75 / 62 / 116 ms instead of 107 / 99 / 135 (run, kick, punch), with
+            early stop in 67 instead of 101 ms per search (median); on the shared clips the
+            searches take 73 / 62 / 117 ms instead of 102 / 97 / 136 (run, kick, punch), with
             the same MPJPE on run and punch and 7.34 against 7.55 mm on kick
-            (docs/results.md).
+            (docs/results.md, session 8).
         prune: refit a limb only when its best sample's disagreement is below the current
             one. Off by default: with ``stop_early`` it is as fast (67 ms) but re-finds 78% of
             the lost arms instead of 81%: a sample that scores worse than the current pose
@@ -257,10 +257,12 @@ def search_limbs(
 ):
     """Re-find lost limbs: per limb, grid-sample, score by silhouette disagreement, refit the best.
 
-    Every limb is searched from the current pose and the one that lowers the disagreement most
-    is kept (a left arm may also cover a lost right arm's pixels: the best, not the first,
-    wins); then the remaining limbs are searched again from there, while one still lowers the
-    disagreement by ``min_gain``.
+    Every limb is sampled from the current pose and refitted, and the one whose refit lowers
+    the disagreement most is kept (a left arm may also cover a lost right arm's pixels: the
+    best, not the first, wins); with ``options.stop_early`` the limbs are refitted best sample
+    first and the round ends at the first refit that leaves at most ``done_fraction`` of the
+    observed area unexplained (it is then the best so far). Then the remaining limbs are
+    searched again from there, while one still lowers the disagreement by ``min_gain``.
 
     Args:
         solver: a ``FrameSolver`` (its body and rig are used).

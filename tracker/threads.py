@@ -19,7 +19,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager, nullcontext
 
 _opencv_lock = threading.Lock()
-_opencv_holders = 0  # parallel evidence builders alive (``opencv_one_thread``)
+_opencv_holders = 0  # holds alive (``OpenCVOneThread``)
 _opencv_before = 1  # OpenCV's thread count before the first of them
 
 
@@ -53,8 +53,8 @@ class OpenCVOneThread:
     An ``EvidenceBuilder`` with 2 or more workers builds the cameras in parallel: OpenCV's own
     pool under each camera's calls then only competes with the other workers (its threads
     wait actively). Measured on the shared clips (6 x 640x480, 2 cores, five interleaved runs):
-    walk 56.0 -> 58.9 fps, punch 39.6 -> 41.7 fps, the same q to the bit; the process used 1.70
-    against 1.64 cores. The first holder sets OpenCV to one thread, the last ``release``
+    walk 56.0 -> 58.9 fps, punch 39.6 -> 41.7 fps, the same q to the bit; the process used 1.64
+    cores instead of 1.70. The first holder sets OpenCV to one thread, the last ``release``
     restores the count it found; ``release`` is idempotent.
     """
 

@@ -347,7 +347,8 @@ class EvidenceBuilder:
         options: pipeline settings.
         workers: cameras processed in parallel threads (OpenCV releases the GIL); 1: in turn.
             With 2 or more, OpenCV runs on one thread until ``close`` (its own pool would
-            only compete with the workers: ``tracker.threads.OpenCVOneThread``).
+            only compete with the workers: ``tracker.threads.OpenCVOneThread``). The
+            segmenter's builder (``SegmenterEvidence``) keeps OpenCV's pool.
         use_masks: read the take's masks in ``take_frame`` when it has some.
     """
 
