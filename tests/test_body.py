@@ -147,6 +147,13 @@ def test_cone_poses_place_each_cone_in_its_link(body):
     for i, c in enumerate(body.cones):
         M = body.data.oMf[body.frame_id(c.name)] * c.link2cone
         assert np.allclose(R[i], M.rotation) and np.allclose(t[i], M.translation)
+        # and to the bit, Pinocchio's placement of the cone's own frame (as read in one batch)
+        cone_frame = body.data.oMf[int(c.frame_id)]
+        assert np.array_equal(R[i], cone_frame.rotation) and np.array_equal(t[i], cone_frame.translation)
+        assert R[i].flags.c_contiguous
+    kp = body.keypoints(q)
+    for k, name in enumerate(body.keypoint_names):
+        assert np.array_equal(kp[k], body.data.oMf[body.model.getFrameId(name)].translation)
 
 
 @pytest.mark.parametrize(

@@ -119,6 +119,8 @@ class Body:
         self.landmark_offsets = np.array([desc.landmarks.get(k, (0.0, 0.0, 0.0)) for k in order], float)
         self._has_landmarks = bool(np.any(self.landmark_offsets))
         self._cone_ids = np.array([c.frame_id for c in self.cones], dtype=int)
+        self._cone_frames = [int(f) for f in self._cone_ids]  # Python ints: Pinocchio's indices
+        self._keypoint_frames = [int(f) for f in self._keypoint_ids]
         self.cone_params = ConeParams.stack([c.shape for c in self.cones])
         self.joint_names: tuple[str, ...] = tuple(model.names[2:])
         self.lower = np.array(model.lowerPositionLimit, float)
@@ -208,12 +210,12 @@ class Body:
         else:
             pin.forwardKinematics(m, d, q)
         pin.updateFramePlacements(m, d)
-        R = np.empty((len(self.cones), 3, 3))
-        t = np.empty((len(self.cones), 3))
-        for i, fid in enumerate(self._cone_ids):
-            M = d.oMf[int(fid)]
-            R[i] = M.rotation
-            t[i] = M.translation
+        # one 4x4 per frame from one handle on oMf: each ``d.oMf`` and ``.rotation`` /
+        # ``.translation`` is a conversion (89 against 21 us for the 18 cones), same values
+        oMf = d.oMf
+        H = np.array([oMf[fid].homogeneous for fid in self._cone_frames])
+        R = np.ascontiguousarray(H[:, :3, :3])
+        t = np.ascontiguousarray(H[:, :3, 3])
         J = None
         if jacobians:
             rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -234,7 +236,8 @@ class Body:
     def keypoints(self, q: np.ndarray) -> np.ndarray:
         """3-D keypoints (joint centres) at q, (K, 3) metres, world, in ``keypoint_names`` order."""
         pin.framesForwardKinematics(self.model, self.data, q)
-        return np.array([self.data.oMf[int(f)].translation for f in self._keypoint_ids])
+        oMf = self.data.oMf  # one handle: each ``data.oMf`` is a conversion
+        return np.array([oMf[f].translation for f in self._keypoint_frames])
 
     def keypoint_jacobians(self, q: np.ndarray) -> np.ndarray:
         """Jacobians of the keypoints w.r.t. the tangent of q, (K, 3, nv)."""

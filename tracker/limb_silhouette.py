@@ -120,11 +120,10 @@ class SilhouetteModel:
         placed (forward kinematics, then their frame placements)."""
         m, d = self.body.model, self.body.data
         pin.forwardKinematics(m, d, q)
-        rotations = np.empty((len(cones), 3, 3))
-        translations = np.empty((len(cones), 3))
-        for i, c in enumerate(cones):
-            M = pin.updateFramePlacement(m, d, int(self.body.cones[c].frame_id))
-            rotations[i], translations[i] = M.rotation, M.translation
+        # one 4x4 conversion per frame (``.rotation`` and ``.translation`` are one each)
+        H = np.array([pin.updateFramePlacement(m, d, self.body._cone_frames[c]).homogeneous for c in cones])
+        rotations = np.ascontiguousarray(H[:, :3, :3])
+        translations = np.ascontiguousarray(H[:, :3, 3])
         world = place_rings(self._rings, np.asarray(cones, np.int64), rotations, translations)
         # a cone through the camera plane has no convex image: not drawn
         return ring_pixels(world, *self._cams, CAMERA_MIN_DEPTH, _SHIFT)
