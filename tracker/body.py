@@ -253,11 +253,9 @@ class Body:
         if not self._has_landmarks:
             return self.keypoints(q)
         pin.framesForwardKinematics(self.model, self.data, q)
+        oMf = self.data.oMf  # one handle: each ``data.oMf`` is a conversion
         return np.array(
-            [
-                self.data.oMf[int(f)].act(o)
-                for f, o in zip(self._keypoint_ids, self.landmark_offsets, strict=True)
-            ]
+            [oMf[f].act(o) for f, o in zip(self._keypoint_frames, self.landmark_offsets, strict=True)]
         )
 
     def landmark_jacobians(self, q: np.ndarray) -> np.ndarray:
@@ -270,9 +268,10 @@ class Body:
         pin.updateFramePlacements(m, d)
         rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         out = []
-        for f, o in zip(self._keypoint_ids, self.landmark_offsets, strict=True):
-            J = pin.getFrameJacobian(m, d, int(f), rf)
-            r = d.oMf[int(f)].rotation @ o
+        oMf = d.oMf
+        for f, o in zip(self._keypoint_frames, self.landmark_offsets, strict=True):
+            J = pin.getFrameJacobian(m, d, f, rf)
+            r = oMf[f].rotation @ o
             out.append(J[:3] - pin.skew(r) @ J[3:])
         return np.stack(out)
 
