@@ -227,9 +227,9 @@ class Camera:
         """(3, 4) projection matrix ``K @ [R | t]`` (pinhole part, no distortion)."""
         return self.K @ np.column_stack([self.R, self.t])
 
-    @property
+    @cached_property
     def has_distortion(self) -> bool:
-        """True if any distortion coefficient is non-zero."""
+        """True if any distortion coefficient is non-zero (computed once: ``dist`` is read-only)."""
         return bool(np.any(self.dist != 0))
 
     def to_camera(self, points_world: np.ndarray) -> np.ndarray:
