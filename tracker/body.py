@@ -119,7 +119,8 @@ class Body:
         self.landmark_offsets = np.array([desc.landmarks.get(k, (0.0, 0.0, 0.0)) for k in order], float)
         self._has_landmarks = bool(np.any(self.landmark_offsets))
         self._cone_ids = np.array([c.frame_id for c in self.cones], dtype=int)
-        self._cone_frames = [int(f) for f in self._cone_ids]  # Python ints: Pinocchio's indices
+        #: Pinocchio's frame index of each cone, in ``cones`` order (Python ints)
+        self.cone_frame_ids: list[int] = [int(f) for f in self._cone_ids]
         self._keypoint_frames = [int(f) for f in self._keypoint_ids]
         self.cone_params = ConeParams.stack([c.shape for c in self.cones])
         self.joint_names: tuple[str, ...] = tuple(model.names[2:])
@@ -213,7 +214,7 @@ class Body:
         # one 4x4 per frame from one handle on oMf: each ``d.oMf`` and ``.rotation`` /
         # ``.translation`` is a conversion (89 against 21 us for the 18 cones), same values
         oMf = d.oMf
-        H = np.array([oMf[fid].homogeneous for fid in self._cone_frames])
+        H = np.array([oMf[fid].homogeneous for fid in self.cone_frame_ids]).reshape(-1, 4, 4)
         R = np.ascontiguousarray(H[:, :3, :3])
         t = np.ascontiguousarray(H[:, :3, 3])
         J = None

@@ -121,7 +121,8 @@ class SilhouetteModel:
         m, d = self.body.model, self.body.data
         pin.forwardKinematics(m, d, q)
         # one 4x4 conversion per frame (``.rotation`` and ``.translation`` are one each)
-        H = np.array([pin.updateFramePlacement(m, d, self.body._cone_frames[c]).homogeneous for c in cones])
+        frames = self.body.cone_frame_ids
+        H = np.array([pin.updateFramePlacement(m, d, frames[c]).homogeneous for c in cones]).reshape(-1, 4, 4)
         rotations = np.ascontiguousarray(H[:, :3, :3])
         translations = np.ascontiguousarray(H[:, :3, 3])
         world = place_rings(self._rings, np.asarray(cones, np.int64), rotations, translations)
