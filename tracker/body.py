@@ -43,6 +43,14 @@ _SIDED = ("thigh", "shank", "foot", "upper_arm", "forearm")
 _SEGMENT_ORDER = ("trunk", "head", "hip_width", "shoulder_width", *_SIDED)
 
 
+def placements(frames: list) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations (N, 3, 3) and translations (N, 3) of N Pinocchio ``SE3`` placements, read as
+    one 4x4 ``homogeneous`` each (``.rotation`` and ``.translation`` are a conversion each:
+    18 cones take 21 against 89 us); the same values, C-contiguous."""
+    H = np.array([M.homogeneous for M in frames]).reshape(-1, 4, 4)
+    return np.ascontiguousarray(H[:, :3, :3]), np.ascontiguousarray(H[:, :3, 3])
+
+
 def default_urdf_path() -> Path:
     """Path of the shipped default body model (``model/humanoid.urdf``).
 
@@ -211,12 +219,8 @@ class Body:
         else:
             pin.forwardKinematics(m, d, q)
         pin.updateFramePlacements(m, d)
-        # one 4x4 per frame from one handle on oMf: each ``d.oMf`` and ``.rotation`` /
-        # ``.translation`` is a conversion (89 against 21 us for the 18 cones), same values
-        oMf = d.oMf
-        H = np.array([oMf[fid].homogeneous for fid in self.cone_frame_ids]).reshape(-1, 4, 4)
-        R = np.ascontiguousarray(H[:, :3, :3])
-        t = np.ascontiguousarray(H[:, :3, 3])
+        oMf = d.oMf  # one handle: each ``d.oMf`` is a conversion
+        R, t = placements([oMf[fid] for fid in self.cone_frame_ids])
         J = None
         if jacobians:
             rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import pinocchio as pin
 
-from tracker.body import Body
+from tracker.body import Body, placements
 from tracker.camera import MIN_DEPTH as CAMERA_MIN_DEPTH
 from tracker.camera import Rig
 from tracker.limb_kernel import count_gain, draw_hulls, place_rings, ring_pixels, score_hulls
@@ -120,11 +120,8 @@ class SilhouetteModel:
         placed (forward kinematics, then their frame placements)."""
         m, d = self.body.model, self.body.data
         pin.forwardKinematics(m, d, q)
-        # one 4x4 conversion per frame (``.rotation`` and ``.translation`` are one each)
         frames = self.body.cone_frame_ids
-        H = np.array([pin.updateFramePlacement(m, d, frames[c]).homogeneous for c in cones]).reshape(-1, 4, 4)
-        rotations = np.ascontiguousarray(H[:, :3, :3])
-        translations = np.ascontiguousarray(H[:, :3, 3])
+        rotations, translations = placements([pin.updateFramePlacement(m, d, frames[c]) for c in cones])
         world = place_rings(self._rings, np.asarray(cones, np.int64), rotations, translations)
         # a cone through the camera plane has no convex image: not drawn
         return ring_pixels(world, *self._cams, CAMERA_MIN_DEPTH, _SHIFT)
