@@ -35,8 +35,8 @@ import sys
 import time
 from pathlib import Path
 
-from tracker.batch import run_batch
-from tracker.run import RunOptions, track_take
+from tracker.pipeline.batch import run_batch
+from tracker.pipeline.track_take import RunOptions, track_take
 from tracker.synth.clip import synthesise_take
 
 

@@ -14,7 +14,7 @@ in a ring of cameras (masks). The start is the tracker's with an init TRC
 - calibration time;
 - per search variant (``--searches``, ``SEARCHES``), the MPJPE tracking with the calibrated
   body (all / arms / the rest) and the lost-limb search's time per call (every call of
-  ``tracker.tracking.search_limbs`` timed).
+  ``tracker.track.tracker.search_limbs`` timed).
 
     python bench/bench_calibrate.py [--clip walk] [--frames 40] [--cameras 4] [--seeds 1,2]
         [--rig ring|irregular] [--no-masks] [--searches before,default]
@@ -40,23 +40,23 @@ from pathlib import Path
 
 import numpy as np
 
-import tracker.tracking
+import tracker.track.tracker
 from tracker.body import Body
-from tracker.calibrate import disagreement
-from tracker.calibrate_take import calibrate_take, frame_evidence
-from tracker.camera import Rig
+from tracker.camera.rig import Rig
+from tracker.fit.limbs import LimbSearchOptions
+from tracker.fit.shape_fit import disagreement
 from tracker.ik.subject import fit_sequence
 from tracker.io.qcsv import read_q_csv
 from tracker.io.trc import Trc, read_trc
-from tracker.limbs import LimbSearchOptions
-from tracker.run import RunOptions, calibration_start, track_take
+from tracker.pipeline.calibrate_take import calibrate_take, frame_evidence
+from tracker.pipeline.track_take import RunOptions, calibration_start, track_take
 from tracker.synth.capsules import write_capsule_take
 from tracker.synth.clip import shipped_clip
 from tracker.synth.rigs import irregular_rig
 from tracker.synth.scene import SynthOptions
 from tracker.synth.subject import changed_body, shape_errors
 from tracker.synth.writer import write_synthetic_take
-from tracker.tracking import TrackerOptions
+from tracker.track.tracker import TrackerOptions
 
 #: Lost-limb searches compared on the calibrated runs: without issue 15's clavicle stage (the
 #: default), with it (``girdle_grid=3``), and with it accepting a search's pose for a 5 % gain
@@ -104,13 +104,13 @@ def make_take(out: Path, clip: str, frames: int, cameras: int, seed: int, render
 
 
 class SearchTimer:
-    """Times every call of the tracker's lost-limb search (``tracker.tracking.search_limbs``)."""
+    """Times every call of the tracker's lost-limb search (``tracker.track.tracker.search_limbs``)."""
 
     def __init__(self):
         self.seconds: list[float] = []
 
     def __enter__(self):
-        self._search = tracker.tracking.search_limbs
+        self._search = tracker.track.tracker.search_limbs
 
         def timed(*args, **kwargs):
             t0 = time.perf_counter()
@@ -119,11 +119,11 @@ class SearchTimer:
             finally:
                 self.seconds.append(time.perf_counter() - t0)
 
-        tracker.tracking.search_limbs = timed
+        tracker.track.tracker.search_limbs = timed
         return self
 
     def __exit__(self, *exc):
-        tracker.tracking.search_limbs = self._search
+        tracker.track.tracker.search_limbs = self._search
 
 
 def errs(body: Body, true: Body) -> tuple[float, float, float, float]:

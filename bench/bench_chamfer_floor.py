@@ -20,9 +20,9 @@ from bench_tracking import clip_path  # the shared clips, or the package's copie
 
 from tracker.body import Body
 from tracker.evidence.builder import EvidenceBuilder, EvidenceOptions
+from tracker.fit.solver import FrameSolver
 from tracker.io.qcsv import read_q_csv
 from tracker.io.take import open_take
-from tracker.solver import FrameSolver
 from tracker.synth.clip import synthesise_take
 
 

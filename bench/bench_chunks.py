@@ -3,7 +3,7 @@
 A 700-frame synthetic walk (the shipped clip forward, then backward, and so on, so the subject
 stays inside the cameras' ring; 4 cameras 320x240, masks) is tracked in
 the same run: sequentially (``track_take`` with ``tracker track``'s defaults, from truth.trc's
-first frame), then by ``tracker.chunks.track_chunked`` on a LocalCluster of one worker per core
+first frame), then by ``tracker.pipeline.chunks.track_chunked`` on a LocalCluster of one worker per core
 (chunks of ``--chunk`` frames, ``--overlap`` frames of overlap, each chunk from truth.trc's
 frame at its start; cluster start-up included). Printed: both MPJPEs against the truth and their
 difference, the per-frame distance between the two runs' keypoints, every seam (frame, mean and
@@ -23,12 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-from tracker.batch import connect
-from tracker.chunks import track_chunked
-from tracker.evaluation import evaluate_run
 from tracker.io.results import read_results
 from tracker.io.trc import Trc, read_trc
-from tracker.run import track_take
+from tracker.pipeline.batch import connect
+from tracker.pipeline.chunks import track_chunked
+from tracker.pipeline.evaluation import evaluate_run
+from tracker.pipeline.track_take import track_take
 from tracker.synth.clip import shipped_clip, synthesise_take
 
 

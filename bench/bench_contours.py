@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from tracker.body import Body
-from tracker.camera import Rig
+from tracker.camera.rig import Rig
 from tracker.contours import extremal_contours
 
 FIRST_CALL = """

@@ -44,11 +44,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_real_video import cached_detections, demo_take, reference  # noqa: E402
 
 from tracker.body import Body  # noqa: E402
-from tracker.camera import Rig  # noqa: E402
+from tracker.body.keypoint_names import DETECTOR_NAMES  # noqa: E402
+from tracker.camera.rig import Rig  # noqa: E402
 from tracker.io.qcsv import read_q_csv  # noqa: E402
 from tracker.io.take import open_take  # noqa: E402
-from tracker.run import RunOptions, track_take  # noqa: E402
-from tracker.segmenter import DETECTOR_NAMES  # noqa: E402
+from tracker.pipeline.track_take import RunOptions, track_take  # noqa: E402
 
 MIN_CONFIDENCE = 0.5
 

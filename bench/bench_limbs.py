@@ -31,12 +31,12 @@ from bench_tracking import clip_path  # the shared clips, or the package's copie
 
 from tracker.body import Body
 from tracker.evidence.builder import EvidenceBuilder
+from tracker.fit.limbs import LIMB_JOINTS, LimbSearchOptions, SilhouetteModel, search_limbs
+from tracker.fit.solver import FrameSolver
 from tracker.io.qcsv import read_q_csv
 from tracker.io.take import open_take
-from tracker.limbs import LIMB_JOINTS, LimbSearchOptions, SilhouetteModel, search_limbs
-from tracker.solver import FrameSolver
 from tracker.synth.clip import synthesise_take
-from tracker.tracking import Tracker
+from tracker.track.tracker import Tracker
 
 LOST = {
     "left_arm": (0.3, 0.0, 0.0, 2.2),

@@ -3,7 +3,7 @@
 Reads the tracking runs that ``bench/bench_tracking.py`` leaves in ``--work`` (per clip: the full
 tracker, and the variants without the lost-limb search, which lose limbs), and for every
 ``--every``-th frame measures, at the run's output pose and with the evidence the tracker would
-build around it: the silhouette disagreement (``tracker.limbs``, fraction of the observed area)
+build around it: the silhouette disagreement (``tracker.fit.limbs``, fraction of the observed area)
 and ``Tracker.unexplained``, against the frame's MPJPE. Prints, for thresholds of each, the
 fraction of lost frames (> 30 mm) caught and of good frames (< 15 mm) flagged.
 
@@ -18,14 +18,14 @@ from pathlib import Path
 import numpy as np
 
 from tracker.body import Body
-from tracker.evaluation import evaluate_run
 from tracker.evidence.builder import EvidenceBuilder
+from tracker.fit.limbs import LimbSearchOptions, silhouette_model
 from tracker.io.qcsv import read_q_csv
 from tracker.io.results import read_results
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
-from tracker.limbs import LimbSearchOptions, silhouette_model
-from tracker.tracking import Tracker
+from tracker.pipeline.evaluation import evaluate_run
+from tracker.track.tracker import Tracker
 
 VARIANTS = ("sliding", "no_limb_search", "paper_map_no_limb_search")
 

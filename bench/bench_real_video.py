@@ -4,7 +4,7 @@ What it measures (no ground truth exists for this take):
 - the tracker from videos + calibration only (automatic start, segmenter silhouettes), with the
   keypoint term (default), without it (chamfer only) and alone (keypoints only);
 - per frame, an independent reference: every view's people detected on the whole image and the
-  subject triangulated robustly (``tracker.triangulation``), followed from frame to frame by
+  subject triangulated robustly (``tracker.camera.triangulation``), followed from frame to frame by
   proximity: the "keypoints alone" pipeline a Pose2Sim user runs. Its chosen detections are the
   views "where the detector is on him";
 - on him: the model's pelvis within 0.25 m of the reference's (fraction of frames);
@@ -35,16 +35,17 @@ from pathlib import Path
 import numpy as np
 
 from tracker.body import Body
-from tracker.camera import Rig
+from tracker.body.keypoint_names import DETECTOR_NAMES
+from tracker.camera.rig import Rig
+from tracker.camera.triangulation import Candidate, triangulate_person
 from tracker.errors import TrackingError
 from tracker.evidence.builder import EvidenceOptions
+from tracker.evidence.segmenter import MediaPipeSegmenter
+from tracker.fit.solver import SolverOptions
 from tracker.io.qcsv import read_q_csv
 from tracker.io.take import open_take
-from tracker.run import RunOptions, track_take
-from tracker.segmenter import DETECTOR_NAMES, MediaPipeSegmenter
-from tracker.solver import SolverOptions
-from tracker.tracking import TrackerOptions
-from tracker.triangulation import Candidate, triangulate_person
+from tracker.pipeline.track_take import RunOptions, track_take
+from tracker.track.tracker import TrackerOptions
 
 DEMO = "Pose2Sim/Demo_MultiPerson"
 

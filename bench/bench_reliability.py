@@ -34,16 +34,17 @@ import cv2
 import numpy as np
 
 from tracker.body import Body
-from tracker.camera import Camera, Rig
-from tracker.evaluation import evaluate_run
+from tracker.camera import Camera
+from tracker.camera.rig import Rig
 from tracker.evidence import EvidenceBuilder
 from tracker.io.qcsv import read_q_csv
-from tracker.io.results import read_results
+from tracker.io.results import FAILURE_FLAGS, read_results
 from tracker.io.take import open_take
 from tracker.io.trc import Trc, read_trc
-from tracker.run import RunOptions, track_take
+from tracker.pipeline.evaluation import evaluate_run
+from tracker.pipeline.track_take import RunOptions, track_take
 from tracker.synth.clip import synthesise_take
-from tracker.tracking import FAILURE_FLAGS, FrameRecord, Tracker, TrackerOptions, capture_counts
+from tracker.track.tracker import FrameRecord, Tracker, TrackerOptions, capture_counts
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "motions"
 LOCAL = Path(__file__).resolve().parents[1] / "tracker" / "data"

@@ -23,8 +23,8 @@ import cv2
 import numpy as np
 
 from tracker.body import Body
-from tracker.camera import Rig
-from tracker.cone import ray_cone_hits
+from tracker.body.cone import ray_cone_hits
+from tracker.camera.rig import Rig
 from tracker.synth import PosedCones, Scene, SynthOptions, render_cones, write_synthetic_take
 
 WIDTH, HEIGHT = 640, 480

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from bench_tracking import clip_path, stages_in_memory
 
-from tracker.solver import SolverOptions
+from tracker.fit.solver import SolverOptions
 from tracker.synth.clip import synthesise_take
 
 

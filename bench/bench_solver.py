@@ -24,9 +24,9 @@ import numpy as np
 
 from tracker.body import Body
 from tracker.evidence.builder import EvidenceBuilder
+from tracker.fit.solver import FrameSolver
 from tracker.io.qcsv import read_q_csv
 from tracker.io.take import open_take
-from tracker.solver import FrameSolver
 from tracker.synth.clip import shipped_clip, synthesise_take
 
 

@@ -34,17 +34,17 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_tracking import clip_path  # noqa: E402
 
-from tracker import segmenter  # noqa: E402
 from tracker.body import Body  # noqa: E402
-from tracker.camera import Rig  # noqa: E402
+from tracker.camera.rig import Rig  # noqa: E402
 from tracker.errors import TrackerError  # noqa: E402
+from tracker.evidence import segmenter  # noqa: E402
+from tracker.fit.solver import SolverOptions  # noqa: E402
 from tracker.ik import fit_sequence  # noqa: E402
 from tracker.io.qcsv import read_q_csv  # noqa: E402
 from tracker.io.trc import read_trc, write_trc  # noqa: E402
-from tracker.run import RunOptions, track_take  # noqa: E402
-from tracker.solver import SolverOptions  # noqa: E402
+from tracker.pipeline.track_take import RunOptions, track_take  # noqa: E402
 from tracker.synth import SynthOptions, write_synthetic_take  # noqa: E402
-from tracker.tracking import TrackerOptions  # noqa: E402
+from tracker.track.tracker import TrackerOptions  # noqa: E402
 
 LIMBS = ("RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist",
          "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle")  # fmt: skip

@@ -18,7 +18,7 @@ under the same limit (threadpoolctl, of the dev extra): scipy's ratio moves seve
 same frames in memory), the median per-frame time of each stage: evidence, contours (every
 ``extremal_contours`` call of the fit), the rest of the fit (sampling, normal equations, steps)
 and the lost-limb search (per call). ``--look-ahead both`` runs each clip, in the same run,
-with frame i + 1's evidence built beside frame i's fit (``tracker.evidence.ahead``, the default
+with frame i + 1's evidence built beside frame i's fit (``tracker.evidence.lookahead``, the default
 path: ``on``), by the frame loop when its frame asks (``off``: the same results) and, with
 ``--stages``, with regions around the one-frame prediction alone (``one-frame``).
 """
@@ -38,17 +38,17 @@ import pinocchio as pin
 
 from tracker.body import Body
 from tracker.contours import extremal_contours
-from tracker.evaluation import evaluate_run
-from tracker.evidence.ahead import EvidenceAhead, ahead_evidence_fn
 from tracker.evidence.builder import EvidenceBuilder, EvidenceOptions
+from tracker.evidence.lookahead import EvidenceAhead, ahead_evidence_fn
+from tracker.fit.solver import FrameSolver, SolverOptions
 from tracker.io.qcsv import read_q_csv
 from tracker.io.results import read_results
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
-from tracker.run import RunOptions, track_take
-from tracker.solver import FrameSolver, SolverOptions
+from tracker.pipeline.evaluation import evaluate_run
+from tracker.pipeline.track_take import RunOptions, track_take
 from tracker.synth.clip import synthesise_take
-from tracker.tracking import TrackerOptions
+from tracker.track.tracker import TrackerOptions
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "motions"
 LOCAL = Path(__file__).resolve().parents[1] / "tracker" / "data"
@@ -113,9 +113,9 @@ def track_in_memory(
     """fps of the tracker on frames already decoded in memory (as from a live camera driver):
     evidence (silhouettes, edges, chamfer maps) + fit, without PNG decoding (nor, at a reduced
     image scale, the resizing, which a camera driver's binning would do); ``look_ahead``: frame
-    i + 1's evidence built beside frame i's fit (``tracker.evidence.ahead``)."""
+    i + 1's evidence built beside frame i's fit (``tracker.evidence.lookahead``)."""
     from tracker.ik import initial_pose_from_trc
-    from tracker.tracking import Tracker
+    from tracker.track.tracker import Tracker
 
     opened = open_take(take, image_scale)
     rig, tf = opened.rig, opened.frames
@@ -129,7 +129,7 @@ def track_in_memory(
     else:
         evidence_fn = lambda i, boxes: builder.frame(frames[i], boxes, skip_unboxed=True)  # noqa: E731
     t0 = time.perf_counter()
-    outcomes = tracker.run(range(len(frames)), evidence_fn)
+    outcomes = tracker.pipeline.track_take(range(len(frames)), evidence_fn)
     wall = time.perf_counter() - t0
     if ahead is not None:
         ahead.close()
@@ -155,17 +155,17 @@ def stages_in_memory(
     wrapping them (the wrappers cost ~1 us a call). ``length``: frames tracked, the take played
     forward and backward as often as needed (default: once through); ``on_frame(i)`` is called
     after each; ``look_ahead``: frame i + 1's evidence built beside frame i's fit
-    (``tracker.evidence.ahead``; "evidence" is then the wait for it plus any rebuild);
+    (``tracker.evidence.lookahead``; "evidence" is then the wait for it plus any rebuild);
     ``evidence``: the evidence settings (default ``EvidenceOptions()``). Also returns the
     MPJPE (mm) of the model's keypoints against the true body's at the true pose, when the
     take is played once through."""
-    import tracker.solver
-    import tracker.tracking
+    import tracker.fit.solver
+    import tracker.track.tracker
     from tracker.ik import initial_pose_from_trc
-    from tracker.tracking import Tracker
+    from tracker.track.tracker import Tracker
 
     clock = {"contours": 0.0, "search": 0.0, "searches": []}
-    contours, search = tracker.solver.extremal_contours, tracker.tracking.search_limbs
+    contours, search = tracker.fit.solver.extremal_contours, tracker.track.tracker.search_limbs
 
     def timed_contours(*a, **kw):
         t0 = time.perf_counter()
@@ -196,7 +196,7 @@ def stages_in_memory(
     if look_ahead != "one-frame":
         # the process starts before the clock; "serial": the same evidence built when its frame asks
         ahead = EvidenceAhead(builder, process=look_ahead == "process", threaded=look_ahead is True)
-    tracker.solver.extremal_contours, tracker.tracking.search_limbs = timed_contours, timed_search
+    tracker.fit.solver.extremal_contours, tracker.track.tracker.search_limbs = timed_contours, timed_search
     saved = os.environ.get("TRACKER_CONTOURS")
     os.environ["TRACKER_CONTOURS"] = backend  # every contour call of the tracker, not only the fit's
     try:
@@ -219,7 +219,7 @@ def stages_in_memory(
             os.environ.pop("TRACKER_CONTOURS")
         else:
             os.environ["TRACKER_CONTOURS"] = saved
-        tracker.solver.extremal_contours, tracker.tracking.search_limbs = contours, search
+        tracker.fit.solver.extremal_contours, tracker.track.tracker.search_limbs = contours, search
         if ahead is not None:
             ahead.close()
         builder.close()
@@ -318,7 +318,7 @@ def main() -> None:
     parser.add_argument("--scipy-only", action="store_true",
                         help="only the scipy comparison, on the takes already in --out (made if missing)")  # fmt: skip
     parser.add_argument("--look-ahead", choices=("on", "off", "one-frame", "both", "process", "all"), default="on",
-                        help="who builds frame i + 1's evidence (tracker.evidence.ahead): on (the default path): a "
+                        help="who builds frame i + 1's evidence (tracker.evidence.lookahead): on (the default path): a "
                              "thread beside frame i's fit; off: the frame loop when the frame asks (the same "
                              "results); one-frame (--stages): regions around the one-frame prediction alone "
                              "(EvidenceBuilder.frame as the loop's callback, session 6's default); both: "

@@ -19,7 +19,7 @@ from tracker.ik import initial_pose_from_trc
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
 from tracker.synth.clip import shipped_clip, synthesise_take
-from tracker.tracking import Tracker
+from tracker.track.tracker import Tracker
 
 
 def main() -> None:

@@ -41,7 +41,7 @@ def read_stl(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def main(urdf: Path) -> None:
-    from tracker.urdf import read_urdf
+    from tracker.body.urdf import read_urdf
 
     desc = read_urdf(urdf)
     out = urdf.parent / "meshes"

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from tracker.body import Body
-from tracker.camera import Camera, Rig
+from tracker.camera import Camera
+from tracker.camera.rig import Rig
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""tracker batch: take discovery, a shared session calibration, and Dask runs (tracker.batch)."""
+"""tracker batch: take discovery, a shared session calibration, and Dask runs (tracker.pipeline.batch)."""
 
 from __future__ import annotations
 
@@ -8,18 +8,18 @@ from pathlib import Path
 
 import pytest
 
-from tracker.batch import (
+from tracker.cli import main
+from tracker.errors import FormatError, TrackerError
+from tracker.io.take import calibration_path
+from tracker.pipeline.batch import (
     BATCH_FIELDS,
     TakeJob,
     _check_cluster,
     find_takes,
     read_batch_csv,
-    result_state,
     run_batch,
 )
-from tracker.cli import main
-from tracker.errors import FormatError, TrackerError
-from tracker.io.take import calibration_path
+from tracker.pipeline.worker import result_state
 
 needs_dask = pytest.mark.skipif(
     find_spec("distributed") is None, reason='dask[distributed] is not installed (pip install -e ".[batch]")'
@@ -181,7 +181,7 @@ def test_long_takes_go_to_different_workers_whatever_their_order(tmp_path, monke
 
     from distributed import Client, LocalCluster, get_worker
 
-    import tracker.batch as batch
+    import tracker.pipeline.batch as batch
 
     for name in ("a_long", "b_short", "c_long", "d_short"):
         (tmp_path / "root" / name / "images").mkdir(parents=True)

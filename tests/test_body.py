@@ -7,8 +7,8 @@ import pinocchio as pin
 import pytest
 
 from tracker.body import KEYPOINT_NAMES
+from tracker.body.numdiff import fd_jacobian, relative_error
 from tracker.errors import ModelError
-from tracker.numdiff import fd_jacobian, relative_error
 
 
 def test_default_body_has_the_papers_sizes(body):

@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from tracker.body import Body
-from tracker.calibrate import CalibrationOptions, choose_frames
-from tracker.calibrate_take import calibrate_take
-from tracker.camera import Rig
+from tracker.camera.rig import Rig
 from tracker.cli import main
 from tracker.errors import OptionError
+from tracker.fit.shape_fit import CalibrationOptions, choose_frames
 from tracker.ik.subject import fit_sequence
 from tracker.io.qcsv import read_q_csv
 from tracker.io.trc import Trc, read_trc
-from tracker.run import RunOptions, calibration_start, track_take
+from tracker.pipeline.calibrate_take import calibrate_take
+from tracker.pipeline.track_take import RunOptions, calibration_start, track_take
 from tracker.synth.clip import shipped_clip
 from tracker.synth.scene import SynthOptions
 from tracker.synth.subject import changed_body, shape_errors
@@ -162,9 +162,9 @@ def test_short_track_runs_as_the_segmenter_run_does(take):
     """The short track that picks the calibration frames has the run's relaxed checks for the
     segmenter and gives it the predicted keypoints (its check that the person is the subject):
     without them the Pose2Sim demo's short track left the subject (docs/results.md)."""
-    from tracker import calibrate_take as ct
-    from tracker.segmenter import DETECTOR_NAMES
-    from tracker.segmenter_loop import SEGMENTER_UNEXPLAINED_MAX
+    from tracker.body.keypoint_names import DETECTOR_NAMES
+    from tracker.pipeline import calibrate_take as ct
+    from tracker.track.segmenter_loop import SEGMENTER_UNEXPLAINED_MAX
 
     folder, true, _ = take
     _, qs, _ = read_q_csv(folder / "truth_q.csv")
@@ -186,7 +186,7 @@ def test_short_track_runs_as_the_segmenter_run_does(take):
 def test_a_diverged_or_disagreeing_frame_is_not_a_calibration_start():
     from types import SimpleNamespace
 
-    from tracker.calibrate_take import MAX_CANDIDATE_DISAGREEMENT, _usable
+    from tracker.pipeline.calibrate_take import MAX_CANDIDATE_DISAGREEMENT, _usable
 
     def outcome(flags=(), dis=0.1, fit=True):
         return SimpleNamespace(flags=flags, disagreement=dis, fit=object() if fit else None)
@@ -200,7 +200,7 @@ def test_a_diverged_or_disagreeing_frame_is_not_a_calibration_start():
 def test_the_automatic_start_poses_replace_the_short_track(take, tmp_path, monkeypatch):
     """Without a TRC, the automatic start's frames (their configurations fitted to the
     triangulated keypoints) are the candidates: no short track runs."""
-    from tracker import calibrate_take as ct
+    from tracker.pipeline import calibrate_take as ct
 
     folder, _, body = take  # the start: the body before its shape was changed
     _, qs, _ = read_q_csv(folder / "truth_q.csv")

@@ -6,7 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from tracker.camera import Camera, Rig
+from tracker.camera import Camera
+from tracker.camera.rig import Rig
 from tracker.errors import CalibrationError
 
 

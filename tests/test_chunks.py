@@ -1,4 +1,4 @@
-"""Long takes in chunks (tracker.chunks): planning, chunk takes, stitching, and batch --chunk."""
+"""Long takes in chunks (tracker.pipeline.chunks): planning, chunk takes, stitching, and batch --chunk."""
 
 from __future__ import annotations
 
@@ -9,15 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tracker.chunks import chunk_take, plan_chunks, track_chunked
 from tracker.cli import main
 from tracker.errors import OptionError
-from tracker.evaluation import LOST_MM, evaluate_run
 from tracker.io.qcsv import read_q_csv
 from tracker.io.results import read_results
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
-from tracker.run import track_take
+from tracker.pipeline.chunks import chunk_take, plan_chunks, track_chunked
+from tracker.pipeline.evaluation import LOST_MM, evaluate_run
+from tracker.pipeline.track_take import track_take
 
 FRAMES = 30
 CHUNK, OVERLAP = 12, 5  # spans (0, 17), (12, 30): one seam in frames 12-16
@@ -97,7 +97,7 @@ def test_batch_chunk_stitches_a_long_take_and_a_rerun_skips_it(long_take, tmp_pa
     out = tmp_path / "out"
     args = ["batch", str(root), "--out", str(out), "--chunk", str(CHUNK), "--overlap", str(OVERLAP)]
     assert main([*args, "--n-workers", "2", "--quiet"]) == 0
-    from tracker.batch import read_batch_csv
+    from tracker.pipeline.batch import read_batch_csv
 
     (row,) = read_batch_csv(out / "batch.csv")
     assert (row["status"], row["run"], row["frames"]) == ("done", "tracked in 2 chunks", str(FRAMES))
@@ -108,7 +108,7 @@ def test_batch_chunk_stitches_a_long_take_and_a_rerun_skips_it(long_take, tmp_pa
 
 
 def test_automatic_start_chunks_wait_for_chunk_0s_body(long_take, tmp_path, monkeypatch):
-    import tracker.chunks as chunks
+    import tracker.pipeline.chunks as chunks
 
     calls = []
     monkeypatch.setattr(chunks, "track_chunk", lambda *a, **k: calls.append((a[2], k.get("body_urdf"))))
@@ -123,9 +123,9 @@ def test_automatic_start_chunks_wait_for_chunk_0s_body(long_take, tmp_path, monk
 
 
 def test_later_chunks_neither_scale_nor_calibrate_chunk_0s_body(long_take, tmp_path, monkeypatch):
-    import tracker.run as run
+    import tracker.pipeline.track_take as run
     from tracker.body import Body
-    from tracker.chunks import track_chunk
+    from tracker.pipeline.chunks import track_chunk
 
     urdf = tmp_path / "chunk0_body.urdf"
     urdf.write_text(Body.from_urdf().description.xml)

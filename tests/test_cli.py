@@ -28,9 +28,9 @@ def test_demo_synthesises_tracks_and_evaluates(tmp_path, capsys):
 def test_track_without_an_initial_pose_or_segmenter_is_a_one_line_error(tmp_path, capsys, monkeypatch):
     """No --init: the automatic start needs the segmenter; without the extra, one line saying
     both ways out."""
-    from tracker import segmenter
     from tracker.body import Body
-    from tracker.camera import Rig
+    from tracker.camera.rig import Rig
+    from tracker.evidence import segmenter
     from tracker.synth import write_synthetic_take
 
     body = Body.from_urdf()
@@ -77,7 +77,8 @@ def test_export_writes_bvh_and_mot_from_a_result(tmp_path, capsys):
 
 
 def test_track_options_switch_off_the_limb_search_and_the_signed_map():
-    from tracker.cli import _run_options, build_parser
+    from tracker.cli.commands import _run_options
+    from tracker.cli.parser import build_parser
 
     args = build_parser().parse_args(["track", "take", "--init", "i.trc", "--out", "r"])
     default = _run_options(args)
@@ -94,7 +95,8 @@ def test_track_fast_distances_and_look_ahead_in_a_process_run_and_are_recorded(t
     take tracked end to end with both, recorded in run.json; the parser's defaults: exact distances, look-ahead auto."""
     import json
 
-    from tracker.cli import _run_options, build_parser
+    from tracker.cli.commands import _run_options
+    from tracker.cli.parser import build_parser
     from tracker.synth.clip import synthesise_take
 
     args = build_parser().parse_args(["track", "take", "--init", "i.trc", "--out", "r"])

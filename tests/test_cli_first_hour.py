@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tracker.cli import build_parser, main
+from tracker.cli import main
+from tracker.cli.parser import build_parser
 from tracker.io.trc import read_trc, write_trc
 from tracker.synth.clip import shipped_clip, synthesise_take
 
@@ -121,7 +122,7 @@ def test_demo_and_track_refuse_a_single_camera(clean_take, tmp_path, capsys):
     assert main(["demo", "--cameras", "1", "--out", str(tmp_path / "d")]) == 2
     assert "--cameras must be an integer >= 2" in _one_error_line(capsys.readouterr().err, "demo")
     take = shutil.copytree(clean_take, tmp_path / "take")
-    from tracker.camera import Rig
+    from tracker.camera.rig import Rig
 
     Rig(Rig.load(take / "calibration.toml").cameras[:1]).save(take / "calibration.toml")
     for name in ("cam1", "cam2", "cam3"):  # no frames of cameras the calibration lacks
@@ -135,8 +136,8 @@ def test_demo_and_track_refuse_a_single_camera(clean_take, tmp_path, capsys):
 # 4 ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("command", ["track", "demo"])
 def test_cli_defaults_are_the_option_classes_defaults(command):
-    from tracker.cli import _run_options
-    from tracker.run import RunOptions
+    from tracker.cli.commands import _run_options
+    from tracker.pipeline.track_take import RunOptions
 
     argv = ["track", "take", "--init", "x.trc", "--out", "r"] if command == "track" else ["demo"]
     options = _run_options(build_parser().parse_args(argv))

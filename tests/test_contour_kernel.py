@@ -1,13 +1,14 @@
-"""The compiled contour pass (tracker.contour_kernel) against the NumPy reference."""
+"""The compiled contour pass (tracker.contours.kernel) against the NumPy reference."""
 
 import numpy as np
 import pytest
 from conftest import random_rig
 
-from tracker.camera import Camera, Rig
-from tracker.cone import ray_cone_hits
-from tracker.contour_kernel import ray_cone_hits_compiled
+from tracker.body.cone import ray_cone_hits
+from tracker.camera import Camera
+from tracker.camera.rig import Rig
 from tracker.contours import extremal_contours
+from tracker.contours.kernel import ray_cone_hits_compiled
 from tracker.errors import OptionError
 
 FIELDS = ("points", "points_world", "normals", "local_jacobian")

@@ -7,11 +7,12 @@ import pytest
 from conftest import random_rig
 
 from tracker.body import Body
-from tracker.camera import Camera, Rig
-from tracker.cone import ray_cone_hits
+from tracker.body.cone import ray_cone_hits
+from tracker.body.numdiff import fd_jacobian, relative_error
+from tracker.camera import Camera
+from tracker.camera.rig import Rig
 from tracker.contours import extremal_contours
-from tracker.contours_ad import contour_point_jacobian
-from tracker.numdiff import fd_jacobian, relative_error
+from tracker.contours.autodiff import contour_point_jacobian
 
 
 def hits_cone(body, cone_index, q, camera, pixels):

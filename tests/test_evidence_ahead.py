@@ -1,4 +1,4 @@
-"""The next frame's evidence built beside the current fit (``tracker.evidence.ahead``): the same
+"""The next frame's evidence built beside the current fit (``tracker.evidence.lookahead``): the same
 computation serial, threaded and across --resume, and the look-ahead used only where it holds
 the loop's box."""
 
@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from tracker.body import Body
-from tracker.evidence.ahead import EvidenceAhead, grow_box, holds
 from tracker.evidence.builder import EvidenceBuilder, EvidenceOptions
+from tracker.evidence.lookahead import EvidenceAhead, grow_box, holds
 from tracker.io.take import open_take
-from tracker.run import RunOptions, track_take
+from tracker.pipeline.track_take import RunOptions, track_take
 from tracker.synth.clip import synthesise_take
-from tracker.tracking import Tracker
+from tracker.track.tracker import Tracker
 
 FRAMES = 8
 
@@ -70,7 +70,7 @@ def test_look_ahead_evidence_gives_the_same_q_csv_serial_threaded_off_and_resume
 
 
 def test_look_ahead_in_a_process_gives_the_same_q_csv_as_in_a_thread_and_resumed(walk_take, tmp_path):
-    """tracker.evidence.process: the same evidence built in another interpreter (its arrays
+    """tracker.evidence.server: the same evidence built in another interpreter (its arrays
     through shared memory), so the same q.csv, also across --resume and with the 5x5 mask."""
     threaded = _run(walk_take, tmp_path / "threaded", workers=2)
     assert _run(walk_take, tmp_path / "process", workers=2, look_ahead=False, process=True) == threaded
@@ -126,7 +126,7 @@ def test_look_ahead_regions_track_like_one_frame_regions(walk_take, tmp_path):
         images = [opened.frames.read(i) for i in range(FRAMES)]
         body, q0 = initial_pose_from_trc(Body.from_urdf(), walk_take / "init.trc")
         tracker = Tracker(body, opened.rig, q0, options)
-        outcomes = tracker.run(
+        outcomes = tracker.pipeline.track_take(
             range(FRAMES), lambda i, boxes: builder.frame(images[i], boxes, skip_unboxed=True)
         )
         builder.close()
@@ -138,7 +138,7 @@ def test_look_ahead_regions_track_like_one_frame_regions(walk_take, tmp_path):
     with open_take(walk_take) as opened:
         builder = EvidenceBuilder.from_take(opened.frames, NARROW, use_masks=False)
         tracker = Tracker(body, opened.rig, q0, options)
-        outcomes = tracker.run(
+        outcomes = tracker.pipeline.track_take(
             range(FRAMES), lambda i, boxes: builder.frame(images[i], boxes, skip_unboxed=True)
         )
         builder.close()

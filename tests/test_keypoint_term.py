@@ -4,9 +4,10 @@ import numpy as np
 import pinocchio as pin
 from conftest import random_rig
 
-from tracker.keypoint_term import Keypoints2D, KeypointTerm
-from tracker.numdiff import fd_jacobian
-from tracker.segmenter import DETECTOR_NAMES, SWAP
+from tracker.body.keypoint_names import DETECTOR_NAMES, SWAP
+from tracker.body.numdiff import fd_jacobian
+from tracker.evidence.keypoints2d import Keypoints2D
+from tracker.fit.keypoint_term import KeypointTerm
 
 
 def _detections(body, rig, q, rng, noise=2.0):

@@ -6,11 +6,12 @@ import pytest
 from conftest import random_rig
 
 from tracker.body import Body
+from tracker.body.keypoint_names import DETECTOR_NAMES
+from tracker.body.numdiff import fd_jacobian
 from tracker.errors import ModelError
-from tracker.keypoint_term import Keypoints2D, KeypointTerm
-from tracker.landmarks import MAX_OFFSET_M, place_landmarks
-from tracker.numdiff import fd_jacobian
-from tracker.segmenter import DETECTOR_NAMES
+from tracker.evidence.keypoints2d import Keypoints2D
+from tracker.fit.keypoint_term import KeypointTerm
+from tracker.track.landmarks import MAX_OFFSET_M, place_landmarks
 
 #: Offsets like the real take's (metres, in each keypoint's frame).
 OFFSETS = {
@@ -114,7 +115,7 @@ def test_placed_landmarks_explain_targets_that_the_joint_centres_miss(body):
     truth = body.with_landmarks(OFFSETS)
     qs = _poses(body, rng)
     targets = _targets(truth, qs)
-    from tracker.autostart import robust_fit
+    from tracker.track.autostart import robust_fit
 
     q_first = robust_fit(body, targets[0]).q
     placed, fitted = place_landmarks(body, targets, q_first)
@@ -143,7 +144,7 @@ def test_landmarks_of_joint_centre_targets_stay_at_the_joints(body):
     rng = np.random.default_rng(5)
     qs = _poses(body, rng)
     targets = _targets(body, qs)  # no offsets: the targets are the joint centres
-    from tracker.autostart import robust_fit
+    from tracker.track.autostart import robust_fit
 
     placed, _ = place_landmarks(body, targets, robust_fit(body, targets[0]).q)
     assert np.linalg.norm(placed.landmark_offsets, axis=1).max() < 0.003

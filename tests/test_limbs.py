@@ -7,10 +7,10 @@ import cv2
 import numpy as np
 import pytest
 
-from tracker.camera import Rig
+from tracker.camera.rig import Rig
+from tracker.contours.silhouette_kernel import FILL_PAD
 from tracker.evidence import EvidenceOptions, build_evidence
-from tracker.limb_kernel import FILL_PAD
-from tracker.limbs import (
+from tracker.fit.limbs import (
     LIMB_JOINTS,
     LimbSearchOptions,
     SilhouetteModel,
@@ -18,7 +18,7 @@ from tracker.limbs import (
     search_limbs,
     silhouette_model,
 )
-from tracker.solver import FrameSolver
+from tracker.fit.solver import FrameSolver
 from tracker.synth.render import render
 
 
@@ -164,7 +164,7 @@ def test_the_clavicle_stage_is_searched_only_with_a_grid(body, rig4):
     With the grid (``girdle_grid=3``), the best moved clavicle is searched beside them (one upper
     candidate more: 7 x 7 samples). Settings below their minimum are refused."""
     from tracker.errors import OptionError
-    from tracker.limbs import LIMB_GIRDLE, limb_candidates
+    from tracker.fit.limbs import LIMB_GIRDLE, limb_candidates
 
     q = posed(body, shoulder_l_abduction=1.0, clavicle_l_elevation=0.4)
     model = SilhouetteModel(body, rig4, views(body, q, rig4))
@@ -240,7 +240,7 @@ def test_the_tracker_refinds_a_lost_arm_and_says_so(body, rig4):
     """Tracker.step on evidence of a raised arm from a previous pose with the arm down: the
     frame is tracked (arm found, wrist within 6 cm), noted refound:left_arm, not failed, and
     its silhouette disagreement is reported."""
-    from tracker.tracking import Tracker
+    from tracker.track.tracker import Tracker
 
     truth = posed(body, shoulder_l_abduction=1.4, shoulder_l_flexion=0.3, elbow_l_flexion=0.6)
     evidence = {ev.camera: ev for ev in views(body, truth, rig4)}
@@ -277,7 +277,7 @@ def test_unexplained_fraction_matches_exact_distances_to_the_generators(body, ri
 
     from tracker.contours import extremal_contours
     from tracker.evidence.chamfer import silhouette_boundary
-    from tracker.tracking import Tracker
+    from tracker.track.tracker import Tracker
 
     truth = posed(body, shoulder_l_abduction=1.4, elbow_l_flexion=0.3)
     evidence = views(body, truth, rig4)

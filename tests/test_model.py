@@ -13,8 +13,8 @@ import pinocchio as pin
 import pytest
 
 from tracker.body import Body, default_urdf_path
+from tracker.body.urdf import _rpy_matrix, read_urdf
 from tracker.errors import ModelError
-from tracker.urdf import _rpy_matrix, read_urdf
 
 ROOT = Path(__file__).resolve().parent.parent
 _spec = importlib.util.spec_from_file_location("make_meshes", ROOT / "model" / "make_meshes.py")

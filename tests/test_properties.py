@@ -15,11 +15,12 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from tracker.body import Body
-from tracker.camera import Camera, Rig
-from tracker.cone import ray_cone_hits
+from tracker.body.cone import ray_cone_hits
+from tracker.body.numdiff import fd_jacobian, relative_error
+from tracker.camera import Camera
+from tracker.camera.rig import Rig
 from tracker.contours import extremal_contours
 from tracker.errors import CalibrationError
-from tracker.numdiff import fd_jacobian, relative_error
 
 PROFILE = dict(
     deadline=None,

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tracker.camera import Rig
+from tracker.camera.rig import Rig
 from tracker.errors import CalibrationError
 
 DATA = Path(__file__).parent / "data"

@@ -9,15 +9,15 @@ import warnings
 import numpy as np
 import pytest
 
-from tracker import segmenter
 from tracker.body import Body
-from tracker.camera import Rig
+from tracker.camera.rig import Rig
 from tracker.errors import TrackingError
+from tracker.evidence import segmenter
 from tracker.evidence.roi import Roi
 from tracker.evidence.segmented import keep_overlapping
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
-from tracker.run import RunOptions, silhouette_source, track_take
+from tracker.pipeline.track_take import RunOptions, silhouette_source, track_take
 from tracker.synth.scene import SynthOptions
 from tracker.synth.writer import write_synthetic_take
 

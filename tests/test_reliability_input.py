@@ -213,7 +213,7 @@ def test_a_urdf_joint_without_limits_names_the_joint(take, capsys, tmp_path):
 
 
 def test_a_camera_folder_not_in_the_calibration_is_ignored_with_a_warning(take):
-    from tracker.camera import Rig
+    from tracker.camera.rig import Rig
     from tracker.io.frames import TakeFrames
 
     shutil.copytree(take / "images" / "cam3", take / "images" / "spare")

@@ -15,7 +15,7 @@ import pytest
 from scipy import ndimage
 
 from tracker.evidence.chamfer import distance_to
-from tracker.run import RunOptions, track_take
+from tracker.pipeline.track_take import RunOptions, track_take
 from tracker.synth.clip import synthesise_take
 
 #: Frames of the tracked take: the last-digit differences used to appear after 10-20 frames.

@@ -1,4 +1,4 @@
-"""The fit's residuals of all views in one compiled call (``tracker.residual_kernel``) against
+"""The fit's residuals of all views in one compiled call (``tracker.fit.residual_kernel``) against
 the view-by-view NumPy path: the same values to the bit, and so the same fits."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import pytest
 
 from tracker.body import Body
 from tracker.evidence.builder import Evidence, EvidenceBuilder
+from tracker.fit.residual_kernel import ViewMaps
+from tracker.fit.solver import FrameSolver, SolverOptions
 from tracker.ik import initial_pose_from_trc
 from tracker.io.take import open_take
-from tracker.residual_kernel import ViewMaps
-from tracker.solver import FrameSolver, SolverOptions
 from tracker.synth.clip import synthesise_take
 
 

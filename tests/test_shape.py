@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from tracker.body import Body
-from tracker.camera import Rig
+from tracker.body.shape import ShapeSpace
+from tracker.camera.rig import Rig
 from tracker.contours import extremal_contours
 from tracker.errors import ModelError
-from tracker.shape import ShapeSpace
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,7 @@
 import numpy as np
 
 from tracker.body import Body
-from tracker.camera import Rig
+from tracker.camera.rig import Rig
 from tracker.synth.capsules import capsule_mask, write_capsule_take
 from tracker.synth.render import render
 

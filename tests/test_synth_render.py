@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from conftest import random_rig
 
-from tracker.camera import Camera, Rig
-from tracker.cone import ConeParams, ConeShape, ray_cone_hits
+from tracker.body.cone import ConeParams, ConeShape, ray_cone_hits
+from tracker.camera import Camera
+from tracker.camera.rig import Rig
 from tracker.contours import extremal_contours
 from tracker.synth.render import (
     AMBIENT,

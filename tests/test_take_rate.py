@@ -20,7 +20,7 @@ from tracker.io.frames import list_images
 from tracker.io.mot import read_mot
 from tracker.io.take import Take, open_take
 from tracker.io.trc import read_trc
-from tracker.run import RunOptions, track_take
+from tracker.pipeline.track_take import RunOptions, track_take
 from tracker.synth.clip import shipped_clip, synthesise_take
 
 SIZE = (160, 120)

@@ -1,4 +1,4 @@
-"""OpenCV's own thread pool under the evidence builder's parallel workers (tracker.threads)."""
+"""OpenCV's own thread pool under the evidence builder's parallel workers (tracker.util.threads)."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from tracker import threads
 from tracker.evidence.builder import EvidenceBuilder
 from tracker.evidence.silhouette import GaussianBackground
-from tracker.threads import OpenCVOneThread
+from tracker.util import threads
+from tracker.util.threads import OpenCVOneThread
 
 
 @pytest.fixture

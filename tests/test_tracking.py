@@ -5,16 +5,16 @@ import pinocchio as pin
 import pytest
 
 from tracker.body import Body
-from tracker.camera import Rig
+from tracker.camera.rig import Rig
 from tracker.errors import TrackingError
-from tracker.evaluation import evaluate_run
 from tracker.evidence.builder import EvidenceBuilder
+from tracker.fit.solver import FrameSolver, SolverOptions
 from tracker.io.qcsv import q_names, read_q_csv, write_q_csv
 from tracker.io.results import read_results
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
-from tracker.run import RunOptions, track_take
-from tracker.solver import FrameSolver, SolverOptions
+from tracker.pipeline.evaluation import evaluate_run
+from tracker.pipeline.track_take import RunOptions, track_take
 from tracker.synth.clip import shipped_clip, synthesise_take
 
 N_FRAMES = 6

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from tracker.body import Body
-from tracker.camera import Rig
+from tracker.body.keypoint_names import DETECTOR_NAMES, SWAP
+from tracker.camera.rig import Rig
+from tracker.camera.triangulation import Candidate, aim_point, triangulate_person
 from tracker.errors import TrackingError
-from tracker.segmenter import DETECTOR_NAMES, SWAP
-from tracker.triangulation import Candidate, aim_point, triangulate_person
 
 
 def _person(body: Body, q: np.ndarray, shift=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -54,7 +54,7 @@ def test_naive_triangulation_of_the_same_views_is_far_off(scene):
     body, rig, X = scene
     rng = np.random.default_rng(1)
     seen = _seen(rig, X, rng)
-    from tracker.triangulation import intersect_rays
+    from tracker.camera.triangulation import intersect_rays
 
     seen["cam1"] = seen["cam1"].swapped()
     rays = np.stack([rig[n].unproject(c.keypoints) for n, c in seen.items()])

@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip("meshcat", reason="meshcat is the viz extra: pip install 'tracker[viz]'")
 
 from tracker.body import Body  # noqa: E402
-from tracker.camera import Rig  # noqa: E402
+from tracker.camera.rig import Rig  # noqa: E402
 from tracker.synth.render import part_colours  # noqa: E402
 from viz.viewer import Viewer  # noqa: E402
 

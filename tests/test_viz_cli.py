@@ -12,10 +12,10 @@ pytest.importorskip("meshcat", reason="meshcat is the viz extra: pip install 'tr
 pytest.importorskip("matplotlib", reason="matplotlib is the viz extra: pip install 'tracker[viz]'")
 
 from tracker.body import Body  # noqa: E402
-from tracker.camera import Rig  # noqa: E402
+from tracker.camera.rig import Rig  # noqa: E402
 from tracker.cli import main  # noqa: E402
-from tracker.evaluation import evaluate_run  # noqa: E402
 from tracker.io.results import ResultWriter, read_results  # noqa: E402
+from tracker.pipeline.evaluation import evaluate_run  # noqa: E402
 from tracker.synth import SynthOptions, write_synthetic_take  # noqa: E402
 from viz.plots import plot_run, run_figure  # noqa: E402
 

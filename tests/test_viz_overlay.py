@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tracker.body import Body
-from tracker.camera import Rig
+from tracker.camera.rig import Rig
 from tracker.contours import extremal_contours
 from tracker.errors import TrackerError
 from tracker.synth import render

@@ -14,7 +14,7 @@ pytest.importorskip("meshcat", reason="meshcat is the viz extra: pip install 'tr
 umsgpack = pytest.importorskip("umsgpack")
 
 from tracker.body import Body  # noqa: E402
-from tracker.camera import Rig  # noqa: E402
+from tracker.camera.rig import Rig  # noqa: E402
 from viz.viewer import Viewer  # noqa: E402
 
 FRAMES = 4

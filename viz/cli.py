@@ -1,4 +1,4 @@
-"""``tracker view`` and ``tracker overlay`` (registered by tracker.cli_parser when viz imports).
+"""``tracker view`` and ``tracker overlay`` (registered by tracker.cli.parser when viz imports).
 
     tracker view result/                         live meshcat viewer; prints its URL
     tracker view result/ --html out.html         one self-contained page, nothing opened
@@ -17,8 +17,8 @@ import sys
 import time
 from pathlib import Path
 
-from tracker.argtypes import parse_size
 from tracker.errors import TrackerError
+from tracker.util.sizes import parse_size
 
 VIDEO_EXTENSIONS = (".mp4", ".m4v", ".mov", ".avi")
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp")

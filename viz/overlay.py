@@ -17,9 +17,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from tracker.body import Body
-from tracker.camera import Rig
-from tracker.contours import Contours, extremal_contours
+from tracker.body.body import Body
+from tracker.camera.rig import Rig
+from tracker.contours.extremal import Contours, extremal_contours
 from tracker.errors import TrackerError
 
 #: BGR colours of visible and hidden contour points.

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tracker.evaluation import Evaluation
 from tracker.io.results import Results
+from tracker.pipeline.evaluation import Evaluation
 
 #: File name of the run figure in the output folder.
 RUN_FIGURE = "tracking.png"

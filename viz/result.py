@@ -1,6 +1,6 @@
 """A result folder opened for looking at: the run, its body and cameras, and its take.
 
-A result folder (tracker.run) holds body.urdf, calibration.toml, q.csv, keypoints.trc,
+A result folder (tracker.pipeline.track_take) holds body.urdf, calibration.toml, q.csv, keypoints.trc,
 frames.csv and summary.json. The take it was tracked from is not part of the folder:
 ``summary.json``'s "take" names it, and ``take=`` overrides that.
 """
@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tracker.body import Body
-from tracker.camera import Rig
+from tracker.body.body import Body
+from tracker.camera.rig import Rig
 from tracker.errors import FormatError
 from tracker.io.qcsv import q_names, read_q_csv
 from tracker.io.results import Results, read_results

@@ -30,9 +30,10 @@ try:
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
     raise ImportError(f"viz.viewer needs meshcat ({exc}): pip install 'tracker[viz]'") from exc
 
-from tracker.body import Body
-from tracker.camera import Camera, Rig
-from tracker.cone import ConeShape
+from tracker.body.body import Body
+from tracker.body.cone import ConeShape
+from tracker.camera.camera import Camera
+from tracker.camera.rig import Rig
 
 ROOT = "tracker"
 #: Colour of camera frustums and the ghost, 0xRRGGBB.

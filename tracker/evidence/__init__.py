@@ -10,7 +10,16 @@ It turns images into maps and reads no files: a take's frames are decoded by
   and their gradient maps.
 - ``sampling``: bilinear value and exact gradient at sub-pixel points.
 - ``robust``: Huber and truncated-quadratic IRLS weights.
-- ``builder``: the ``Evidence`` of a view and the builders that make it.
+- ``builder``: the ``Evidence`` of a view and the builders that make it, and the frame loop's
+  evidence callback (``EvidenceFn``).
+- ``lookahead``: the next frame's evidence built beside the fit (a thread); ``server``: the
+  same in another process.
+- ``segmenter``: the learned person segmenter (masks and 2-D keypoints); ``segmented``: the
+  evidence from its masks; ``keypoints2d``: one view's detected keypoints.
+- ``edt_kernel``, ``segment_kernel``: compiled distance transforms and background test.
+
+May import: L0-L2 (``errors``, ``util``, ``body``, ``camera``, ``io``). Never
+``tracker.contours``.
 """
 
 from tracker.evidence.builder import (

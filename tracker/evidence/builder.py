@@ -13,7 +13,7 @@ image) gives an ``Evidence`` with ``empty = True`` and a ``reason``; the tracker
 from __future__ import annotations
 
 import weakref
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -30,6 +30,7 @@ from tracker.evidence.chamfer import (
     signed_chamfer_from_crops,
 )
 from tracker.evidence.edges import EdgeOptions, detect_edges
+from tracker.evidence.keypoints2d import Keypoints2D
 from tracker.evidence.roi import Roi
 from tracker.evidence.sampling import OUTSIDE_DISTANCE, ChamferSamples, sample
 from tracker.evidence.silhouette import (
@@ -39,15 +40,32 @@ from tracker.evidence.silhouette import (
     clean_mask,
     mask_silhouette,
 )
-from tracker.threads import OpenCVOneThread
+from tracker.util.threads import OpenCVOneThread
 
 if TYPE_CHECKING:
     from tracker.io.frames import TakeFrames
-    from tracker.keypoint_term import Keypoints2D
-    from tracker.tracking import EvidenceFn
 
 BBox = tuple[float, float, float, float]
 """Predicted body bounding box (x0, y0, x1, y1), pixels."""
+
+EvidenceFn = Callable[[int, Mapping[str, tuple | None] | None], Mapping[str, object]]
+"""The evidence callback of the frame loop: ``evidence_fn(frame, boxes) -> {camera: Evidence}``.
+
+This is the one statement of its contract; ``EvidenceBuilder.frame(..., skip_unboxed=True)``,
+``EvidenceBuilder.evidence_fn`` and ``SegmenterEvidence.frame`` follow it, and so does
+``tracker.pipeline.track_take``.
+
+Args:
+    frame: the frame index.
+    boxes: None when the loop has no prediction to trust (the previous frame had no evidence):
+        build every camera's evidence from its whole image. Otherwise the predicted body box
+        (x0, y0, x1, y1) pixels per camera name; a camera whose box is None has nobody
+        predicted in it: ``EvidenceBuilder`` gives it "no evidence" (``Evidence.none``) at no
+        cost, a learned segmenter (``SegmenterEvidence``) searches its whole image.
+
+Returns:
+    Evidence per camera name; a camera left out is a view without evidence.
+"""
 
 
 @dataclass(frozen=True)
@@ -117,7 +135,7 @@ class Evidence:
         chamfer: the chamfer map, or None when the view has no evidence.
         reason: why the view has no evidence ("" when it has).
         keypoints: the view's detected 2-D keypoints (a learned segmenter's), or None; the
-            solver's keypoint term uses them (``tracker.keypoint_term``).
+            solver's keypoint term uses them (``tracker.fit.keypoint_term``).
     """
 
     camera: str
@@ -347,7 +365,7 @@ class EvidenceBuilder:
         options: pipeline settings.
         workers: cameras processed in parallel threads (OpenCV releases the GIL); 1: in turn.
             With 2 or more, OpenCV runs on one thread until ``close`` (its own pool would
-            only compete with the workers: ``tracker.threads.OpenCVOneThread``). The
+            only compete with the workers: ``tracker.util.threads.OpenCVOneThread``). The
             segmenter's builder (``SegmenterEvidence``) keeps OpenCV's pool.
         use_masks: read the take's masks in ``take_frame`` when it has some.
     """
@@ -439,7 +457,7 @@ class EvidenceBuilder:
             skip_unboxed: what a camera without a box (missing or None) gets when other
                 cameras have boxes. False: evidence from the whole image. True: "no evidence"
                 at no cost (the prediction puts nobody in front of that camera): the contract
-                of the frame loop's callback (``tracker.tracking.EvidenceFn``). Without any box
+                of the frame loop's callback (``tracker.track.tracker.EvidenceFn``). Without any box
                 (``bboxes`` None or empty: no prediction to trust) every camera gets evidence
                 from its whole image either way.
 
@@ -479,9 +497,9 @@ class EvidenceBuilder:
         return self.frame(take.read(index), bboxes, masks, skip_unboxed)
 
     def evidence_fn(self, take: TakeFrames) -> EvidenceFn:
-        """The frame loop's evidence callback on a take (``tracker.tracking.EvidenceFn``):
+        """The frame loop's evidence callback on a take (``tracker.track.tracker.EvidenceFn``):
         ``Tracker.step(i, builder.evidence_fn(frames))``. Frames are read strictly (an
-        unreadable frame raises); ``tracker.run`` reads them tolerantly instead."""
+        unreadable frame raises); ``tracker.pipeline.track_take`` reads them tolerantly instead."""
 
         def evidence(index: int, boxes: Mapping[str, BBox | None] | None) -> dict[str, Evidence]:
             return self.take_frame(take, index, boxes, skip_unboxed=True)

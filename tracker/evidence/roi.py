@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tracker.errors import EvidenceError
+from tracker.util.sizes import check_size
 
 
 @dataclass(frozen=True)
@@ -132,14 +133,3 @@ class Roi:
         x1 = max(min(math.floor(bx1 + margin) + 1, width), x0)
         y1 = max(min(math.floor(by1 + margin) + 1, height), y0)
         return cls(int(x0), int(y0), int(x1), int(y1))
-
-
-def check_size(image_size, what: str = "image_size") -> tuple[int, int]:
-    """(width, height) as positive ints; EvidenceError naming ``what`` otherwise."""
-    try:
-        width, height = (int(v) for v in image_size)
-    except (TypeError, ValueError):
-        raise EvidenceError(f"{what} must be (width, height) pixels, got {image_size!r}") from None
-    if width <= 0 or height <= 0:
-        raise EvidenceError(f"{what} must be positive (width, height), got {image_size!r}")
-    return width, height

@@ -1,7 +1,7 @@
 """Evidence from a learned person segmenter, run on the tracked person's region of each view.
 
 For real video there is no empty scene to subtract. Per camera and frame, the segmenter
-(``tracker.segmenter``) runs on a crop around the predicted body box (``context`` times its
+(``tracker.evidence.segmenter``) runs on a crop around the predicted body box (``context`` times its
 size), which is faster than the whole image and keeps bystanders out of it. Its detection is
 kept only when its box overlaps the predicted box (intersection over union) (a
 single-person model inside a crop can still lock onto someone else standing close); its mask
@@ -23,10 +23,11 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
+from tracker.body.keypoint_names import SWAP
 from tracker.evidence.builder import BBox, Evidence, EvidenceOptions, build_evidence
+from tracker.evidence.keypoints2d import Keypoints2D
 from tracker.evidence.roi import Roi
-from tracker.keypoint_term import Keypoints2D
-from tracker.segmenter import SWAP, PersonDetection, Segmenter
+from tracker.evidence.segmenter import PersonDetection, Segmenter
 
 
 def box_iou(a, b) -> float:
@@ -280,7 +281,7 @@ class SegmenterEvidence:
         predicted: Mapping[str, np.ndarray] | None = None,
         index: int | None = None,
     ) -> dict[str, Evidence]:
-        """Evidence per camera name (the frame loop's contract, ``tracker.tracking.EvidenceFn``;
+        """Evidence per camera name (the frame loop's contract, ``tracker.track.tracker.EvidenceFn``;
         a camera without a box gets its whole image searched); ``predicted``: per camera, the
         predicted keypoints; ``index``: the frame, whose look-ahead detections are then used."""
         boxes, predicted = boxes or {}, predicted or {}

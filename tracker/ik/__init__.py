@@ -10,6 +10,8 @@ Modules, one concept each:
 - ``subject``: :func:`calibrate_segments`, :func:`fit_subject` (segment lengths of a subject)
   and :func:`fit_sequence` (a whole clip);
 - ``start``: :func:`initial_pose_from_trc`, the start pose of a track from a TRC frame.
+
+May import: L0-L3 (in practice ``body`` and ``io``). Never ``tracker.fit``.
 """
 
 from tracker.ik.cold_start import GRID_REST_WEIGHT, PELVIS_KEYPOINTS, UP_KEYPOINTS, initial_configuration

@@ -10,7 +10,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from tracker.body import Body
+from tracker.body.body import Body
 from tracker.errors import TrackingError
 from tracker.ik.solver import MIN_KEYPOINTS
 

@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from tracker.body import Body
+from tracker.body.body import Body
 from tracker.errors import FormatError, TrackingError
 from tracker.ik.cold_start import cold_start, structure
 from tracker.ik.solver import MIN_KEYPOINTS, KeypointSolver

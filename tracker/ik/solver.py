@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from tracker.body import Body
+from tracker.body.body import Body
 from tracker.errors import TrackingError
 
 #: Fewest usable keypoints for a fit.

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tracker.body import Body, segment_lengths_of
+from tracker.body.body import Body, segment_lengths_of
 from tracker.errors import FormatError, TrackingError
 from tracker.ik.keypoints import fit_keypoints
 from tracker.ik.subject import fit_subject

@@ -12,7 +12,7 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
-from tracker.body import Body, segment_lengths_of
+from tracker.body.body import Body, segment_lengths_of
 from tracker.errors import FormatError, TrackingError
 from tracker.ik.keypoints import IkResult, fit_keypoints
 from tracker.io.trc import Trc, read_trc

@@ -36,7 +36,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
-from tracker.body import Body
+from tracker.body.body import Body
 from tracker.errors import FormatError, ModelError
 from tracker.io.axes import ZUP_TO_YUP
 from tracker.io.bvh_parts import end_site, rigid_parts, tpose_rotations

@@ -10,7 +10,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
-from tracker.body import Body
+from tracker.body.body import Body
 
 
 def rigid_parts(body: Body, joint: int) -> list:

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tracker.body.keypoint_names import DETECTOR_NAMES
 from tracker.errors import FormatError
-from tracker.segmenter import DETECTOR_NAMES
 
 FILENAME = "keypoints2d.csv"
 HEADER = ["frame", "camera"] + [f"{n}_{a}" for n in DETECTOR_NAMES for a in ("x", "y", "c")]

@@ -54,7 +54,7 @@ def export_result(
     Raises:
         FormatError: unknown format, missing body.urdf, q columns that do not match the body.
     """
-    from tracker.body import Body
+    from tracker.body.body import Body
     from tracker.io.results import read_results
     from tracker.io.trc import read_trc
 

@@ -46,7 +46,7 @@ from tracker.errors import (
     MissingCameraFrames,
     TrackerError,
 )
-from tracker.evidence.roi import check_size
+from tracker.util.sizes import check_size
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tracker.body import Body
+from tracker.body.body import Body
 from tracker.errors import ModelError
 
 #: The part whose cone end is the top of the head.

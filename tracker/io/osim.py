@@ -26,7 +26,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
-from tracker.body import Body
+from tracker.body.body import Body
 from tracker.errors import ModelError
 from tracker.io.axes import LINK_TO_OSIM_BODY as S
 from tracker.io.axes import ZUP_TO_YUP as Y

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from tracker.errors import FormatError
-from tracker.io.atomic import write_text_atomic
+from tracker.util.atomic import write_text_atomic
 
 #: Names of the free-flyer's seven q components, before the body's joint names.
 ROOT_Q_NAMES = ("root_x", "root_y", "root_z", "root_qx", "root_qy", "root_qz", "root_qw")

@@ -22,14 +22,48 @@ import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from tracker.errors import FormatError
-from tracker.frame_record import FrameRecord
-from tracker.io.atomic import write_text_atomic
 from tracker.io.qcsv import q_header, q_names, q_row, read_q_csv
 from tracker.io.trc import TrcWriter, read_trc
+from tracker.util.atomic import write_text_atomic
+
+#: Flags that mark a frame as failed; the others are notes: "recovered", "dropped:<camera>" (its
+#: frame unreadable), "empty:<camera>" (a view predicted to show the person had no silhouette).
+FAILURE_FLAGS = (
+    "no_evidence", "few_points", "jump", "outside_volume", "limits", "unexplained", "mismatch", "solver_error",
+)  # fmt: skip
+#: Failure flags after which the fit is not trusted for the prediction (no velocity from it; the
+#: last good pose stays the recovery's start). "unexplained" and "mismatch" alone are reported
+#: but trusted: the fit converged, part of the image is just not matched (a limb lost, or a
+#: garbage view).
+DIVERGENCE_FLAGS = ("jump", "outside_volume", "limits")
+
+
+class FrameRecord(NamedTuple):
+    """What the frame loop keeps of a tracked frame: enough to restore its state (``restore``)
+    and to total a run (``summarise``). ``FrameOutcome.record`` makes one;
+    ``tracker.io.results.frame_record`` reads one back from a frames.csv row.
+
+    Attributes:
+        flags: the frame's flags (FAILURE_FLAGS and notes).
+        rms_px: RMS chamfer distance of the fit, pixels; None without a fit.
+        cost_per_point: the fit's cost per contour point; None without a fit.
+        iterations: the fit's iterations (0 without a fit).
+        fit_ms: milliseconds spent fitting; None when unknown.
+        evidence_ms: milliseconds spent building the evidence; None when unknown.
+    """
+
+    flags: tuple[str, ...] = ()
+    rms_px: float | None = None
+    cost_per_point: float | None = None
+    iterations: int = 0
+    fit_ms: float | None = None
+    evidence_ms: float | None = None
+
 
 FRAME_FIELDS = (
     "frame", "time", "iterations", "evaluations", "rms_px", "cost_per_point", "n_points", "n_views",

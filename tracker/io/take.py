@@ -30,7 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from tracker.camera import Rig
+from tracker.camera.rig import Rig
 from tracker.errors import EvidenceError, FormatError, OptionError, TrackingError
 from tracker.io.frames import (
     ImageFolderSource,

@@ -27,8 +27,8 @@ from types import TracebackType
 import numpy as np
 
 from tracker.errors import FormatError
-from tracker.io.atomic import write_text_atomic
 from tracker.io.axes import from_y_up, to_y_up
+from tracker.util.atomic import write_text_atomic
 
 #: Metres per file unit.
 UNITS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}

@@ -10,6 +10,8 @@
 - :mod:`tracker.synth.capsules`: a second renderer, round cones (not the tracker's shapes).
 - :mod:`tracker.synth.rigs`: :func:`~tracker.synth.rigs.irregular_rig`, five cameras placed
   unevenly, with lens distortion.
+
+May import: L0-L4 (``body``, ``camera``, ``io``, ``ik``).
 """
 
 from tracker.synth.clip import shipped_clip, synthesise_take

@@ -19,8 +19,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from tracker.body import Body
-from tracker.camera import Camera, Rig
+from tracker.body.body import Body
+from tracker.camera.camera import Camera
+from tracker.camera.rig import Rig
 from tracker.synth.scene import SynthOptions
 from tracker.synth.writer import write_synthetic_take
 

@@ -12,14 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-from tracker.body import Body
-from tracker.camera import Rig
+from tracker.body.body import Body
+from tracker.camera.rig import Rig
 from tracker.errors import FormatError, OptionError
 from tracker.ik import fit_sequence
 from tracker.io.trc import Trc, read_trc
-from tracker.progress import FrameProgress
 from tracker.synth.scene import SynthOptions
 from tracker.synth.writer import write_synthetic_take
+from tracker.util.progress import FrameProgress
 
 
 def shipped_clip(name) -> Path:

@@ -2,7 +2,7 @@
 
 Every pixel's viewing ray (through the pixel centre, distortion included: the rays come from
 ``Camera.pixel_rays_world``) is intersected analytically with every closed cone it may meet
-(:func:`tracker.cone.ray_cone_hits`: side quadric and both end caps). The broad phase projects
+(:func:`tracker.body.cone.ray_cone_hits`: side quadric and both end caps). The broad phase projects
 each cone's bounding box into the image and only casts the pixels of that rectangle, so the cost
 follows the body's image area, not the image size. This is independent of the contour module:
 the silhouettes it gives are the check of the predicted extremal contours.
@@ -22,9 +22,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from tracker.body import Body
-from tracker.camera import Camera
-from tracker.cone import ConeParams, ray_cone_hits
+from tracker.body.body import Body
+from tracker.body.cone import ConeParams, ray_cone_hits
+from tracker.camera.camera import Camera
 
 #: Default key light: direction *towards* the light, world frame (up, in front, a little left).
 LIGHT = (0.45, 0.3, 1.0)

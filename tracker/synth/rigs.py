@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from tracker.camera import Camera, Rig
+from tracker.camera.camera import Camera
+from tracker.camera.rig import Rig
 from tracker.errors import OptionError
 
 #: Azimuths (degrees from +x) of ``irregular_rig``'s cameras: uneven gaps (47-104 degrees),

@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from tracker.camera import Camera, Rig
+from tracker.camera.camera import Camera
+from tracker.camera.rig import Rig
 from tracker.errors import OptionError
 from tracker.synth.render import LIGHT, PosedCones, Render
 

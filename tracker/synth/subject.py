@@ -1,7 +1,7 @@
 """Bodies of other proportions, to render takes of a subject that is not the tracker's body.
 
 ``changed_body`` draws radius factors within ``radius_spread`` and length factors within
-``length_spread`` of a base body (``tracker.shape.ShapeSpace``); ``shape_errors`` measures how
+``length_spread`` of a base body (``tracker.body.shape.ShapeSpace``); ``shape_errors`` measures how
 far a fitted body's radii and lengths are from a true body's.
 """
 
@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from tracker.body import Body
-from tracker.shape import ShapeSpace
+from tracker.body.body import Body
+from tracker.body.shape import ShapeSpace
 
 
 def changed_body(

@@ -17,15 +17,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from tracker.body import Body
-from tracker.camera import Rig
+from tracker.body.body import Body
+from tracker.camera.rig import Rig
 from tracker.errors import EvidenceError, FormatError
-from tracker.io.atomic import write_text_atomic
 from tracker.io.qcsv import q_names, write_q_csv
 from tracker.io.take import TAKE_FORMAT_VERSION, Take, frame_name, read_take
 from tracker.io.trc import Trc, write_trc
 from tracker.synth.render import PosedCones, render
 from tracker.synth.scene import Scene, SynthOptions
+from tracker.util.atomic import write_text_atomic
 
 #: What write_synthetic_take(overwrite=True) removes from an existing folder (and nothing else).
 _TAKE_ENTRIES = ("images", "masks", "background", "calibration.toml", "truth.trc", "truth_q.csv", "take.json")
