@@ -36,7 +36,8 @@ import time
 from pathlib import Path
 
 from tracker.pipeline.batch import run_batch
-from tracker.pipeline.track_take import RunOptions, track_take
+from tracker.pipeline.options import RunOptions
+from tracker.pipeline.track_take import track_take
 from tracker.synth.clip import synthesise_take
 
 

@@ -19,7 +19,8 @@ import numpy as np
 from bench_tracking import clip_path  # the shared clips, or the package's copies
 
 from tracker.body import Body
-from tracker.evidence.builder import EvidenceBuilder, EvidenceOptions
+from tracker.evidence.builder import EvidenceBuilder
+from tracker.evidence.evidence import EvidenceOptions
 from tracker.fit.solver import FrameSolver
 from tracker.io.qcsv import read_q_csv
 from tracker.io.take import open_take

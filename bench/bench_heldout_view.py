@@ -48,7 +48,8 @@ from tracker.body.keypoint_names import DETECTOR_NAMES  # noqa: E402
 from tracker.camera.rig import Rig  # noqa: E402
 from tracker.io.qcsv import read_q_csv  # noqa: E402
 from tracker.io.take import open_take  # noqa: E402
-from tracker.pipeline.track_take import RunOptions, track_take  # noqa: E402
+from tracker.pipeline.options import RunOptions  # noqa: E402
+from tracker.pipeline.track_take import track_take  # noqa: E402
 
 MIN_CONFIDENCE = 0.5
 

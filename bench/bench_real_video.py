@@ -39,12 +39,13 @@ from tracker.body.keypoint_names import DETECTOR_NAMES
 from tracker.camera.rig import Rig
 from tracker.camera.triangulation import Candidate, triangulate_person
 from tracker.errors import TrackingError
-from tracker.evidence.builder import EvidenceOptions
+from tracker.evidence.evidence import EvidenceOptions
 from tracker.evidence.segmenter import MediaPipeSegmenter
 from tracker.fit.solver import SolverOptions
 from tracker.io.qcsv import read_q_csv
 from tracker.io.take import open_take
-from tracker.pipeline.track_take import RunOptions, track_take
+from tracker.pipeline.options import RunOptions
+from tracker.pipeline.track_take import track_take
 from tracker.track.tracker import TrackerOptions
 
 DEMO = "Pose2Sim/Demo_MultiPerson"

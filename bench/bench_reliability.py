@@ -42,7 +42,8 @@ from tracker.io.results import FAILURE_FLAGS, read_results
 from tracker.io.take import open_take
 from tracker.io.trc import Trc, read_trc
 from tracker.pipeline.evaluation import evaluate_run
-from tracker.pipeline.track_take import RunOptions, track_take
+from tracker.pipeline.options import RunOptions
+from tracker.pipeline.track_take import track_take
 from tracker.synth.clip import synthesise_take
 from tracker.track.tracker import FrameRecord, Tracker, TrackerOptions, capture_counts
 

@@ -42,7 +42,8 @@ from tracker.fit.solver import SolverOptions  # noqa: E402
 from tracker.ik import fit_sequence  # noqa: E402
 from tracker.io.qcsv import read_q_csv  # noqa: E402
 from tracker.io.trc import read_trc, write_trc  # noqa: E402
-from tracker.pipeline.track_take import RunOptions, track_take  # noqa: E402
+from tracker.pipeline.options import RunOptions  # noqa: E402
+from tracker.pipeline.track_take import track_take  # noqa: E402
 from tracker.synth import SynthOptions, write_synthetic_take  # noqa: E402
 from tracker.track.tracker import TrackerOptions  # noqa: E402
 

@@ -38,7 +38,8 @@ import pinocchio as pin
 
 from tracker.body import Body
 from tracker.contours import extremal_contours
-from tracker.evidence.builder import EvidenceBuilder, EvidenceOptions
+from tracker.evidence.builder import EvidenceBuilder
+from tracker.evidence.evidence import EvidenceOptions
 from tracker.evidence.lookahead import EvidenceAhead, ahead_evidence_fn
 from tracker.fit.solver import FrameSolver, SolverOptions
 from tracker.io.qcsv import read_q_csv
@@ -46,7 +47,8 @@ from tracker.io.results import read_results
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
 from tracker.pipeline.evaluation import evaluate_run
-from tracker.pipeline.track_take import RunOptions, track_take
+from tracker.pipeline.options import RunOptions
+from tracker.pipeline.track_take import track_take
 from tracker.synth.clip import synthesise_take
 from tracker.track.tracker import TrackerOptions
 
@@ -129,7 +131,7 @@ def track_in_memory(
     else:
         evidence_fn = lambda i, boxes: builder.frame(frames[i], boxes, skip_unboxed=True)  # noqa: E731
     t0 = time.perf_counter()
-    outcomes = tracker.pipeline.track_take(range(len(frames)), evidence_fn)
+    outcomes = tracker.run(range(len(frames)), evidence_fn)
     wall = time.perf_counter() - t0
     if ahead is not None:
         ahead.close()
@@ -159,13 +161,13 @@ def stages_in_memory(
     ``evidence``: the evidence settings (default ``EvidenceOptions()``). Also returns the
     MPJPE (mm) of the model's keypoints against the true body's at the true pose, when the
     take is played once through."""
-    import tracker.fit.solver
+    import tracker.fit.terms
     import tracker.track.tracker
     from tracker.ik import initial_pose_from_trc
     from tracker.track.tracker import Tracker
 
     clock = {"contours": 0.0, "search": 0.0, "searches": []}
-    contours, search = tracker.fit.solver.extremal_contours, tracker.track.tracker.search_limbs
+    contours, search = tracker.fit.terms.extremal_contours, tracker.track.tracker.search_limbs
 
     def timed_contours(*a, **kw):
         t0 = time.perf_counter()
@@ -196,7 +198,7 @@ def stages_in_memory(
     if look_ahead != "one-frame":
         # the process starts before the clock; "serial": the same evidence built when its frame asks
         ahead = EvidenceAhead(builder, process=look_ahead == "process", threaded=look_ahead is True)
-    tracker.fit.solver.extremal_contours, tracker.track.tracker.search_limbs = timed_contours, timed_search
+    tracker.fit.terms.extremal_contours, tracker.track.tracker.search_limbs = timed_contours, timed_search
     saved = os.environ.get("TRACKER_CONTOURS")
     os.environ["TRACKER_CONTOURS"] = backend  # every contour call of the tracker, not only the fit's
     try:
@@ -219,7 +221,7 @@ def stages_in_memory(
             os.environ.pop("TRACKER_CONTOURS")
         else:
             os.environ["TRACKER_CONTOURS"] = saved
-        tracker.fit.solver.extremal_contours, tracker.track.tracker.search_limbs = contours, search
+        tracker.fit.terms.extremal_contours, tracker.track.tracker.search_limbs = contours, search
         if ahead is not None:
             ahead.close()
         builder.close()

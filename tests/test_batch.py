@@ -10,7 +10,7 @@ import pytest
 
 from tracker.cli import main
 from tracker.errors import FormatError, TrackerError
-from tracker.io.take import calibration_path
+from tracker.io.take_calibration import calibration_path
 from tracker.pipeline.batch import (
     BATCH_FIELDS,
     TakeJob,

@@ -16,7 +16,8 @@ from tracker.ik.subject import fit_sequence
 from tracker.io.qcsv import read_q_csv
 from tracker.io.trc import Trc, read_trc
 from tracker.pipeline.calibrate_take import calibrate_take
-from tracker.pipeline.track_take import RunOptions, calibration_start, track_take
+from tracker.pipeline.options import RunOptions
+from tracker.pipeline.track_take import calibration_start, track_take
 from tracker.synth.clip import shipped_clip
 from tracker.synth.scene import SynthOptions
 from tracker.synth.subject import changed_body, shape_errors

@@ -137,7 +137,7 @@ def test_demo_and_track_refuse_a_single_camera(clean_take, tmp_path, capsys):
 @pytest.mark.parametrize("command", ["track", "demo"])
 def test_cli_defaults_are_the_option_classes_defaults(command):
     from tracker.cli.commands import _run_options
-    from tracker.pipeline.track_take import RunOptions
+    from tracker.pipeline.options import RunOptions
 
     argv = ["track", "take", "--init", "x.trc", "--out", "r"] if command == "track" else ["demo"]
     options = _run_options(build_parser().parse_args(argv))

@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 
 from tracker.body import Body
-from tracker.evidence.builder import EvidenceBuilder, EvidenceOptions
+from tracker.evidence.builder import EvidenceBuilder
+from tracker.evidence.evidence import EvidenceOptions
 from tracker.evidence.lookahead import EvidenceAhead, grow_box, holds
 from tracker.io.take import open_take
-from tracker.pipeline.track_take import RunOptions, track_take
+from tracker.pipeline.options import RunOptions
+from tracker.pipeline.track_take import track_take
 from tracker.synth.clip import synthesise_take
 from tracker.track.tracker import Tracker
 
@@ -126,7 +128,7 @@ def test_look_ahead_regions_track_like_one_frame_regions(walk_take, tmp_path):
         images = [opened.frames.read(i) for i in range(FRAMES)]
         body, q0 = initial_pose_from_trc(Body.from_urdf(), walk_take / "init.trc")
         tracker = Tracker(body, opened.rig, q0, options)
-        outcomes = tracker.pipeline.track_take(
+        outcomes = tracker.run(
             range(FRAMES), lambda i, boxes: builder.frame(images[i], boxes, skip_unboxed=True)
         )
         builder.close()
@@ -138,7 +140,7 @@ def test_look_ahead_regions_track_like_one_frame_regions(walk_take, tmp_path):
     with open_take(walk_take) as opened:
         builder = EvidenceBuilder.from_take(opened.frames, NARROW, use_masks=False)
         tracker = Tracker(body, opened.rig, q0, options)
-        outcomes = tracker.pipeline.track_take(
+        outcomes = tracker.run(
             range(FRAMES), lambda i, boxes: builder.frame(images[i], boxes, skip_unboxed=True)
         )
         builder.close()

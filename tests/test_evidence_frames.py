@@ -10,7 +10,8 @@ import pytest
 
 from tracker.errors import EvidenceError, FrameCountMismatch, ImageReadError, ImageSizeMismatch
 from tracker.evidence import EvidenceBuilder, GaussianBackground
-from tracker.io.frames import TakeFrames, read_image
+from tracker.io.frames import TakeFrames
+from tracker.io.sources import read_image
 
 WIDTH, HEIGHT = 160, 120
 N_FRAMES = 5

@@ -9,7 +9,8 @@ import pytest
 
 from tracker.body import Body
 from tracker.errors import ModelError
-from tracker.io.bvh import AXES, UNIT_SCALE, bvh_skeleton, write_bvh
+from tracker.io.bvh import write_bvh
+from tracker.io.bvh_skeleton import AXES, UNIT_SCALE, bvh_skeleton
 
 # --- a small BVH reader, independent of the writer ---------------------------------------------
 

@@ -9,7 +9,8 @@ from test_export_bvh import bvh_fk, parse_bvh
 from test_export_mot import write_result
 
 from tracker.body import Body
-from tracker.io.bvh import AXES, bvh_skeleton, write_bvh
+from tracker.io.bvh import write_bvh
+from tracker.io.bvh_skeleton import AXES, bvh_skeleton
 from tracker.io.export import export_result
 from tracker.io.trc import read_trc
 

@@ -10,7 +10,7 @@ import pytest
 from test_export_mot import write_result
 
 from tracker.body import Body
-from tracker.io import bvh
+from tracker.io import bvh_skeleton
 from tracker.io.axes import ZUP_TO_YUP, from_y_up, to_y_up
 from tracker.io.export import export_result
 from tracker.io.markers import top_of_head
@@ -35,7 +35,7 @@ def test_one_y_up_convention_is_pose2sims_zup2yup():
     np.testing.assert_array_equal(to_y_up(p), [[2.0, 3.0, 1.0]])
     np.testing.assert_array_equal(from_y_up(to_y_up(p)), p)
     assert np.linalg.det(ZUP_TO_YUP) == pytest.approx(1.0)  # a rotation, no mirror
-    np.testing.assert_array_equal(bvh.AXES["y"], ZUP_TO_YUP)
+    np.testing.assert_array_equal(bvh_skeleton.AXES["y"], ZUP_TO_YUP)
 
 
 def test_trc_export_is_y_up_keypoints_with_the_top_of_the_head(result, body):

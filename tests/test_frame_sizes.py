@@ -12,9 +12,11 @@ import numpy as np
 import pytest
 
 from tracker.errors import ImageSizeMismatch
-from tracker.io.frames import MAX_SIZE_PADDING, TakeFrames, list_images
+from tracker.io.frames import MAX_SIZE_PADDING, TakeFrames
+from tracker.io.sources import list_images
 from tracker.io.trc import read_trc
-from tracker.pipeline.track_take import RunOptions, track_take
+from tracker.pipeline.options import RunOptions
+from tracker.pipeline.track_take import track_take
 from tracker.synth.clip import shipped_clip, synthesise_take
 
 CALIBRATED = (80, 60)  # width, height

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from tracker.body import Body
+from tracker.body.keypoint_names import SWAP
 from tracker.camera.rig import Rig
 from tracker.errors import TrackingError
 from tracker.evidence import segmenter
@@ -17,7 +18,8 @@ from tracker.evidence.roi import Roi
 from tracker.evidence.segmented import keep_overlapping
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
-from tracker.pipeline.track_take import RunOptions, silhouette_source, track_take
+from tracker.pipeline.options import RunOptions, silhouette_source
+from tracker.pipeline.track_take import track_take
 from tracker.synth.scene import SynthOptions
 from tracker.synth.writer import write_synthetic_take
 
@@ -257,7 +259,7 @@ def test_video_mode_finds_the_same_keypoints_as_image_mode(video_like_take):
     # left and right are a coin toss: either labelling)
     offsets = [
         np.median(np.linalg.norm(still.keypoints[ok] - video.keypoints[order][ok], axis=1))
-        for order in (np.arange(len(segmenter.SWAP)), segmenter.SWAP)
+        for order in (np.arange(len(SWAP)), SWAP)
     ]
     assert min(offsets) < 0.03 * (still.box()[3] - still.box()[1])
     assert video.mask.shape == still.mask.shape == roi.shape

@@ -17,12 +17,14 @@ import pytest
 from tracker.body import Body
 from tracker.camera.rig import Rig
 from tracker.evidence import EvidenceBuilder
-from tracker.evidence.builder import EvidenceOptions, build_evidence
+from tracker.evidence.builder import build_evidence
+from tracker.evidence.evidence import EvidenceOptions
 from tracker.io.results import FAILURE_FLAGS, read_results
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
 from tracker.pipeline.evaluation import evaluate_run
-from tracker.pipeline.track_take import RunOptions, track_take
+from tracker.pipeline.options import RunOptions
+from tracker.pipeline.track_take import track_take
 from tracker.synth.clip import shipped_clip, synthesise_take
 from tracker.track.tracker import FrameRecord, Tracker, TrackerOptions
 
@@ -236,7 +238,7 @@ def test_keypoints_leaving_the_capture_volume_are_flagged(take):
 
     _, q_true, _ = read_q_csv(take / "truth_q.csv")
     tracker = Tracker(body, rig, q_true[0], TrackerOptions(recover=False))
-    fit = replace(tracker.fit.solver.fit(q_true[0], [None] * len(rig)), n_points=1000, rms_px=1.0)
+    fit = replace(tracker.solver.fit(q_true[0], [None] * len(rig)), n_points=1000, rms_px=1.0)
     assert tracker.check(fit) == []
     far = q_true[0].copy()
     far[0] += 20.0  # 20 m away: seen by no camera
@@ -355,7 +357,7 @@ def test_an_arm_lost_from_its_silhouette_is_unexplained(take):
     at_truth, lost = tracker.unexplained(q_true[4], per_camera), tracker.unexplained(wrong, per_camera)
     # measured 0.02 at the truth (what is left: the end caps, not drawn) and 0.20 arms lost
     assert at_truth < 0.05 and lost > 1.5 * TrackerOptions().unexplained_max
-    fit = replace(tracker.fit.solver.fit(q_true[4], per_camera, q_prior=q_true[4]), q=wrong)
+    fit = replace(tracker.solver.fit(q_true[4], per_camera, q_prior=q_true[4]), q=wrong)
     assert "unexplained" in tracker.check(fit, per_camera)
     frames.close()
     builder.close()

@@ -15,7 +15,8 @@ import pytest
 from scipy import ndimage
 
 from tracker.evidence.chamfer import distance_to
-from tracker.pipeline.track_take import RunOptions, track_take
+from tracker.pipeline.options import RunOptions
+from tracker.pipeline.track_take import track_take
 from tracker.synth.clip import synthesise_take
 
 #: Frames of the tracked take: the last-digit differences used to appear after 10-20 frames.

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from tracker.body import Body
-from tracker.evidence.builder import Evidence, EvidenceBuilder
+from tracker.evidence.builder import EvidenceBuilder
+from tracker.evidence.evidence import Evidence
 from tracker.fit.residual_kernel import ViewMaps
 from tracker.fit.solver import FrameSolver, SolverOptions
 from tracker.ik import initial_pose_from_trc

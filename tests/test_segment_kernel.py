@@ -9,8 +9,9 @@ brightness range), and colour changes that fail the chromaticity test.
 import numpy as np
 import pytest
 
+from tracker.evidence.background import GaussianBackground
 from tracker.evidence.roi import Roi
-from tracker.evidence.silhouette import GaussianBackground, SilhouetteOptions
+from tracker.evidence.silhouette import SilhouetteOptions
 
 
 def _scene(rng, h: int, w: int, channels: int):
@@ -65,7 +66,8 @@ def test_builder_gives_the_same_evidence_with_and_without_the_compiled_kernels()
     signed map of a view are equal to the bit (segmentation and distances both switched)."""
     import cv2
 
-    from tracker.evidence.builder import EvidenceOptions, build_evidence
+    from tracker.evidence.builder import build_evidence
+    from tracker.evidence.evidence import EvidenceOptions
 
     rng = np.random.default_rng(2)
     mean, std, _ = _scene(rng, 120, 160, 3)

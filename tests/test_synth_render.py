@@ -12,13 +12,12 @@ from tracker.body.cone import ConeParams, ConeShape, ray_cone_hits
 from tracker.camera import Camera
 from tracker.camera.rig import Rig
 from tracker.contours import extremal_contours
+from tracker.synth.raycast import PosedCones, cast
 from tracker.synth.render import (
     AMBIENT,
     KEY,
     LIGHT,
     SKY,
-    PosedCones,
-    cast,
     render,
     render_cones,
     render_pixels,

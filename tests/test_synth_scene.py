@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tracker.synth.render import PosedCones, render
+from tracker.synth.raycast import PosedCones
+from tracker.synth.render import render
 from tracker.synth.scene import Scene, SynthOptions
 
 

@@ -21,7 +21,8 @@ from tracker.errors import (
 from tracker.io.qcsv import q_names, read_q_csv, write_q_csv
 from tracker.io.take import open_take, read_take
 from tracker.io.trc import read_trc
-from tracker.synth.render import PosedCones, render
+from tracker.synth.raycast import PosedCones
+from tracker.synth.render import render
 from tracker.synth.scene import Scene, SynthOptions
 from tracker.synth.writer import write_synthetic_take
 

@@ -16,11 +16,12 @@ import pytest
 from tracker.cli import main
 from tracker.errors import FormatError, OptionError
 from tracker.io.export import export_result
-from tracker.io.frames import list_images
 from tracker.io.mot import read_mot
+from tracker.io.sources import list_images
 from tracker.io.take import Take, open_take
 from tracker.io.trc import read_trc
-from tracker.pipeline.track_take import RunOptions, track_take
+from tracker.pipeline.options import RunOptions
+from tracker.pipeline.track_take import track_take
 from tracker.synth.clip import shipped_clip, synthesise_take
 
 SIZE = (160, 120)

@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
+from tracker.evidence.background import GaussianBackground
 from tracker.evidence.builder import EvidenceBuilder
-from tracker.evidence.silhouette import GaussianBackground
 from tracker.util import threads
 from tracker.util.threads import OpenCVOneThread
 

@@ -14,7 +14,8 @@ from tracker.io.results import read_results
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
 from tracker.pipeline.evaluation import evaluate_run
-from tracker.pipeline.track_take import RunOptions, track_take
+from tracker.pipeline.options import RunOptions
+from tracker.pipeline.track_take import track_take
 from tracker.synth.clip import shipped_clip, synthesise_take
 
 N_FRAMES = 6

@@ -14,7 +14,7 @@ pytest.importorskip("meshcat", reason="meshcat is the viz extra: pip install 'tr
 
 from tracker.body import Body  # noqa: E402
 from tracker.camera.rig import Rig  # noqa: E402
-from tracker.synth.render import part_colours  # noqa: E402
+from tracker.synth.raycast import part_colours  # noqa: E402
 from viz.viewer import Viewer  # noqa: E402
 
 WINDOW = (800, 600)

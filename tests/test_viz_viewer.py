@@ -76,7 +76,7 @@ def test_saved_page_holds_the_scene_and_the_animation(tmp_path, viewer, body, ri
         assert f"/meshcat/tracker/cameras/{cam}/label" in objects
     assert "/meshcat/tracker/grid" in objects
     # the meshes carry their part colours (the renderer's palette)
-    from tracker.synth.render import part_colours
+    from tracker.synth.raycast import part_colours
 
     torso = next(c for c in commands if c["type"] == "set_object" and c["path"].endswith("/body/torso"))
     colour = torso["object"]["materials"][0]["color"]

@@ -19,7 +19,8 @@ import numpy as np
 
 from tracker.body.body import Body
 from tracker.camera.rig import Rig
-from tracker.contours.extremal import Contours, extremal_contours
+from tracker.contours.extremal import extremal_contours
+from tracker.contours.records import Contours
 from tracker.errors import TrackerError
 
 #: BGR colours of visible and hidden contour points.

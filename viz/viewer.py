@@ -178,7 +178,7 @@ class Viewer:
         grid: bool = True,
         truth_body: Body | None = None,
     ):
-        from tracker.synth.render import part_colours
+        from tracker.synth.raycast import part_colours
 
         self.body = body
         self.truth_body = body if truth_body is None else truth_body

@@ -40,9 +40,9 @@ class Progress:
 
 
 def _run_options(args):
-    from tracker.evidence.builder import EvidenceOptions
+    from tracker.evidence.evidence import EvidenceOptions
     from tracker.fit.solver import SolverOptions
-    from tracker.pipeline.track_take import RunOptions
+    from tracker.pipeline.options import RunOptions
     from tracker.track.tracker import TrackerOptions
 
     solver = SolverOptions(
@@ -77,7 +77,7 @@ def _run_options(args):
 
 def _calibrate_setting(args) -> str:
     """RunOptions.calibrate from --body / --calibrate / --no-calibrate (a given body is used as is)."""
-    from tracker.pipeline.track_take import RunOptions
+    from tracker.pipeline.options import RunOptions
 
     if getattr(args, "body", None) or getattr(args, "no_calibrate", False):
         return "off"

@@ -39,7 +39,7 @@ def _image_scale(text: str) -> float | str:
 
 
 def _solver_args(p: argparse.ArgumentParser) -> None:
-    from tracker.pipeline.track_take import RunOptions
+    from tracker.pipeline.options import RunOptions
 
     run = RunOptions()  # the defaults, written once in the option classes
     so, to = run.tracker.solver, run.tracker
@@ -65,7 +65,7 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--paper-chamfer", action="store_true",
                    help="the paper's chamfer map D = DT(not S) + DT(not E) instead of the sub-pixel signed one")  # fmt: skip
     g.add_argument("--ignore-masks", action="store_true", help="background subtraction even if masks/ exist")
-    from tracker.pipeline.track_take import SILHOUETTE_SOURCES
+    from tracker.pipeline.options import SILHOUETTE_SOURCES
 
     g.add_argument("--silhouettes", choices=SILHOUETTE_SOURCES, default=run.silhouettes,
                    help="silhouette source: the take's masks/, its empty-scene background/, a learned "

@@ -3,6 +3,8 @@ image Jacobians.
 
 - ``extremal``: ``extremal_contours`` (the paper's contour generators, projected, with occlusion
   and the Jacobian ``J_I (A + B) J_K``) and ``cone_normal_blocks``.
+- ``records``: its results, ``Contours`` and ``ContourCounts``.
+- ``occlusion``: which contour points other cones hide (bounding spheres, then exact ray casting).
 - ``kernel``: the compiled (Numba) contour pass; ``TRACKER_CONTOURS=numpy`` selects the NumPy
   reference in ``extremal``.
 - ``autodiff``: the same contours through casadi, to check the analytic Jacobian.
@@ -19,11 +21,10 @@ from tracker.contours.extremal import (
     MIN_DEPTH,
     MIN_HALF_ANGLE,
     MIN_LENGTH_PX,
-    ContourCounts,
-    Contours,
     cone_normal_blocks,
     extremal_contours,
 )
+from tracker.contours.records import ContourCounts, Contours
 
 __all__ = [
     "BACKENDS",

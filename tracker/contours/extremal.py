@@ -18,19 +18,21 @@ LOCAL_WORLD_ALIGNED frame at the cone origin (linear rows first, world axes):
 with ``n~ = (b cos, a sin, -a b k)`` (the normal without its (1 + k z) factor), and
 ``J_I = d pixel / d x`` the camera's projection Jacobian. B is the sliding of the contour
 generator on the surface; it is tangent to the image contour.
+
+The results are ``tracker.contours.records``'s ``Contours``; the occlusion test between cones is
+``tracker.contours.occlusion``.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
 from tracker.body.body import Body, Kinematics
-from tracker.body.cone import ConeParams, ray_cone_hits
 from tracker.camera.rig import Rig
+from tracker.contours.occlusion import bounding_spheres, occluded
+from tracker.contours.records import ContourCounts, Contours
 from tracker.errors import OptionError
 
 #: Near-tangency threshold: a cone whose two contour generators are closer than this angle
@@ -45,76 +47,6 @@ MIN_LENGTH_PX = 2.0
 #: ``tracker.contours.kernel``, the default) and "numpy" (the reference). The environment variable
 #: ``TRACKER_CONTOURS`` sets the default.
 BACKENDS = ("numba", "numpy")
-
-
-@dataclass(frozen=True)
-class ContourCounts:
-    """How many (camera, cone) pairs were kept or dropped, and why."""
-
-    kept: int
-    inside: int
-    tangent: int
-    behind: int
-    short: int
-
-
-@dataclass(frozen=True)
-class Contours:
-    """Predicted extremal contours of all cones in all cameras at one configuration.
-
-    Points are ordered by camera, then cone, then line (0, 1), then sample along the line
-    (z1 to z2); only the (camera, cone) pairs kept are present. The order is stable under
-    small changes of q as long as the same pairs are kept.
-
-    Attributes:
-        points: (M, 2) pixels.
-        points_world: (M, 3) contour generator points, world frame, metres.
-        camera: (M,) camera index in the rig.
-        cone: (M,) cone index in ``body.cones``.
-        line: (M,) 0 or 1, which of the two contour generators.
-        visible: (M,) True where no other body part hides the point and it is in the image.
-        normals: (M, 2) unit image normals of the contour, pointing out of the cone's
-            silhouette.
-        local_jacobian: (M, 2, 6) pixel velocity per cone twist, J_I (A + B) (or J_I A without
-            sliding); twist = Pinocchio LOCAL_WORLD_ALIGNED at the cone origin, linear first.
-        cone_jacobians: (C, 6, nv) the cones' kinematic Jacobians J_K.
-        counts: kept and dropped (camera, cone) pairs.
-        sliding: whether the sliding term B is included.
-    """
-
-    points: np.ndarray
-    points_world: np.ndarray
-    camera: np.ndarray
-    cone: np.ndarray
-    line: np.ndarray
-    visible: np.ndarray
-    normals: np.ndarray
-    local_jacobian: np.ndarray
-    cone_jacobians: np.ndarray
-    counts: ContourCounts
-    sliding: bool
-
-    def __len__(self) -> int:
-        return len(self.points)
-
-    @cached_property
-    def jacobian(self) -> np.ndarray:
-        """(M, 2, nv) full image Jacobian J_I (A + B) J_K of every point w.r.t. the tangent v.
-
-        Built on first access only; the solver uses ``local_jacobian`` and ``cone_jacobians``.
-        """
-        return np.einsum("mij,mjk->mik", self.local_jacobian, self.cone_jacobians[self.cone])
-
-    def bounding_boxes(self, n_cameras: int, visible_only: bool = False) -> np.ndarray:
-        """Per camera (x0, y0, x1, y1) pixel box of its contour points, shape (n_cameras, 4);
-        NaN rows for cameras without points."""
-        out = np.full((n_cameras, 4), np.nan)
-        sel = self.visible if visible_only else np.ones(len(self), bool)
-        for j in range(n_cameras):
-            p = self.points[sel & (self.camera == j)]
-            if len(p):
-                out[j] = [*p.min(axis=0), *p.max(axis=0)]
-        return out
 
 
 def _skew_rows(d: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -179,7 +111,7 @@ def extremal_contours(
     psi = np.arccos(np.clip(cos_psi, -1.0, 1.0))
     tangent = ~inside & ((psi < MIN_HALF_ANGLE) | (psi > np.pi - MIN_HALF_ANGLE))
     # behind: the cone's bounding sphere comes closer than MIN_DEPTH to the image plane
-    centre, radius = _bounding_spheres(R, t, P)
+    centre, radius = bounding_spheres(R, t, P)
     Rc = np.array([cam.R for cam in cams])
     tc = np.array([cam.t for cam in cams])
     sphere_depth = centre @ Rc[:, 2].T + tc[:, 2]  # (C, N)
@@ -264,7 +196,7 @@ def extremal_contours(
     wh = sizes[cam_of]
     visible = (pts[:, 0] >= 0) & (pts[:, 1] >= 0) & (pts[:, 0] <= wh[:, 0] - 1) & (pts[:, 1] <= wh[:, 1] - 1)
     if visibility:
-        visible &= ~_occluded(Xw, cone_of, cam_of, centres, R, t, P, centre, radius, 2 * S)
+        visible &= ~occluded(Xw, cone_of, cam_of, centres, R, t, P, centre, radius, 2 * S)
 
     counts = ContourCounts(
         kept=len(n_idx),
@@ -384,79 +316,3 @@ def _extremal_contours_compiled(
         counts=counts,
         sliding=sliding,
     )
-
-
-def _bounding_spheres(R: np.ndarray, t: np.ndarray, P: ConeParams) -> tuple[np.ndarray, np.ndarray]:
-    """Centre (C, 3) and radius (C,) of a sphere enclosing each cone, metres, world."""
-    zc = 0.5 * (P.z1 + P.z2)
-    centre = t + R[:, :, 2] * zc[:, None]
-    wmax = np.maximum(1 + P.k * P.z1, 1 + P.k * P.z2)
-    radius = np.hypot(np.maximum(P.a, P.b) * wmax, 0.5 * (P.z2 - P.z1))
-    return centre, radius
-
-
-def _occluded(
-    X: np.ndarray,
-    cone_of: np.ndarray,
-    cam_of: np.ndarray,
-    centres: np.ndarray,
-    R: np.ndarray,
-    t: np.ndarray,
-    P: ConeParams,
-    sphere_centre: np.ndarray,
-    sphere_radius: np.ndarray,
-    pair_size: int,
-) -> np.ndarray:
-    """(M,) True where the segment from the camera centre to X meets another cone first.
-
-    Points come in blocks of ``pair_size`` for each kept (camera, cone) pair. Broad phase, per
-    (camera, cone, other cone): the other cone's bounding sphere must overlap the cone's as
-    seen from the camera (angular radii) and start in front of its far side. Narrow phase:
-    exact ray / closed-cone intersection (end caps included) of every point of a candidate
-    pair with the other cone.
-    """
-    M = len(X)
-    hidden = np.zeros(M, bool)
-    pair_cam, pair_cone = cam_of[::pair_size], cone_of[::pair_size]
-    # angular position and radius of every sphere from every camera: (N, C)
-    oc = sphere_centre[None] - centres[:, None, :]
-    dist = np.linalg.norm(oc, axis=2)
-    e = oc / dist[..., None]
-    ang_r = np.arcsin(np.clip(sphere_radius[None] / dist, 0.0, 1.0))
-    # per kept pair (K) against every cone (C)
-    cos_sep = np.einsum("ki,kci->kc", e[pair_cam, pair_cone], e[pair_cam])
-    sep = np.arccos(np.clip(cos_sep, -1.0, 1.0))
-    overlap = sep <= ang_r[pair_cam, pair_cone][:, None] + ang_r[pair_cam] + 1e-9
-    in_front = (
-        dist[pair_cam] - sphere_radius[None] < (dist[pair_cam, pair_cone] + sphere_radius[pair_cone])[:, None]
-    )
-    cand = overlap & in_front
-    cand[np.arange(len(pair_cam)), pair_cone] = False  # a convex cone never hides its own contour
-    k_idx, c_idx = np.nonzero(cand)
-    if len(k_idx) == 0:
-        return hidden
-    # per point of a candidate pair: the segment camera -> X must meet the other cone's sphere
-    D = (X - centres[cam_of]).reshape(-1, pair_size, 3)  # (K, 2S, 3)
-    DD = np.einsum("ksi,ksi->ks", D, D)
-    Dk = D[k_idx]  # (n, 2S, 3)
-    origin = centres[pair_cam[k_idx]]  # (n, 3)
-    W = sphere_centre[c_idx] - origin
-    wd = np.einsum("nsi,ni->ns", Dk, W)
-    dd = DD[k_idx]
-    s = np.clip(wd / dd, 0.0, 1.0)
-    gap2 = np.einsum("ni,ni->n", W, W)[:, None] - 2 * s * wd + s * s * dd
-    n_i, s_i = np.nonzero(gap2 <= (sphere_radius[c_idx] ** 2)[:, None])
-    m_idx = k_idx[n_i] * pair_size + s_i
-    c_idx = c_idx[n_i]
-    # rays in the other cones' frames: R_c^T X and R_c^T C for all points / cameras at once
-    Rcat = R.transpose(1, 0, 2).reshape(3, -1)  # (3, 3C): columns are the cones' axes
-    XR = (X @ Rcat).reshape(M, -1, 3)  # (M, C, 3)
-    CR = (centres @ Rcat).reshape(len(centres), -1, 3)  # (N, C, 3)
-    TR = np.einsum("ci,cij->cj", t, R)  # (C, 3)
-    cam_m = cam_of[m_idx]
-    o_cone = CR[cam_m, c_idx] - TR[c_idx]
-    d_cone = XR[m_idx, c_idx] - CR[cam_m, c_idx]
-    hit = ray_cone_hits(o_cone, d_cone, P.take(c_idx))
-    # s < 1 - 1e-9: the other cone is met strictly before the point (or the point is inside it)
-    hidden[m_idx[hit < 1 - 1e-9]] = True
-    return hidden

@@ -3,15 +3,18 @@
 It turns images into maps and reads no files: a take's frames are decoded by
 ``tracker.io.frames`` (``tracker.io.take.open_take``). Modules, one concept each:
 
-- ``silhouette``: background models, shadow suppression, mask clean-up, temporal median.
+- ``silhouette``: silhouette settings, precomputed masks and mask clean-up.
+- ``background``: background models (Gaussian, MOG2/KNN), shadow suppression, temporal median.
 - ``edges``: Canny inside the (optionally dilated) silhouette plus the silhouette boundary.
 - ``roi``: the region of interest around the predicted body box.
 - ``chamfer``: the sub-pixel signed map (default) or the paper's ``D = DT(not S) + DT(not E)``,
   and their gradient maps.
 - ``sampling``: bilinear value and exact gradient at sub-pixel points.
 - ``robust``: Huber and truncated-quadratic IRLS weights.
-- ``builder``: the ``Evidence`` of a view and the builders that make it, and the frame loop's
-  evidence callback (``EvidenceFn``).
+- ``evidence``: the ``Evidence`` of a view, its settings (``EvidenceOptions``), the predicted box
+  (``BBox``) and the frame loop's evidence callback (``EvidenceFn``).
+- ``builder``: the builders that make it from raw images (``build_evidence``,
+  ``EvidenceBuilder``).
 - ``lookahead``: the next frame's evidence built beside the fit (a thread); ``server``: the
   same in another process.
 - ``segmenter``: the learned person segmenter (masks and 2-D keypoints); ``segmented``: the
@@ -22,13 +25,13 @@ May import: L0-L2 (``errors``, ``util``, ``body``, ``camera``, ``io``). Never
 ``tracker.contours``.
 """
 
-from tracker.evidence.builder import (
-    BBox,
-    Evidence,
-    EvidenceBuilder,
-    EvidenceOptions,
-    build_evidence,
+from tracker.evidence.background import (
+    BackgroundModel,
+    GaussianBackground,
+    OpenCVBackground,
+    temporal_median,
 )
+from tracker.evidence.builder import EvidenceBuilder, build_evidence
 from tracker.evidence.chamfer import (
     ChamferMap,
     chamfer_from_crops,
@@ -39,6 +42,7 @@ from tracker.evidence.chamfer import (
     silhouette_boundary,
 )
 from tracker.evidence.edges import EdgeOptions, detect_edges, to_grey
+from tracker.evidence.evidence import BBox, Evidence, EvidenceOptions
 from tracker.evidence.robust import (
     huber_loss,
     huber_weights,
@@ -54,14 +58,10 @@ from tracker.evidence.sampling import (
     sample_map,
 )
 from tracker.evidence.silhouette import (
-    BackgroundModel,
-    GaussianBackground,
-    OpenCVBackground,
     SilhouetteOptions,
     clean_mask,
     mask_silhouette,
     remove_small_blobs,
-    temporal_median,
 )
 
 __all__ = [

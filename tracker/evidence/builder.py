@@ -1,215 +1,32 @@
-"""Evidence of one view and frame, and the builders that make it from raw images.
+"""The builders that make a view's ``Evidence`` (``tracker.evidence.evidence``) from raw images.
 
 Pipeline per camera (the paper's Fig. 4): region of interest around the predicted body box ->
 silhouette (precomputed mask, or background model + clean-up) -> Canny edges inside the
 silhouette (``EdgeOptions.band``) plus its boundary -> chamfer map ``D`` and gradient maps. Everything runs on the
 crop only, so the cost follows the person, not the image size.
-
-A view with no silhouette pixel in its region (nobody there, or the predicted box outside the
-image) gives an ``Evidence`` with ``empty = True`` and a ``reason``; the tracker skips it, and
-``sample`` on it returns no valid point.
 """
 
 from __future__ import annotations
 
 import weakref
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
-from functools import cached_property
 from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from tracker.errors import EvidenceError
-from tracker.evidence.chamfer import (
-    ChamferMap,
-    boundary_pixels,
-    chamfer_from_crops,
-    signed_chamfer_from_crops,
-)
-from tracker.evidence.edges import EdgeOptions, detect_edges
-from tracker.evidence.keypoints2d import Keypoints2D
+from tracker.evidence.background import BackgroundModel, GaussianBackground
+from tracker.evidence.chamfer import chamfer_from_crops, signed_chamfer_from_crops
+from tracker.evidence.edges import detect_edges
+from tracker.evidence.evidence import BBox, Evidence, EvidenceFn, EvidenceOptions
 from tracker.evidence.roi import Roi
-from tracker.evidence.sampling import OUTSIDE_DISTANCE, ChamferSamples, sample
-from tracker.evidence.silhouette import (
-    BackgroundModel,
-    GaussianBackground,
-    SilhouetteOptions,
-    clean_mask,
-    mask_silhouette,
-)
+from tracker.evidence.silhouette import clean_mask, mask_silhouette
 from tracker.util.threads import OpenCVOneThread
 
 if TYPE_CHECKING:
     from tracker.io.frames import TakeFrames
-
-BBox = tuple[float, float, float, float]
-"""Predicted body bounding box (x0, y0, x1, y1), pixels."""
-
-EvidenceFn = Callable[[int, Mapping[str, tuple | None] | None], Mapping[str, object]]
-"""The evidence callback of the frame loop: ``evidence_fn(frame, boxes) -> {camera: Evidence}``.
-
-This is the one statement of its contract; ``EvidenceBuilder.frame(..., skip_unboxed=True)``,
-``EvidenceBuilder.evidence_fn`` and ``SegmenterEvidence.frame`` follow it, and so does
-``tracker.pipeline.track_take``.
-
-Args:
-    frame: the frame index.
-    boxes: None when the loop has no prediction to trust (the previous frame had no evidence):
-        build every camera's evidence from its whole image. Otherwise the predicted body box
-        (x0, y0, x1, y1) pixels per camera name; a camera whose box is None has nobody
-        predicted in it: ``EvidenceBuilder`` gives it "no evidence" (``Evidence.none``) at no
-        cost, a learned segmenter (``SegmenterEvidence``) searches its whole image.
-
-Returns:
-    Evidence per camera name; a camera left out is a view without evidence.
-"""
-
-
-@dataclass(frozen=True)
-class EvidenceOptions:
-    """Settings of the evidence pipeline.
-
-    Attributes:
-        margin: pixels added around the predicted box to make the region of interest. Chamfer
-            values below ``margin`` at points in the box are exact (see ``chamfer``); keep it
-            at least the robust-loss truncation plus the expected prediction error.
-        min_area: a silhouette with fewer pixels than this in the region is "no evidence".
-        max_fill: a silhouette covering more than this fraction of the region is "no evidence":
-            a blank, saturated or noise frame segments as foreground everywhere, and a
-            person's silhouette never fills the box around its prediction plus the margin.
-        blank_std: with a background model, a region whose grey levels vary less than this
-            standard deviation (grey levels) is a blank frame (a camera gone black or
-            saturated): "no evidence".
-        silhouette: background subtraction and clean-up settings.
-        edges: edge detection settings.
-        subpixel: True (default): the sub-pixel signed chamfer map (zero on the outline's pixel
-            edges, negative inside; ``chamfer.signed_chamfer_from_crops``); False: the paper's
-            ``D = DT(not S) + DT(not E)``, zero at boundary-pixel centres (1 px on the true
-            outline).
-        grow_steps: times the region of interest may grow where the silhouette runs into its
-            cut border (the person continues beyond it: a limb the prediction has lost, whose
-            image the chamfer fit and the lost-limb search need); 0: never.
-        grow_fraction: each growth moves a cut side out by this fraction of the region's
-            larger side (at least ``margin``); after growing, the region is cut back to the
-            first region plus the silhouette's bounding box and ``margin``.
-        grow_min_pixels: silhouette pixels on a cut side that make it "cut" (fewer are
-            segmentation specks).
-        exact_distances: True: Euclidean distance transforms; False: OpenCV's 5 x 5 chamfer
-            mask, within 2% of them (``chamfer.transform``): half the cost of OpenCV's exact
-            transforms, about the cost of the compiled exact map.
-        compiled_kernels: True: the exact signed map and the Gaussian background's test in
-            compiled code (``edt_kernel``, ``segment_kernel``); False: their OpenCV references.
-            The same evidence to the bit either way; only the time differs.
-    """
-
-    margin: float = 20.0
-    min_area: int = 1
-    max_fill: float = 0.9
-    blank_std: float = 2.0
-    silhouette: SilhouetteOptions = field(default_factory=SilhouetteOptions)
-    edges: EdgeOptions = field(default_factory=EdgeOptions)
-    subpixel: bool = True
-    grow_steps: int = 3
-    grow_fraction: float = 0.25
-    grow_min_pixels: int = 3
-    exact_distances: bool = True
-    compiled_kernels: bool = True
-
-
-@dataclass(frozen=True, eq=False)
-class Evidence:
-    """Image evidence of one camera at one frame, in a region of interest.
-
-    All arrays are crops: element ``[i, j]`` is the image pixel ``(roi.x0 + j, roi.y0 + i)``.
-
-    Attributes:
-        camera: camera name.
-        image_size: (width, height) of the full image, pixels.
-        roi: the region of interest.
-        silhouette: (h, w) uint8 {0, 255}, 255 = person.
-        edges: (h, w) uint8 {0, 255}, Canny edges within ``EdgeOptions.band`` of the silhouette
-            and the silhouette boundary.
-        chamfer: the chamfer map, or None when the view has no evidence.
-        reason: why the view has no evidence ("" when it has).
-        keypoints: the view's detected 2-D keypoints (a learned segmenter's), or None; the
-            solver's keypoint term uses them (``tracker.fit.keypoint_term``).
-    """
-
-    camera: str
-    image_size: tuple[int, int]
-    roi: Roi
-    silhouette: np.ndarray
-    edges: np.ndarray
-    chamfer: ChamferMap | None
-    reason: str = ""
-    keypoints: Keypoints2D | None = None
-
-    @cached_property
-    def boundary(self) -> tuple[np.ndarray, int]:
-        """The silhouette's inner boundary (``chamfer.silhouette_boundary``, (h, w) uint8 {0,
-        255}) and its pixel count, computed once (the tracker's checks ask for it several
-        times a frame)."""
-        return boundary_pixels(self.silhouette)
-
-    @property
-    def empty(self) -> bool:
-        """True for "no evidence": nobody in this view, skip it."""
-        return self.chamfer is None
-
-    @property
-    def distance(self) -> np.ndarray | None:
-        """(h, w) float32 chamfer map in the region, pixels (None when empty); signed,
-        negative inside the silhouette, when ``chamfer.signed`` (the default)."""
-        return None if self.chamfer is None else self.chamfer.distance
-
-    @property
-    def gradient_x(self) -> np.ndarray | None:
-        """(h, w) float32 forward difference of the distance along x (None when empty)."""
-        return None if self.chamfer is None else self.chamfer.gradient_x
-
-    @property
-    def gradient_y(self) -> np.ndarray | None:
-        """(h, w) float32 forward difference of the distance along y (None when empty)."""
-        return None if self.chamfer is None else self.chamfer.gradient_y
-
-    def sample(self, points_image: np.ndarray, outside_value: float = OUTSIDE_DISTANCE) -> ChamferSamples:
-        """Chamfer value and exact bilinear gradient at (M, 2) image points ``(x, y)``, pixels."""
-        return sample(self, points_image, outside_value)
-
-    def full(self, name: str, fill: float = 0) -> np.ndarray:
-        """A map pasted into a full (height, width) image, for display.
-
-        Args:
-            name: "silhouette", "edges", "distance", "gradient_x" or "gradient_y".
-            fill: value outside the region (and everywhere for an empty view's chamfer maps).
-        """
-        if name not in ("silhouette", "edges", "distance", "gradient_x", "gradient_y"):
-            raise EvidenceError(f"unknown evidence map {name!r}")
-        crop = getattr(self, name)
-        dtype = np.uint8 if name in ("silhouette", "edges") else np.float32
-        width, height = self.image_size
-        out = np.full((height, width), fill, dtype)
-        if crop is not None:
-            out[self.roi.slices] = crop
-        return out
-
-    @classmethod
-    def none(
-        cls,
-        camera: str,
-        image_size: tuple[int, int],
-        roi: Roi,
-        reason: str,
-        silhouette: np.ndarray | None = None,
-    ) -> Evidence:
-        """The "no evidence" state of a view."""
-        if silhouette is None:
-            silhouette = np.zeros(roi.shape, np.uint8)
-        return cls(camera, tuple(image_size), roi, silhouette, np.zeros_like(silhouette), None, reason)
-
 
 SilhouetteSource = np.ndarray | BackgroundModel
 """A full-size mask (nonzero = person) or a background model."""
@@ -457,7 +274,7 @@ class EvidenceBuilder:
             skip_unboxed: what a camera without a box (missing or None) gets when other
                 cameras have boxes. False: evidence from the whole image. True: "no evidence"
                 at no cost (the prediction puts nobody in front of that camera): the contract
-                of the frame loop's callback (``tracker.track.tracker.EvidenceFn``). Without any box
+                of the frame loop's callback (``tracker.evidence.evidence.EvidenceFn``). Without any box
                 (``bboxes`` None or empty: no prediction to trust) every camera gets evidence
                 from its whole image either way.
 
@@ -497,7 +314,7 @@ class EvidenceBuilder:
         return self.frame(take.read(index), bboxes, masks, skip_unboxed)
 
     def evidence_fn(self, take: TakeFrames) -> EvidenceFn:
-        """The frame loop's evidence callback on a take (``tracker.track.tracker.EvidenceFn``):
+        """The frame loop's evidence callback on a take (``tracker.evidence.evidence.EvidenceFn``):
         ``Tracker.step(i, builder.evidence_fn(frames))``. Frames are read strictly (an
         unreadable frame raises); ``tracker.pipeline.track_take`` reads them tolerantly instead."""
 

@@ -27,7 +27,8 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from tracker.errors import OptionError
-from tracker.evidence.builder import BBox, Evidence, EvidenceBuilder
+from tracker.evidence.builder import EvidenceBuilder
+from tracker.evidence.evidence import BBox, Evidence
 
 Inputs = Callable[[], tuple[Mapping[str, np.ndarray], Mapping[str, np.ndarray] | None]]
 """Returns a frame's (images, masks or None) per camera name; it may wait for decoding."""
@@ -122,7 +123,7 @@ class EvidenceAhead:
         boxes: Mapping[str, BBox | None] | None,
         masks: Mapping[str, np.ndarray] | None = None,
     ) -> dict[str, Evidence]:
-        """Evidence of ``frame`` for the frame loop (``tracker.track.tracker.EvidenceFn``): its
+        """Evidence of ``frame`` for the frame loop (``tracker.evidence.evidence.EvidenceFn``): its
         look-ahead where that holds the loop's box, else built now around ``boxes``.
 
         The cameras of the look-ahead that its thread has not started yet are built here, in
@@ -283,7 +284,7 @@ def ahead_evidence_fn(
     read: Callable[[int], tuple[Mapping[str, np.ndarray], Mapping[str, np.ndarray] | None]],
     n_frames: int,
 ):
-    """The frame loop's evidence callback (``tracker.track.tracker.EvidenceFn``) on frames
+    """The frame loop's evidence callback (``tracker.evidence.evidence.EvidenceFn``) on frames
     ``0 .. n_frames - 1`` that ``read(i)`` returns as (images, masks or None), with frame
     i + 1's evidence started beside frame i's fit (for frames in memory, e.g. the benchmarks).
 

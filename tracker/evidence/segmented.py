@@ -24,7 +24,8 @@ import cv2
 import numpy as np
 
 from tracker.body.keypoint_names import SWAP
-from tracker.evidence.builder import BBox, Evidence, EvidenceOptions, build_evidence
+from tracker.evidence.builder import build_evidence
+from tracker.evidence.evidence import BBox, Evidence, EvidenceOptions
 from tracker.evidence.keypoints2d import Keypoints2D
 from tracker.evidence.roi import Roi
 from tracker.evidence.segmenter import PersonDetection, Segmenter
@@ -281,7 +282,7 @@ class SegmenterEvidence:
         predicted: Mapping[str, np.ndarray] | None = None,
         index: int | None = None,
     ) -> dict[str, Evidence]:
-        """Evidence per camera name (the frame loop's contract, ``tracker.track.tracker.EvidenceFn``;
+        """Evidence per camera name (the frame loop's contract, ``tracker.evidence.evidence.EvidenceFn``;
         a camera without a box gets its whole image searched); ``predicted``: per camera, the
         predicted keypoints; ``index``: the frame, whose look-ahead detections are then used."""
         boxes, predicted = boxes or {}, predicted or {}

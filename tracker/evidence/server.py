@@ -37,8 +37,9 @@ from multiprocessing.connection import Client, Listener
 import numpy as np
 
 from tracker.errors import EvidenceError
-from tracker.evidence.builder import BBox, Evidence, EvidenceBuilder
+from tracker.evidence.builder import EvidenceBuilder
 from tracker.evidence.chamfer import ChamferMap
+from tracker.evidence.evidence import BBox, Evidence
 
 #: (key, shape, dtype string, byte offset) of every array packed into the shared block.
 Layout = list[tuple[tuple[str, str], tuple[int, ...], str, int]]

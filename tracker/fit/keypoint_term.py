@@ -29,6 +29,7 @@ from tracker.body.body import Body
 from tracker.body.keypoint_names import DETECTOR_NAMES
 from tracker.camera.rig import Rig
 from tracker.evidence.keypoints2d import Keypoints2D
+from tracker.fit.terms import CostTerm, FrameData
 
 
 @dataclass(frozen=True)
@@ -48,7 +49,7 @@ class KeypointState:
     weights: np.ndarray
 
 
-class KeypointTerm:
+class KeypointTerm(CostTerm):
     """The keypoint term for a body and a rig.
 
     Args:
@@ -153,6 +154,16 @@ class KeypointTerm:
             return KeypointState(0.0, np.zeros((0, 2)), np.zeros((0, 2, nv)), np.zeros(0))
         J = np.concatenate(jac) if jacobians else np.zeros((0, 2, nv))
         return KeypointState(cost, np.concatenate(res), J, np.concatenate(wts))
+
+    def linearize(self, q: np.ndarray, frame: FrameData, held: KeypointState | None = None) -> KeypointState:
+        """The term at q for the frame's labelled views (the ``CostTerm`` contract)."""
+        return self.evaluate(q, frame.keypoints)
+
+    def add_normal_equations(self, state: KeypointState, H: np.ndarray, g: np.ndarray) -> None:
+        if len(state.weights):
+            Hk, gk = self.normal_equations(state)
+            H += Hk
+            g += gk
 
     @staticmethod
     def normal_equations(state: KeypointState) -> tuple[np.ndarray, np.ndarray]:

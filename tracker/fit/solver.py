@@ -1,16 +1,12 @@
-"""Fit the body to one frame's chamfer maps: Levenberg-Marquardt / Gauss-Newton on the manifold.
+"""Fit the body to one frame: Levenberg-Marquardt / Gauss-Newton on the manifold, over the sum of
+the cost terms of ``tracker.fit.terms`` (pixels squared):
 
-Cost (pixels squared), for the visible predicted contour points x_i(q) of all cameras:
+    E(q) = sum_i rho(D_cam(i)(x_i(q))) + 1/2 sum_k mu_k e_k(q)^2 + 1/2 sum_j nu_j q_j^2 [+ E_kp(q)],
 
-    E(q) = sum_i rho(D_cam(i)(x_i(q))) + 1/2 sum_k mu_k e_k(q)^2 + 1/2 sum_j nu_j q_j^2,
-
-with D the chamfer map, rho a robust loss (Huber by default), ``e = difference(q_prior, q)``
-a prior toward the prediction, and a weak pull of the axial spins (``SPIN_JOINTS``) toward
-their rest angle. A limb whose cone is nearly circular hardly shows its spin (the forearm's
-pronation, the upper arm's rotation while the elbow is straight): without these terms it
-random-walks from frame to frame. Jacobian rows are ``grad D(x_i)^T J_I (A + B) J_K``; the normal equations are summed
-per cone with 6 x 6 blocks, ``H = sum_c J_c^T (sum_i w_i g_i g_i^T) J_c``, so the (M, nv)
-Jacobian is never formed.
+the chamfer term (D the chamfer map at the visible predicted contour points, rho a robust loss,
+Huber by default), the prior toward the prediction and the spins' pull to rest, and the 2-D
+keypoint term when the views carry detections (``tracker.fit.keypoint_term``). The solver only
+sums the terms' normal equations.
 
 Joint limits: every step is a bounded Newton step solved by an active set. Joints whose full
 step would leave their range are fixed at the bound and the system is re-solved for the
@@ -20,26 +16,18 @@ solves, far cheaper than a QP solver call). Updates go through ``pin.integrate``
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
 from tracker.body.body import Body
 from tracker.camera.rig import Rig
-from tracker.contours.extremal import Contours, cone_normal_blocks, extremal_contours
+from tracker.contours.records import Contours
 from tracker.errors import OptionError, TrackingError
-from tracker.evidence.robust import (
-    huber_loss,
-    huber_weights,
-    truncated_quadratic_loss,
-    truncated_quadratic_weights,
-)
 from tracker.fit.keypoint_term import KeypointState, KeypointTerm
-from tracker.fit.residual_kernel import LOSS_CODES, ViewMaps, chamfer_residuals
-
-#: Name endings of the joints that spin a segment about its own axis (weakly observed).
-SPIN_JOINTS = ("_rotation", "_pronation")
+from tracker.fit.residual_kernel import ViewMaps
+from tracker.fit.terms import ChamferState, ChamferTerm, CostTerm, FrameData, PriorTerm
 
 
 @dataclass(frozen=True)
@@ -57,7 +45,7 @@ class SolverOptions:
         loss: "huber", "truncated" or "l2".
         loss_scale: Huber delta or truncation threshold, pixels.
         prior: weight mu of the prior toward the prediction, pixels^2 per unit^2 (rad, m).
-        spin_prior: weight mu of that prior on the axial spins (SPIN_JOINTS), px^2 / rad^2.
+        spin_prior: weight mu of that prior on the axial spins (``tracker.fit.terms.SPIN_JOINTS``), px^2 / rad^2.
         spin_rest: weight nu pulling the axial spins toward 0, px^2 / rad^2.
         samples_per_line: contour points per generator line.
         sliding: include the contour-generator sliding term B in the Jacobian.
@@ -130,22 +118,6 @@ class SolverOptions:
                 raise OptionError(f"SolverOptions.{name}", "a finite number >= 0", value)
 
 
-@dataclass
-class _State:
-    """Residuals and their linearisation ingredients at one configuration."""
-
-    q: np.ndarray
-    contours: Contours
-    used: np.ndarray  # (M,) bool: visible and on a chamfer map
-    r: np.ndarray  # (U,) chamfer values at the used points, px
-    grad: np.ndarray  # (U, 2) chamfer gradients
-    weights: np.ndarray  # (U,) IRLS weights
-    data_cost: float
-    prior_error: np.ndarray  # (nv,) difference(q_prior, q)
-    cost: float = field(default=0.0)
-    keypoints: KeypointState | None = None
-
-
 @dataclass(frozen=True)
 class FitResult:
     """Outcome of one frame's fit.
@@ -173,18 +145,61 @@ class FitResult:
     reason: str
 
 
-def _loss(options: SolverOptions, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    if options.loss == "huber":
-        return huber_loss(r, options.loss_scale), huber_weights(r, options.loss_scale)
-    if options.loss == "truncated":
-        return truncated_quadratic_loss(r, options.loss_scale), truncated_quadratic_weights(
-            r, options.loss_scale
-        )
-    return 0.5 * r * r, np.ones_like(r)
+@dataclass(frozen=True)
+class FrameState:
+    """The cost and its terms' states at one configuration.
+
+    Attributes:
+        q: (nq,) the configuration.
+        terms: each term's state, in the solver's order (chamfer, prior, then keypoints when
+            the frame has labelled detections).
+        cost: the frame's cost, the terms' costs summed in that order, pixels^2.
+    """
+
+    q: np.ndarray
+    terms: tuple
+    cost: float
+
+    @property
+    def contours(self) -> Contours:
+        """The predicted contours (the chamfer term's)."""
+        return self.terms[0].contours
+
+    @property
+    def used(self) -> np.ndarray:
+        """(M,) bool: contour points visible and on a chamfer map."""
+        return self.terms[0].used
+
+    @property
+    def r(self) -> np.ndarray:
+        """(U,) chamfer values at the used points, pixels."""
+        return self.terms[0].r
+
+    @property
+    def grad(self) -> np.ndarray:
+        """(U, 2) chamfer gradients at the used points."""
+        return self.terms[0].grad
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(U,) IRLS weights at the used points."""
+        return self.terms[0].weights
+
+    @property
+    def data_cost(self) -> float:
+        """The chamfer term's cost, pixels^2."""
+        return self.terms[0].cost
+
+    @property
+    def keypoints(self) -> KeypointState | None:
+        """The keypoint term's state, or None when the frame has no labelled detections."""
+        return self.terms[2] if len(self.terms) > 2 else None
 
 
 class FrameSolver:
-    """Fits the body to one frame's evidence (a chamfer map per camera).
+    """Fits the body to one frame's evidence (a chamfer map per camera): the sum of the cost
+    terms (``tracker.fit.terms``: chamfer, prior, and the keypoint term when the views carry
+    detections), minimised by Levenberg-Marquardt with the joint limits as a box.
 
     Args:
         body: the body model.
@@ -197,14 +212,39 @@ class FrameSolver:
         self.rig = rig
         self.options = options or SolverOptions()
         o = self.options
-        spin = np.array([n.endswith(SPIN_JOINTS) for n in body.joint_names])
-        self._mu = np.concatenate([np.full(6, o.prior), np.where(spin, o.spin_prior, o.prior)])
-        self._nu = np.concatenate([np.zeros(6), np.where(spin, o.spin_rest, 0.0)])
         self._lower_v = np.concatenate([np.full(6, -np.inf), body.lower[7:]])
         self._upper_v = np.concatenate([np.full(6, np.inf), body.upper[7:]])
+        self.chamfer_term = ChamferTerm(body, rig, o)
+        self.prior_term = PriorTerm(body, o.prior, o.spin_prior, o.spin_rest)
         self.keypoint_term = KeypointTerm(body, rig, o.keypoint_weight, o.keypoint_scale)
 
     # --- evaluation ---------------------------------------------------------------------
+    @staticmethod
+    def frame_data(
+        evidence: list, q_prior: np.ndarray, keypoints: list | None = None, maps: ViewMaps | None = None
+    ) -> FrameData:
+        """The frame's inputs to the terms (``FrameData``)."""
+        return FrameData(evidence, q_prior, keypoints or [], maps)
+
+    def _terms(self, frame: FrameData) -> list[CostTerm]:
+        terms: list[CostTerm] = [self.chamfer_term, self.prior_term]
+        if frame.keypoints:
+            terms.append(self.keypoint_term)
+        return terms
+
+    def linearize(self, q: np.ndarray, frame: FrameData, held: FrameState | None = None) -> FrameState:
+        """Every term at q, and their summed cost. ``held``: the state at the previous accepted
+        configuration of the frame (each term keeps from it what it holds through a frame)."""
+        held_terms = () if held is None else held.terms
+        states = tuple(
+            t.linearize(q, frame, held_terms[i] if i < len(held_terms) else None)
+            for i, t in enumerate(self._terms(frame))
+        )
+        cost = states[0].cost
+        for st in states[1:]:
+            cost += st.cost
+        return FrameState(q, states, cost)
+
     def evaluate(
         self,
         q: np.ndarray,
@@ -213,81 +253,27 @@ class FrameSolver:
         held: Contours | None = None,
         keypoints: list | None = None,
         maps: ViewMaps | None = None,
-    ) -> _State:
+    ) -> FrameState:
         """Contours, residuals, weights and cost at q. ``evidence[j]`` is camera j's Evidence
         (or None / an empty Evidence: that view is skipped). With ``held``, visibility is
         taken from those contours when they have the same point layout. ``keypoints``: the
         labelled views of the keypoint term (``KeypointTerm.choose_labels``), or None.
         ``maps``: ``ViewMaps.of(evidence)``: the residuals of all views in one compiled call
         (``tracker.fit.residual_kernel``, the same values); None: view by view."""
-        o = self.options
-        recompute = o.visibility and (held is None or o.visibility_per_iteration)
-        kwargs = dict(samples_per_line=o.samples_per_line, sliding=o.sliding)
-        con = extremal_contours(self.body, q, self.rig, visibility=recompute, **kwargs)
-        if o.visibility and not recompute:
-            same = (
-                len(con) == len(held)
-                and np.array_equal(con.cone, held.cone)
-                and np.array_equal(con.camera, held.camera)
-            )
-            if same:
-                con = replace(con, visible=con.visible & held.visible)
-            else:
-                con = extremal_contours(self.body, q, self.rig, visibility=True, **kwargs)
-        if maps is not None and o.chamfer:
-            used, r, grad, weights, losses = chamfer_residuals(
-                con.points, con.camera, con.visible, *maps, LOSS_CODES[o.loss], o.loss_scale
-            )
-        else:
-            used, r, grad, weights, losses = self._residuals(con, evidence)
-        e = pin.difference(self.body.model, q_prior, q)
-        data_cost = float(losses.sum())
-        cost = data_cost + 0.5 * float(self._mu @ (e * e)) + 0.5 * float(self._nu[6:] @ (q[7:] ** 2))
-        kp = self.keypoint_term.evaluate(q, keypoints) if keypoints else None
-        if kp is not None:
-            cost += kp.cost
-        return _State(q, con, used, r, grad, weights, data_cost, e, cost, kp)
+        held_state = None
+        if held is not None:
+            none = np.zeros(0)
+            held_state = FrameState(q, (ChamferState(held, none, none, none, none, 0.0),), 0.0)
+        return self.linearize(q, self.frame_data(evidence, q_prior, keypoints, maps), held_state)
 
-    def _residuals(self, con: Contours, evidence: list):
-        """``evaluate``'s residuals view by view (the reference of ``chamfer_residuals``):
-        used (M,), and at the used points r, grad, weights, losses."""
-        o = self.options
-        M = len(con)
-        r = np.zeros(M)
-        grad = np.zeros((M, 2))
-        used = np.zeros(M, bool)
-        bounds = np.searchsorted(con.camera, np.arange(len(self.rig) + 1))
-        for j, ev in enumerate(evidence):
-            sl = slice(bounds[j], bounds[j + 1])
-            if ev is None or ev.empty or sl.start == sl.stop:
-                continue
-            s = ev.sample(con.points[sl])
-            r[sl], grad[sl], used[sl] = s.values, s.gradients, s.valid
-        used &= con.visible
-        if not o.chamfer:
-            used[:] = False
-        r, grad = r[used], grad[used]
-        losses, weights = _loss(o, r)
-        return used, r, grad, weights, losses
-
-    def normal_equations(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
-        """Gauss-Newton normal matrix (nv, nv) and gradient (nv,) of the cost at ``state``."""
-        con = state.contours
+    def normal_equations(self, state: FrameState) -> tuple[np.ndarray, np.ndarray]:
+        """Gauss-Newton normal matrix (nv, nv) and gradient (nv,) of the cost at ``state``: the
+        terms' blocks summed in their order."""
         nv = self.body.nv
-        C = len(self.body.cones)
-        Hc, bc = cone_normal_blocks(
-            np.flatnonzero(state.used), state.grad, con.local_jacobian, con.cone, state.weights, state.r, C
-        )
-        J = con.cone_jacobians.reshape(C * 6, nv)
-        H = J.T @ np.matmul(Hc, con.cone_jacobians).reshape(C * 6, nv)
-        g = J.T @ bc.reshape(-1)
-        H[np.diag_indices(nv)] += self._mu + self._nu
-        g += self._mu * state.prior_error
-        g[6:] += self._nu[6:] * state.q[7:]
-        if state.keypoints is not None and len(state.keypoints.weights):
-            Hk, gk = KeypointTerm.normal_equations(state.keypoints)
-            H += Hk
-            g += gk
+        H, g = np.zeros((nv, nv)), np.zeros(nv)
+        terms: list[CostTerm] = [self.chamfer_term, self.prior_term, self.keypoint_term]
+        for term, st in zip(terms, state.terms, strict=False):
+            term.add_normal_equations(st, H, g)
         return H, g
 
     # --- the bounded step ---------------------------------------------------------------
@@ -362,7 +348,8 @@ class FrameSolver:
         q_prior = q if q_prior is None else self.body.clip(q_prior)
         labelled = self.keypoint_term.choose_labels(q, evidence) if o.keypoints else []
         maps = ViewMaps.of(evidence) if o.compiled_residuals else None
-        state = self.evaluate(q, evidence, q_prior, keypoints=labelled, maps=maps)
+        frame = self.frame_data(evidence, q_prior, labelled, maps)
+        state = self.linearize(q, frame)
         costs = [state.cost]
         evaluations, iterations = 1, 0
         lam = None
@@ -378,9 +365,7 @@ class FrameSolver:
                 A = H + (lam * np.diag(np.diag(H)) if o.method == "lm" else 0)
                 dv = self.bounded_step(A, g, state.q)
                 q_new = self.body.clip(pin.integrate(self.body.model, state.q, dv))
-                trial = self.evaluate(
-                    q_new, evidence, q_prior, held=state.contours, keypoints=labelled, maps=maps
-                )
+                trial = self.linearize(q_new, frame, held=state)
                 evaluations += 1
                 if o.method == "gn" or trial.cost < state.cost:
                     accepted = True

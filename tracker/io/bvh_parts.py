@@ -1,7 +1,8 @@
 """The parts of a BVH skeleton beyond the joint chains: rigid parts (hands, feet) as joints
 without channels, the End Sites of the leaves, and the rest rotations of a T-pose.
 
-Used by ``tracker.io.bvh.bvh_skeleton``; see its module docstring for the file's conventions.
+Used by ``tracker.io.bvh_skeleton.bvh_skeleton``; see its module docstring for the file's
+conventions.
 """
 
 from __future__ import annotations

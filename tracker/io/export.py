@@ -43,7 +43,7 @@ def export_result(
             model), "trc" or "c3d" (markers, ``tracker.io.markers``: Pose2Sim's Head).
         out_path: the file to write (default ``<result_dir>/`` and the name in FORMATS).
         units: BVH only: "cm" (default) or "m".
-        rest: BVH only: "tpose" (default) or "zero" (``tracker.io.bvh.bvh_skeleton``).
+        rest: BVH only: "tpose" (default) or "zero" (``tracker.io.bvh_skeleton.bvh_skeleton``).
         pad: BVH only: three rotation channels per rotating joint (default, what Blender reads).
         up: BVH, TRC, C3D: "y" (Pose2Sim's axes, ``tracker.io.axes``; the default of BVH and
             TRC) or "z" (the default of C3D, the labs' habit).

@@ -69,7 +69,7 @@ def osim_joints(body: Body) -> list[OsimJoint]:
     model = body.model
     data = model.createData()
     pin.forwardKinematics(model, data, pin.neutral(model))
-    from tracker.io.bvh import _check_joints
+    from tracker.io.bvh_skeleton import _check_joints
 
     _check_joints(model, data)
     parts = [c.name for c in body.cones]

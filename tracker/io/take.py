@@ -2,7 +2,7 @@
 
     take/
       calibration.toml              Pose2Sim / anipose TOML (Rig.save); or one .toml / Qualisys
-                                    .qca.txt in calibration/ (calibration_path)
+                                    .qca.txt in calibration/ (tracker.io.take_calibration)
       images/<camera>/000000.png    frames, 0-based, 6 digits (or videos/<camera>.mp4)
       background/<camera>/000000.png  optional frames of the empty scene
       masks/<camera>/000000.png     optional silhouettes (255 = person, 0 = background)
@@ -31,17 +31,12 @@ from typing import NamedTuple
 import numpy as np
 
 from tracker.camera.rig import Rig
-from tracker.errors import EvidenceError, FormatError, OptionError, TrackingError
-from tracker.io.frames import (
-    ImageFolderSource,
-    TakeFrames,
-    camera_source,
-    check_image_scale,
-    list_images,
-    read_image,
-)
+from tracker.errors import EvidenceError, FormatError, TrackingError
+from tracker.io.frames import TakeFrames, check_image_scale
 from tracker.io.qcsv import ROOT_Q_NAMES, read_q_csv
 from tracker.io.rate import FrameRate, check_rate_option, decide_rate
+from tracker.io.sources import ImageFolderSource, camera_source, list_images, read_image
+from tracker.io.take_calibration import calibration_path, select_cameras
 from tracker.io.trc import Trc, read_trc
 
 #: Version of the take.json layout written here.
@@ -213,67 +208,6 @@ class OpenTake(NamedTuple):
         self.close()
 
 
-def calibration_path(take_dir: Path) -> Path:
-    """The take's calibration file: ``calibration.toml``, else the one calibration file (TOML
-    or Qualisys ``.qca.txt``) in the take folder or its ``calibration/`` folder (Pose2Sim's
-    layout), else a calibration shared by a session folder above (:func:`_parent_calibration`).
-
-    Raises:
-        FormatError: no take folder, no calibration, or several candidates.
-    """
-    take_dir = Path(take_dir)
-    if not take_dir.is_dir():
-        raise FormatError(f"{take_dir}: no such take folder")
-    if (take_dir / "calibration.toml").is_file():
-        return take_dir / "calibration.toml"
-    found = []
-    for folder in (take_dir, take_dir / "calibration"):
-        if folder.is_dir():
-            found += sorted(p for p in folder.glob("*.qca.txt") if p.is_file())
-            if folder != take_dir:
-                found += sorted(p for p in folder.glob("*.toml") if p.is_file())
-    if not found:
-        shared = _parent_calibration(take_dir)
-        if shared is not None:
-            return shared
-        raise FormatError(
-            f"{take_dir}: no calibration.toml in the take folder (nor a .toml or Qualisys .qca.txt "
-            f"in calibration/, nor in the {PARENT_CALIBRATION_LEVELS} folders above)"
-        )
-    if len(found) > 1:
-        raise FormatError(f"{take_dir}: several calibration files ({', '.join(map(str, found))}); keep one")
-    return found[0]
-
-
-#: How many folders above a take ``calibration_path`` looks in for a shared calibration.
-PARENT_CALIBRATION_LEVELS = 2
-
-
-def _parent_calibration(take_dir: Path) -> Path | None:
-    """A calibration shared by the trials of a session (Pose2Sim's batch layout,
-    ``session/calibration/*.toml`` above ``session/<participant>/<trial>/``): the nearest of the
-    take's parent folders, up to :data:`PARENT_CALIBRATION_LEVELS` above it, that holds a
-    ``calibration.toml`` or a ``calibration/`` folder. None when none does.
-
-    Raises:
-        FormatError: that folder's ``calibration/`` holds several candidates (or none).
-    """
-    for parent in list(take_dir.resolve().parents)[:PARENT_CALIBRATION_LEVELS]:
-        if (parent / "calibration.toml").is_file():
-            return parent / "calibration.toml"
-        folder = parent / "calibration"
-        if folder.is_dir():
-            found = sorted(p for p in (*folder.glob("*.qca.txt"), *folder.glob("*.toml")) if p.is_file())
-            if len(found) != 1:
-                listed = ", ".join(map(str, found)) or "none"
-                raise FormatError(
-                    f"{take_dir}: the shared calibration folder {folder} must hold one .toml or "
-                    f".qca.txt file, it holds {listed}"
-                )
-            return found[0]
-    return None
-
-
 def resolve_image_scale(rig: Rig, setting: float | str) -> float:
     """The processing scale of a rig: ``setting`` in (0, 1], or "auto": the largest of 1, 1/2,
     1/3, ... that brings every image to at most :data:`AUTO_MAX_HEIGHT` rows (an HD take then
@@ -363,25 +297,6 @@ def open_take(
         frames.close()
         raise
     return OpenTake(take, rig if scale == 1.0 else rig.scaled(scale), frames, scale)
-
-
-def select_cameras(rig: Rig, cameras: Sequence[str] | None, calib: Path) -> tuple[Rig, tuple[str, ...]]:
-    """The rig restricted to ``cameras`` (kept in the calibration's order), and the names left out.
-
-    Raises:
-        OptionError: a name the calibration ``calib`` does not have, a repeated name, or fewer
-            than two cameras.
-    """
-    if cameras is None:
-        return rig, ()
-    wanted = [str(c) for c in cameras]
-    unknown = [c for c in wanted if c not in rig.names]
-    if unknown:
-        raise OptionError("--cameras", f"cameras of {calib.name} ({', '.join(rig.names)})", ",".join(unknown))
-    if len(set(wanted)) != len(wanted) or len(wanted) < 2:
-        raise OptionError("--cameras", "two or more different camera names", ",".join(wanted))
-    kept = Rig(tuple(cam for cam in rig.cameras if cam.name in wanted))
-    return kept, tuple(n for n in rig.names if n not in wanted)
 
 
 def read_take(path: str | os.PathLike) -> Take:

@@ -220,7 +220,7 @@ def run_batch(
             take or ``out`` (one line naming the worker and the path).
     """
     from tracker.pipeline.chunks import OVERLAP, finish_chunked, run_chunk_task
-    from tracker.pipeline.track_take import RunOptions
+    from tracker.pipeline.options import RunOptions
 
     overlap = OVERLAP if overlap is None else overlap
     t0 = time.perf_counter()

@@ -106,7 +106,7 @@ class _Source:
 
 
 def _tracker(src: _Source, body: Body, q0: np.ndarray, options):
-    """The run's frame loop (``tracker.pipeline.track_take._track``): its settings for the silhouette source."""
+    """The run's frame loop (``tracker.pipeline.frame_loop.run_frames``): its settings for the silhouette source."""
     from tracker.track.segmenter_loop import tracker_options_for
     from tracker.track.tracker import Tracker
 
@@ -193,7 +193,8 @@ def calibrate_take(
     """Fit the subject's shape (radii and lengths) on a take.
 
     Args:
-        take_dir: the take folder.
+        take_dir: the take folder, or the run's ``OpenTake`` (its frames are read again by a
+            decoder of the calibration's own, so that the run's are read in order from frame 0).
         body: the start body (default or IK-scaled); the prior pulls toward it.
         q0: (nq,) its pose at frame 0.
         options: the run's ``RunOptions`` (evidence, image scale, frame loop settings).
@@ -211,7 +212,7 @@ def calibrate_take(
     Raises:
         TrackingError: frame indices outside the take.
     """
-    from tracker.io.take import open_take
+    from tracker.io.take import OpenTake, open_take
 
     t0 = time.perf_counter()
     # lengths scaled by IK from a TRC's 3-D keypoints are better than what the outlines give
@@ -220,9 +221,12 @@ def calibrate_take(
         lengths=not (init_trc is not None and options.scale),
         taper=bool(getattr(options, "calibrate_taper", False)),
     )
-    take_dir = Path(take_dir)
-    with open_take(take_dir) as opened:
-        n = opened.take.n_frames
+    if isinstance(take_dir, OpenTake):  # the run's opened take: its description, no second open
+        n, take_dir = take_dir.take.n_frames, take_dir.take.path
+    else:
+        take_dir = Path(take_dir)
+        with open_take(take_dir) as opened:
+            n = opened.take.n_frames
     if frames is not None:
         frames = np.array(sorted(set(int(f) for f in frames)), int)
         if len(frames) == 0 or frames.min() < 0 or frames.max() >= n:

@@ -61,7 +61,7 @@ def plan_chunks(n_frames: int, chunk: int, overlap: int = OVERLAP) -> list[tuple
 
 def _frame_files(folder: Path) -> list[Path]:
     """A camera's image (or mask) files in frame order, refusing gaps (a chunk links them)."""
-    from tracker.io.frames import list_images
+    from tracker.io.sources import list_images
 
     files = list_images(folder)
     if files and all(p.stem.isdigit() for p in files):
@@ -163,7 +163,8 @@ def track_chunk(take_dir, out_dir, index: int, span: tuple[int, int], *, init_tr
     from tracker.body.body import Body
     from tracker.ik.start import initial_pose_from_trc
     from tracker.io.qcsv import q_names, write_q_csv
-    from tracker.pipeline.track_take import RunOptions, track_take
+    from tracker.pipeline.options import RunOptions
+    from tracker.pipeline.track_take import track_take
 
     options = options or RunOptions()
     start, end = span

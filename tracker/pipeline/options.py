@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from tracker.errors import OptionError, TrackingError
-from tracker.evidence.builder import EvidenceOptions
+from tracker.evidence.evidence import EvidenceOptions
 from tracker.io.frames import TakeFrames
 from tracker.track.tracker import TrackerOptions
 

@@ -7,7 +7,7 @@
       P02/jump/images/...
 
 A take folder holds images/ or videos/ and a calibration: its own, or one shared by a folder
-above (``tracker.io.take.calibration_path``). Its start is its ``init.trc`` when it has one,
+above (``tracker.io.take_calibration.calibration_path``). Its start is its ``init.trc`` when it has one,
 else the automatic start.
 """
 
@@ -60,7 +60,7 @@ def find_takes(root, out) -> list[TakeJob]:
     Raises:
         FormatError: ``root`` is not a folder.
     """
-    from tracker.io.take import calibration_path
+    from tracker.io.take_calibration import calibration_path
 
     root, out = Path(root).resolve(), Path(out).resolve()
     if not root.is_dir():

@@ -2,19 +2,19 @@
 
 The result folder also keeps ``body.urdf`` (the subject-scaled body the run used) and
 ``calibration.toml``, so that a result can be viewed, exported or resumed on its own. The
-settings are ``tracker.pipeline.options.RunOptions`` (also importable from here).
+settings are ``tracker.pipeline.options.RunOptions``. This module finds the body and the first
+pose (a TRC, a q.csv, or the automatic start), calibrates the subject's shape, writes the
+result folder's header files, and hands the opened take to the frame loop
+(``tracker.pipeline.frame_loop``).
 """
 
 from __future__ import annotations
 
 import json
 import shutil
-import threading
-import time
 import warnings
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import replace
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -22,19 +22,15 @@ import numpy as np
 from tracker.body.body import Body
 from tracker.camera.rig import Rig
 from tracker.errors import OptionError, TrackingError
-from tracker.evidence.builder import Evidence, EvidenceBuilder
-from tracker.evidence.lookahead import EvidenceAhead
-from tracker.evidence.roi import Roi
 from tracker.ik.start import initial_pose_from_trc
 from tracker.io.frames import TakeFrames
 from tracker.io.qcsv import read_q_csv
-from tracker.io.results import ResultWriter, read_resumable, row_values
+from tracker.io.results import read_resumable
 from tracker.io.take import open_take
-from tracker.pipeline.options import SILHOUETTE_SOURCES, RunOptions, options_dict, silhouette_source  # noqa: F401 - re-exported
-from tracker.track.record import summarise
-from tracker.track.segmenter_loop import predicted_keypoints as _predicted_keypoints
-from tracker.track.segmenter_loop import segmenter_models, tracker_options_for
-from tracker.track.tracker import FrameOutcome, Tracker
+from tracker.pipeline.frame_loop import TrackRun, run_frames
+from tracker.pipeline.options import RunOptions, options_dict, silhouette_source
+from tracker.track.segmenter_loop import segmenter_models
+from tracker.track.tracker import FrameOutcome
 
 
 def track_take(
@@ -121,7 +117,7 @@ def track_take(
                 from tracker.pipeline.calibrate_take import calibrate_take
 
                 cal = calibrate_take(
-                    take_dir,
+                    opened,
                     body,
                     q0,
                     options,
@@ -152,22 +148,21 @@ def track_take(
                 )
             )
         # the tracker sees the cameras at the processing resolution; the result keeps the original
-        return _track(
-            frames_source,
-            work_rig,
-            body,
-            q0,
-            out_dir,
-            options,
-            n_total,
-            done,
-            progress,
-            take_dir,
-            rate.hz,
-            source,
-            opened.scale,
-            segmenters if source == "segmenter" else None,
+        run = TrackRun(
+            opened=opened,
+            rig=work_rig,
+            body=body,
+            q0=q0,
+            out_dir=out_dir,
+            options=options,
+            n_total=n_total,
+            rate_hz=rate.hz,
+            source=source,
+            done=done,
+            segmenters=segmenters if source == "segmenter" else None,
+            progress=progress,
         )
+        return run_frames(run)
     finally:
         opened.close()
 
@@ -220,192 +215,6 @@ def _read_ahead(frames: TakeFrames, indices: list[int]):
             yield i, images
 
 
-def _track(
-    take,
-    rig,
-    body,
-    q0,
-    out_dir,
-    options,
-    n_total,
-    done,
-    progress,
-    take_dir,
-    rate,
-    source="temporal",
-    image_scale=1.0,
-    segmenters=None,
-) -> dict:
-    tracker = Tracker(body, rig, q0, tracker_options_for(options.tracker, source))
-    if source == "segmenter":
-        from tracker.evidence.segmented import SegmenterEvidence
-
-        models, trackers = segmenters or segmenter_models(options, rig.names)
-        builder = SegmenterEvidence(models, options.evidence, workers=options.workers, trackers=trackers)
-    else:
-        builder = EvidenceBuilder.from_take(
-            take, options.evidence, workers=options.workers, use_masks=source == "masks"
-        )
-    use_masks = source == "masks"
-    reader = FramePrefetcher(take, use_masks=use_masks)
-    ahead = None  # made inside the try below: if it cannot start, the finally closes the rest
-    # masks / background: the regions always come from the two-frame rule of EvidenceAhead,
-    # built beside the fit (a thread or a process) or, off, when the frame asks: the same
-    # results either way. The segmenter's detections ahead are an option (they change results).
-    look_ahead_on = source != "segmenter" or bool(options.look_ahead)
-    backup = out_dir / ".resume"
-    writer = ResultWriter(out_dir, body.joint_names, body.keypoint_names, rate)
-    start = 0
-    wall0 = time.perf_counter()
-    warned: set[str] = set()
-    detections = _detection_writer(out_dir, done, n_total) if source == "segmenter" else None
-    accepted: dict = {}
-
-    def look_ahead(j: int) -> None:
-        """Frame j's segmenter detections (``SegmenterEvidence.lookahead``) or evidence
-        (``EvidenceAhead``), started now around the prediction two frames ahead."""
-        q2 = tracker.predict(steps=2)
-
-        def images():
-            frame_images, _, bad = reader.peek(j)
-            return {n: im for n, im in frame_images.items() if n not in bad}
-
-        def inputs():
-            frame_images, masks, bad = reader.peek(j)
-            good = {n: im for n, im in frame_images.items() if n not in bad}
-            return good, masks and {n: m for n, m in masks.items() if n not in bad}
-
-        if ahead is not None:
-            ahead.start(j, inputs, tracker.predicted_boxes(q2))
-        else:
-            builder.lookahead(j, images, tracker.predicted_boxes(q2), _predicted_keypoints(tracker, rig, q2))
-
-    try:
-        if source != "segmenter":
-            threaded = options.workers > 1 and options.look_ahead is not False
-            ahead = EvidenceAhead(builder, threaded=threaded, process=options.evidence_process)
-        if done is not None:
-            frames_done, qs, rows = done
-            start = min(len(frames_done), n_total)
-            for i in range(start):
-                writer.write(int(frames_done[i]), qs[i], body.keypoints(qs[i]), row_values(rows[i]))
-            if look_ahead_on and 0 < start < n_total:
-                # the look-ahead detections of frame `start`, as the unbroken run made them
-                # at frame start - 1 (from the state after start - 2): --resume stays exact
-                tracker.restore(qs[: start - 1], writer.records[: start - 1])
-                if not tracker.coasting:
-                    look_ahead(start)
-                tracker.restore(qs[start - 1 : start], writer.records[start - 1 : start])
-            else:
-                tracker.restore(qs[:start], writer.records[:start])
-            if backup.is_dir():
-                shutil.rmtree(backup)
-        problems: dict[str, str] = {}
-        empty: list[str] = []
-
-        def evidence_fn(i, boxes):
-            images, masks, bad = reader.get(i, next_index=i + 1 if i + 1 < n_total else None)
-            problems.clear()
-            problems.update(bad)
-            good = {n: im for n, im in images.items() if n not in bad}
-            kept_masks = masks and {n: m for n, m in masks.items() if n not in bad}
-            if source == "segmenter":
-                predicted = _predicted_keypoints(tracker, rig, tracker.predict()) if boxes else None
-                evidence = builder.frame(good, boxes, predicted, index=i)
-                if look_ahead_on and boxes and i + 1 < n_total:
-                    look_ahead(i + 1)  # runs beside this frame's fit
-            elif ahead is not None:  # the look-ahead's evidence where it holds the boxes
-                evidence = ahead.frame(i, good, boxes, kept_masks)
-                if boxes and i + 1 < n_total:
-                    look_ahead(i + 1)  # built beside this frame's fit
-            else:  # tracking.EvidenceFn: boxes None = no prediction, every camera's whole image
-                evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=True)
-            for name in bad:
-                if name not in warned:
-                    warned.add(name)
-                    warnings.warn(
-                        f"camera {name!r}: frame {i} unreadable, tracked without that view ({bad[name]}); "
-                        "later drops of this camera are flagged in frames.csv only",
-                        stacklevel=2,
-                    )
-                evidence[name] = Evidence.none(
-                    name, rig[name].size, Roi(0, 0, 0, 0), f"unreadable: {bad[name]}"
-                )
-            # views where the person was predicted but no silhouette was found (gone black,
-            # noise, the person left that view): a note per camera
-            empty.clear()
-            empty.extend(
-                n for n, e in evidence.items() if n not in bad and e.empty and _silhouette_fault(e.reason)
-            )
-            accepted.clear()
-            accepted.update(
-                {n: e.keypoints for n, e in evidence.items() if not e.empty and e.keypoints is not None}
-            )
-            return evidence
-
-        for i in range(start, n_total):
-            outcome = tracker.step(i, evidence_fn)
-            notes = tuple(f"dropped:{name}" for name in rig.names if name in problems)
-            notes += tuple(f"empty:{name}" for name in rig.names if name in empty)
-            if notes:
-                outcome = replace(outcome, flags=outcome.flags + notes)
-            writer.write(outcome.frame, outcome.q, outcome.keypoints, outcome.diagnostics())
-            if detections is not None:
-                for name in rig.names:
-                    if name in accepted:
-                        kp = accepted[name].scaled(1.0 / image_scale)
-                        detections.write(outcome.frame, name, kp.pixels, kp.confidence)
-            if progress is not None:
-                progress(outcome, n_total)
-            if (i + 1) % SUMMARY_EVERY == 0:
-                writer.write_summary(_summary(writer, time.perf_counter() - wall0, take_dir, rig, start))
-        summary = _summary(writer, time.perf_counter() - wall0, take_dir, rig, start)
-        writer.write_summary(summary)
-    finally:
-        if ahead is not None:
-            ahead.close()
-        reader.close()
-        writer.close()
-        builder.close()
-        if detections is not None:
-            detections.close()
-    return summary
-
-
-def _detection_writer(out_dir: Path, done, n_total: int):
-    """keypoints2d.csv's writer; on resume, the rows of the frames kept are written again."""
-    from tracker.io.detections import FILENAME, DetectionWriter, read_detections
-
-    kept = {}
-    if done is not None and (out_dir / FILENAME).is_file():
-        start = min(len(done[0]), n_total)
-        kept = {k: v for k, v in read_detections(out_dir / FILENAME).items() if k[0] < start}
-    writer = DetectionWriter(out_dir)
-    for (frame, camera), (pixels, conf) in sorted(kept.items()):
-        writer.write(frame, camera, pixels, conf)
-    return writer
-
-
-def _silhouette_fault(reason: str) -> bool:
-    """True for a view without evidence because of its image (not its predicted box)."""
-    return reason.startswith(("silhouette", "blank"))
-
-
-#: summary.json is rewritten every this many frames (and at the end).
-SUMMARY_EVERY = 50
-
-
-def _summary(writer: ResultWriter, wall_s: float, take_dir, rig: Rig, start: int) -> dict:
-    records = writer.records
-    summary = summarise(records[start:], wall_s)  # timings and fps: this session's frames
-    totals = summarise(records)
-    for key in ("frames", "flagged_frames", "flags", "flag_counts", "median_iterations",
-                "mean_iterations", "rms_px_mean", "rms_px_median"):  # fmt: skip
-        summary[key] = totals[key]
-    summary.update({"take": str(take_dir), "cameras": list(rig.names), "resumed_from": start})
-    return summary
-
-
 def _check_resume(out_dir: Path, options: RunOptions) -> None:
     if not (out_dir / "body.urdf").is_file():
         raise TrackingError(f"{out_dir}: cannot resume, body.urdf is missing from the result folder")
@@ -434,52 +243,6 @@ def _diff_keys(a, b, prefix=""):
             yield from _diff_keys(a.get(k), b.get(k), f"{prefix}{k}.")
     elif a != b:
         yield prefix.rstrip(".")
-
-
-class FramePrefetcher:
-    """Reads frame i + 1 (images and masks, PNG or video decoding) in a background thread
-    while frame i is being tracked: decoding releases the GIL, so it overlaps the fit.
-
-    Frames are read tolerantly (``TakeFrames.read_available``): ``get`` returns the images,
-    the masks (or None) and, per camera whose frame or mask is unreadable, the reason.
-    """
-
-    def __init__(self, take: TakeFrames, use_masks: bool = True):
-        self.take = take
-        self.use_masks = use_masks and any(take.has_masks(n) for n in take.cameras)
-        self._pool = ThreadPoolExecutor(1)
-        self._pending: dict[int, Future] = {}
-        self._got = -1  # the last frame ``get`` returned
-        self._lock = threading.Lock()  # peek may run in a look-ahead thread
-
-    def _read(self, i: int):
-        return self.take.read_available(i, masks=self.use_masks)
-
-    def peek(self, i: int):
-        """(images, masks or None, problems) of frame i, which stays to be ``get``; it is read
-        now unless it is being read already (a frame ``get`` has returned already is read
-        again, and not kept)."""
-        with self._lock:
-            future = self._pending.get(i)
-            if future is None:  # every read in the one reading thread: decoders are not thread-safe
-                future = self._pool.submit(self._read, i)
-                if i > self._got:
-                    self._pending[i] = future
-        result = future.result()
-        return result.images, result.masks, result.problems
-
-    def get(self, i: int, next_index: int | None = None):
-        """(images, masks or None, problems) of frame i; starts reading ``next_index``."""
-        with self._lock:
-            future = self._pending.pop(i, None) or self._pool.submit(self._read, i)
-            self._got = max(self._got, i)
-            if next_index is not None and next_index not in self._pending:
-                self._pending[next_index] = self._pool.submit(self._read, next_index)
-        result = future.result()
-        return result.images, result.masks, result.problems
-
-    def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def calibration_start(take_dir, options: RunOptions, *, init_trc=None, init_q=None, urdf=None):

@@ -1,6 +1,8 @@
 """Synthetic multi-camera takes rendered from the body model.
 
-- :mod:`tracker.synth.render`: exact ray casting of the cones (part labels, depth, shading).
+- :mod:`tracker.synth.raycast`: the posed cones (:class:`PosedCones`) and exact ray casting against
+  them (first hits: part labels, depths, normals).
+- :mod:`tracker.synth.render`: :func:`render`, a camera's part labels, depth and shaded image.
 - :mod:`tracker.synth.scene`: the textured room, clutter, illumination drift and sensor noise
   (:class:`SynthOptions`).
 - :mod:`tracker.synth.writer`: :func:`write_synthetic_take`, a take folder of a motion
@@ -15,7 +17,8 @@ May import: L0-L4 (``body``, ``camera``, ``io``, ``ik``).
 """
 
 from tracker.synth.clip import shipped_clip, synthesise_take
-from tracker.synth.render import PosedCones, Render, render, render_cones, render_pixels
+from tracker.synth.raycast import PosedCones
+from tracker.synth.render import Render, render, render_cones, render_pixels
 from tracker.synth.scene import Scene, SynthOptions
 from tracker.synth.writer import write_synthetic_take
 

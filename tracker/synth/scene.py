@@ -23,7 +23,8 @@ import numpy as np
 from tracker.camera.camera import Camera
 from tracker.camera.rig import Rig
 from tracker.errors import OptionError
-from tracker.synth.render import LIGHT, PosedCones, Render
+from tracker.synth.raycast import PosedCones
+from tracker.synth.render import LIGHT, Render
 
 #: Luma weights (ITU-R BT.601) for grey frames, RGB order.
 LUMA = np.array([0.299, 0.587, 0.114], np.float32)

@@ -23,7 +23,8 @@ from tracker.errors import EvidenceError, FormatError
 from tracker.io.qcsv import q_names, write_q_csv
 from tracker.io.take import TAKE_FORMAT_VERSION, Take, frame_name, read_take
 from tracker.io.trc import Trc, write_trc
-from tracker.synth.render import PosedCones, render
+from tracker.synth.raycast import PosedCones
+from tracker.synth.render import render
 from tracker.synth.scene import Scene, SynthOptions
 from tracker.util.atomic import write_text_atomic
 

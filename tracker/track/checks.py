@@ -12,10 +12,12 @@ import cv2
 import numpy as np
 
 from tracker.body.body import Body
+from tracker.body.keypoint_names import DETECTOR_NAMES
 from tracker.camera.camera import MIN_DEPTH
 from tracker.camera.rig import Rig
 from tracker.contours.extremal import extremal_contours
 from tracker.evidence.chamfer import boundary_pixels
+from tracker.fit.keypoint_term import KeypointTerm
 
 
 def capture_counts(rig: Rig, points_world: np.ndarray) -> np.ndarray:
@@ -77,3 +79,33 @@ def unexplained_fraction(body: Body, rig: Rig, q: np.ndarray, evidence: list, di
         counts.remove(max(counts, key=lambda c: c[0] / c[1]))
     total = sum(c[1] for c in counts)
     return sum(c[0] for c in counts) / total if total else 0.0
+
+
+def keypoints_far(term: KeypointTerm, q: np.ndarray, per_camera: list, factor: float) -> bool:
+    """True when a detected wrist or ankle (confidence >= 0.5) lies farther than ``factor``
+    keypoint-term scales from the model's, in two views or more: a limb the fit has lost, which
+    re-seeds the lost-limb search. False without detections or with ``factor`` <= 0.
+
+    Args:
+        term: the fit's keypoint term (its body, rig and scale in pixels).
+        q: (nq,) the fitted configuration.
+        per_camera: per camera of the rig, an Evidence (with ``keypoints``) or None.
+        factor: the distance threshold in units of ``term.scale``.
+    """
+    if factor <= 0:
+        return False
+    body, rig = term.body, term.rig
+    views = term.choose_labels(q, per_camera)
+    if len(views) < 2:
+        return False
+    names = [n for n in ("RWrist", "LWrist", "RAnkle", "LAnkle") if n in body.keypoint_names]
+    X = body.landmarks(q)[[body.keypoint_names.index(n) for n in names]]
+    det = [DETECTOR_NAMES.index(n) for n in names]
+    far = np.zeros(len(names), int)
+    for j, kp in views:
+        cam = rig[j]
+        ok = (kp.confidence[det] >= 0.5) & cam.in_front(X)
+        if ok.any():
+            d = np.linalg.norm(cam.project(X[ok]) - kp.pixels[det][ok], axis=1)
+            far[np.flatnonzero(ok)] += d > factor * term.scale
+    return bool((far >= 2).any())

@@ -29,9 +29,8 @@ The loop's state (previous poses, velocity, last good pose, RMS history) is a fu
 frames written so far (their q and frames.csv rows): ``restore`` replays them, so a resumed run
 continues exactly as an unbroken one.
 
-The loop's settings are ``tracker.track.options.TrackerOptions``; what it records of a frame
-(``FrameOutcome``, ``FrameRecord``, the flag sets) and ``summarise`` are in
-``tracker.track.record``. All are importable from here too.
+The loop's settings are ``tracker.track.options.TrackerOptions``; what it returns of a frame is
+``tracker.track.record.FrameOutcome``.
 """
 
 from __future__ import annotations
@@ -44,15 +43,14 @@ import numpy as np
 import pinocchio as pin
 
 from tracker.body.body import Body
-from tracker.body.keypoint_names import DETECTOR_NAMES
 from tracker.camera.rig import Rig
 from tracker.contours.extremal import extremal_contours
 from tracker.errors import TrackingError
-from tracker.evidence.builder import EvidenceFn
+from tracker.evidence.evidence import EvidenceFn
 from tracker.fit.limbs import search_limbs, silhouette_model
 from tracker.fit.solver import FitResult, FrameSolver
 from tracker.io.results import DIVERGENCE_FLAGS, FrameRecord
-from tracker.track.checks import capture_counts, unexplained_fraction
+from tracker.track.checks import capture_counts, keypoints_far, unexplained_fraction
 from tracker.track.options import TrackerOptions
 from tracker.track.record import FrameOutcome
 
@@ -234,27 +232,10 @@ class Tracker:
         return unexplained_fraction(self.body, self.rig, q, evidence, self.options.unexplained_px)
 
     def keypoints_far(self, q: np.ndarray, per_camera: list) -> bool:
-        """True when a detected wrist or ankle (confidence >= 0.5) lies farther than
-        ``keypoint_far`` keypoint-term scales from the model's, in two views or more: a limb
-        the fit has lost, which re-seeds the lost-limb search. False without detections."""
-        factor = self.options.keypoint_far
-        term = self.solver.keypoint_term
-        if factor <= 0 or not self.options.solver.keypoints:
+        """``tracker.track.checks.keypoints_far`` with the loop's keypoint term and settings."""
+        if not self.options.solver.keypoints:
             return False
-        views = term.choose_labels(q, per_camera)
-        if len(views) < 2:
-            return False
-        names = [n for n in ("RWrist", "LWrist", "RAnkle", "LAnkle") if n in self.body.keypoint_names]
-        X = self.body.landmarks(q)[[self.body.keypoint_names.index(n) for n in names]]
-        det = [DETECTOR_NAMES.index(n) for n in names]
-        far = np.zeros(len(names), int)
-        for j, kp in views:
-            cam = self.rig[j]
-            ok = (kp.confidence[det] >= 0.5) & cam.in_front(X)
-            if ok.any():
-                d = np.linalg.norm(cam.project(X[ok]) - kp.pixels[det][ok], axis=1)
-                far[np.flatnonzero(ok)] += d > factor * term.scale
-        return bool((far >= 2).any())
+        return keypoints_far(self.solver.keypoint_term, q, per_camera, self.options.keypoint_far)
 
     def _of_good(self, name: str, f: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
         """``f(self._good)``, computed once per last good pose (the checks of a frame's
