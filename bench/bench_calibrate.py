@@ -59,7 +59,7 @@ from tracker.synth.subject import changed_body, shape_errors
 from tracker.synth.writer import write_synthetic_take
 from tracker.track.tracker import TrackerOptions
 
-#: Lost-limb searches compared on the calibrated runs: without issue 15's clavicle stage (the
+#: Lost-limb searches compared on the calibrated runs: without the clavicle stage (the
 #: default), with it (``girdle_grid=3``), and with it accepting a search's pose for a 5 % gain
 #: (instead of 15 %) with three clavicle candidates kept.
 SEARCHES = {

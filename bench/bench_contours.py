@@ -126,7 +126,7 @@ def main() -> None:
     print(
         f"{'baseline: Pinocchio FK + 18 cone Jacobians':<44} {np.median(np.concatenate(bases)):9.3f} {1.0:7.1f}"
     )
-    print("target (issue 16): points + Jacobian blocks + visibility <= 15x the baseline")
+    print("target: points + Jacobian blocks + visibility <= 15x the baseline")
     if not args.no_compile_time:
         cache = tempfile.mkdtemp(prefix="numba_cache_")
         try:

@@ -1,4 +1,4 @@
-"""Benchmark: how the tracker's cost grows, stage by stage (issue 16).
+"""Benchmark: how the tracker's cost grows, stage by stage.
 
 On synthetic takes of the walk clip (sensor noise, background subtraction, frames decoded in
 memory beforehand), the per-frame median of each stage: evidence (silhouettes, edges, chamfer

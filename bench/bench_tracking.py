@@ -323,7 +323,7 @@ def main() -> None:
                         help="who builds frame i + 1's evidence (tracker.evidence.lookahead): on (the default path): a "
                              "thread beside frame i's fit; off: the frame loop when the frame asks (the same "
                              "results); one-frame (--stages): regions around the one-frame prediction alone "
-                             "(EvidenceBuilder.frame as the loop's callback, session 6's default); both: "
+                             "(EvidenceBuilder.frame as the loop's callback, the serial path); both: "
                              "each in turn, in the same run")  # fmt: skip
     args = parser.parse_args()
     w, h = (int(v) for v in args.size.split("x"))

@@ -80,7 +80,7 @@ def extremal_contours(
         kinematics: precomputed ``body.kinematics(q)`` (saves one forward pass).
         backend: "numba" (compiled, ``tracker.contours.kernel``) or "numpy" (the reference);
             None: the environment variable ``TRACKER_CONTOURS``, else "numba". Both give the
-            same result to round-off (tests/test_contour_kernel.py).
+            same result to round-off (tests/contours/test_contour_kernel.py).
 
     Returns:
         the Contours.

@@ -5,7 +5,7 @@ selectable with ``backend="numpy"`` or ``TRACKER_CONTOURS=numpy``): the kept (ca
 pairs, the contour points and their projection, the (2, 6) Jacobian block of every point
 ``J_I (A + B)``, the image normals, and visibility (in the image, and not hidden by another
 cone: the same bounding-sphere broad phase and exact ray / closed-cone narrow phase). The
-formulas and their conventions are those of ``tracker/contours.py``; tests/test_contour_kernel.py
+formulas and their conventions are those of ``tracker/contours/extremal.py``; tests/contours/test_contour_kernel.py
 checks that both agree to 1e-10.
 
 The NumPy version spends its time in ~150 small array operations per call; here every point is

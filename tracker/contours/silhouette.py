@@ -59,7 +59,7 @@ class SilhouetteModel:
         scale: masks are drawn and compared at this fraction of the evidence's resolution.
         min_rows: per view, the scale is raised (up to 1) so that the whole image would have at
             least this many rows.
-        compiled_fill: draw with ``limb_kernel.fill_convex`` and score a sample in one compiled
+        compiled_fill: draw with ``tracker.contours.silhouette_kernel.fill_convex`` and score a sample in one compiled
             call (``score_hulls``; the default); False: ``cv2.fillConvexPoly`` per cone and view.
     """
 
@@ -165,7 +165,7 @@ class SilhouetteModel:
         """``score(draw(q, cones, base))`` for the ``gains(base)`` given, without drawing whole
         masks: the cones are drawn on a canvas cut to their box (the same pixels, translated)
         and only that box is counted (with ``compiled_fill``, in one compiled call:
-        ``limb_kernel.score_hulls``)."""
+        ``tracker.contours.silhouette_kernel.score_hulls``)."""
         total, per_view, packed = gains
         if not per_view:
             return int(total)

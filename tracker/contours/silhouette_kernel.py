@@ -12,7 +12,7 @@ computed here (the same vertices, in the same cyclic order, as ``cv2.convexHull`
 not depend on the starting vertex) and filled here (``fill_convex``, the default) or by
 ``cv2.fillConvexPoly`` (``LimbSearchOptions.compiled_fill=False``), on a canvas cut to the limb's box and
 translated by whole pixels, which sets the same pixels: the scores are the same integers as
-drawing whole masks (tests/test_limbs.py). With the compiled fill, the fill and the count are
+drawing whole masks (tests/fit/test_limbs.py). With the compiled fill, the fill and the count are
 one compiled call per sample (``score_hulls``); ``cv2.fillConvexPoly`` per cone and view was
 most of a search (150 against 103 ms, docs/results.md).
 """

@@ -18,7 +18,7 @@ integer ``n``: a float64 square root rounded to float32 is the correctly rounded
 root (double rounding is innocuous for a square root when the wider format has at least 2p + 2
 bits), so each value equals ``chamfer.exact_distances`` of OpenCV's precise transform to the bit.
 As in OpenCV, pixels beyond the array are not features: a crop's cut border is no outline.
-``tests/test_edt_kernel.py`` checks the map against the OpenCV path to the bit.
+``tests/evidence/test_edt_kernel.py`` checks the map against the OpenCV path to the bit.
 """
 
 from __future__ import annotations

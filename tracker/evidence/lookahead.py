@@ -15,7 +15,7 @@ state. This is the rule of the regions of interest with masks or background subt
 (``tracker.evidence.server``) or the frame loop when its frame asks (``threaded=False``, the
 serial path, which builds only the views it uses, with the builder's workers). The results are
 the same to the bit in every case, and ``--resume`` (which replays the state up to frame i - 1)
-stays exact (``tests/test_evidence_ahead.py``).
+stays exact (``tests/evidence/test_evidence_ahead.py``).
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ below (the last row and column use the cell before them).
 
 ``cv2.remap`` is not used on purpose: it quantises sub-pixel positions to 1/32 pixel, so its values
 would not match this gradient. ``sample_map`` runs a compiled loop (Numba); ``sample_map_numpy``
-is its NumPy reference, the same operations in the same order (tests/test_evidence_sampling.py
+is its NumPy reference, the same operations in the same order (tests/evidence/test_evidence_sampling.py
 checks they agree to the bit).
 
 Points outside the map (outside the image or the region of interest), and non-finite points, get

@@ -9,7 +9,7 @@ test. The arithmetic is OpenCV's: the dot products and norms are sums of uint8 p
 integers below 2^24 and so exact in float32; ``alpha`` and ``alpha (I.mu)`` are single float32
 products and the distortion a float32 difference, each correctly rounded as OpenCV's are; the
 range bounds are compared as float32, as ``cv2.inRange`` converts them. So the mask equals the
-OpenCV path's to the pixel (``tests/test_segment_kernel.py``).
+OpenCV path's to the pixel (``tests/evidence/test_segment_kernel.py``).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ A view's evidence is a function of its image, box, model and settings alone
 (``build_evidence``), and its distances are reproducible to the bit whatever the process or its
 OpenCV threads (``tracker.evidence.chamfer``), so evidence made by the server is the evidence
 the frame loop would have made itself: ``EvidenceAhead(process=True)`` gives the same results as
-the serial path (tests/test_evidence_ahead.py), and ``--resume`` stays exact.
+the serial path (tests/evidence/test_evidence_ahead.py), and ``--resume`` stays exact.
 
 If the server dies, its pending job and every later one are built in this process instead, with
 one warning: nothing is lost.

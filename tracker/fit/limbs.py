@@ -63,7 +63,7 @@ class LimbSearchOptions:
         girdle_grid: grid steps over each of the limb's root joints (``LIMB_GIRDLE``: the
             clavicle's elevation and protraction) for every kept upper candidate. 0 (the
             default): the root is not searched. 3 (steps of 18 and 17 degrees) re-finds a
-            knocked-off clavicle (tests/test_limbs.py) and brings the capsule takes of
+            knocked-off clavicle (tests/fit/test_limbs.py) and brings the capsule takes of
             bench_calibrate.py from 24.3 / 25.0 to 21.8 / 24.1 mm, but it is 13-20 % slower
             and fragile on the run clip: with the 5 x 5 distances or the compiled fill, a
             small change of the silhouettes, it re-finds the right arm with a wrong shoulder
@@ -93,7 +93,7 @@ class LimbSearchOptions:
             lost limb covers fewer pixels beyond the tolerance band. At 320x240 (trigger 1.5%)
             good fits read 0.04-0.26% and a lost forearm 1.9-2.8%; at 160x120 good fits reach
             0.8%; 640x480 and larger keep ``trigger``.
-        compiled_fill: draw the model silhouettes with ``limb_kernel.fill_convex`` and score
+        compiled_fill: draw the model silhouettes with ``tracker.contours.silhouette_kernel.fill_convex`` and score
             a sample in one compiled call (default), instead of ``cv2.fillConvexPoly`` per cone
             and view (False; about a pixel differs along each outline). On bench_limbs.py's 104
             induced losses: the same legs and 0.80 against 0.81 of the arms found, in 103 ms
@@ -109,7 +109,7 @@ class LimbSearchOptions:
             early stop in 67 instead of 101 ms per search (median); on the shared clips the
             searches take 73 / 62 / 117 ms instead of 102 / 97 / 136 (run, kick, punch), with
             the same MPJPE on run and punch and 7.34 against 7.55 mm on kick
-            (docs/results.md, session 8).
+            (docs/results.md, the lost-limb search).
         prune: refit a limb only when its best sample's disagreement is below the current
             one. Off by default: with ``stop_early`` it is as fast (67 ms) but re-finds 78% of
             the lost arms instead of 81%: a sample that scores worse than the current pose
@@ -216,7 +216,7 @@ def limb_candidates(model: SilhouetteModel, limb: str, q: np.ndarray, options: L
                 rooted.append((model.score_over(qq, upper_cone or cones, rest), qq))
         # beside the current root's candidates, not instead: the upper segment's score alone
         # cannot tell a moved root from a moved segment (competing for the same places, one
-        # moved an arm that was right: tests/test_limbs.py), the whole limb's can
+        # moved an arm that was right: tests/fit/test_limbs.py), the whole limb's can
         uppers = uppers + sorted(rooted, key=lambda x: x[0])[: options.girdle_keep]
     c, d = np.meshgrid(_grid(body, index[2], options.lower_grid), _grid(body, index[3], options.lower_grid))
     qs, scores = [], []

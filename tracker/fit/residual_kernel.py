@@ -6,7 +6,7 @@ keeps the points that are visible and on a map, and takes the robust loss and it
 ~100 array operations, a fifth of an evaluation's time, with the GIL held. ``chamfer_residuals``
 does it in one pass: ``tracker.evidence.sampling.bilinear_at`` per point (the sampler's own
 arithmetic) and the loss of ``tracker.evidence.robust`` with the same operations in the same
-order, so its values are those of the NumPy path to the bit (``tests/test_residual_kernel.py``);
+order, so its values are those of the NumPy path to the bit (``tests/fit/test_residual_kernel.py``);
 the sums stay with NumPy.
 
 ``ViewMaps`` holds what it reads of a frame's evidence, made once per fit.

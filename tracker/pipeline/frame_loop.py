@@ -236,41 +236,7 @@ SUMMARY_EVERY = 50
 
 def _summary(writer: ResultWriter, wall_s: float, take_dir, rig: Rig, start: int) -> dict:
     records = writer.records
-    summary = summarise(records[start:], wall_s)  # timings and fps: this session's frames
-    totals = summarise(records)
-    for key in ("frames", "flagged_frames", "flags", "flag_counts", "median_iterations",
-                "mean_iterations", "rms_px_mean", "rms_px_median"):  # fmt: skip
-        summary[key] = totals[key]
-    summary.update({"take": str(take_dir), "cameras": list(rig.names), "resumed_from": start})
-    return summary
-
-
-def _detection_writer(out_dir: Path, done, n_total: int):
-    """keypoints2d.csv's writer; on resume, the rows of the frames kept are written again."""
-    from tracker.io.detections import FILENAME, DetectionWriter, read_detections
-
-    kept = {}
-    if done is not None and (out_dir / FILENAME).is_file():
-        start = min(len(done[0]), n_total)
-        kept = {k: v for k, v in read_detections(out_dir / FILENAME).items() if k[0] < start}
-    writer = DetectionWriter(out_dir)
-    for (frame, camera), (pixels, conf) in sorted(kept.items()):
-        writer.write(frame, camera, pixels, conf)
-    return writer
-
-
-def _silhouette_fault(reason: str) -> bool:
-    """True for a view without evidence because of its image (not its predicted box)."""
-    return reason.startswith(("silhouette", "blank"))
-
-
-#: summary.json is rewritten every this many frames (and at the end).
-SUMMARY_EVERY = 50
-
-
-def _summary(writer: ResultWriter, wall_s: float, take_dir, rig: Rig, start: int) -> dict:
-    records = writer.records
-    summary = summarise(records[start:], wall_s)  # timings and fps: this session's frames
+    summary = summarise(records[start:], wall_s)  # timings and fps: the frames tracked by this call (not the resumed ones)
     totals = summarise(records)
     for key in ("frames", "flagged_frames", "flags", "flag_counts", "median_iterations",
                 "mean_iterations", "rms_px_mean", "rms_px_median"):  # fmt: skip

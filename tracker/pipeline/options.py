@@ -68,7 +68,7 @@ class RunOptions:
             not hold is built again around that box), so this only says who builds them: None
             (default) or True, a thread beside the fit when ``workers`` > 1; False, the frame
             loop's thread when the frame asks. The results are the same to the bit either way,
-            with 1 or 2 workers and across --resume (tests/test_evidence_ahead.py). With the
+            with 1 or 2 workers and across --resume (tests/evidence/test_evidence_ahead.py). With the
             segmenter it starts frame i + 1's detections early (``SegmenterEvidence.lookahead``):
             only True does that, because there it changes the results slightly and is slower
             (real Pose2Sim take: 3.9-4.2 against 7.2-7.6 fps; the look-ahead's detections

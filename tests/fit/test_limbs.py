@@ -55,7 +55,7 @@ def test_limb_cones_are_the_kinematic_subtree_of_the_limb(body):
 def test_drawn_silhouettes_match_the_ray_cast_renderer(body, rig4):
     """Convex hulls of the projected end ellipses against per-pixel ray casting (independent):
     every disagreeing pixel lies on the rendered outline (within 1 px; the fill also sets the
-    pixels within 0.75 px of the polygon along a row, ``limb_kernel.FILL_PAD``, and the hull of 12 points per ellipse cuts the ellipse
+    pixels within 0.75 px of the polygon along a row, ``tracker.contours.silhouette_kernel.FILL_PAD``, and the hull of 12 points per ellipse cuts the ellipse
     by 3.4% of its radius, < 0.5 px here), IoU > 0.9 on these thin 320 x 240 figures."""
     rng = np.random.default_rng(3)
     for _ in range(3):
@@ -370,7 +370,7 @@ def test_compiled_drawing_and_box_scoring_give_the_same_pixels_as_whole_masks(bo
 
 
 def _fill_by_half_planes(mask, hull, pad=FILL_PAD):
-    """The fill rule of ``limb_kernel.fill_convex``, computed another way: the cross section of
+    """The fill rule of ``tracker.contours.silhouette_kernel.fill_convex``, computed another way: the cross section of
     the polygon at a row's height is where every edge's half-plane holds (not where the edges
     cross the row), widened by ``pad``."""
     h, w = mask.shape

@@ -12,8 +12,8 @@ from tracker.errors import FormatError, TrackingError
 from tracker.ik import calibrate_segments, fit_keypoints, fit_sequence, fit_subject, initial_configuration
 from tracker.io.trc import read_trc
 
-DATA = Path(__file__).resolve().parents[1] / "tracker" / "data"
-MOTIONS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "motions"
+DATA = Path(__file__).resolve().parents[2] / "tracker" / "data"
+MOTIONS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "motions"
 CLIPS = ["walk", "run", "kick", "punch", "dance_a"]
 #: The issue's target: mean keypoint residual of every frame of the walk, after scaling.
 WALK_TARGET = 0.015  # metres

@@ -84,7 +84,7 @@ def test_pose2sim_ik_on_our_y_up_trc_gives_our_pelvis(tmp_path):
     import subprocess
     import sys
 
-    bench = Path(__file__).resolve().parent.parent / "bench" / "pose2sim_ik.py"
+    bench = Path(__file__).resolve().parents[2] / "bench" / "pose2sim_ik.py"
     code = (
         "import importlib.util, json, sys; from pathlib import Path\n"
         f"spec = importlib.util.spec_from_file_location('b', {str(bench)!r})\n"

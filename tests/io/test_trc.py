@@ -10,7 +10,7 @@ import pytest
 from tracker.errors import FormatError
 from tracker.io.trc import TrcWriter, read_trc, write_trc
 
-MOTIONS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "motions"
+MOTIONS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "motions"
 CLIPS = ["walk", "run", "kick", "punch", "dance_a"]
 NAMES = (
     "Hip RHip RKnee RAnkle RBigToe LHip LKnee LAnkle LBigToe Neck Head "

@@ -23,7 +23,7 @@ from tracker.io.trc import read_trc, write_trc
 from tracker.synth.clip import shipped_clip, synthesise_take
 
 SIZE = (160, 120)
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ from tracker.body import Body, default_urdf_path
 from tracker.body.urdf import _rpy_matrix, read_urdf
 from tracker.errors import ModelError
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 _spec = importlib.util.spec_from_file_location("make_meshes", ROOT / "model" / "make_meshes.py")
 make_meshes = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(make_meshes)

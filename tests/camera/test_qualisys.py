@@ -8,7 +8,7 @@ import pytest
 from tracker.camera.rig import Rig
 from tracker.errors import CalibrationError
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 
 
 def _toml_from_numbers(path: Path) -> None:
