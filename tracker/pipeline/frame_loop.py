@@ -236,7 +236,7 @@ SUMMARY_EVERY = 50
 
 def _summary(writer: ResultWriter, wall_s: float, take_dir, rig: Rig, start: int) -> dict:
     records = writer.records
-    summary = summarise(records[start:], wall_s)  # timings and fps: the frames tracked by this call (not the resumed ones)
+    summary = summarise(records[start:], wall_s)  # timings and fps: this call's frames only
     totals = summarise(records)
     for key in ("frames", "flagged_frames", "flags", "flag_counts", "median_iterations",
                 "mean_iterations", "rms_px_mean", "rms_px_median"):  # fmt: skip
