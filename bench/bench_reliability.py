@@ -265,7 +265,7 @@ def walk_out_row(work: Path, size, threshold: float) -> str:
             cams.append(Camera.look_at(f"cam{i}", centre, (start[0], 0.0, 0.9), size, 50.0))
         rig_path = work / "walk_out_rig.toml"
         Rig(tuple(cams)).save(rig_path)
-        synthesise_take(clip_path("walk"), take, rig_path=rig_path, loop=8, seed=0)
+        synthesise_take(clip_path("walk"), take, rig_path=rig_path, loop=8, seed=0, carry_root=True)
     r = run(take, work / "results" / "walk_out")
     err, flags = r["err"], r["flags"]
     hip = read_trc(take / "truth.trc").marker("Hip")
@@ -286,7 +286,7 @@ def walk_out_row(work: Path, size, threshold: float) -> str:
 def _looped(name: str, loops: int) -> Trc:
     from tracker.synth.clip import loop_clip
 
-    return loop_clip(read_trc(clip_path(name)), loops)
+    return loop_clip(read_trc(clip_path(name)), loops, carry_root=True)
 
 
 # --- the shared clips with 10% of one camera corrupted ------------------------------------------

@@ -4,8 +4,10 @@ Per frame (all 6 cameras): exact ray casting with the projected-box broad phase 
 shaded image), against the baseline of casting every pixel against every cone (no broad phase),
 measured in the same run; then the rest of a synthetic take's frame: supersampled shading,
 compositing over the background (gain, noise), PNG encoding, and the whole
-``write_synthetic_take`` per frame. Prints the machine, the settings and the median of several
-runs over random poses.
+``write_synthetic_take`` per frame; and the realistic body (``tracker.synth.mesh``: a shipped
+13,718-vertex mesh, z-buffer at 3 x 3 samples a pixel) on the same cameras, against the cones'
+renderer. Prints the machine, the settings and the median of several runs over random poses
+(the mesh: over frames of its motion).
 
 Run: ``python bench/bench_render.py [--repeats 7] [--poses 5]``
 """
@@ -26,6 +28,8 @@ from tracker.body import Body
 from tracker.body.cone import ray_cone_hits
 from tracker.camera.rig import Rig
 from tracker.synth import PosedCones, Scene, SynthOptions, render_cones, write_synthetic_take
+from tracker.synth.mesh import load_mesh_motion, render_mesh
+from tracker.synth.mesh_take import centred_mesh, shipped_mesh
 
 WIDTH, HEIGHT = 640, 480
 N_CAMERAS = 6
@@ -104,6 +108,14 @@ def main() -> None:
             (cv2.imencode(".png", im), cv2.imencode(".png", np.where(r.mask, 255, 0).astype(np.uint8)))
             for im, r in zip(f, rs, strict=True)], args.repeats))  # fmt: skip
 
+    mesh = centred_mesh(load_mesh_motion(shipped_mesh("walk_female_shirt")))
+    render_mesh(mesh, 0, rig[0])  # compiled once (cached on disk): not part of a frame's cost
+    for f in np.linspace(0, mesh.n_frames - 1, args.poses).astype(int):
+        add("mesh: vertex normals (once per frame)", timed(lambda f=f: mesh.vertex_normals(f), args.repeats))
+        n = mesh.vertex_normals(f)
+        add("mesh: render, 3x3 samples (labels+depth+shading)",
+            timed(lambda f=f, n=n: [render_mesh(mesh, f, cam, normals=n) for cam in rig], args.repeats))  # fmt: skip
+
     n_take = 10
     qs = np.array([poses[i % len(poses)] for i in range(n_take)])
     with tempfile.TemporaryDirectory() as tmp:
@@ -134,6 +146,12 @@ def main() -> None:
     broad = statistics.median(rows["render, broad phase (labels+depth+shading)"])
     base = statistics.median(rows["baseline: every pixel x every cone (labels+depth)"])
     print(f"\nbroad phase speed-up over the baseline: {base / broad:.1f}x (identical labels and depths)")
+    mesh_ms = statistics.median(rows["mesh: render, 3x3 samples (labels+depth+shading)"])
+    mesh_ms += statistics.median(rows["mesh: vertex normals (once per frame)"])
+    print(
+        f"mesh render / cone render (supersample 1): {mesh_ms / broad:.2f}x; "
+        f"/ cone render supersample 2: {mesh_ms / statistics.median(rows['render, supersample 2 (anti-aliased shading)']):.2f}x"
+    )
 
 
 if __name__ == "__main__":

@@ -1,11 +1,30 @@
 """Shared fixtures and helpers of the test suite."""
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from tracker.body import Body
 from tracker.camera import Camera
 from tracker.camera.rig import Rig
+
+#: The five shared motion clips (walk, run, kick, punch, dance_a .trc) some tests read: the folder
+#: $TRACKER_MOTIONS, else ../shared/data/motions beside the repository. They are the DeepMimic
+#: humanoid3d clips (Peng et al. 2018; the pybullet wheel's pybullet_data/data/motions/)
+#: converted to TRC by forward kinematics; tracker/data/ ships walk and kick (its README.md).
+SHARED_MOTIONS = Path(
+    os.environ.get("TRACKER_MOTIONS")
+    or Path(__file__).resolve().parents[1].parent / "shared" / "data" / "motions"
+)
+#: Why the tests that need them skip, and where to get them.
+NO_SHARED_MOTIONS = (
+    f"shared motion clips not available: these tests read walk, run, kick, punch and dance_a .trc from "
+    f"{SHARED_MOTIONS} (set TRACKER_MOTIONS to another folder); they are the DeepMimic humanoid3d clips "
+    "(pybullet's pybullet_data/data/motions/) converted to TRC joint centres by forward kinematics, "
+    "see tracker/data/README.md (walk and kick ship there)"
+)
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,7 @@
     tracker view result/                         live meshcat viewer; prints its URL
     tracker view result/ --html out.html         one self-contained page, nothing opened
     tracker overlay result/ --camera cam0 --out overlay.mp4
-    tracker overlay result/ --frame 12 --sheet sheet.png
+    tracker overlay result/ --frame 12 --sheet sheet.png   (each view cut around the body, a legend)
 
 Only this module's functions run on those commands: meshcat and matplotlib are imported there.
 """
@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from tracker.errors import TrackerError
+from tracker.errors import OptionError, TrackerError
 from tracker.util.sizes import parse_size
 
 VIDEO_EXTENSIONS = (".mp4", ".m4v", ".mov", ".avi")
@@ -49,10 +49,14 @@ def add_commands(subparsers) -> None:
     s.add_argument("--sheet", default=None, help="contact sheet PNG of every camera at --frame")
     s.add_argument("--frames", default=None, help="video frames A:B (take frame numbers, B excluded)")
     s.add_argument("--no-hidden", dest="hidden", action="store_false", help="draw visible contours only")
-    s.add_argument("--samples", type=int, default=20, help="contour samples per generator line")
     s.add_argument(
-        "--crop", type=parse_size, default=None, help="cut each view around the body, tile size WxH"
+        "--samples", type=int, default=20, help="contour samples per generator line, >= 1 (default 20)"
     )
+    s.add_argument("--crop", type=parse_size, default=None,
+                   help="cut each view around the body, tile size WxH (default for --sheet and an image "
+                        "--out: around the body, at most 600 rows, 0.6 as wide; videos: whole frames)")  # fmt: skip
+    s.add_argument("--full-frame", action="store_true",
+                   help="draw the whole frames on a --sheet or an image --out (no crop)")  # fmt: skip
     s.set_defaults(func=cmd_overlay)
 
 
@@ -138,30 +142,53 @@ def _frame_range(text: str | None, tracked) -> list[int]:
 
 def cmd_overlay(args) -> int:
     from tracker.io.take import open_take
-    from viz.overlay import contact_sheet, label_image, overlay_images, write_video
+    from viz.overlay import (
+        HIDDEN_BGR,
+        LEGEND,
+        add_legend,
+        contact_sheet,
+        label_image,
+        overlay_images,
+        write_video,
+    )
     from viz.result import load_result
 
     if args.sheet is None and args.out is None:
         raise TrackerError("overlay: give --out FILE (video or image) or --sheet PNG")
+    if args.samples < 1:  # 0 would draw no contour at all
+        raise OptionError("--samples", "an integer >= 1 (contour samples per generator line)", args.samples)
     view = load_result(args.result, args.take)
     take = view.require_take()
     rig = view.rig
     if args.camera is not None and args.camera not in rig.names:
         raise TrackerError(f"overlay: no camera {args.camera!r}; cameras: {', '.join(rig.names)}")
-    frames = open_take(take).frames  # the result's cameras are the take's (same calibration)
-    options = dict(samples_per_line=args.samples, show_hidden=args.hidden, crop=args.crop)
+    if args.full_frame and args.crop is not None:
+        raise TrackerError("overlay: give --crop WxH or --full-frame, not both")
+    # the result's cameras (its calibration.toml) under the names the run found them
+    try:
+        cameras = rig.names if len(rig) >= 2 else None
+        frames = open_take(take, cameras=cameras, camera_map=_run_camera_map(view.path)).frames
+    except OptionError as exc:
+        raise TrackerError(
+            f"overlay: the result's cameras ({', '.join(rig.names)}) do not match the take {take}: {exc}"
+        ) from None
+    options = dict(samples_per_line=args.samples, show_hidden=args.hidden)
+    # a picture (sheet, image) is cut around the body by default: whole HD frames make a sheet
+    # of several thousand pixels whose 1-px lines vanish when it is shown scaled down
+    picture_crop = args.crop if args.crop is not None else (None if args.full_frame else "auto")
+    entries = [e for e in LEGEND if args.hidden or e[1] != HIDDEN_BGR]
     try:
 
-        def drawn(frame: int, cameras) -> dict:
+        def drawn(frame: int, cameras, crop) -> dict:
             row = view.row_of_frame(frame)
             images = {name: frames.read_camera(name, frame) for name in cameras}
-            out = overlay_images(view.body, view.q[row], rig, images, **options)
+            out = overlay_images(view.body, view.q[row], rig, images, crop=crop, **options)
             return {name: label_image(img, f"{name}  frame {frame}") for name, img in out.items()}
 
         first = int(view.results.frames[0])
         if args.sheet is not None:
             frame = first if args.frame is None else args.frame
-            sheet = contact_sheet(drawn(frame, rig.names), labels=[])
+            sheet = add_legend(contact_sheet(drawn(frame, rig.names, picture_crop), labels=[]), entries)
             _write_image(args.sheet, sheet)
             print(f"wrote {args.sheet} ({len(rig)} cameras, frame {frame})")
         if args.out is not None:
@@ -169,16 +196,16 @@ def cmd_overlay(args) -> int:
             cameras = [args.camera] if args.camera else list(rig.names)
             if out.suffix.lower() in IMAGE_EXTENSIONS:
                 frame = first if args.frame is None else args.frame
-                images = drawn(frame, cameras)
+                images = drawn(frame, cameras, picture_crop)
                 picture = images[cameras[0]] if len(cameras) == 1 else contact_sheet(images, labels=[])
-                _write_image(out, picture)
+                _write_image(out, add_legend(picture, entries))
                 print(f"wrote {out} (frame {frame})")
             elif out.suffix.lower() in VIDEO_EXTENSIONS:
                 picked = _frame_range(args.frames, view.results.frames)
 
                 def video_frames():
                     for f in picked:
-                        images = drawn(f, cameras)
+                        images = drawn(f, cameras, args.crop)
                         yield images[cameras[0]] if len(cameras) == 1 else contact_sheet(images, labels=[])
 
                 n = write_video(out, video_frames(), fps=view.rate)
@@ -190,6 +217,17 @@ def cmd_overlay(args) -> int:
     finally:
         frames.close()
     return 0
+
+
+def _run_camera_map(result: Path):
+    """The ``--camera-map`` the run was given (run.json's options), or None."""
+    import json
+
+    try:
+        pairs = json.loads((Path(result) / "run.json").read_text())["options"].get("camera_map")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    return [tuple(p) for p in pairs] if pairs else None
 
 
 def _write_image(path, image) -> None:

@@ -1,10 +1,14 @@
 """Image overlays: the predicted extremal contours drawn on the camera images (the paper's Fig. 6).
 
 Visible contour points are drawn in green, points hidden by another body part in red; the
-contour generators are drawn as polylines through their samples. Images are OpenCV BGR uint8.
+contour generators are drawn as polylines through their samples, anti-aliased, wider on taller
+images so that they stay visible on a sheet shown scaled down (:func:`line_width`: 1 px at 480
+rows, 3 px at 1080). ``crop="auto"`` cuts each view taller than 600 rows around the body
+(:func:`auto_crop_size`), and :func:`add_legend` says under a sheet what the colours mean.
+Images are OpenCV BGR uint8.
 
-    images = overlay_images(body, q, rig, {"cam0": img0, ...})
-    sheet = contact_sheet(images, labels={"cam0": "cam0  frame 12", ...})
+    images = overlay_images(body, q, rig, {"cam0": img0, ...}, crop="auto")
+    sheet = add_legend(contact_sheet(images, labels={"cam0": "cam0  frame 12", ...}))
     write_video("overlay.mp4", frames, fps=30)
 """
 
@@ -27,6 +31,34 @@ from tracker.errors import TrackerError
 VISIBLE_BGR = (60, 220, 60)
 HIDDEN_BGR = (60, 60, 235)
 _SHIFT = 4  # cv2 sub-pixel drawing: coordinates in 1/16 px
+#: Image rows per pixel of contour line width (:func:`line_width`).
+ROWS_PER_LINE_PX = 400
+#: Height of the tiles of ``crop="auto"``, at most (pixels), and their width / height: a
+#: standing person's box with a margin (:func:`auto_crop_size`).
+AUTO_CROP_ROWS = 600
+AUTO_CROP_ASPECT = 0.6
+#: What a sheet's legend lists by default (:func:`add_legend`): (text, BGR line colour or None).
+LEGEND = (
+    ("visible contour", VISIBLE_BGR),
+    ("hidden contour (another part in front)", HIDDEN_BGR),
+    ("top left: camera, take frame", None),
+)
+
+
+def line_width(height: int) -> int:
+    """Contour line width in pixels for an image of ``height`` rows: ``max(1, round(height /
+    400))``, so that lines stay visible on a large image shown scaled down."""
+    return max(1, int(round(int(height) / ROWS_PER_LINE_PX)))
+
+
+def auto_crop_size(width: int, height: int) -> tuple[int, int] | None:
+    """The tile (width, height) of ``crop="auto"`` for an image of that size: None (the whole
+    image) up to :data:`AUTO_CROP_ROWS` rows, where a sheet of whole frames stays a reasonable
+    picture; taller images (HD) are cut around the body into tiles of that many rows, 0.6 as
+    wide as tall (a standing person with a margin)."""
+    if int(height) <= AUTO_CROP_ROWS:
+        return None
+    return int(round(AUTO_CROP_ROWS * AUTO_CROP_ASPECT)), AUTO_CROP_ROWS
 
 
 def _as_bgr(image: np.ndarray) -> np.ndarray:
@@ -68,7 +100,7 @@ def draw_contours(
     *,
     visible_bgr=VISIBLE_BGR,
     hidden_bgr=HIDDEN_BGR,
-    thickness: int = 1,
+    thickness: int | None = None,
     show_hidden: bool = True,
     antialias: bool = True,
 ) -> np.ndarray:
@@ -80,7 +112,7 @@ def draw_contours(
         camera: the camera's index in the rig.
         visible_bgr: colour of visible contour segments.
         hidden_bgr: colour of hidden ones (drawn first, under the visible ones).
-        thickness: line width, pixels.
+        thickness: line width, pixels; None: :func:`line_width` of the image's height.
         show_hidden: draw the hidden segments too.
         antialias: anti-aliased lines (else 8-connected pixels only).
 
@@ -88,6 +120,7 @@ def draw_contours(
         (H, W, 3) BGR uint8.
     """
     out = _as_bgr(image)
+    thickness = line_width(out.shape[0]) if thickness is None else int(thickness)
     segments, visible = contour_segments(contours, camera)
     fixed = np.round(segments * (1 << _SHIFT)).astype(np.int64)
     line_type = cv2.LINE_AA if antialias else cv2.LINE_8
@@ -106,7 +139,7 @@ def overlay_images(
     images: Mapping[str, np.ndarray],
     *,
     samples_per_line: int = 20,
-    crop: tuple[int, int] | None = None,
+    crop: tuple[int, int] | str | None = None,
     **draw_options,
 ) -> dict[str, np.ndarray]:
     """Draw the contours predicted at q on the frame of every camera given.
@@ -118,7 +151,8 @@ def overlay_images(
         images: ``{camera name: (H, W, 3) BGR or (H, W) grey uint8}``; a subset of the rig.
         samples_per_line: contour samples per generator line.
         crop: (width, height) in pixels: cut each image around the body's contours (with a
-            margin, at that aspect ratio) and resize it to this size; None keeps whole images.
+            margin, at that aspect ratio) and resize it to this size; "auto": images taller
+            than :data:`AUTO_CROP_ROWS` to :func:`auto_crop_size`; None keeps whole images.
         draw_options: passed to :func:`draw_contours`.
 
     Returns:
@@ -135,7 +169,11 @@ def overlay_images(
     for name, img in images.items():
         j = rig.names.index(name)
         drawn = draw_contours(img, contours, j, **draw_options)
-        out[name] = drawn if boxes is None else crop_around(drawn, boxes[j], crop)
+        if boxes is None:
+            out[name] = drawn
+        else:
+            size = auto_crop_size(drawn.shape[1], drawn.shape[0]) if crop == "auto" else crop
+            out[name] = drawn if size is None else crop_around(drawn, boxes[j], size)
     return out
 
 
@@ -178,6 +216,59 @@ def label_image(image: np.ndarray, text: str, *, scale: float | None = None) -> 
         out, text, (pad, pad + th), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thick, cv2.LINE_AA
     )
     return out
+
+
+def add_legend(
+    image: np.ndarray,
+    entries=LEGEND,
+    *,
+    scale: float | None = None,
+    background=(255, 255, 255),
+) -> np.ndarray:
+    """``image`` with a legend band below it: per entry a short line in its colour (None: text
+    only) and its text, in rows as wide as the image.
+
+    Args:
+        image: (H, W, 3) BGR or (H, W) grey uint8 (a contact sheet).
+        entries: (text, BGR colour or None) pairs; default :data:`LEGEND`.
+        scale: font scale; None: from the image's size (about the tiles' labels,
+            :func:`label_image`), smaller where an entry would not fit the width.
+        background: BGR of the band.
+
+    Returns:
+        (H + band, W, 3) BGR uint8.
+    """
+    out = _as_bgr(image)
+    w = out.shape[1]
+    if scale is None:  # about the tiles' labels' (label_image), and the longest entry fits the width
+        scale = max(0.35, min(out.shape[:2]) / 900)
+        widest = max(
+            cv2.getTextSize(t, cv2.FONT_HERSHEY_SIMPLEX, 1.0, 2)[0][0] + (60 if c else 0) for t, c in entries
+        )
+        scale = max(0.25, min(scale, 0.95 * w / max(widest, 1)))
+    thick = max(1, int(round(scale * 2)))
+    (_, text_h), base = cv2.getTextSize("Ag", cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
+    pad, swatch = max(3, int(round(8 * scale))), max(12, int(round(40 * scale)))
+    row_h = text_h + base + 2 * pad
+    placed, x, row = [], pad, 0
+    for text, colour in entries:
+        (tw, _), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
+        need = (swatch + pad if colour is not None else 0) + tw + 2 * pad
+        if x > pad and x + need > w:
+            x, row = pad, row + 1
+        placed.append((x, row, text, colour))
+        x += need
+    band = np.empty((row_h * (row + 1), w, 3), np.uint8)
+    band[:] = background
+    width = max(2, line_width(out.shape[0]), int(round(3 * scale)))
+    for x, r, text, colour in placed:
+        y = r * row_h + pad + text_h // 2 + 1  # the text's middle
+        if colour is not None:
+            cv2.line(band, (x, y), (x + swatch, y), colour, width, cv2.LINE_AA)
+            x += swatch + pad
+        cv2.putText(band, text, (x, r * row_h + pad + text_h), cv2.FONT_HERSHEY_SIMPLEX, scale,
+                    (40, 40, 40), thick, cv2.LINE_AA)  # fmt: skip
+    return np.vstack([out, band])
 
 
 def contact_sheet(

@@ -143,9 +143,8 @@ def test_nan_pelvis_markers_in_the_init_frame_are_an_error(take, capsys, tmp_pat
         return names, points
 
     init = _trc_with(take, tmp_path / "nopelvis.trc", hide)
-    with pytest.warns(UserWarning, match="no position for RHip"):
-        line = _one_line_error(*_track(take, capsys, init=init))
-    assert "nopelvis.trc: frame 0" in line and "RHip" in line and "LHip" in line
+    line = _one_line_error(*_track(take, capsys, init=init))  # the error alone says it: no warning first
+    assert "nopelvis.trc: frame 0 (Frame# 1): no position for the pelvis marker(s) RHip, LHip" in line
 
 
 def test_an_infinite_trc_coordinate_names_marker_and_frame(take, capsys, tmp_path):
@@ -173,10 +172,20 @@ def test_an_init_q_with_nan_names_the_line(take, capsys, tmp_path):
     assert "q0.csv" in line and "line 2" in line
 
 
-def test_resume_with_nothing_to_resume_and_no_init_is_an_error(take, capsys, tmp_path):
-    status = main(["track", str(take), "--out", str(tmp_path / "empty"), "--resume", "--quiet"])
+def test_resume_with_nothing_to_resume_and_no_init_runs_the_automatic_start(
+    take, capsys, tmp_path, monkeypatch
+):
+    """--resume with nothing to resume starts from frame 0 as a plain run would: with the
+    automatic start, here without the segmenter, whose own one-line error says what to pass."""
+    import tracker.pipeline.track_take as track_take_module
+    from tracker.evidence import segmenter
+
+    monkeypatch.setattr(segmenter, "available", lambda: False)
+    monkeypatch.setattr(track_take_module, "segmenter_models", lambda *a: (None, None))
+    with pytest.warns(UserWarning, match="nothing to resume.*automatic start"):
+        status = main(["track", str(take), "--out", str(tmp_path / "empty"), "--resume", "--quiet"])
     line = _one_line_error(status, capsys.readouterr().err)
-    assert "nothing to resume" in line
+    assert "automatic start" in line and "--init" in line and "nothing to resume" not in line
 
 
 # --- the body model ---------------------------------------------------------------------------

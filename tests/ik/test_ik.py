@@ -7,13 +7,14 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import NO_SHARED_MOTIONS
+from conftest import SHARED_MOTIONS as MOTIONS
 
 from tracker.errors import FormatError, TrackingError
 from tracker.ik import calibrate_segments, fit_keypoints, fit_sequence, fit_subject, initial_configuration
 from tracker.io.trc import read_trc
 
 DATA = Path(__file__).resolve().parents[2] / "tracker" / "data"
-MOTIONS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "motions"
 CLIPS = ["walk", "run", "kick", "punch", "dance_a"]
 #: The issue's target: mean keypoint residual of every frame of the walk, after scaling.
 WALK_TARGET = 0.015  # metres
@@ -138,7 +139,7 @@ def test_fit_subject_gives_the_clip_segment_lengths(body, walk):
     assert refined["thigh_r"] == pytest.approx(measured["thigh_r"], abs=1e-6)
 
 
-@pytest.mark.skipif(not MOTIONS.is_dir(), reason="shared motion clips not available")
+@pytest.mark.skipif(not MOTIONS.is_dir(), reason=NO_SHARED_MOTIONS)
 def test_shared_clips_residuals_report(body):
     print("\nIK residuals after scaling (mean keypoint distance per frame, mm)")
     print(f"{'clip':8s} {'frames':>6s} {'mean':>6s} {'max':>6s}  worst keypoint (mean over frames)")
@@ -207,7 +208,7 @@ def test_fit_sequence_names_the_frame_it_cannot_start_from(body, walk, tmp_path)
     points[0, walk.names.index("LHip")] = np.nan
     path = tmp_path / "no_lhip.trc"
     write_trc(path, walk.names, points, rate=walk.rate)
-    with pytest.raises(TrackingError, match=r"frame 1 \(row 0\).*LHip"):
+    with pytest.raises(TrackingError, match=r"no_lhip\.trc: frame 0 \(Frame# 1\): .*LHip"):
         fit_sequence(body, path, scale=False)
 
 

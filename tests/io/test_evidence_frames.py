@@ -96,11 +96,17 @@ def test_take_reads_videos_in_step(tmp_path):
         assert {marker_index(image) for image in frames.read(1).values()} == {1}  # a seek back
 
 
-def test_different_frame_counts_raise_naming_the_cameras(take):
+def test_a_camera_with_fewer_frames_is_a_missing_view_for_those_it_lacks(take):
+    """As a frame dropped mid-take is (issue 27): the take is as long as its longest camera."""
     (take / "images" / "right" / f"{N_FRAMES - 1:06d}.png").unlink()
-    with pytest.raises(FrameCountMismatch, match=r"'right': 4, 'left': 5") as info:
-        TakeFrames(take, SIZES)
-    assert info.value.counts == {"right": 4, "left": 5}
+    with pytest.warns(UserWarning, match=r"camera 'right' has 4 of the take's 5 frames.*dropped:right"):
+        frames = TakeFrames(take, SIZES)
+    assert len(frames) == N_FRAMES and frames.frame_counts == {"right": 4, "left": 5}
+    got = frames.read_available(N_FRAMES - 1)
+    assert got.images["right"] is None and marker_index(got.images["left"]) == N_FRAMES - 1
+    assert "frame 4 is missing: camera 'right' has 4 frames, the take 5" in got.problems["right"]
+    with pytest.raises(ImageReadError, match="camera 'right' has 4 frames"):
+        frames.read(N_FRAMES - 1)
 
 
 def test_a_mask_count_that_differs_from_the_frames_raises(take):

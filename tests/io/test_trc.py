@@ -6,11 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import NO_SHARED_MOTIONS
+from conftest import SHARED_MOTIONS as MOTIONS
 
 from tracker.errors import FormatError
 from tracker.io.trc import TrcWriter, read_trc, write_trc
 
-MOTIONS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "motions"
 CLIPS = ["walk", "run", "kick", "punch", "dance_a"]
 NAMES = (
     "Hip RHip RKnee RAnkle RBigToe LHip LKnee LAnkle LBigToe Neck Head "
@@ -27,7 +28,7 @@ def random_points(rng: np.random.Generator, F: int, K: int) -> np.ndarray:
     return rng.uniform(-2.0, 2.0, (F, K, 3))
 
 
-@pytest.mark.skipif(not MOTIONS.is_dir(), reason="shared motion clips not available")
+@pytest.mark.skipif(not MOTIONS.is_dir(), reason=NO_SHARED_MOTIONS)
 @pytest.mark.parametrize("clip", CLIPS)
 def test_read_shared_clips_gives_the_17_markers_and_header_frame_count(clip):
     path = MOTIONS / f"{clip}.trc"
@@ -61,7 +62,7 @@ def test_write_then_read_round_trips_to_1e_9_m(tmp_path):
 def test_shared_clip_rewritten_reads_back_equal(tmp_path):
     src = MOTIONS / "kick.trc"
     if not src.exists():
-        pytest.skip("shared motion clips not available")
+        pytest.skip(NO_SHARED_MOTIONS)
     trc = read_trc(src)
     write_trc(tmp_path / "k.trc", trc.names, trc.points, trc.rate, trc.times)
     again = read_trc(tmp_path / "k.trc")

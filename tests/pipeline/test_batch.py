@@ -155,6 +155,8 @@ def test_a_rerun_skips_the_finished_take_and_resumes_the_interrupted_one(session
     for name in ("q.csv", "frames.csv"):  # kick interrupted after its frame 2
         lines = (kick / name).read_bytes().splitlines(keepends=True)
         (kick / name).write_bytes(b"".join(lines[:4]))
+    trc = (kick / "keypoints.trc").read_bytes().splitlines(keepends=True)
+    (kick / "keypoints.trc").write_bytes(b"".join(trc[:9]))  # --resume checks the files agree
     report = run_batch(session, out, client=client, progress=False)
     by_take = {r["take"]: r for r in report.rows}
     assert (by_take["P01/walk"]["status"], by_take["P01/walk"]["run"]) == ("skipped", "skipped")

@@ -171,21 +171,30 @@ def test_missing_camera_folder_raises_naming_the_camera(written, tmp_path):
         read_take(take)
 
 
-def test_differing_frame_counts_raise_naming_the_folders(written, tmp_path):
+def test_a_camera_that_stops_early_is_a_missing_view_where_it_has_no_frame(written, tmp_path):
+    # issue 27: as a frame dropped mid-take is; its masks, complete, may outlast its frames
     take = copy_take(written, tmp_path)
     (take / "images" / "cam2" / "000002.png").unlink()
-    with pytest.raises(FrameCountMismatch, match="images/cam2") as info:
-        read_take(take)
-    assert isinstance(info.value, EvidenceError)
-    assert sorted(info.value.counts.values()) == [2, 3, 3]
+    with pytest.warns(UserWarning, match=r"camera 'cam2' has 2 of the take's 3 frames"):
+        opened = open_take(take)
+    with opened:
+        assert opened.take.n_frames == 3 and opened.frames.frame_counts["cam2"] == 2
+        available = opened.frames.read_available(2, masks=True)
+        assert available.images["cam2"] is None and set(available.problems) == {"cam2"}
 
 
-def test_mask_count_mismatch_raises(written, tmp_path):
-    # frames are counted by number (docs/formats.md): the last mask missing is one mask fewer
+def test_masks_that_end_early_are_missing_views_and_shifted_masks_raise(written, tmp_path):
+    # frames are counted by number (docs/formats.md): the last mask missing is one mask fewer,
+    # numbered as the frames: a missing mask there; masks numbered from elsewhere do not line up
     take = copy_take(written, tmp_path)
     (take / "masks" / "cam0" / "000002.png").unlink()
-    with pytest.raises(FrameCountMismatch, match="masks/cam0"):
+    with open_take(take) as opened:
+        available = opened.frames.read_available(2, masks=True)
+        assert available.masks["cam0"] is None and "has 2 masks, the take 3" in available.problems["cam0"]
+    (take / "masks" / "cam0" / "000000.png").rename(take / "masks" / "cam0" / "000002.png")
+    with pytest.raises(FrameCountMismatch, match="masks/cam0") as info:
         read_take(take)
+    assert isinstance(info.value, EvidenceError)
 
 
 def test_a_gap_in_the_numbering_is_an_error_naming_the_missing_file_when_read(written, tmp_path):

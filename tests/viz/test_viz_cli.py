@@ -60,12 +60,14 @@ def test_overlay_sheet_tiles_every_camera(tmp_path, folders, capsys):
     _, result = folders
     assert main(["overlay", str(result), "--frame", "1", "--sheet", str(tmp_path / "s.png")]) == 0
     sheet = cv2.imread(str(tmp_path / "s.png"))
-    assert sheet.shape == (SIZE[1], 3 * SIZE[0] + 2 * 4, 3)  # 3 cameras in one row, 4 px gaps
+    # 3 cameras in one row, 4 px gaps, the legend below (issue 27)
+    assert sheet.shape[1:] == (3 * SIZE[0] + 2 * 4, 3) and sheet.shape[0] > SIZE[1]
     green = np.all(np.abs(sheet.astype(int) - (60, 220, 60)) < 40, axis=2)
     assert green.sum() > 100  # contours drawn
     crop = tmp_path / "c.png"
     assert main(["overlay", str(result), "--frame", "0", "--sheet", str(crop), "--crop", "60x90"]) == 0
-    assert cv2.imread(str(crop)).shape == (90, 3 * 60 + 2 * 4, 3)
+    cropped = cv2.imread(str(crop))
+    assert cropped.shape[1:] == (3 * 60 + 2 * 4, 3) and cropped.shape[0] > 90
 
 
 def test_overlay_video_of_one_camera(tmp_path, folders):
@@ -181,4 +183,5 @@ def test_overlay_sheet_of_cameras_of_mixed_sizes(tmp_path):
     rig.save(result / "calibration.toml")
     assert main(["overlay", str(result), "--frame", "0", "--sheet", str(tmp_path / "s.png")]) == 0
     sheet = cv2.imread(str(tmp_path / "s.png"))
-    assert sheet.shape == (SIZE[0], 2 * SIZE[0] + 4, 3)  # cells of the largest width and height
+    # cells of the largest width and height, the legend below
+    assert sheet.shape[1:] == (2 * SIZE[0] + 4, 3) and sheet.shape[0] > SIZE[0]

@@ -1,42 +1,29 @@
 """What the ``tracker`` commands do: one ``cmd_<name>(args) -> exit status`` per sub-command.
 
 ``args`` is the ``argparse.Namespace`` that ``tracker.cli.parser.build_parser`` parses; the
-tracking flags become a ``RunOptions`` in ``_run_options``. ``Progress`` is the progress bar of the
-tracking commands. The entry point, with the error reporting, is ``tracker.cli.main``.
+tracking flags become a ``RunOptions`` in ``_run_options``. ``Progress`` (the progress bar of the
+tracking commands) and the lines printed beside the reports are in ``tracker.cli.messages``. The entry point, with the error reporting, is ``tracker.cli.main``.
 """
 
 from __future__ import annotations
 
 import json
+import shlex
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
+from tracker.cli.messages import (
+    Progress,
+    calibration_line,
+    frames_said,
+    next_line,
+    prepare_demo_out,
+    result_next_lines,
+    resuming_line,
+)
 from tracker.errors import OptionError, TrackerError
-
-
-class Progress:
-    """A progress bar (tqdm, on a terminal only) with the RMS chamfer distance and flags."""
-
-    def __init__(self, label: str, enabled: bool = True):
-        self.label = label
-        self.enabled = enabled
-        self.n = 0
-        self._bar = None
-
-    def __call__(self, outcome, total: int) -> None:
-        from tracker.util.progress import progress_bar
-
-        self.n += 1
-        done = min(outcome.frame + 1, total)
-        if self._bar is None:
-            self._bar = progress_bar(self.label, total, self.enabled)
-        rms = outcome.fit.rms_px if outcome.fit else float("nan")
-        flag = f" [{'|'.join(outcome.flags)}]" if outcome.flags else ""
-        self._bar.set_postfix_str(f"RMS {rms:4.2f} px{flag}", refresh=False)
-        self._bar.update(done - self._bar.n)
-        if done >= total:
-            self._bar.close()
 
 
 def _run_options(args):
@@ -54,6 +41,7 @@ def _run_options(args):
         loss_scale=args.loss_scale,
         prior=args.prior,
         keypoints=not args.no_keypoints,
+        silhouette_weight=args.silhouette_weight,
     )
     tracker = TrackerOptions(solver=solver, prediction=args.prediction)
     if args.no_limb_search:
@@ -71,7 +59,9 @@ def _run_options(args):
         rate=getattr(args, "rate", None),
         calibrate=_calibrate_setting(args),
         cameras=getattr(args, "camera_subset", None),
+        camera_map=getattr(args, "camera_map", None),
         subject_near=getattr(args, "subject_near", None),
+        init_up=getattr(args, "init_up", "auto"),
     )
 
 
@@ -84,6 +74,26 @@ def _calibrate_setting(args) -> str:
     return "on" if getattr(args, "calibrate", False) else RunOptions().calibrate
 
 
+def _trc_up(command: str, path, setting: str, flag: str, say: bool = True) -> str:
+    """How a TRC given on the command line is read ("z" or "y", ``tracker.io.trc.trc_vertical``),
+    with one line saying which vertical axis was taken (``say``; a warning instead when its
+    markers cannot tell or disagree with ``flag``)."""
+    from tracker.io.trc import trc_vertical
+
+    try:
+        vertical = trc_vertical(path, setting, flag)
+    except TrackerError:  # a bad file is reported where the command reads it, in its order
+        return setting
+    if say and vertical.message:
+        print(f"{command}: {vertical.message}")
+    return vertical.up
+
+
+#: The line ``tracker track`` and ``tracker calibrate`` print when no start pose is given.
+AUTO_START_LINE = ("start pose: the automatic start (no --init or --init-q: 2-D keypoints of the "
+                   "first frames triangulated, then IK)")  # fmt: skip
+
+
 def cmd_body(args) -> int:
     from tracker.body.body import Body
 
@@ -94,8 +104,11 @@ def cmd_body(args) -> int:
 def cmd_synth(args) -> int:
     from tracker.synth.clip import shipped_clip, synthesise_take
 
+    if args.mesh is not None:
+        return _synth_mesh(args)
+    motion = shipped_clip(args.motion)
     info = synthesise_take(
-        shipped_clip(args.motion),
+        motion,
         args.out,
         cameras=args.cameras,
         size=args.size,
@@ -106,39 +119,69 @@ def cmd_synth(args) -> int:
         noise=args.noise,
         clutter=args.clutter,
         progress=not args.quiet,
+        motion_up=_trc_up("synth", motion, args.motion_up, "--motion-up", not args.json),
+        carry_root=args.carry_root,
     )
     if args.json:
         print(json.dumps(info, indent=2))
         return 0
+    if info["frames_note"]:
+        print(f"synth: {info['frames_note']}")
     ik = info["ik_mean_residual_mm"]
     print(f"synth: wrote {info['frames']} frames at {info['rate']:g} Hz from {len(info['cameras'])} cameras "
           f"({', '.join(info['cameras'])}) into {info['take']}; the motion was fitted to the body "
           f"within {ik['mean']:.1f} mm on average (max {ik['max']:.1f} mm)")  # fmt: skip
     take = Path(info["take"])
-    print(f"next: tracker track {take} --init {take / 'truth.trc'} --out result/")
+    print(next_line("tracker", "track", take, "--init", take / "truth.trc", "--out", "result/"))
+    return 0
+
+
+def _synth_mesh(args) -> int:
+    """``tracker synth --mesh``: a realistic body's take (``tracker.synth.mesh_take``)."""
+    from tracker.synth.mesh_take import synthesise_mesh_take
+
+    if args.loop != 1:
+        raise OptionError("--loop", "1 with --mesh (a mesh motion is rendered as it is)", args.loop)
+    info = synthesise_mesh_take(args.mesh, args.out, cameras=args.cameras, size=args.size, rig_path=args.rig,
+                                frames=args.frames, seed=args.seed, noise=args.noise, clutter=args.clutter,
+                                progress=not args.quiet)  # fmt: skip
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(f"synth: wrote {info['frames']} frames at {info['rate']:g} Hz of the mesh {info['mesh']} from "
+          f"{len(info['cameras'])} cameras ({', '.join(info['cameras'])}) into {info['take']}; truth.trc holds "
+          "the mesh skeleton's joints (not our body's: tracker eval reports the offset-free error and the IK floor)")  # fmt: skip
+    take = Path(info["take"])
+    print(f"next: tracker track {shlex.quote(str(take))} --out result/")
     return 0
 
 
 def _track_report(summary: dict, out: Path, take: Path) -> list[str]:
     """A few lines saying what a run did (summary.json holds the numbers)."""
-    from tracker.io.results import FAILURE_FLAGS
+    from tracker.io.flags import FAILURE_FLAGS, describe_flag
 
     counts = summary.get("flag_counts", {})
-    failures = ", ".join(f"{k} {v}" for k, v in counts.items() if k in FAILURE_FLAGS)
-    notes = ", ".join(f"{k} {v}" for k, v in counts.items() if k not in FAILURE_FLAGS)
+    # each flag with its meaning in plain words; docs/formats.md, "Frame flags", says what to do
+    failures = ", ".join(f"{k} {v} ({describe_flag(k)})" for k, v in counts.items() if k in FAILURE_FLAGS)
+    notes = ", ".join(f"{k} {v} ({describe_flag(k)})" for k, v in counts.items() if k not in FAILURE_FLAGS)
     lines = [
-        f"track: {summary['frames']} frames at {summary['fps']:.1f} fps, median "
+        f"track: {frames_said(summary)}, median "
         f"{summary['median_iterations']:g} iterations per frame, RMS chamfer {summary['rms_px_mean']:.2f} px "
         "(mean distance of the model's contours to the image's edges; about 1 px is a good fit)",
         f"track: flagged frames {summary['flagged_frames']} (frames the checks doubt"
         + (f": {failures})" if failures else ")")
-        + (f"; notes (not failures), in frames: {notes}" if notes else ""),
+        + (f"; notes (not failures), in frames: {notes}" if notes else "")
+        + ('; every flag is explained in docs/formats.md, "Frame flags"' if counts else ""),
         f"track: results in {out} (q.csv, keypoints.trc, frames.csv, summary.json, run.json, body.urdf, "
         "calibration.toml)",
-        f"next: tracker overlay {out} --frame 0 --sheet sheet.png (the fit drawn on every view)"
-        + (f", tracker eval {out} --truth {take / 'truth.trc'}" if (take / "truth.trc").is_file() else ""),
+        result_next_lines(out, truth=take / "truth.trc"),  # last: cmd_track inserts before it
     ]
     return lines
+
+
+def _say_if(say, line: str | None) -> None:
+    if line:
+        say(line)
 
 
 def cmd_track(args) -> int:
@@ -151,21 +194,34 @@ def cmd_track(args) -> int:
             f"{out} already holds a result (q.csv): --resume continues it, --force overwrites it, "
             "or give another --out"
         )
+    options = _run_options(args)
+    if args.init is not None:  # the axis told once, here, with the line saying it
+        options = replace(
+            options, init_up=_trc_up("track", args.init, args.init_up, "--init-up", not args.json)
+        )
+    say = (lambda line: None) if args.json else print
+    if not args.resume and (line := calibration_line("track", Path(args.take))):
+        say(line)
     summary = track_take(
         args.take,
         args.out,
         init_trc=args.init,
         init_q=args.init_q,
         body=Body.from_urdf(args.body or args.urdf) if (args.body or args.urdf) else None,
-        options=_run_options(args),
+        options=options,
         frames=args.frames,
         resume=args.resume,
+        force=args.force,
         progress=Progress("track", not args.quiet),
+        on_resume=lambda start, total: _say_if(say, resuming_line("track", out, start, total)),
     )
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        print("\n".join(_track_report(summary, out, Path(args.take))))
+        lines = _track_report(summary, out, Path(args.take))
+        if args.init is None and args.init_q is None and not args.resume:
+            lines.insert(-1, f"track: {AUTO_START_LINE}")
+        print("\n".join(lines))
     return 0
 
 
@@ -174,7 +230,13 @@ def cmd_calibrate(args) -> int:
     from tracker.pipeline.track_take import calibration_start
 
     options = _run_options(args)
+    if args.init is not None:
+        options = replace(
+            options, init_up=_trc_up("calibrate", args.init, args.init_up, "--init-up", not args.json)
+        )
     frames = [int(f) for f in args.frames.split(",")] if args.frames else None
+    if not args.json:
+        _say_if(print, calibration_line("calibrate", Path(args.take)))
     body, q0, source = calibration_start(
         args.take, options, init_trc=args.init, init_q=args.init_q, urdf=args.urdf
     )
@@ -192,8 +254,28 @@ def cmd_calibrate(args) -> int:
         print(f"calibrate: silhouette disagreement {100 * before:.1f}% -> {100 * after:.1f}%")
         changed = [f"{k} {v:.3f}" for k, v in rep["factors"].items() if abs(v - 1) >= 0.02]
         print("calibrate: factors vs the start body: " + (", ".join(changed) or "none beyond 2%"))
-        print(f"calibrate: wrote {out}; next: tracker track {args.take} --body {out} --out result/")
+        if args.init is None and args.init_q is None:
+            print(f"calibrate: {AUTO_START_LINE}")
+        print(f"calibrate: wrote {out}; next: {_calibrated_track(args, out)}")
     return 0
+
+
+def _calibrated_track(args, urdf: Path) -> str:
+    """The ``tracker track`` command on the calibrated body, with the start pose and the cameras
+    the calibration used (its poses are the start's: another start gives another track)."""
+    words = ["tracker", "track", str(args.take), "--body", str(urdf)]
+    for flag, value in (("--init", args.init), ("--init-q", args.init_q)):
+        if value is not None:
+            words += [flag, str(value)]
+    if args.init is not None and args.init_up != "auto":
+        words += ["--init-up", args.init_up]
+    if getattr(args, "camera_subset", None):
+        words += ["--cameras", ",".join(args.camera_subset)]
+    if getattr(args, "camera_map", None):
+        words += ["--camera-map", ",".join(f"{c}={f}" for c, f in args.camera_map)]
+    if getattr(args, "subject_near", None) is not None and args.init is None and args.init_q is None:
+        words += ["--subject-near", ",".join(f"{v:g}" for v in args.subject_near)]
+    return " ".join(shlex.quote(w) for w in [*words, "--out", "result/"])
 
 
 #: One line per figure of the evaluation: what it is and what is good.
@@ -208,11 +290,11 @@ LEGEND = (
 
 
 def _next_line(result: Path) -> str:
-    return (f"next: tracker overlay {result} --frame 0 --sheet sheet.png (the fit drawn on every view), "
-            f"tracker view {result} --html viewer.html (3-D)")  # fmt: skip
+    return result_next_lines(result, view=True)
 
 
 def cmd_eval(args) -> int:
+    from tracker.body.body import Body
     from tracker.io.qcsv import read_q_csv
     from tracker.io.results import read_results
     from tracker.io.trc import read_trc
@@ -223,7 +305,12 @@ def cmd_eval(args) -> int:
     if truth_q is None:
         guess = Path(args.truth).with_name("truth_q.csv")
         truth_q = read_q_csv(guess) if guess.is_file() else None
-    ev = evaluate_run(results, read_trc(args.truth), truth_q)
+    truth = read_trc(args.truth, up=_trc_up("eval", args.truth, args.truth_up, "--truth-up"))
+    body_urdf = Path(args.result) / "body.urdf"
+    run_body = Body.from_urdf(body_urdf) if body_urdf.is_file() else None
+    # a truth that is not our body's (no truth_q.csv: a mesh's skeleton, mocap): the IK floor too
+    floor = args.floor if args.floor is not None else truth_q is None
+    ev = evaluate_run(results, truth, truth_q, body=run_body, floor=floor)
     print(ev.table())
     print("\n".join(LEGEND))
     if args.plots:
@@ -258,6 +345,8 @@ def cmd_demo(args) -> int:
     take, result = out / "take", out / "result"
     if args.cameras < 2:
         raise OptionError("cameras", "an integer >= 2 (tracking needs two views at least)", args.cameras)
+    if replacing := prepare_demo_out(out, args.force):
+        say(replacing)
     t0 = time.perf_counter()
     clip = shipped_clip(args.clip)
     say(f"demo: writing the take and the result into {out.resolve()} (--out to change)")
@@ -281,11 +370,18 @@ def cmd_demo(args) -> int:
 
 
 def cmd_batch(args) -> int:
+    from tracker.cli.kernels import batch_compile_line
     from tracker.pipeline.batch import batch_report_lines, run_batch
+    from tracker.pipeline.chunks import OVERLAP, plan_chunks
 
+    if args.frames is not None and args.frames < 1:  # refused once here, not in every take's row
+        raise OptionError("frames", "an integer >= 1", args.frames)
+    if args.chunk is not None:
+        plan_chunks(0, args.chunk, OVERLAP if args.overlap is None else args.overlap)
+    _say_if(print, batch_compile_line(args.scheduler))
     report = run_batch(args.root, args.out, options=_run_options(args), frames=args.frames,
                        scheduler=args.scheduler, n_workers=args.n_workers, chunk=args.chunk,
-                       overlap=args.overlap, progress=not args.quiet)  # fmt: skip
+                       overlap=args.overlap, progress=not args.quiet, init=args.init)  # fmt: skip
     print("\n".join(batch_report_lines(report, Path(args.out))))
     return 1 if report.count("failed") else 0
 

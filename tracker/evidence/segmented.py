@@ -30,6 +30,21 @@ from tracker.evidence.keypoints2d import Keypoints2D
 from tracker.evidence.roi import Roi
 from tracker.evidence.segmenter import PersonDetection, Segmenter
 
+#: Key frames of the video-mode models (``SegmenterEvidence.trackers``): at frames 1,
+#: 1 + KEY_EVERY, 1 + 2 KEY_EVERY, ... (``frame`` with that ``index``) they start afresh, so
+#: that their state at a frame depends only on the calls since the last key frame. A
+#: ``--resume`` at frame s replays the detections from the key frame before s
+#: (``tracker.pipeline.frame_loop``: the boxes from the poses in q.csv) and goes on exactly as
+#: the unbroken run. Not frame 0: its boxes come from the start pose, which only the run that
+#: found it knows. 50: one more person-detector run per camera every 50 frames (10-15 ms), and
+#: at most 50 frames of detections replayed on resume.
+KEY_EVERY = 50
+
+
+def key_frame(frame: int) -> int:
+    """The last key frame at or before ``frame`` (``KEY_EVERY``); 0 for frame 0."""
+    return 0 if frame < 1 else ((int(frame) - 1) // KEY_EVERY) * KEY_EVERY + 1
+
 
 def box_iou(a, b) -> float:
     """Intersection over union of two boxes (x0, y0, x1, y1)."""
@@ -284,9 +299,13 @@ class SegmenterEvidence:
     ) -> dict[str, Evidence]:
         """Evidence per camera name (the frame loop's contract, ``tracker.evidence.evidence.EvidenceFn``;
         a camera without a box gets its whole image searched); ``predicted``: per camera, the
-        predicted keypoints; ``index``: the frame, whose look-ahead detections are then used."""
+        predicted keypoints; ``index``: the frame, whose look-ahead detections are then used
+        (and at a key frame, ``KEY_EVERY``, the video-mode models start afresh)."""
         boxes, predicted = boxes or {}, predicted or {}
         names = list(images)
+        if index is not None and index >= 1 and index == key_frame(index):
+            for model in self.trackers.values():
+                model.reset()
         pending = self._ahead.pop(index, None) if index is not None else None
         ahead = {}
         if pending is not None:

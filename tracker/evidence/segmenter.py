@@ -16,13 +16,10 @@ keeps a bystander out (a single-person detector on the whole frame locks onto wh
 
 from __future__ import annotations
 
-import os
 import queue
-import sys
 import threading
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import cv2
@@ -31,6 +28,7 @@ import numpy as np
 from tracker.body.keypoint_names import DETECTOR_NAMES
 from tracker.errors import TrackerError
 from tracker.evidence.roi import Roi
+from tracker.util.native_stderr import silenced
 
 INSTALL_HINT = 'pip install -e ".[video]"'
 
@@ -177,6 +175,12 @@ def _overlap(a, b) -> float:
     return _area(inter) / max(min(_area(a), _area(b)), 1e-9)
 
 
+#: Set once a model of this process has found landmarks: MediaPipe logs a C++ warning
+#: ("Using NORM_RECT without IMAGE_DIMENSIONS ...") with the first landmarks of the process, not
+#: of each graph (measured with 0.10.21), so detections are silenced (``silenced``: fd 2,
+#: process-wide) only until then, and the windows in which Python's own stderr is off stay short.
+_LANDMARKS_LOGGED = threading.Event()
+
 #: MediaPipe Pose landmark indices of DETECTOR_NAMES ("Head": the mean of the two ears).
 _MP_INDEX = {
     "Nose": (0,), "Head": (7, 8), "RShoulder": (12,), "LShoulder": (11,), "RElbow": (14,),
@@ -226,7 +230,7 @@ class MediaPipeSegmenter(Segmenter):
         self.max_side = int(max_side)
         self.mask_threshold = float(mask_threshold)
         self.video = bool(video)
-        with _native_stderr_silenced():  # MediaPipe's C++ start-up logging, one screenful
+        with silenced():  # MediaPipe's C++ start-up logging, one screenful
             self._pose = solutions.pose.Pose(
                 static_image_mode=not self.video,
                 model_complexity=1,
@@ -239,12 +243,17 @@ class MediaPipeSegmenter(Segmenter):
             side = self.max_side if self.video else 64
             self._pose.process(np.zeros((side, side, 3), np.uint8))
         self._lock = threading.Lock()  # a MediaPipe graph runs one image at a time
-        self._quiet_until_found = True
 
     def reset(self) -> None:
-        """Forget the previous calls (video mode: the next call runs the person detector)."""
-        with self._lock:
-            self._pose.reset()
+        """Forget the previous calls (video mode: the next call runs the person detector).
+
+        One call on a blank canvas, where the detector finds nobody: the next calls then give
+        what a new model's would, to the bit (measured), whatever came before. Not a restart of
+        MediaPipe's graph: that opens its models again, which logs to the terminal from the
+        graph's own threads, after the call that caused it has returned."""
+        if self.video:  # the image mode keeps nothing from one call to the next
+            with self._lock:
+                self._pose.process(np.zeros((self.max_side, self.max_side, 3), np.uint8))
 
     def detect(self, image: np.ndarray, roi: Roi | None = None) -> PersonDetection | None:
         image = np.asarray(image)
@@ -267,10 +276,11 @@ class MediaPipeSegmenter(Segmenter):
         else:
             rgb = np.ascontiguousarray(cv2.cvtColor(small, cv2.COLOR_BGR2RGB))
         with self._lock:
-            if self._quiet_until_found:  # its first landmarks log a C++ warning: keep it off
-                with _native_stderr_silenced():
+            if not _LANDMARKS_LOGGED.is_set():  # the first landmarks log a C++ warning: keep it off
+                with silenced():
                     result = self._pose.process(rgb)
-                self._quiet_until_found = result.pose_landmarks is None
+                if result.pose_landmarks is not None:
+                    _LANDMARKS_LOGGED.set()
             else:
                 result = self._pose.process(rgb)
         if result.pose_landmarks is None:
@@ -292,26 +302,6 @@ class MediaPipeSegmenter(Segmenter):
                 prob = cv2.resize(prob, (roi.width, roi.height), interpolation=cv2.INTER_LINEAR)
             mask = np.where(prob > self.mask_threshold, 255, 0).astype(np.uint8)
         return PersonDetection(roi, mask, keypoints, np.clip(confidence, 0.0, 1.0))
-
-
-@contextmanager
-def _native_stderr_silenced():
-    """File descriptor 2 sent to /dev/null for the duration (native libraries' logging, which
-    Python's warnings and logging settings cannot reach); restored even on error."""
-    try:
-        sys.stderr.flush()
-        saved = os.dup(2)
-    except (OSError, ValueError):  # no real stderr (e.g. captured): nothing to silence
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 2)
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
 
 
 def available() -> bool:

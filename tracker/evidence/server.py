@@ -2,8 +2,7 @@
 
 Threads do not overlap here: the fit and the evidence pipeline are both full of short NumPy and
 OpenCV calls that need the GIL between them, so a camera's evidence built in a thread beside the
-fit took 4.9-5.7 ms instead of 3.4-3.8 and slowed the fit by about 3 ms (docs/results.md, issue
-16). A process shares no GIL: ``EvidenceServer`` starts one (``spawn``: no fork of a process
+fit took 4.9-5.7 ms instead of 3.4-3.8 and slowed the fit by about 3 ms (docs/history.md). A process shares no GIL: ``EvidenceServer`` starts one (``spawn``: no fork of a process
 that already runs threads), gives it the builder's background models and settings once, and
 then, per frame, the images through one block of shared memory and the boxes through a pipe;
 the evidence comes back pickled (the silhouette, edges and distance crops, ~0.35 MB a VGA

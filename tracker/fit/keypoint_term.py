@@ -155,7 +155,9 @@ class KeypointTerm(CostTerm):
         J = np.concatenate(jac) if jacobians else np.zeros((0, 2, nv))
         return KeypointState(cost, np.concatenate(res), J, np.concatenate(wts))
 
-    def linearize(self, q: np.ndarray, frame: FrameData, held: KeypointState | None = None) -> KeypointState:
+    def linearize(
+        self, q: np.ndarray, frame: FrameData, held: KeypointState | None = None, shared: dict | None = None
+    ) -> KeypointState:
         """The term at q for the frame's labelled views (the ``CostTerm`` contract)."""
         return self.evaluate(q, frame.keypoints)
 

@@ -156,16 +156,20 @@ def _blocks(solver: FrameSolver, space: ShapeSpace, x, state, labels):
     con, used = state.contours, state.used
     P = space.size
     Hfs, Hss, gs = np.zeros((len(g), P)), np.zeros((P, P)), np.zeros(P)
-    if used.any():
-        _, JI = solver.rig.project_indexed(con.camera[used], con.points_world[used])
-        Jw = space.point_jacobian(solver.body, x, state.q, con, solver.rig)[used]
-        rows_s = np.einsum("ui,uij,ujp->up", state.grad, JI, Jw)
-        rows6 = np.einsum("ui,uij->uj", state.grad, con.local_jacobian[used])
-        rows_p = np.einsum("uj,ujv->uv", rows6, con.cone_jacobians[con.cone[used]])
-        w = state.weights
+    sil = state.silhouette
+    # contour-point terms: (model point indices, image direction of the residual, weights, r)
+    point_terms = [(np.flatnonzero(used), state.grad, state.weights, state.r)] if used.any() else []
+    if sil is not None and len(sil.r):
+        point_terms.append((sil.model_index, sil.direction, sil.weights, sil.r))
+    Jw_all = space.point_jacobian(solver.body, x, state.q, con, solver.rig) if point_terms else None
+    for idx, direction, w, r in point_terms:
+        _, JI = solver.rig.project_indexed(con.camera[idx], con.points_world[idx])
+        rows_s = np.einsum("ui,uij,ujp->up", direction, JI, Jw_all[idx])
+        rows6 = np.einsum("ui,uij->uj", direction, con.local_jacobian[idx])
+        rows_p = np.einsum("uj,ujv->uv", rows6, con.cone_jacobians[con.cone[idx]])
         Hfs += rows_p.T @ (w[:, None] * rows_s)
         Hss += rows_s.T @ (w[:, None] * rows_s)
-        gs += rows_s.T @ (w * state.r)
+        gs += rows_s.T @ (w * r)
     kp = state.keypoints
     if kp is not None and len(kp.weights):
         Js = _keypoint_shape_rows(solver, space, x, state.q, labels)

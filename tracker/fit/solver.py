@@ -27,7 +27,9 @@ from tracker.contours.records import Contours
 from tracker.errors import OptionError, TrackingError
 from tracker.fit.keypoint_term import KeypointState, KeypointTerm
 from tracker.fit.residual_kernel import ViewMaps
-from tracker.fit.terms import ChamferState, ChamferTerm, CostTerm, FrameData, PriorTerm
+from tracker.fit.silhouette_term import SilhouetteState, SilhouetteTerm
+from tracker.fit.state import FrameState
+from tracker.fit.terms import ChamferState, ChamferTerm, CostTerm, FrameData, PriorState, PriorTerm
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,13 @@ class SolverOptions:
         compiled_residuals: sample every view's map, mask and take the loss in one compiled
             call per evaluation (``tracker.fit.residual_kernel``); False: view by view in NumPy.
             The same values to the bit either way; only the time differs.
+        silhouette_weight: weight of the image->model silhouette term
+            (``tracker.fit.silhouette_term``) per outline pixel, relative to one contour point
+            of the chamfer term; 0 turns it off (the paper's one-sided chamfer).
+        silhouette_scale: its Cauchy scale, pixels.
+        silhouette_cutoff: outline pixels farther than this from every model point are not
+            used, pixels.
+        silhouette_points: outline pixels sampled per view, at most.
     """
 
     method: str = "lm"
@@ -88,6 +97,10 @@ class SolverOptions:
     keypoint_weight: float = 20.0
     keypoint_scale: float = 10.0
     compiled_residuals: bool = True
+    silhouette_weight: float = 0.0
+    silhouette_scale: float = 5.0
+    silhouette_cutoff: float = 30.0
+    silhouette_points: int = 300
 
     def __post_init__(self):
         if self.method not in ("lm", "gn"):
@@ -101,6 +114,11 @@ class SolverOptions:
             raise OptionError("SolverOptions.min_points", "an integer >= 0", self.min_points)
         if not self.loss_scale > 0 or not np.isfinite(self.loss_scale):  # `not >` also refuses NaN
             raise OptionError("SolverOptions.loss_scale", "a number of pixels > 0", self.loss_scale)
+        for name in ("silhouette_scale", "silhouette_cutoff"):
+            if not (getattr(self, name) > 0 and np.isfinite(getattr(self, name))):
+                raise OptionError(f"SolverOptions.{name}", "a number of pixels > 0", getattr(self, name))
+        if not self.silhouette_points >= 1:
+            raise OptionError("SolverOptions.silhouette_points", "an integer >= 1", self.silhouette_points)
         if not (self.keypoint_scale > 0 and np.isfinite(self.keypoint_scale)):
             raise OptionError("SolverOptions.keypoint_scale", "a number of pixels > 0", self.keypoint_scale)
         nonnegative = (
@@ -111,6 +129,7 @@ class SolverOptions:
             "step_tol",
             "cost_tol",
             "keypoint_weight",
+            "silhouette_weight",
         )
         for name in nonnegative:
             value = getattr(self, name)
@@ -145,57 +164,6 @@ class FitResult:
     reason: str
 
 
-@dataclass(frozen=True)
-class FrameState:
-    """The cost and its terms' states at one configuration.
-
-    Attributes:
-        q: (nq,) the configuration.
-        terms: each term's state, in the solver's order (chamfer, prior, then keypoints when
-            the frame has labelled detections).
-        cost: the frame's cost, the terms' costs summed in that order, pixels^2.
-    """
-
-    q: np.ndarray
-    terms: tuple
-    cost: float
-
-    @property
-    def contours(self) -> Contours:
-        """The predicted contours (the chamfer term's)."""
-        return self.terms[0].contours
-
-    @property
-    def used(self) -> np.ndarray:
-        """(M,) bool: contour points visible and on a chamfer map."""
-        return self.terms[0].used
-
-    @property
-    def r(self) -> np.ndarray:
-        """(U,) chamfer values at the used points, pixels."""
-        return self.terms[0].r
-
-    @property
-    def grad(self) -> np.ndarray:
-        """(U, 2) chamfer gradients at the used points."""
-        return self.terms[0].grad
-
-    @property
-    def weights(self) -> np.ndarray:
-        """(U,) IRLS weights at the used points."""
-        return self.terms[0].weights
-
-    @property
-    def data_cost(self) -> float:
-        """The chamfer term's cost, pixels^2."""
-        return self.terms[0].cost
-
-    @property
-    def keypoints(self) -> KeypointState | None:
-        """The keypoint term's state, or None when the frame has no labelled detections."""
-        return self.terms[2] if len(self.terms) > 2 else None
-
-
 class FrameSolver:
     """Fits the body to one frame's evidence (a chamfer map per camera): the sum of the cost
     terms (``tracker.fit.terms``: chamfer, prior, and the keypoint term when the views carry
@@ -217,6 +185,7 @@ class FrameSolver:
         self.chamfer_term = ChamferTerm(body, rig, o)
         self.prior_term = PriorTerm(body, o.prior, o.spin_prior, o.spin_rest)
         self.keypoint_term = KeypointTerm(body, rig, o.keypoint_weight, o.keypoint_scale)
+        self.silhouette_term = SilhouetteTerm(body, rig, o)
 
     # --- evaluation ---------------------------------------------------------------------
     @staticmethod
@@ -228,6 +197,8 @@ class FrameSolver:
 
     def _terms(self, frame: FrameData) -> list[CostTerm]:
         terms: list[CostTerm] = [self.chamfer_term, self.prior_term]
+        if self.options.silhouette_weight > 0:
+            terms.append(self.silhouette_term)
         if frame.keypoints:
             terms.append(self.keypoint_term)
         return terms
@@ -236,8 +207,9 @@ class FrameSolver:
         """Every term at q, and their summed cost. ``held``: the state at the previous accepted
         configuration of the frame (each term keeps from it what it holds through a frame)."""
         held_terms = () if held is None else held.terms
+        shared: dict = {}
         states = tuple(
-            t.linearize(q, frame, held_terms[i] if i < len(held_terms) else None)
+            t.linearize(q, frame, held_terms[i] if i < len(held_terms) else None, shared)
             for i, t in enumerate(self._terms(frame))
         )
         cost = states[0].cost
@@ -271,9 +243,10 @@ class FrameSolver:
         terms' blocks summed in their order."""
         nv = self.body.nv
         H, g = np.zeros((nv, nv)), np.zeros(nv)
-        terms: list[CostTerm] = [self.chamfer_term, self.prior_term, self.keypoint_term]
-        for term, st in zip(terms, state.terms, strict=False):
-            term.add_normal_equations(st, H, g)
+        by_state = {ChamferState: self.chamfer_term, PriorState: self.prior_term,
+                    SilhouetteState: self.silhouette_term, KeypointState: self.keypoint_term}  # fmt: skip
+        for st in state.terms:
+            by_state[type(st)].add_normal_equations(st, H, g)
         return H, g
 
     # --- the bounded step ---------------------------------------------------------------

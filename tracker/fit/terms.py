@@ -4,16 +4,18 @@ The frame's cost is ``E(q) = sum_t E_t(q)``. Each term linearises itself at a co
 adds its Gauss-Newton blocks to the normal equations; the solver (``tracker.fit.solver``) only
 sums them, so a new kind of evidence is one new class, not an edit of the solver:
 
-- ``linearize(q, frame, held) -> state``: the term's cost at ``q`` (``state.cost``, pixels^2)
-  and what its normal equations need. ``held`` is the term's state at the previous accepted
-  configuration of this frame (or None), for what a term keeps through a frame's iterations
-  (the chamfer term's visibility).
+- ``linearize(q, frame, held, shared) -> state``: the term's cost at ``q`` (``state.cost``,
+  pixels^2) and what its normal equations need. ``held`` is the term's state at the previous
+  accepted configuration of this frame (or None), for what a term keeps through a frame's
+  iterations (the chamfer term's visibility). ``shared`` is a dict of what one configuration's
+  terms compute once for all (the chamfer term puts its contours there, under "contours").
 - ``add_normal_equations(state, H, g)``: ``H += J^T W J`` (nv, nv) and ``g += J^T W r`` (nv,),
   with ``J = d r / d v`` in the tangent space of ``pin.integrate`` and W the IRLS weights, in
   place (the sum of the terms' blocks in their order is the system the step solves).
 
 Terms here: ``ChamferTerm`` (the paper's data term), ``PriorTerm`` (toward the prediction,
-and the axial spins toward rest). The keypoint term is ``tracker.fit.keypoint_term``.
+and the axial spins toward rest). The keypoint term is ``tracker.fit.keypoint_term``, the
+image->model silhouette term ``tracker.fit.silhouette_term``.
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ class CostTerm(ABC):
     """One term ``E_t(q)`` of the per-frame cost (module docstring: the contract)."""
 
     @abstractmethod
-    def linearize(self, q: np.ndarray, frame: FrameData, held=None):
+    def linearize(self, q: np.ndarray, frame: FrameData, held=None, shared: dict | None = None):
         """The term at ``q``: an object with ``cost`` (pixels^2) and what
         ``add_normal_equations`` needs."""
 
@@ -118,7 +120,9 @@ class ChamferTerm(CostTerm):
     def __init__(self, body: Body, rig: Rig, options):
         self.body, self.rig, self.options = body, rig, options
 
-    def linearize(self, q: np.ndarray, frame: FrameData, held: ChamferState | None = None) -> ChamferState:
+    def linearize(
+        self, q: np.ndarray, frame: FrameData, held: ChamferState | None = None, shared: dict | None = None
+    ) -> ChamferState:
         """Contours, residuals and weights at q. With ``held``, visibility is taken from its
         contours when they have the same point layout (``SolverOptions.visibility_per_iteration``
         False)."""
@@ -143,6 +147,8 @@ class ChamferTerm(CostTerm):
             )
         else:
             used, r, grad, weights, losses = self.residuals(con, frame.evidence)
+        if shared is not None:
+            shared["contours"] = con
         return ChamferState(con, used, r, grad, weights, float(losses.sum()))
 
     def residuals(self, con: Contours, evidence: list):
@@ -208,7 +214,9 @@ class PriorTerm(CostTerm):
         self.mu = np.concatenate([np.full(6, prior), np.where(spin, spin_prior, prior)])
         self.nu = np.concatenate([np.zeros(6), np.where(spin, spin_rest, 0.0)])
 
-    def linearize(self, q: np.ndarray, frame: FrameData, held: PriorState | None = None) -> PriorState:
+    def linearize(
+        self, q: np.ndarray, frame: FrameData, held: PriorState | None = None, shared: dict | None = None
+    ) -> PriorState:
         e = pin.difference(self.body.model, frame.q_prior, q)
         cost = 0.5 * float(self.mu @ (e * e)) + 0.5 * float(self.nu[6:] @ (q[7:] ** 2))
         return PriorState(q, e, cost)

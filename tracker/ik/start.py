@@ -10,7 +10,7 @@ import numpy as np
 from tracker.body.body import Body, segment_lengths_of
 from tracker.errors import FormatError, TrackingError
 from tracker.ik.keypoints import fit_keypoints
-from tracker.ik.subject import fit_subject
+from tracker.ik.subject import fit_subject, ik_reason
 from tracker.io.trc import Trc, read_trc
 
 #: The pelvis keypoints a TRC must have: they place the pelvis of the cold start.
@@ -23,9 +23,13 @@ DERIVED_MARKERS = {"Hip": ("RHip", "LHip")}
 
 
 def initial_pose_from_trc(
-    body: Body, trc_path: Path, scale: bool = True, frame: int = 0
+    body: Body, trc_path: Path, scale: bool = True, frame: int = 0, up: str = "auto"
 ) -> tuple[Body, np.ndarray]:
     """Body (scaled to the subject when ``scale``) and its q fitted to one TRC frame.
+
+    ``up``: the file's vertical axis (``read_trc``): "auto" tells it from the markers (a Y-up
+    TRC, as ``tracker export --format trc`` and Pose2Sim write, is converted; a warning when
+    they cannot tell, then Z-up), "z" or "y" forces it (``tracker track --init-up``).
 
     The file may lack some of the body's keypoints. Those of :data:`DERIVED_MARKERS` are
     derived (Hip, the midpoint of RHip and LHip, silently); the others still missing are left
@@ -41,7 +45,7 @@ def initial_pose_from_trc(
             frame out of range; too few keypoints at ``frame``.
         FormatError: an infinite coordinate (names marker and frame), or a malformed file.
     """
-    trc = read_trc(trc_path)
+    trc = read_trc(trc_path, up=up, flag="--init-up")
     if not 0 <= frame < trc.points.shape[0]:
         raise TrackingError(f"{trc_path}: has {trc.points.shape[0]} frames, frame {frame} asked")
     infinite = np.argwhere(np.isinf(trc.points))
@@ -76,18 +80,24 @@ def initial_pose_from_trc(
     points = trc.frame(frame)
     targets = {n: points[n] for n in present}
     absent = [n for n, p in targets.items() if not np.all(np.isfinite(p))]
-    if absent:
-        warnings.warn(
-            f"{trc_path}: frame {frame} (Frame# {trc.frame_numbers[frame]}): no position for "
-            f"{', '.join(absent)}; the initial pose is fitted without them",
-            stacklevel=2,
+    where = f"{trc_path}: frame {frame} (Frame# {trc.frame_numbers[frame]})"
+    if no_pelvis := [n for n in PELVIS_MARKERS if n in absent]:
+        raise TrackingError(
+            f"{where}: no position for the pelvis marker(s) {', '.join(no_pelvis)}: the start pose needs "
+            f"{' and '.join(PELVIS_MARKERS)} in its frame (they place the pelvis)"
         )
+    if absent:
+        warnings.warn(f"{where}: no position for {', '.join(absent)}; the initial pose is fitted without them",
+                      stacklevel=2)  # fmt: skip
     try:
         if scale:
             body = fit_subject(body, trc)
+    except TrackingError as exc:  # names the frame that failed
+        raise TrackingError(f"{trc_path}: scaling the body to its markers: {exc}") from None
+    try:
         result = fit_keypoints(body, targets, warn=False)
     except TrackingError as exc:
-        raise TrackingError(f"{trc_path}: frame {frame}: {exc}") from None
+        raise TrackingError(f"{where}: {ik_reason(exc)}") from None
     return body, result.q
 
 

@@ -73,16 +73,22 @@ def fit_subject(
     Returns:
         The scaled body.
     """
+    if isinstance(trc_or_frames, (str, os.PathLike)):
+        trc_or_frames = read_trc(trc_or_frames)
     points = _frames_of(trc_or_frames, frames)
+    # a Trc's rows, for errors that name the file's frame
+    rows = _frame_indices(trc_or_frames.n_frames, frames) if isinstance(trc_or_frames, Trc) else None
     measured = calibrate_segments(points, symmetric=symmetric)
     segments = dict(measured)
     scaled = body.scaled(segments=segments)
     if refine <= 0:
         return scaled
-    sample = points[:: max(1, -(-len(points) // 20))]
+    step = max(1, -(-len(points) // 20))
+    sample = points[::step]
+    trc, sample_rows = (trc_or_frames, rows[::step]) if rows is not None else (None, None)
     best = None
     for round_ in range(refine + 1):
-        results = _fit_frames(scaled, sample, True, None, options)
+        results = _fit_frames(scaled, sample, True, None, options, trc, sample_rows)
         score = float(np.mean([r.mean for r in results]))
         if best is None or score < best[0]:
             best = score, scaled
@@ -127,18 +133,23 @@ def fit_sequence(
 
     Raises:
         TrackingError: a frame cannot be fitted (too few keypoints, or no pelvis keypoints for
-            the first frame); the message names the frame.
+            the first frame); the message names the frame (``frame 0 (Frame# 1)``: its row and
+            the file's Frame#) and the file when ``trc`` is a path.
     """
-    if isinstance(trc, (str, os.PathLike)):
-        trc = read_trc(trc)
+    path = trc if isinstance(trc, (str, os.PathLike)) else None
+    if path is not None:
+        trc = read_trc(path)
     if not isinstance(trc, Trc):
         raise FormatError(f"fit_sequence: expected a Trc or a TRC path, got {type(trc).__name__}")
     sel = _frame_indices(trc.n_frames, frames)
     if len(sel) == 0:
         raise FormatError("fit_sequence: the frame selection is empty")
-    if scale:
-        body = fit_subject(body, trc, frames=sel)
-    results = _fit_frames(body, [trc.frame(int(i)) for i in sel], warm_start, restart, options, trc, sel)
+    try:
+        if scale:
+            body = fit_subject(body, trc, frames=sel)
+        results = _fit_frames(body, [trc.frame(int(i)) for i in sel], warm_start, restart, options, trc, sel)
+    except TrackingError as exc:  # names the file's frame: say which file
+        raise TrackingError(f"{path}: {exc}" if path is not None else str(exc)) from None
     missing: dict[str, int] = {}
     for r in results:
         for name in r.missing:
@@ -165,12 +176,20 @@ def _fit_frames(body, frames, warm_start, restart, options, trc=None, rows=None)
                 cold = fit_keypoints(body, points, None, warn=False, **options)
                 r = cold if cold.rms < r.rms else r
                 reference = r.residuals
-        except TrackingError as exc:
-            where = f"frame {int(trc.frame_numbers[rows[n]])} (row {int(rows[n])})" if trc else f"frame {n}"
-            raise TrackingError(f"fit_sequence: {where}: {exc}") from None
+        except TrackingError as exc:  # the file's frame (its row, 0-based, and its Frame#)
+            where = (
+                f"frame {int(rows[n])} (Frame# {int(trc.frame_numbers[rows[n]])})" if trc else f"frame {n}"
+            )
+            raise TrackingError(f"{where}: {ik_reason(exc)}") from None
         q = r.q
         results.append(r)
     return results
+
+
+def ik_reason(exc: Exception) -> str:
+    """An IK error's message without the name of the function that raised it
+    (``fit_keypoints: ...``): what a caller puts after the file and the frame it names."""
+    return str(exc).removeprefix("fit_keypoints: ")
 
 
 def _frames_of(trc_or_frames: Frames, frames=None) -> list[Mapping[str, np.ndarray]]:

@@ -5,7 +5,9 @@ exports (OpenSim, BVH, C3D, .mot).
   calibration file it uses and which of its cameras; ``frames``: its cameras' frames read in
   step; ``sources``: one camera's image folder or video; ``rate``: its frame rate.
 - ``results``: a result folder (written frame by frame, resumable), ``FrameRecord`` and the flag
-  sets; ``qcsv``: q.csv; ``trc``: TRC in and out; ``detections``: keypoints2d.csv.
+  sets; ``result_folder``: the run that holds it (its lock), the files the tracker owns in it
+  (``--force``), the checks before ``--resume``; ``qcsv``: q.csv; ``trc``: TRC in and out;
+  ``detections``: keypoints2d.csv.
 - ``export``: ``tracker export``; ``osim``, ``mot``, ``bvh`` (the motion), ``bvh_skeleton`` (its
   hierarchy), ``bvh_parts``, ``c3d``, ``markers`` and ``axes`` (the one Y-up convention) behind it.
 

@@ -11,10 +11,14 @@ Take folder layout (one entry per camera name of the calibration; docs/formats.m
 Counting frames (the one rule, ``tracker.io.sources``, also used by ``tracker.io.take``): a
 camera's frames are its numbered files (a gap in the numbering is a frame that camera dropped:
 reading it raises an ``ImageReadError`` naming the missing file, ``read_available`` reports it
-as a missing view), else its files in name order, else its video's frames. Every camera (and
-every camera's masks) must have the same number of frames, its first frame must decode, and
-every image must have the size the calibration gives: otherwise a typed error names the
-camera and the file.
+as a missing view), else its files in name order, else its video's frames. A camera with
+fewer frames than the others (one that stopped early) is a missing view for the frames it
+lacks, as a frame dropped mid-take is: the take has as many frames as its longest camera, and
+one warning names the short camera and its count (a camera without any frame is left out).
+So may a camera's masks end before or after its frames, when both are numbered from the same
+file number (otherwise they must be as many). Every first frame must decode, and every image
+must have the size the calibration gives: otherwise a typed error names the camera and the
+file.
 
 Sizes (the one rule, ``TakeFrames._fitted``): a frame, mask or empty-scene frame may be up to
 :data:`MAX_SIZE_PADDING` pixels narrower and/or shorter than the calibrated size, as codecs
@@ -41,6 +45,7 @@ import numpy as np
 from tracker.errors import (
     EvidenceError,
     FrameCountMismatch,
+    ImageReadError,
     ImageSizeMismatch,
     MissingCameraFrames,
     TrackerError,
@@ -49,7 +54,9 @@ from tracker.io.sources import (
     VIDEO_EXTENSIONS,
     ImageFolderSource,
     VideoSource,
+    camera_folders,
     camera_source,
+    leave_out_hint,
     list_images,
     read_image,
 )
@@ -81,15 +88,20 @@ class TakeFrames:
         color: True: (H, W, 3) BGR frames; False: (H, W) grey frames.
         scale: frames are returned resized by this factor.
         unused: calibrated cameras left out on purpose: not read, and not warned about.
+        folders: per calibrated camera whose frames are under another name (``int_cam01_img``
+            -> ``cam01``: ``tracker.io.camera_match``), that name; its masks/ and background/
+            are looked up under it too, else under the camera's own name.
 
     Raises:
         EvidenceError: a camera has neither an image folder nor a video, or frames are missing,
             or fewer than two cameras are left after those without any frame (left out with a
             warning; ``cameras`` lists the others).
-        FrameCountMismatch: cameras (or a camera's masks) differ in frame count.
+        FrameCountMismatch: a camera's masks that do not line up with its frames (cameras
+            may differ: the frames a camera lacks at the end are missing views, with a warning).
         ImageSizeMismatch: a camera's first frame or mask is not its calibrated size (nor up
             to MAX_SIZE_PADDING px smaller: padded, module docstring).
-        ImageReadError: a camera's first frame cannot be decoded.
+        ImageReadError: a camera's first frame cannot be decoded, or its video cannot be
+            opened (the message says how to leave it out with ``--cameras``).
     """
 
     def __init__(
@@ -99,8 +111,11 @@ class TakeFrames:
         color: bool = True,
         scale: float = 1.0,
         unused: Collection[str] = (),
+        folders: Mapping[str, str] | None = None,
     ):
         self.take_dir = Path(take_dir)
+        #: calibrated camera -> the name its frames are under, where that differs
+        self.folders = dict(folders or {})
         #: cameras of the calibration left out on purpose (``open_take(cameras=...)``): their
         #: frames are not opened and not warned about
         self.unused = frozenset(unused)
@@ -127,7 +142,9 @@ class TakeFrames:
     def _validate(self) -> None:
         for name in self.cameras:
             self._sources[name] = self._open(name)
-        extra = sorted(set(self._camera_folders()) - set(self.cameras) - self.unused)
+        extra = sorted(
+            set(self._camera_folders()) - set(self.cameras) - self.unused - set(self.folders.values())
+        )
         if extra:
             warnings.warn(
                 f"take {self.take_dir}: camera(s) {', '.join(extra)} have frames but are not in the "
@@ -152,18 +169,33 @@ class TakeFrames:
                 self._sources.pop(name).close()
                 del self.sizes[name], counts[name]
             self.cameras = tuple(kept)
-        if len(set(counts.values())) > 1:
-            raise FrameCountMismatch(counts, "frames", [str(src.path) for src in self._sources.values()])
-        self.n_frames = next(iter(counts.values()))
+        # a camera that stopped early (its last frames not written) is a missing view for the
+        # frames it lacks, as a frame dropped mid-take is: the take is as long as the longest
+        #: per camera, the frames it has (fewer than ``n_frames`` for a camera that stopped early)
+        self.frame_counts = dict(counts)
+        self.n_frames = max(counts.values())
+        short = {name: n for name, n in counts.items() if n < self.n_frames}
+        if short and self.n_frames > 0:
+            listing = ", ".join(f"{name!r} has {n}" for name, n in short.items())
+            warnings.warn(
+                f"take {self.take_dir}: camera {listing} of the take's {self.n_frames} frames: "
+                "tracked without that view where its frames are missing (flagged "
+                f"{', '.join(f'dropped:{name}' for name in short)})",
+                stacklevel=3,
+            )
         if self.n_frames == 0:
             raise EvidenceError(f"take {self.take_dir} has no frames")
         for name in self.cameras:
-            folder = self.take_dir / "masks" / name
+            folder = self._folder("masks", name)
             if folder.is_dir():
                 masks = ImageFolderSource(folder, color=False)
-                if masks.n_frames != self.n_frames:
+                # masks numbered as the frames may end before or after them: missing views there
+                ends = (
+                    masks.first_number is not None and masks.first_number == self._sources[name].first_number
+                )
+                if masks.n_frames != counts[name] and not (ends and masks.n_frames <= self.n_frames):
                     raise FrameCountMismatch(
-                        {name: self.n_frames, f"{name} masks": masks.n_frames},
+                        {name: counts[name], f"{name} masks": masks.n_frames},
                         "frames and masks",
                         [str(self._sources[name].path), str(folder)],
                     )
@@ -174,27 +206,40 @@ class TakeFrames:
                 self._checked(name, self._masks[name], 0, mask=True)
 
     def _open(self, name: str) -> ImageFolderSource | VideoSource:
-        source = camera_source(self.take_dir, name, self.color)
+        folder_name = self.folders.get(name, name)
+        try:
+            source = camera_source(self.take_dir, folder_name, self.color)
+        except ImageReadError as exc:  # an empty or broken video: say how to go on without it
+            raise ImageReadError(exc.path, f"{exc.detail}; {leave_out_hint(name, self.cameras)}") from None
         if source is not None:
             return source
-        folder = self.take_dir / "images" / name
+        folder = self.take_dir / "images" / folder_name
         found = self._camera_folders()
         raise MissingCameraFrames(
             name,
-            f"camera {name!r}: neither {folder}/ nor {self.take_dir / 'videos' / name}"
+            f"camera {name!r}: neither {folder}/ nor {self.take_dir / 'videos' / folder_name}"
             f"{{{','.join(VIDEO_EXTENSIONS)}}} exists; the calibration names cameras "
-            f"{', '.join(self.cameras)}, the take folder has {', '.join(found) or 'no camera'}",
+            f"{', '.join(self.cameras)}, the take folder has {', '.join(found) or 'no camera'}"
+            f" (--camera-map {name}=FOLDER names the folder of a camera)",
         )
 
     def _camera_folders(self) -> list[str]:
         """Names of the cameras the take folder has frames for (images/ folders, videos)."""
-        images = {p.name for p in (self.take_dir / "images").glob("*") if p.is_dir()}
-        videos = {
-            p.stem for p in (self.take_dir / "videos").glob("*") if p.suffix.lower() in VIDEO_EXTENSIONS
-        }
-        return sorted(images | videos)
+        return camera_folders(self.take_dir)
+
+    def _folder(self, kind: str, name: str) -> Path:
+        """``<take>/<kind>/<folder>`` of camera ``name`` (kind: masks, background): under the
+        name its frames are under, else under its own."""
+        matched = self.take_dir / kind / self.folders.get(name, name)
+        return matched if matched.is_dir() else self.take_dir / kind / name
 
     def _checked(self, name: str, source, index: int, mask: bool = False) -> np.ndarray:
+        if index >= source.n_frames:  # a camera (or its masks) stopped before the take's end
+            raise ImageReadError(
+                source.path,
+                f"frame {index} is missing: camera {name!r} has {source.n_frames} "
+                f"{'masks' if mask else 'frames'}, the take {self.n_frames}",
+            )
         return self._fitted(name, source.read(index), source.file(index), mask)
 
     def _fitted(self, name: str, image: np.ndarray, path: Path, mask: bool = False) -> np.ndarray:
@@ -292,15 +337,16 @@ class TakeFrames:
 
     def background_frames(self, name: str) -> list[np.ndarray]:
         """Frames of the empty scene for camera ``name`` (empty list when there are none)."""
-        folder = self.take_dir / "background" / name
+        folder = self._folder("background", name)
         if not folder.is_dir():
             return []
         return [self._fitted(name, read_image(path, self.color), path) for path in list_images(folder)]
 
     def camera_frames(self, name: str, max_frames: int) -> list[np.ndarray]:
         """Up to ``max_frames`` frames of one camera, evenly spread over the take."""
-        count = min(max(int(max_frames), 1), self.n_frames)
-        picks = np.unique(np.linspace(0, self.n_frames - 1, count).round().astype(int))
+        n = self.frame_counts.get(name, self.n_frames)  # those it has
+        count = min(max(int(max_frames), 1), n)
+        picks = np.unique(np.linspace(0, n - 1, count).round().astype(int))
         frames, skipped = [], []
         for i in picks:
             try:

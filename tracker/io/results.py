@@ -5,7 +5,8 @@ result/
   q.csv           header "frame,time,<q component names>", one row per tracked frame
   keypoints.trc   3-D keypoints (the body's keypoint names), metres, world Z-up
   frames.csv      per-frame diagnostics (iterations, RMS chamfer px, time, flags, ...)
-  summary.json    totals, written at the end of the run (and after every frame: never stale)
+  summary.json    totals, written at the end of the run, every 50 frames, and when it stops
+                  early (Ctrl-C, an error): its frames are then q.csv's rows
 ```
 Every row is flushed as soon as its frame is solved, so a crash at frame 500 loses nothing
 before it; ``read_results`` reads a folder back, and ``read_resumable`` gives the complete
@@ -19,7 +20,10 @@ import json
 import math
 import os
 import shutil
-from collections.abc import Mapping
+import signal
+import threading
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -28,6 +32,7 @@ import numpy as np
 
 from tracker.errors import FormatError
 from tracker.io.qcsv import q_header, q_names, q_row, read_q_csv
+from tracker.io.result_folder import check_resumable, complete_lines
 from tracker.io.trc import TrcWriter, read_trc
 from tracker.util.atomic import write_text_atomic
 
@@ -98,16 +103,21 @@ class ResultWriter:
         self.records: list[FrameRecord] = []
 
     def write(self, frame: int, q: np.ndarray, keypoints: np.ndarray, diagnostics: dict) -> None:
-        """Append one frame (q (nq,), keypoints (K, 3) metres, diagnostics per FRAME_FIELDS)."""
+        """Append one frame (q (nq,), keypoints (K, 3) metres, diagnostics per FRAME_FIELDS).
+
+        A Ctrl-C meanwhile waits until the frame is in every file and in ``records``, so that
+        the summary written on an interrupt counts the rows of the files."""
         time = frame / self.rate
-        self._q.write(q_row(frame, q, time))
         row = {"frame": frame, "time": time, **diagnostics}
-        self._fw.writerow([_fmt(row.get(k, "")) for k in FRAME_FIELDS])
-        self._trc.append(keypoints, time=time, frame_number=frame + 1)
-        for f in (self._q, self._frames):
-            f.flush()
-            os.fsync(f.fileno())
-        self.records.append(frame_record(row))
+        cells = [_fmt(row.get(k, "")) for k in FRAME_FIELDS]
+        with _interrupt_deferred():
+            self._q.write(q_row(frame, q, time))
+            self._fw.writerow(cells)
+            self._trc.append(keypoints, time=time, frame_number=frame + 1)
+            for f in (self._q, self._frames):
+                f.flush()
+                os.fsync(f.fileno())
+            self.records.append(frame_record(row))
 
     def write_summary(self, summary: dict) -> None:
         """Write summary.json atomically."""
@@ -126,6 +136,25 @@ class ResultWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+@contextmanager
+def _interrupt_deferred() -> Iterator[None]:
+    """SIGINT (Ctrl-C) held back while the block runs, then raised as usual (Python runs its
+    signal handlers in the main thread only: elsewhere, nothing to hold back)."""
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is None:
+        yield  # None: a handler set outside Python, which could not be put back
+        return
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if caught and callable(previous):
+            previous(signal.SIGINT, None)  # Python's default handler raises KeyboardInterrupt
+        elif caught and previous == signal.SIG_DFL:
+            signal.raise_signal(signal.SIGINT)
 
 
 def _fmt(v) -> str:
@@ -209,15 +238,6 @@ def row_values(row: dict) -> dict:
     return {k: v for k, v in row.items() if k not in ("frame", "time")}
 
 
-def _complete_lines(path: Path) -> list[str]:
-    """The lines of a text file that were completely written (ended by a newline)."""
-    if not path.is_file():
-        return []
-    text = path.read_text(encoding="utf-8", errors="replace")
-    lines = text.splitlines(keepends=True)
-    return [ln for ln in lines if ln.endswith("\n")]
-
-
 def read_resumable(out_dir: Path):
     """The complete frames of an interrupted run in ``out_dir``, for ``track_take(resume=True)``:
     (frames (F,), q (F, nq), frames.csv rows).
@@ -226,30 +246,28 @@ def read_resumable(out_dir: Path):
     are recomputed from q. The files are moved to ``out_dir/.resume/`` before they are
     written again, so an interruption while resuming loses nothing either. None when there is
     no run to resume.
+
+    Raises:
+        FormatError: the folder is not an interrupted run's (``check_resumable``: a line with
+            the wrong field count, frames not consecutive from 0, files that disagree), naming
+            the file and the line.
     """
     backup = out_dir / ".resume"
     names = ("q.csv", "frames.csv", "keypoints.trc", "summary.json")
 
     def load(folder: Path):
-        q_lines = _complete_lines(folder / "q.csv")
-        f_lines = _complete_lines(folder / "frames.csv")
+        q_lines = complete_lines(folder / "q.csv")
+        f_lines = complete_lines(folder / "frames.csv")
         if len(q_lines) < 1:
             return None
+        check_resumable(folder, FRAME_FIELDS)  # every complete row is then a frame 0, 1, 2, ...
         header = next(csv.reader(q_lines[:1]))
-        frames, qs = [], []
-        for i, row in enumerate(csv.reader(q_lines[1:])):
-            if len(row) != len(header):
-                break
-            try:
-                values = [float(v) for v in row[2:]]
-                frame = int(row[0])
-            except ValueError:
-                break
-            if frame != i or not all(np.isfinite(values)):
-                raise FormatError(f"{folder / 'q.csv'}: line {i + 2}: expected frame {i}, finite q")
-            frames.append(frame)
-            qs.append(values)
-        rows = [r for r in csv.DictReader(f_lines) if r.get("flags") is not None and None not in r]
+        if header[:2] != ["frame", "time"]:
+            raise FormatError(f"{folder / 'q.csv'}: line 1: expected a header 'frame,time,...'")
+        rows_q = list(csv.reader(q_lines[1:]))
+        frames = [int(row[0]) for row in rows_q]
+        qs = [[float(v) for v in row[2:]] for row in rows_q]
+        rows = list(csv.DictReader(f_lines))
         n = min(len(qs), len(rows))
         return np.array(frames[:n], int), np.array(qs[:n], float).reshape(n, len(header) - 2), rows[:n]
 

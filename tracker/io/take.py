@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -32,10 +33,11 @@ import numpy as np
 
 from tracker.camera.rig import Rig
 from tracker.errors import EvidenceError, FormatError, TrackingError
+from tracker.io.camera_match import describe_matches, match_camera_folders
 from tracker.io.frames import TakeFrames, check_image_scale
 from tracker.io.qcsv import ROOT_Q_NAMES, read_q_csv
 from tracker.io.rate import FrameRate, check_rate_option, decide_rate
-from tracker.io.sources import ImageFolderSource, camera_source, list_images, read_image
+from tracker.io.sources import ImageFolderSource, camera_folders, camera_source, list_images, read_image
 from tracker.io.take_calibration import calibration_path, select_cameras
 from tracker.io.trc import Trc, read_trc
 
@@ -57,7 +59,8 @@ class Take:
     Attributes:
         path: the take folder.
         rig: the calibration (calibration.toml), at the images' full resolution.
-        n_frames: number of frames F, the same for every camera (docs/formats.md).
+        n_frames: number of frames F, the longest camera's (a camera that stopped early is a
+            missing view for the frames it lacks: ``tracker.io.frames``, docs/formats.md).
         images: per camera name recorded as images, its ``images/<camera>/`` folder.
         videos: per camera name recorded as a video, the video file.
         masks: per camera name that has ``masks/<camera>/``, that folder.
@@ -66,6 +69,8 @@ class Take:
         video_rates: per camera recorded as a video, the frame rate its container states
             (Hz), None when it states none.
         rate_override: the frame rate given to ``open_take`` (``--rate``), Hz, or None.
+        folders: per camera whose frames are under another name than its calibration name
+            (matched by number or ``--camera-map``: ``tracker.io.camera_match``), that name.
     """
 
     path: Path
@@ -78,6 +83,7 @@ class Take:
     metadata: Mapping = field(default_factory=dict)
     video_rates: Mapping[str, float | None] = field(default_factory=dict)
     rate_override: float | None = None
+    folders: Mapping[str, str] = field(default_factory=dict)
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -152,7 +158,7 @@ class Take:
     def image(self, camera: str, index: int, color: bool = True) -> np.ndarray:
         """Frame ``index`` of one camera at full resolution: (H, W, 3) BGR or (H, W) grey uint8."""
         self._camera(camera)
-        source = camera_source(self.path, camera, color)
+        source = camera_source(self.path, self.folders.get(camera, camera), color)
         try:
             return source.read(self._index(index))
         finally:
@@ -228,6 +234,7 @@ def open_take(
     color: bool = True,
     rate: float | None = None,
     cameras: Sequence[str] | None = None,
+    camera_map: Mapping[str, str] | Sequence[tuple[str, str]] | None = None,
 ) -> OpenTake:
     """Open a take folder: its description, its rig and its frames at one processing scale.
 
@@ -240,14 +247,21 @@ def open_take(
             videos' own; None: take.json's, else the videos' (``Take.frame_rate``).
         cameras: use only these calibrated cameras (``tracker track --cameras``), in the
             calibration's order; the others' frames are not read. None: every camera.
+        camera_map: calibration name -> frame folder name (``--camera-map``), for cameras whose
+            folder neither has their name nor their number (``tracker.io.camera_match``: names
+            that differ only by decorations, ``int_cam01_img`` and ``cam01``, are matched by
+            number, with one warning that lists the matches).
 
     Raises:
-        OptionError: ``cameras`` names a camera the calibration does not have, or fewer than two.
+        OptionError: ``cameras`` names a camera the calibration does not have, or fewer than two;
+            ``camera_map`` names a camera or folder the take lacks, or one twice.
+        CameraMatchError: two cameras or two folders of one camera number (names them).
         FormatError: no take folder, no calibration (``calibration_path``), take.json is
             malformed or disagrees with the folder or with ``rate`` (each names the file).
         CalibrationError: calibration.toml is malformed (names the file, camera and field).
         MissingCameraFrames: a camera has neither ``images/<camera>/`` nor a video.
-        FrameCountMismatch: cameras (or a camera's masks) differ in frame count.
+        FrameCountMismatch: a camera's masks that do not line up with its frames (cameras
+            may differ: the frames a camera lacks at the end are missing views, with a warning).
         TrackingError: a bad image scale or rate.
         EvidenceError: the take has no frames; ImageSizeMismatch /
             ImageReadError for a first frame of the wrong size or that cannot be decoded.
@@ -262,24 +276,36 @@ def open_take(
             f"{meta_path}: cameras {meta['cameras']} disagree with {calib.name} ({list(rig.names)})"
         )
     rate = check_rate_option(rate, meta.get("rate"), meta_path)
+    matched, by_number = match_camera_folders(rig.names, camera_folders(folder), camera_map, folder)
     rig, unused = select_cameras(rig, cameras, calib)
+    by_number = {c: f for c, f in by_number.items() if c not in unused}
+    if by_number:
+        warnings.warn(
+            f"{folder}: {describe_matches(by_number)} (--camera-map to say otherwise)", stacklevel=1
+        )
     scale = resolve_image_scale(rig, image_scale)
     frames = TakeFrames(
-        folder, {cam.name: cam.size for cam in rig.cameras}, color=color, scale=scale, unused=unused
-    )
+        folder, {cam.name: cam.size for cam in rig.cameras}, color=color, scale=scale, unused=unused,
+        folders=matched,
+    )  # fmt: skip
     try:
         n_frames = len(frames)
         if meta.get("n_frames") is not None and meta["n_frames"] != n_frames:
             raise FormatError(
                 f"{meta_path}: n_frames = {meta['n_frames']} but the camera folders hold {n_frames} frames"
             )
-        images = {n: folder / "images" / n for n in rig.names if (folder / "images" / n).is_dir()}
+
+        def under(kind: str, n: str) -> Path:  # the folder of camera n's frames, masks, background
+            matched_dir = folder / kind / matched.get(n, n)
+            return matched_dir if matched_dir.is_dir() or kind == "images" else folder / kind / n
+
+        images = {n: under("images", n) for n in rig.names if under("images", n).is_dir()}
         videos = {n: frames.source(n).path for n in frames.cameras if n not in images}
-        masks = {n: folder / "masks" / n for n in rig.names if frames.has_masks(n)}
+        masks = {n: under("masks", n) for n in rig.names if frames.has_masks(n)}
         background = {
-            n: tuple(list_images(folder / "background" / n))
+            n: tuple(list_images(under("background", n)))
             for n in rig.names
-            if (folder / "background" / n).is_dir()
+            if under("background", n).is_dir()
         }
         take = Take(
             path=folder,
@@ -292,6 +318,7 @@ def open_take(
             metadata=MappingProxyType(meta),
             video_rates=MappingProxyType({n: frames.source(n).rate for n in videos}),
             rate_override=rate,
+            folders=MappingProxyType({n: f for n, f in matched.items() if n in rig.names}),
         )
     except BaseException:
         frames.close()

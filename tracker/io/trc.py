@@ -28,6 +28,7 @@ import numpy as np
 
 from tracker.errors import FormatError
 from tracker.io.axes import from_y_up, to_y_up
+from tracker.io.vertical import Vertical, check_up_setting, decide_up
 from tracker.util.atomic import write_text_atomic
 
 #: Metres per file unit.
@@ -91,7 +92,7 @@ def _cell(cell: str) -> float:
     return float(cell) if cell.strip() else np.nan
 
 
-def read_trc(path: str | os.PathLike, up: str = "z") -> Trc:
+def read_trc(path: str | os.PathLike, up: str = "z", flag: str = "up") -> Trc:
     """Read a TRC file.
 
     Tolerates blank cells and short rows (missing markers, read as NaN), CRLF line ends, and a
@@ -99,7 +100,10 @@ def read_trc(path: str | os.PathLike, up: str = "z") -> Trc:
 
     Args:
         path: the ``.trc`` file.
-        up: ``"z"`` if the file is Z-up like our world, ``"y"`` for a Y-up file (Pose2Sim's axes, ``tracker.io.axes``).
+        up: ``"z"`` if the file is Z-up like our world, ``"y"`` for a Y-up file (Pose2Sim's axes,
+            ``tracker.io.axes``), ``"auto"`` to tell from the markers (``tracker.io.vertical``:
+            a warning when they cannot tell, then Z-up).
+        flag: what forces the axis, named in that warning (``"--init-up"``).
 
     Returns:
         The trajectories in metres, Z-up.
@@ -108,7 +112,7 @@ def read_trc(path: str | os.PathLike, up: str = "z") -> Trc:
         FormatError: naming the file and the line or field, on a malformed header, a
             non-numeric cell, or marker names that disagree with ``NumMarkers``.
     """
-    _check_up(up)
+    check_up_setting(up)
     try:
         with open(path, encoding="utf-8", errors="replace", newline=None) as f:
             lines = f.read().split("\n")
@@ -194,12 +198,22 @@ def read_trc(path: str | os.PathLike, up: str = "z") -> Trc:
             stacklevel=2,
         )
     P = np.array(rows, dtype=np.float64).reshape(len(rows), n_markers, 3) * UNITS[units]
+    if up == "auto":
+        up = decide_up(path, names, P, flag=flag).up
     if up == "y":
         P = from_y_up(P)
     arrays = [P, np.array(times, dtype=np.float64), np.array(frames, dtype=np.int64)]
     for a in arrays:
         a.flags.writeable = False
     return Trc(names, arrays[0], arrays[1], arrays[2], rate, units)
+
+
+def trc_vertical(path: str | os.PathLike, setting: str = "auto", flag: str = "up") -> Vertical:
+    """How ``read_trc(path, up=setting)`` reads the file's vertical axis, and the line saying
+    so (``tracker.io.vertical.decide_up``; its warnings when the markers cannot tell or disagree
+    with a forced ``setting``). ``Vertical.up`` is then ``"z"`` or ``"y"``, never ``"auto"``."""
+    raw = read_trc(path)  # the file's own axes
+    return decide_up(path, raw.names, raw.points, setting, flag)
 
 
 def _check_names(path, names) -> tuple[str, ...]:

@@ -8,8 +8,9 @@ under ROOT as tasks on Dask (``dask.distributed``, extra ``batch``; docs/batch.m
       P02/jump/images/...
 
 A take folder holds images/ or videos/ and a calibration: its own, or one shared by a folder
-above (``tracker.pipeline.sessions``, Pose2Sim's session layout). Its start is its ``init.trc`` when it
-has one, else the automatic start (extra ``video``).
+above (``tracker.pipeline.sessions``, Pose2Sim's session layout). Its start is its ``init.trc`` (or
+the file ``init`` names, ``tracker batch --init truth.trc``) when it has one, else the automatic
+start (extra ``video``).
 
 Each take is one task. A task decides from the take's result folder what to do: a finished
 result is skipped, an interrupted one resumed (``track_take(resume=True)``: the same result,
@@ -32,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tracker.errors import FormatError, TrackerError
-from tracker.pipeline.sessions import INIT_TRC, TakeJob, find_takes  # noqa: F401 (INIT_TRC: kept importable here)
+from tracker.pipeline.sessions import INIT_TRC, TakeJob, find_takes, start_lines
 from tracker.pipeline.worker import PROGRESS_TOPIC, check_paths, run_take_task, tracker_location
 from tracker.pipeline.worker import one_line as _one_line
 
@@ -64,6 +65,7 @@ class BatchReport:
         wall_s: the batch's wall time, seconds (cluster start included).
         workers: the Dask workers that ran it.
         warnings: things the user should know (workers importing another tracker).
+        init: the start TRC's name the batch was given (``--init``), or None (``init.trc``).
     """
 
     rows: tuple[dict, ...]
@@ -71,6 +73,7 @@ class BatchReport:
     wall_s: float
     workers: int
     warnings: tuple[str, ...] = ()
+    init: str | None = None
 
     def count(self, status: str) -> int:
         return sum(1 for r in self.rows if r["status"] == status)
@@ -193,6 +196,7 @@ def run_batch(
     progress: bool = True,
     wait_s: float = 60.0,
     one_thread: bool = True,
+    init: str | None = None,
 ) -> BatchReport:
     """Track every take under ``root`` into ``out`` on Dask (see the module).
 
@@ -214,6 +218,8 @@ def run_batch(
         one_thread: run OpenCV and the BLAS on one thread in each task (``tracker.util.threads``),
             right when a worker has one core per take; False: they keep one thread per core
             (a worker given several cores for one take). The results are the same either way.
+        init: the start TRC's file name in each take folder (``--init truth.trc``); a take
+            without it starts automatically (batch.csv's ``start`` says which). None: ``init.trc``.
 
     Raises:
         TrackerError: Dask is not installed, no worker joined, or a worker cannot reach a
@@ -226,7 +232,7 @@ def run_batch(
     t0 = time.perf_counter()
     options = options or RunOptions(workers=1)
     root, out = Path(root).resolve(), Path(out).resolve()
-    jobs = find_takes(root, out)
+    jobs = find_takes(root, out, init or INIT_TRC)
     if not jobs:
         raise FormatError(f"{root}: no take folder (a folder with images/ or videos/ and a calibration)")
     out.mkdir(parents=True, exist_ok=True)
@@ -342,7 +348,7 @@ def run_batch(
                 cluster.close()
     ordered = tuple(rows[j.name] for j in jobs)
     write_batch_csv(csv_path, ordered)
-    return BatchReport(ordered, csv_path, time.perf_counter() - t0, n_workers_seen, tuple(notes))
+    return BatchReport(ordered, csv_path, time.perf_counter() - t0, n_workers_seen, tuple(notes), init)
 
 
 def _worker_threads(client) -> int:
@@ -383,6 +389,7 @@ def batch_report_lines(report: BatchReport, out: Path) -> list[str]:
         f"{report.count('skipped')} already finished (skipped), {report.count('failed')} failed",
     ]
     lines += [f"batch: failed: {r['take']}: {r.get('error', '')}" for r in rows if r["status"] == "failed"]
+    lines += start_lines(rows, report.init)
     lines += [f"batch: warning: {n}" for n in report.warnings]
     lines.append(f"batch: results in {out}/<take>/, one row per take in {report.csv_path}")
     if report.count("failed"):

@@ -44,17 +44,21 @@ class TakeCalibration(NamedTuple):
     report: dict
 
 
-def _trc_poses(body: Body, trc_path: Path, indices: np.ndarray) -> np.ndarray | None:
+def _trc_poses(body: Body, trc_path: Path, indices: np.ndarray, up: str = "auto") -> np.ndarray | None:
     from tracker.ik.subject import fit_sequence
     from tracker.io.trc import read_trc
 
-    trc = read_trc(trc_path)
-    indices = indices[indices < trc.points.shape[0]]
-    if len(indices) < 2:
-        return None
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the start already warned about missing markers
-        _, qs, _ = fit_sequence(body, trc, scale=False, frames=list(indices), restart=None)
+        # the start already warned about missing markers and the file's axes
+        warnings.simplefilter("ignore")
+        trc = read_trc(trc_path, up=up)
+        indices = indices[indices < trc.points.shape[0]]
+        if len(indices) < 2:
+            return None
+        try:
+            _, qs, _ = fit_sequence(body, trc, scale=False, frames=list(indices), restart=None)
+        except TrackingError as exc:  # it names the frame: say which file
+            raise TrackingError(f"{trc_path}: the calibration's frames: {exc}") from None
     return qs
 
 
@@ -65,7 +69,9 @@ class _Source:
         from tracker.evidence.builder import EvidenceBuilder
         from tracker.io.take import open_take
 
-        self.opened = open_take(take_dir, options.image_scale, cameras=options.cameras)
+        self.opened = open_take(
+            take_dir, options.image_scale, cameras=options.cameras, camera_map=options.camera_map
+        )
         self.frames, self.rig, self.source = self.opened.frames, self.opened.rig, source
         if source == "segmenter":
             from tracker.evidence.segmented import SegmenterEvidence
@@ -225,7 +231,7 @@ def calibrate_take(
         n, take_dir = take_dir.take.n_frames, take_dir.take.path
     else:
         take_dir = Path(take_dir)
-        with open_take(take_dir) as opened:
+        with open_take(take_dir, camera_map=getattr(options, "camera_map", None)) as opened:
             n = opened.take.n_frames
     if frames is not None:
         frames = np.array(sorted(set(int(f) for f in frames)), int)
@@ -236,7 +242,7 @@ def calibrate_take(
         candidates = np.asarray(start_poses[0], int)
     else:
         candidates = np.arange(0, min(n, CANDIDATE_SPAN), CANDIDATE_STEP)
-    qs = _trc_poses(body, Path(init_trc), candidates) if init_trc is not None else None
+    qs = _trc_poses(body, Path(init_trc), candidates, options.init_up) if init_trc is not None else None
     if qs is None and frames is None and start_poses is not None:
         qs = np.asarray(start_poses[1], float)
     src = _Source(take_dir, options, source, segmenters)

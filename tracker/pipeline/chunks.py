@@ -104,8 +104,9 @@ def chunk_take(take_dir, start: int, end: int, folder) -> Path:
     for camera in take.background:
         link = folder / "background" / camera
         link.parent.mkdir(parents=True, exist_ok=True)
+        source = take_dir / "background" / take.folders.get(camera, camera)  # a matched folder name
         if not link.is_symlink():
-            os.symlink(take_dir / "background" / camera, link)
+            os.symlink(source if source.is_dir() else take_dir / "background" / camera, link)
     meta = {"format": "tracker-take", "version": 1, "n_frames": end - start, "rate": rate,
             "cameras": list(take.rig.names), "chunk_of": str(take_dir), "frames": [start, end]}  # fmt: skip
     (folder / "take.json").write_text(json.dumps(meta, indent=2) + "\n")
@@ -176,7 +177,9 @@ def track_chunk(take_dir, out_dir, index: int, span: tuple[int, int], *, init_tr
         return json.loads((result / "summary.json").read_text())
     kwargs: dict = {}
     if state == "new" and init_trc is not None:
-        body, q0 = initial_pose_from_trc(Body.from_urdf(), Path(init_trc), scale=options.scale, frame=start)
+        body, q0 = initial_pose_from_trc(
+            Body.from_urdf(), Path(init_trc), scale=options.scale, frame=start, up=options.init_up
+        )
         write_q_csv(folder / "start_q.csv", q0, q_names(body.joint_names))
         kwargs = {"body": body, "init_q": folder / "start_q.csv"}
     elif state == "new" and body_urdf is not None:

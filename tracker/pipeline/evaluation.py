@@ -4,6 +4,17 @@ MPJPE: mean per-joint position error, the mean over frames and keypoints of the 
 between tracked and true keypoints (matched by name), millimetres. Joint-angle RMS: over the
 revolute joints (matched by name) and frames, degrees. Lost frames: MPJPE over 30 mm. A run
 keypoint the truth has no marker for is left out, with a warning naming it.
+
+When the truth is not our body's (a mesh's own skeleton, mocap markers), its joints are defined
+differently from our URDF's (a knee centre a few centimetres off along the shank, hips inside
+the pelvis): two more figures separate that from the tracking error.
+
+- Offset-free MPJPE: each keypoint's mean error over the take, expressed in the keypoint's own
+  body frame (it rides with its segment), is removed before the MPJPE: the run's keypoint k at
+  frame f becomes ``x_fk + R_fk o_k`` with ``o_k = mean_f R_fk^T (x*_fk - x_fk)``.
+- The floor: the MPJPE (and offset-free MPJPE) of our body fitted by IK onto the truth joints at
+  every frame (``tracker.ik.fit_sequence``, lengths scaled to the subject): what a tracker of our
+  body that saw the truth itself would score.
 """
 
 from __future__ import annotations
@@ -13,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tracker.body.body import Body
 from tracker.errors import FormatError
 from tracker.io.results import Results
 from tracker.io.trc import Trc
@@ -44,6 +56,10 @@ class Evaluation:
             from the truth (a lost hand barely moves a frame's MPJPE).
         unmatched: the run's keypoints without a truth marker of the same name (left out).
         truth_unmatched: the truth's markers that are not keypoints of the run.
+        offset_free_mpjpe_mm: MPJPE with each keypoint's mean offset in its body frame removed
+            (module docstring), mm; None without the run's body.
+        floor_mpjpe_mm: MPJPE of our body fitted by IK onto the truth, mm; None unless asked.
+        floor_offset_free_mm: the floor's offset-free MPJPE, mm; None unless asked.
     """
 
     frames: int
@@ -62,6 +78,9 @@ class Evaluation:
     keypoint_lost_frames: int = 0
     unmatched: tuple[str, ...] = ()
     truth_unmatched: tuple[str, ...] = ()
+    offset_free_mpjpe_mm: float | None = None
+    floor_mpjpe_mm: float | None = None
+    floor_offset_free_mm: float | None = None
 
     def table(self) -> str:
         """A printable report."""
@@ -69,6 +88,13 @@ class Evaluation:
             f"frames compared      {self.frames}",
             f"MPJPE                {self.mpjpe_mm:.1f} mm",
         ]
+        if self.offset_free_mpjpe_mm is not None:
+            lines.append(
+                f"offset-free MPJPE    {self.offset_free_mpjpe_mm:.1f} mm (each keypoint's mean offset removed)"
+            )
+        if self.floor_mpjpe_mm is not None:
+            lines.append(f"floor (IK on truth)  {self.floor_mpjpe_mm:.1f} mm, offset-free {self.floor_offset_free_mm:.1f} mm "
+                         "(our body fitted to the true joints: the joint-definition offset)")  # fmt: skip
         if self.angle_rms_deg is not None:
             lines.append(f"joint-angle RMS      {self.angle_rms_deg:.2f} deg")
         lines += [
@@ -95,17 +121,59 @@ class Evaluation:
         return "\n".join(lines)
 
 
+def offset_free_errors(body: Body, qs: np.ndarray, est: np.ndarray, ref: np.ndarray,
+                       names: list[str]) -> np.ndarray:  # fmt: skip
+    """(F, K) errors, mm, of the keypoints ``est`` (F, K, 3) of ``body`` at ``qs`` (F, nq)
+    against ``ref`` (F, K, 3) metres (NaN where missing), each keypoint's mean offset in its own
+    body frame removed (module docstring)."""
+    import pinocchio as pin
+
+    frames = [body.frame_id(n) for n in names]
+    R = np.empty((len(qs), len(names), 3, 3))
+    for f, q in enumerate(qs):
+        pin.framesForwardKinematics(body.model, body.data, q)
+        for k, fid in enumerate(frames):
+            R[f, k] = body.data.oMf[fid].rotation
+    local = np.einsum("fkji,fkj->fki", R, ref - est)  # R^T (x* - x), in the keypoint's frame
+    offset = np.nanmean(local, axis=0)  # (K, 3); a keypoint never seen: NaN, left so
+    moved = est + np.einsum("fkij,kj->fki", R, np.nan_to_num(offset))
+    return np.linalg.norm(moved - ref, axis=2) * 1e3
+
+
+def ik_floor(truth: Trc, names: list[str], frames: np.ndarray) -> tuple[float, float]:
+    """(MPJPE, offset-free MPJPE), mm, of our default body fitted by IK onto the truth's joints
+    at ``frames`` (lengths scaled to the subject), over the keypoints ``names``."""
+    from tracker.ik.subject import fit_sequence
+
+    sub = Trc(truth.names, truth.points[frames], truth.times[frames], truth.frame_numbers[frames],
+              truth.rate, truth.units)  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        body, qs, _ = fit_sequence(Body.from_urdf(), sub, restart=None)
+    est = np.stack([body.keypoints(q) for q in qs])[:, [body.keypoint_names.index(n) for n in names]]
+    ref = sub.points[:, [truth.names.index(n) for n in names]]
+    raw = np.linalg.norm(est - ref, axis=2) * 1e3
+    free = offset_free_errors(body, qs, est, ref, names)
+    return float(np.nanmean(raw)), float(np.nanmean(free))
+
+
 def evaluate_run(
     results: Results,
     truth: Trc,
     truth_q: tuple[np.ndarray, np.ndarray, tuple[str, ...]] | None = None,
+    *,
+    body: Body | None = None,
+    floor: bool = False,
 ) -> Evaluation:
     """Compare a run with ground truth.
 
     Args:
         results: the run (read_results).
-        truth: true keypoints; frame i of the run is compared with row i of the truth.
+        truth: true keypoints, Z-up as the run's (a Y-up file: ``read_trc(path, up="auto")``,
+            as ``tracker eval --truth`` reads it); frame i of the run is compared with row i.
         truth_q: optional (frames, q (F, nq), names) of the true joint parameters.
+        body: the run's body (its body.urdf): adds the offset-free MPJPE.
+        floor: also fit our body by IK onto the truth (``ik_floor``; about 1 s per 40 frames).
 
     Raises:
         FormatError: no keypoint name in common, or the truth has fewer frames than the run.
@@ -143,6 +211,12 @@ def evaluate_run(
             d = np.degrees(np.angle(np.exp(1j * (a - b))))  # wrapped difference
             angle_rms = float(np.sqrt(np.mean(d**2)))
             per_angle = {n: float(np.sqrt(np.mean(d[:, k] ** 2))) for k, n in enumerate(common)}
+    offset_free = None
+    if body is not None and len(frames):
+        offset_free = float(np.nanmean(offset_free_errors(body, results.q, est, ref, names)))
+    floor_mm = floor_free = None
+    if floor and len(frames):
+        floor_mm, floor_free = ik_floor(truth, names, frames)
     rms = [float(r["rms_px"]) for r in results.diagnostics if r.get("rms_px")]
     its = [float(r["iterations"]) for r in results.diagnostics if r.get("iterations")]
     flagged = sum(1 for r in results.diagnostics if r.get("failed") == "1")
@@ -165,4 +239,7 @@ def evaluate_run(
         keypoint_lost_frames=int(np.sum(np.nanmax(np.where(np.isnan(err), -1.0, err), axis=1) > LOST_MM)),
         unmatched=unmatched,
         truth_unmatched=truth_unmatched,
+        offset_free_mpjpe_mm=offset_free,
+        floor_mpjpe_mm=floor_mm,
+        floor_offset_free_mm=floor_free,
     )

@@ -99,6 +99,8 @@ def run_frames(run: TrackRun) -> dict:
     warned: set[str] = set()
     detections = _detection_writer(out_dir, done, n_total) if source == "segmenter" else None
     accepted: dict = {}
+    summary = None  # the final one; until then, the finally writes the frames so far
+    replay_from = None  # resumed with video-mode segmenters: their detections replayed from here
 
     def look_ahead(j: int) -> None:
         """Frame j's segmenter detections (``SegmenterEvidence.lookahead``) or evidence
@@ -128,7 +130,14 @@ def run_frames(run: TrackRun) -> dict:
             start = min(len(frames_done), n_total)
             for i in range(start):
                 writer.write(int(frames_done[i]), qs[i], body.keypoints(qs[i]), row_values(rows[i]))
-            if look_ahead_on and 0 < start < n_total:
+            if source == "segmenter" and getattr(builder, "trackers", None) and 0 < start < n_total:
+                from tracker.evidence.segmented import key_frame
+
+                # video-mode models: their state is that of their calls since the last key frame,
+                # made again below (with the look-ahead, from frame start - 1 at least)
+                replay_from = min(key_frame(start), start - 1 if look_ahead_on else start)
+                tracker.restore(qs[:replay_from], writer.records[:replay_from])
+            elif look_ahead_on and 0 < start < n_total:
                 # the look-ahead detections of frame `start`, as the unbroken run made them
                 # at frame start - 1 (from the state after start - 2): --resume stays exact
                 tracker.restore(qs[: start - 1], writer.records[: start - 1])
@@ -160,7 +169,9 @@ def run_frames(run: TrackRun) -> dict:
             else:  # EvidenceFn: boxes None = no prediction, every camera's whole image
                 evidence = builder.frame(good, boxes, kept_masks, skip_unboxed=True)
             for name in bad:
-                if name not in warned:
+                # frames past a camera's last one: opening the take warned (TakeFrames)
+                stopped = i >= getattr(take, "frame_counts", {}).get(name, n_total)
+                if name not in warned and not stopped:
                     warned.add(name)
                     warnings.warn(
                         f"camera {name!r}: frame {i} unreadable, tracked without that view ({bad[name]}); "
@@ -182,6 +193,11 @@ def run_frames(run: TrackRun) -> dict:
             )
             return evidence
 
+        for j in range(start if replay_from is None else replay_from, start):
+            # frame j's evidence as the unbroken run built it (the same boxes, the same calls
+            # of the video-mode models, the same look-ahead), the fit read back from q.csv
+            evidence_fn(j, None if tracker.coasting else tracker.predicted_boxes(tracker.predict()))
+            tracker.restore(qs[j : j + 1], writer.records[j : j + 1])
         for i in range(start, n_total):
             outcome = tracker.step(i, evidence_fn)
             notes = tuple(f"dropped:{name}" for name in rig.names if name in problems)
@@ -201,6 +217,12 @@ def run_frames(run: TrackRun) -> dict:
         summary = _summary(writer, time.perf_counter() - wall0, take_dir, rig, start)
         writer.write_summary(summary)
     finally:
+        if summary is None and writer.records:  # interrupted (Ctrl-C) or failed: the frames so far
+            try:
+                first = min(start, len(writer.records))
+                writer.write_summary(_summary(writer, time.perf_counter() - wall0, take_dir, rig, first))
+            except OSError:  # the error in flight says more than this one
+                pass
         if ahead is not None:
             ahead.close()
         reader.close()

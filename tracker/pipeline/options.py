@@ -38,8 +38,8 @@ class RunOptions:
         calibrate: fit the subject's shape (``tracker.pipeline.calibrate_take``) before tracking: "on",
             "off", or "auto" (the default): only for the automatic start, where no TRC or q.csv
             gives the pose. On the real Pose2Sim take it fits the girth the default body lacks
-            (silhouette disagreement 0.177 -> 0.112, keypoints 20.7 -> 17.7 px from the
-            detector's, flagged frames 8 -> 0) for ~20 s once (docs/results.md). Not with a
+            (silhouette disagreement 0.169 -> 0.119, no frame flagged) in about 3 s once
+            (docs/results.md). Not with a
             TRC: there the gain depends on the renderer, and every TRC-initialised result
             would change.
         calibrate_taper: the calibration fits the limb cones' taper too
@@ -47,6 +47,10 @@ class RunOptions:
             flags 3 frames against 0 without, for the same keypoint distance (docs/results.md).
         cameras: track with these cameras of the calibration only (``--cameras``; at least
             two); None: every camera. The left-out cameras' frames are not read.
+        camera_map: (calibration name, frame folder name) pairs (``--camera-map``) for
+            cameras whose frames are under another name; None: names that differ only by
+            decorations (``int_cam01_img``, ``cam01``) are matched by camera number
+            (``tracker.io.camera_match``), the others must be equal.
         subject_near: (x, y, z) world point, metres (``--subject-near``): the automatic start
             tracks the person whose pelvis is nearest it in the first frame; None: the person
             nearest where the cameras aim (``tracker.camera.triangulation``).
@@ -56,11 +60,16 @@ class RunOptions:
             held-out camera's keypoints 19-33 px away with them and without; disagreement
             0.128 against 0.116), and on the synthetic take made to look like real video
             the limbs were 56 against 40 mm off with them (docs/results.md).
+        init_up: the vertical axis of the init TRC (``--init-up``): "auto" tells it from the
+            markers (``tracker.io.vertical``: Y-up files such as ``tracker export --format trc``'s
+            and Pose2Sim's are converted), "z" or "y" forces it.
         segmenter_video: with the segmenter, one model per camera in MediaPipe's video mode
             makes each view's first detection of a frame (``SegmenterEvidence.trackers``):
             it skips the person detector, the largest cost of a frame on real video. Its
-            detections depend on the ones before, so a ``--resume``d run differs (slightly)
-            from an unbroken one; False: every detection independent, and resuming exact.
+            detections depend on the ones before: the models start afresh at key frames (1,
+            51, 101, ...: ``tracker.evidence.segmented.KEY_EVERY``), and a ``--resume``d run
+            makes the detections since the last one again, so it is the unbroken run to the
+            bit. False: every detection independent (and nothing to make again).
         look_ahead: build frame i + 1's evidence beside frame i's fit. With masks or
             background subtraction the regions of interest always come from the same rule
             (``tracker.evidence.lookahead``: the prediction two frames ahead, made before frame
@@ -95,9 +104,11 @@ class RunOptions:
     look_ahead: bool | None = None
     evidence_process: bool = False
     cameras: tuple[str, ...] | None = None
+    camera_map: tuple[tuple[str, str], ...] | None = None
     subject_near: tuple[float, float, float] | None = None
     landmarks: bool = False
     segmenter_video: bool = True
+    init_up: str = "auto"
 
     def __post_init__(self):
         if self.subject_near is not None:
@@ -114,6 +125,17 @@ class RunOptions:
             if isinstance(self.cameras, str):
                 raise OptionError("RunOptions.cameras", "a sequence of camera names", self.cameras)
             object.__setattr__(self, "cameras", tuple(str(c) for c in self.cameras))
+        if self.camera_map is not None:
+            pairs = self.camera_map.items() if isinstance(self.camera_map, dict) else self.camera_map
+            try:
+                pairs = tuple((str(c), str(f)) for c, f in pairs)
+            except (TypeError, ValueError):
+                raise OptionError(
+                    "RunOptions.camera_map", "(camera, folder) pairs", self.camera_map
+                ) from None
+            object.__setattr__(self, "camera_map", pairs)
+        if self.init_up not in ("auto", "z", "y"):
+            raise OptionError("RunOptions.init_up", "'auto', 'z' or 'y'", self.init_up)
         if self.calibrate not in ("auto", "on", "off"):
             raise OptionError("RunOptions.calibrate", "'auto', 'on' or 'off'", self.calibrate)
         if self.silhouettes not in SILHOUETTE_SOURCES:

@@ -3,11 +3,12 @@
     ROOT/
       calibration/calib.toml       shared by the trials below it
       P01/walk_1/videos/...        a take: images/ or videos/
-      P01/walk_1/init.trc          optional: its start pose
+      P01/walk_1/init.trc          optional: its start pose (``--init NAME``: another file name)
       P02/jump/images/...
 
 A take folder holds images/ or videos/ and a calibration: its own, or one shared by a folder
-above (``tracker.io.take_calibration.calibration_path``). Its start is its ``init.trc`` when it has one,
+above (``tracker.io.take_calibration.calibration_path``). Its start is its ``init.trc`` (or the
+file ``tracker batch --init NAME`` names, e.g. a synthetic take's ``truth.trc``) when it has one,
 else the automatic start.
 """
 
@@ -17,7 +18,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from tracker.errors import FormatError
+from tracker.errors import FormatError, OptionError
 
 #: The file a take folder's own start pose is read from (its first frame, by IK).
 INIT_TRC = "init.trc"
@@ -33,8 +34,10 @@ class TakeJob:
         name: the take folder relative to ROOT, ``/``-separated (``P01/walk_1``).
         take_dir: the take folder, absolute.
         out_dir: its result folder, ``OUT/<name>``, absolute.
-        init_trc: its ``init.trc``, or None (the automatic start).
+        init_trc: its start TRC (``init.trc``, or the file ``init_name`` names), or None (the
+            automatic start).
         problem: why the folder cannot be tracked (no calibration, ...), or None.
+        init_name: the start TRC's name in each take folder (``tracker batch --init``).
     """
 
     name: str
@@ -42,15 +45,29 @@ class TakeJob:
     out_dir: Path
     init_trc: Path | None = None
     problem: str | None = None
+    init_name: str = INIT_TRC
 
     @property
     def start(self) -> str:
-        """``init.trc`` or ``auto``: how the take starts."""
-        return INIT_TRC if self.init_trc is not None else "auto"
+        """The start TRC's name (``init.trc``, ``truth.trc``, ...) or ``auto``: how the take starts."""
+        return self.init_name if self.init_trc is not None else "auto"
 
 
-def find_takes(root, out) -> list[TakeJob]:
-    """Every take folder under ``root`` (``root`` itself included), in name order.
+def check_init_name(name: str) -> str:
+    """``name`` as a start TRC looked up in every take folder: a relative path inside it.
+
+    Raises:
+        OptionError: an absolute path, or one leaving the take folder.
+    """
+    path = Path(name)
+    if not name or path.is_absolute() or ".." in path.parts:
+        raise OptionError("init", "a file name looked up in each take folder (e.g. truth.trc)", name)
+    return path.as_posix()
+
+
+def find_takes(root, out, init: str = INIT_TRC) -> list[TakeJob]:
+    """Every take folder under ``root`` (``root`` itself included), in name order; each starts
+    from its file ``init`` (``check_init_name``) when it has one.
 
     A take folder has ``images/`` or ``videos/``; its calibration is found by
     ``calibration_path`` (the take's own, or a parent's shared one). A folder with images but
@@ -59,8 +76,11 @@ def find_takes(root, out) -> list[TakeJob]:
 
     Raises:
         FormatError: ``root`` is not a folder.
+        OptionError: ``init`` is not a relative file name.
     """
     from tracker.io.take_calibration import calibration_path
+
+    init = check_init_name(init)
 
     root, out = Path(root).resolve(), Path(out).resolve()
     if not root.is_dir():
@@ -79,8 +99,21 @@ def find_takes(root, out) -> list[TakeJob]:
                 calibration_path(here)
             except FormatError as exc:
                 problem = str(exc)
-            init = here / INIT_TRC
-            jobs.append(TakeJob(name, here, out / name, init if init.is_file() else None, problem))
+            start = here / init
+            jobs.append(TakeJob(name, here, out / name, start if start.is_file() else None, problem, init))
             continue
         subdirs[:] = sorted(d for d in subdirs if not d.startswith(".") and d not in _NOT_TAKES)
     return sorted(jobs, key=lambda j: j.name)
+
+
+def start_lines(rows, init: str | None) -> list[str]:
+    """The report's lines on which takes of batch.csv's ``rows`` started automatically: one
+    line per take when ``init`` (``--init``) named a file, one for them all otherwise (most
+    sessions have no init.trc)."""
+    auto = [r["take"] for r in rows if r.get("start") == "auto" and r.get("attempts")]  # 0: nothing sent
+    if not auto:
+        return []
+    if init is not None:
+        return [f"batch: {take}: no {init} in its folder: the automatic start" for take in auto]
+    return [f"batch: the automatic start for {len(auto)} take(s) without {INIT_TRC} in their folder "
+            "(--init NAME names another start TRC, e.g. truth.trc)"]  # fmt: skip

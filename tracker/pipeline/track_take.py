@@ -15,6 +15,7 @@ import shutil
 import warnings
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +26,12 @@ from tracker.errors import OptionError, TrackingError
 from tracker.ik.start import initial_pose_from_trc
 from tracker.io.frames import TakeFrames
 from tracker.io.qcsv import read_q_csv
+from tracker.io.result_folder import clear_result, hold_result_folder
 from tracker.io.results import read_resumable
 from tracker.io.take import open_take
 from tracker.pipeline.frame_loop import TrackRun, run_frames
 from tracker.pipeline.options import RunOptions, options_dict, silhouette_source
+from tracker.pipeline.run_record import record_resume
 from tracker.track.segmenter_loop import segmenter_models
 from tracker.track.tracker import FrameOutcome
 
@@ -43,7 +46,9 @@ def track_take(
     options: RunOptions | None = None,
     frames: int | None = None,
     resume: bool = False,
+    force: bool = False,
     progress: Callable[[FrameOutcome, int], None] | None = None,
+    on_resume: Callable[[int, int], None] | None = None,
 ) -> dict:
     """Track every frame of a take and stream the outputs into ``out_dir``.
 
@@ -60,8 +65,18 @@ def track_take(
         options: run settings.
         frames: track only the first ``frames`` frames.
         resume: continue an interrupted run in ``out_dir`` from its last complete frame; the
-            result is the same, bit for bit, as an unbroken run with the same options.
+            result is the same, bit for bit, as an unbroken run with the same options. The
+            folder is checked first (``tracker.io.result_folder.check_resumable``).
+        force: first remove what an earlier run left in ``out_dir``
+            (``tracker.io.result_folder.OWNED``: its results, ``tracker eval``'s plot,
+            ``tracker export``'s default files); any other file in it stays.
         progress: called after every frame with (outcome, total frames).
+        on_resume: called once on a resume, before tracking, with (the first frame it tracks,
+            total frames); equal when nothing is left to track.
+
+    The run holds ``out_dir`` (``hold_result_folder``: ``out_dir/.lock``) from before it reads
+    or writes anything there until it returns: a second run into the same folder meanwhile
+    raises ``TrackingError`` at once.
 
     Returns:
         the run's summary (also written to summary.json).
@@ -69,8 +84,16 @@ def track_take(
     options = options or RunOptions()
     if frames is not None and not (int(frames) == frames and frames >= 1):
         raise OptionError("frames", "an integer >= 1", frames)
+    if resume and force:
+        raise TrackingError(f"{out_dir}: --resume continues the run there, --force starts it again: give one")
     take_dir, out_dir = Path(take_dir), Path(out_dir)
-    opened = open_take(take_dir, options.image_scale, rate=options.rate, cameras=options.cameras)
+    opened = open_take(
+        take_dir,
+        options.image_scale,
+        rate=options.rate,
+        cameras=options.cameras,
+        camera_map=options.camera_map,
+    )
     take, rig, work_rig = opened.take, opened.take.rig, opened.rig
     if opened.frames.cameras != rig.names:  # cameras without any frame were left out
         rig = Rig(tuple(rig[name] for name in opened.frames.cameras))
@@ -81,27 +104,37 @@ def track_take(
             f"{take_dir}: tracking needs at least two cameras, the calibration has {len(rig)} ({', '.join(rig.names)})"
         )
     segmenters = start_poses = None
+    held = ExitStack()
     try:
         rate = take.frame_rate  # decided (or refused) before any work
         frames_source = opened.frames
         video = (take_dir / "videos").is_dir()
         source = silhouette_source(frames_source, options.silhouettes, video, options.use_masks)
         n_total = take.n_frames if frames is None else min(int(frames), take.n_frames)
+        held.enter_context(hold_result_folder(out_dir))  # this run's until it returns
+        if force:
+            clear_result(out_dir)
         done = read_resumable(out_dir) if resume else None
-        if done is not None and len(done[0]) == 0 and (init_trc is not None or init_q is not None):
-            done = None  # stopped before its first frame was written: start again
+        if resume and (done is None or len(done[0]) == 0):  # stopped before its first frame: start again
+            _say_nothing_to_resume(out_dir, init_trc is None and init_q is None)
+            done = None
         if done is not None:
             _check_resume(out_dir, options)
             body = Body.from_urdf(out_dir / "body.urdf")
-            if len(done[0]) == 0 or done[1].shape[1] != body.nq:
-                raise TrackingError(f"{out_dir}: nothing to resume (q.csv has no complete row for this body)")
+            if done[1].shape[1] != body.nq:
+                raise TrackingError(f"{out_dir}: cannot resume: q.csv has {done[1].shape[1]} values per row, "
+                                    f"its body.urdf {body.nq}")  # fmt: skip
             q0 = done[1][0]
+            if len(done[0]) < n_total:
+                record_resume(out_dir, options, len(done[0]))
+            if on_resume is not None:
+                on_resume(min(len(done[0]), n_total), n_total)
         else:
-            if resume and init_trc is None and init_q is None and not (out_dir / "body.urdf").is_file():
-                raise TrackingError(f"{out_dir}: nothing to resume (no q.csv) and no initial pose given")
             body = body or Body.from_urdf()
             if init_trc is not None:
-                body, q0 = initial_pose_from_trc(body, Path(init_trc), scale=options.scale)
+                body, q0 = initial_pose_from_trc(
+                    body, Path(init_trc), scale=options.scale, up=options.init_up
+                )
             elif init_q is None:
                 segmenters = segmenter_models(options, rig.names)  # the loop goes on with them
                 body, q0, start_poses = _auto_start(take_dir, rig, body, options, take.n_frames, segmenters)
@@ -165,6 +198,7 @@ def track_take(
         return run_frames(run)
     finally:
         opened.close()
+        held.close()
 
 
 def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions, n_frames: int, models=None):
@@ -187,7 +221,8 @@ def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions
     from tracker.evidence.segmenter import ModelPool
 
     with (
-        open_take(take_dir, cameras=options.cameras) as full,  # the detector: full resolution
+        # the detector: full resolution
+        open_take(take_dir, cameras=options.cameras, camera_map=options.camera_map) as full,
         ThreadPoolExecutor(options.workers) as pool,
     ):
         start = auto_start(
@@ -215,6 +250,15 @@ def _read_ahead(frames: TakeFrames, indices: list[int]):
             yield i, images
 
 
+def _say_nothing_to_resume(out_dir: Path, auto: bool) -> None:
+    """--resume on a folder without a complete frame: the run starts from frame 0, as asked
+    without --resume (the automatic start when no first pose is given)."""
+    start = ("the automatic start (--init TRC or --init-q q.csv give another first pose)" if auto
+             else "the given first pose")  # fmt: skip
+    warnings.warn(f"{out_dir}: nothing to resume (no complete frame in q.csv): tracking from frame 0 "
+                  f"with {start}", stacklevel=3)  # fmt: skip
+
+
 def _check_resume(out_dir: Path, options: RunOptions) -> None:
     if not (out_dir / "body.urdf").is_file():
         raise TrackingError(f"{out_dir}: cannot resume, body.urdf is missing from the result folder")
@@ -225,7 +269,7 @@ def _check_resume(out_dir: Path, options: RunOptions) -> None:
         now = options_dict(options)
         # who builds the evidence changes no result: the workers, and with masks or background
         # subtraction the look-ahead (tracker.evidence.lookahead), in a thread or a process
-        same = {"workers", "evidence_process"}
+        same = {"workers", "evidence_process", "init_up"}  # init_up: the start is not redone
         if record.get("silhouettes") not in (None, "segmenter"):
             same.add("look_ahead")
         diff = sorted(k for k in _diff_keys(saved, now) if k not in same)
@@ -251,12 +295,14 @@ def calibration_start(take_dir, options: RunOptions, *, init_trc=None, init_q=No
     False), the first row of a q.csv, or the automatic start (extra ``video``)."""
     take_dir = Path(take_dir)
     body = Body.from_urdf(urdf)
-    with open_take(take_dir, options.image_scale, cameras=options.cameras) as opened:
+    with open_take(
+        take_dir, options.image_scale, cameras=options.cameras, camera_map=options.camera_map
+    ) as opened:
         rig, n = opened.take.rig, opened.take.n_frames
         video = (take_dir / "videos").is_dir()
         source = silhouette_source(opened.frames, options.silhouettes, video, options.use_masks)
     if init_trc is not None:
-        body, q0 = initial_pose_from_trc(body, Path(init_trc), scale=options.scale)
+        body, q0 = initial_pose_from_trc(body, Path(init_trc), scale=options.scale, up=options.init_up)
     elif init_q is not None:
         _, qs, _ = read_q_csv(init_q)
         if qs.shape[0] == 0 or qs.shape[1] != body.nq:

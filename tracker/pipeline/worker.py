@@ -86,7 +86,7 @@ def run_take_task(job, options, frames: int | None = None, one_thread: bool = Tr
     t0 = time.perf_counter()
     row = {"take": job.name, "start": job.start, "status": "error", "run": ""}
     try:
-        with open_take(job.take_dir) as opened:
+        with open_take(job.take_dir, camera_map=getattr(options, "camera_map", None)) as opened:
             n_take = opened.take.n_frames
         n_total = n_take if frames is None else min(int(frames), n_take)
         state = result_state(job.out_dir, n_total)

@@ -134,18 +134,70 @@ def write_synthetic_take(
             a folder name.
     """
     opts = SynthOptions() if options is None else options
+    qs = _checked_qs(body, qs)
+    names, points = _truth_points(body, qs, truth_keypoints)
+
+    def render_frame(f: int):
+        cones = PosedCones.of(body, qs[f])
+        return [(render(body, qs[f], cam, supersample=opts.supersample, cones=cones), cones) for cam in rig]
+
+    body_meta = {"source": str(body.description.source), "nq": body.nq, "cones": [c.name for c in body.cones]}
+    return write_rendered_take(
+        out_dir, rig, len(qs), render_frame, rate=rate, options=opts, truth_names=names,
+        truth_points=points, truth_q=(qs, q_names(body.joint_names)), body_meta=body_meta,
+        progress=progress, overwrite=overwrite,
+    )  # fmt: skip
+
+
+def write_rendered_take(
+    out_dir: str | os.PathLike,
+    rig: Rig,
+    n_frames: int,
+    render_frame: Callable[[int], list],
+    *,
+    rate: float,
+    options: SynthOptions | None = None,
+    truth_names: tuple[str, ...],
+    truth_points: np.ndarray,
+    truth_q: tuple[np.ndarray, list[str]] | None = None,
+    body_meta: dict | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    overwrite: bool = False,
+) -> Take:
+    """Write a take folder of frames that ``render_frame`` renders (the writer of every
+    synthetic take: the cones, a mesh).
+
+    Args:
+        out_dir: the take folder; created if needed, must be empty unless ``overwrite``.
+        rig: the cameras; their names become the folder names.
+        n_frames: F.
+        render_frame: ``render_frame(f)`` -> per camera of the rig, ``(Render, cones)``: the
+            body's render in that camera and the ``PosedCones`` that cast its floor shadow (or
+            None: no shadow).
+        rate: frame rate, Hz.
+        options: the synthetic-scene options (default ``SynthOptions()``).
+        truth_names, truth_points: truth.trc's markers and (F, K, 3) positions, metres.
+        truth_q: (qs (F, nq), column names) written to truth_q.csv, or None (no q truth).
+        body_meta: take.json's "body" entry.
+        progress: called as ``progress(frames_done, n_frames)`` after each frame.
+        overwrite: replace the take entries of a non-empty folder (other files are kept).
+    """
+    opts = SynthOptions() if options is None else options
     if not isinstance(opts, SynthOptions):
         raise ValueError(f"options: expected SynthOptions, got {type(opts).__name__}")
     if not (isinstance(rate, (int, float, np.floating)) and math.isfinite(rate) and rate > 0):
         raise ValueError(f"rate: expected a positive number of Hz, got {rate!r}")
     out = Path(out_dir)
-    qs = _checked_qs(body, qs)
-    names, points = _truth_points(body, qs, truth_keypoints)
+    points = np.asarray(truth_points, float)
+    if points.shape != (n_frames, len(truth_names), 3):
+        raise ValueError(
+            f"truth_points: expected shape ({n_frames}, {len(truth_names)}, 3), got {points.shape}"
+        )
     _check_camera_names(rig, out)
     _prepare_folder(out, overwrite)
     rig.save(out / "calibration.toml")
     scene = Scene(rig, opts)
-    F = len(qs)
+    F = n_frames
     dirs = ["images"] + (["masks"] if opts.masks else []) + (["background"] if opts.background_frames else [])
     for d in dirs:
         for cam in rig.names:
@@ -165,10 +217,8 @@ def write_synthetic_take(
         for i in range(opts.background_frames):
             for j, cam in enumerate(rig.names):
                 write(out / "background" / cam / frame_name(i), scene.background_frame(j, i))
-        for f, q in enumerate(qs):
-            cones = PosedCones.of(body, q)
-            for j, cam in enumerate(rig):
-                r = render(body, q, cam, supersample=opts.supersample, cones=cones)
+        for f in range(F):
+            for j, (cam, (r, cones)) in enumerate(zip(rig, render_frame(f), strict=True)):
                 write(out / "images" / cam.name / frame_name(f), scene.compose(j, f, r, cones))
                 if opts.masks:
                     write(out / "masks" / cam.name / frame_name(f), np.where(r.mask, 255, 0).astype(np.uint8))
@@ -177,8 +227,9 @@ def write_synthetic_take(
                 progress(f + 1, F)
         drain(0)
 
-    write_trc(out / "truth.trc", names, points, rate, decimals=TRC_DECIMALS)
-    write_q_csv(out / "truth_q.csv", qs, q_names(body.joint_names))
+    write_trc(out / "truth.trc", truth_names, points, rate, decimals=TRC_DECIMALS)
+    if truth_q is not None:
+        write_q_csv(out / "truth_q.csv", truth_q[0], truth_q[1])
     meta = {
         "format": "tracker-take",
         "version": TAKE_FORMAT_VERSION,
@@ -188,11 +239,7 @@ def write_synthetic_take(
         "synthetic": True,
         "generator": {"name": "tracker.synth", "options": dataclasses.asdict(opts)},
         "seed": int(opts.seed),
-        "body": {
-            "source": str(body.description.source),
-            "nq": body.nq,
-            "cones": [c.name for c in body.cones],
-        },
+        "body": body_meta or {},
     }
     write_text_atomic(out / "take.json", json.dumps(meta, indent=2) + "\n")
     return read_take(out)

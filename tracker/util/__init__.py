@@ -4,6 +4,8 @@
 - ``progress``: the command line's progress bar.
 - ``threads``: thread pools and OpenCV's own thread count.
 - ``sizes``: image sizes, parsed from ``WIDTHxHEIGHT`` and checked.
+- ``native_stderr``: native libraries' messages on file descriptor 2 silenced, process-wide
+  (safe across threads).
 
 May import: the standard library, third-party packages and ``tracker.errors``; nothing else of
 the package.
