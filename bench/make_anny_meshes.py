@@ -11,32 +11,44 @@ How a body is made:
   dropped) at the given phenotypes. ``height_m`` and ``mass_kg`` are anny's ``Anthropometry`` of
   the rest mesh (height = z extent, mass = volume x 980 kg/m^3).
 - Scale: ``motion_scale`` = the body's leg length (hip -> knee -> ankle, right leg, anny's
-  reference pose) / the clip's (RHip -> RKnee -> RAnkle, mean over frames). The clip is multiplied
-  by it about the world origin (the floor stays at z = 0).
-- Pose, frame by frame (each frame warm-started from the previous one): the root's placement and
-  the rotations of the spine, neck, head, clavicles, shoulders, hips, feet and upper arms (3 DOF
-  each), knees and elbows (1-DOF hinges about their reference-pose flexion axes, with a penalty on
-  hyperextension), solved by L-BFGS on the squared distances of the 17 joints below to the scaled
-  clip's markers plus a small penalty on every rotation (so the spine bends over its five bones and
-  nothing twists without cause). Twist bones, pelvis, wrists, toes and fingers stay at anny's
-  reference pose.
-- Truth (the same joints as the IK's): Hip = the middle of the two ``upperleg01`` heads; RHip /
-  LHip = ``upperleg01`` heads, knees = ``lowerleg01``, ankles = ``foot``, Neck = ``neck01``,
-  shoulders = ``upperarm01``, elbows = ``lowerarm01``, wrists = ``wrist``; Head = the centre of the
-  rest-pose bounding box of the vertices skinned >= 0.8 to the head bone, carried by that bone;
-  big toes = the mean of the rest-pose big-toe vertices within 2 mm of its tip, carried by
-  ``toe1-2``. This is the convention of the shipped files (bone heads exactly; Head and toes within
-  about a millimetre, see the report printed by ``--check``).
+  reference pose) / the clip's (RHip -> RKnee -> RAnkle, mean over frames). The clip is scaled by
+  it about its mean pelvis ground point (mean Hip x, y over the frames used; z = 0, so the floor
+  stays at z = 0). Both are the shipped files' conventions (their motion_scale to 1e-8).
+- Pose, frame by frame (L-BFGS, each frame warm-started from the previous one), with the shipped
+  files' degrees of freedom (recovered by fitting anny's skinning to their vertices, exact to
+  0.003 mm): the root (6), one rotation shared by both pelvis bones, spine05, spine04+03,
+  spine02+01, the three neck bones, head, each clavicle, upperarm01, upperleg01 and foot (3 DOF
+  each); knees (about the reference pose's world X) and elbows (about the normal of the reference
+  pose's arm plane) as 1-DOF hinges with a penalty on hyperextension. Twist bones, shoulder01,
+  wrists, toes and fingers stay at anny's reference pose. Cost: squared distances of the joints to
+  the scaled clip's markers (weight 1; big toes 0.1, pulling the middle of the toe1-1 and toe2-1
+  heads; Neck 0: the clip's neck is between the shoulders, anny's neck01 ~9 cm higher), the head's
+  axis (neck01 -> head centre) aligned with the clip's Neck -> Head direction (pulling the head
+  centre onto the clip's Head would bow or throw back anny's head; ``--head-ik centre`` does it),
+  and small penalties on the rotations (the spine's large, so the trunk stays rigid-ish as in the
+  shipped files). The IK's residual to the clip is therefore not small at Neck and Head (~10 cm:
+  a definition offset) nor at the hips of wide bodies: ``meta.ik_residual_mm``.
+- Truth: Hip = the middle of the two ``upperleg01`` heads; RHip / LHip = ``upperleg01`` heads,
+  knees = ``lowerleg01``, ankles = ``foot``, Neck = ``neck01``, shoulders = ``upperarm01``,
+  elbows = ``lowerarm01``, wrists = ``wrist``; Head = the centre of the rest-pose bounding box of
+  the vertices skinned >= 0.8 to the head bone, carried by that bone; big toes = the mean of the
+  rest-pose big-toe vertices within 2 mm of its tip, carried by ``toe1-2``. The shipped files'
+  convention: bone heads exactly; Head and toes within ~1 mm of theirs on their own poses.
+  ``--check REF.npz`` prints the per-joint distance to a reference file's truth (the shipped walk
+  reproduces to 1-3 mm at the bone-head joints, ~4 mm Head, ~6 mm Neck, ~10 mm big toes).
 - Colours (anny has no clothing assets): per triangle, from its rest-pose centroid and skinning
   weights, with anny's body-part segmentation (eyes, head, hands, feet). Skin everywhere; a short
   hair cap on the skull; eyes grey-white; a T-shirt (torso from the waist, 30% of the way from
   ``spine04`` to ``spine03``, up to 22 mm under ``neck01``, and sleeves to 47% of the upper arm);
   shorts (waist to 45% of the thigh) or trousers (to 88% of the shank); or a swimsuit top (a
-  band over the chest). The shipped files' shirt and shorts follow the same rule (agreement ~97-99%
-  of their triangles, see ``--check``).
+  band over the chest). On the shipped female the rule gives the same colour as the file on 98.5%
+  of the triangles (shirt 97.8%, shorts 93.3%, hair 83%; ``--check``).
 - Floor: ``--floor median`` (default) shifts the whole clip vertically, once, so that the median
-  over frames of the lowest vertex is at z = 0 (IK on joint centres leaves the soles a few cm off
-  the floor); ``--floor none`` keeps the IK's heights, as the shipped files do.
+  over frames of the lowest vertex is at z = 0 (IK on joint centres leaves the soles 2-6 cm under
+  the floor); ``--floor none`` keeps the IK's heights, as the shipped files do (their lowest vertex
+  is at z = -0.02 to -0.04 m). The shift is in ``meta.floor_shift_m`` and applies to the truth too.
+- Cost: ~0.6 s of one core per frame for the IK (torch on 1 thread), plus ~5 s to load the model;
+  a 39-frame walk takes ~30 s, the 98-frame dance_a ~60 s.
 
 Install (a separate venv: neither torch nor anny is a dependency of the package or of CI; torch
 2.13.0 CPU is on this machine's disk for Python 3.11, plain ``pip install torch`` would download
@@ -54,6 +66,7 @@ Run (from the repository; the first run builds anny's model cache in ~/.cache/an
     /tmp/anny_venv/bin/python bench/make_anny_meshes.py --shape female --motion walk --floor none \
         --out bench_out/anny/repro_walk_female_shirt.npz \
         --check ../shared/data/anny/walk_female_shirt.npz
+    # the shipped kick used the clip's first 40 frames: add --frames 40 to reproduce it
 
 ``--shape`` takes a preset (``--list-shapes``); ``--phenotype NAME=VALUE`` overrides one
 (gender, age, muscle, weight, height, proportions in [0, 1]; age 0.33 child, 0.67 young adult, 1
@@ -101,31 +114,52 @@ PRESETS = {
     # The shipped bodies, to reproduce them.
     "female": dict(
         phenotypes=dict(gender=1.0, age=0.72, muscle=0.45, weight=0.55, height=0.5, proportions=0.5),
-        top="shirt", bottoms="shorts", skin="light", hair="short",
+        top="shirt",
+        bottoms="shorts",
+        skin="light",
+        hair="short",
     ),
     "tall-thin": dict(
         phenotypes=dict(gender=0.0, age=0.7, muscle=0.3, weight=0.0, height=0.56, proportions=0.5),
-        top="none", bottoms="shorts", skin="medium", hair="short",
+        top="none",
+        bottoms="shorts",
+        skin="medium",
+        hair="short",
     ),
     # New ones.
     "heavy-male": dict(
-        phenotypes=dict(gender=0.0, age=0.8, muscle=0.5, weight=1.0, height=0.3, proportions=0.5),
-        top="shirt", bottoms="trousers", skin="tan", hair="short",
-        top_colour="green", bottoms_colour="grey",
+        phenotypes=dict(gender=0.0, age=0.7, muscle=0.25, weight=1.0, height=0.3, proportions=0.5),
+        top="shirt",
+        bottoms="trousers",
+        skin="tan",
+        hair="short",
+        top_colour="green",
+        bottoms_colour="grey",
     ),
     "slim-female": dict(
-        phenotypes=dict(gender=1.0, age=0.62, muscle=0.35, weight=0.1, height=0.42, proportions=0.5),
-        top="swimsuit", bottoms="shorts", skin="dark", hair="short",
-        top_colour="teal", bottoms_colour="teal",
+        phenotypes=dict(gender=1.0, age=0.62, muscle=0.45, weight=0.3, height=0.45, proportions=0.5),
+        top="swimsuit",
+        bottoms="shorts",
+        skin="dark",
+        hair="short",
+        top_colour="teal",
+        bottoms_colour="teal",
     ),
     "older-male": dict(
-        phenotypes=dict(gender=0.0, age=1.0, muscle=0.3, weight=0.7, height=0.35, proportions=0.5),
-        top="shirt", bottoms="trousers", skin="light", hair="none",
-        top_colour="khaki", bottoms_colour="black",
+        phenotypes=dict(gender=0.0, age=1.0, muscle=0.3, weight=0.8, height=0.3, proportions=0.5),
+        top="shirt",
+        bottoms="trousers",
+        skin="light",
+        hair="none",
+        top_colour="khaki",
+        bottoms_colour="black",
     ),
     "child": dict(
         phenotypes=dict(gender=0.5, age=0.36, muscle=0.5, weight=0.5, height=0.5, proportions=0.5),
-        top="shirt", bottoms="shorts", skin="medium", hair="short",
+        top="shirt",
+        bottoms="shorts",
+        skin="medium",
+        hair="short",
     ),
 }
 
@@ -168,8 +202,8 @@ class AnnyBody:
     # per rad^2). The grouping is the shipped files' (recovered by fitting their vertices): one
     # rotation for both pelvis bones, spine04+03, spine02+01 and the three neck bones.
     GROUPS = {
-        "pelvis": (("pelvis.L", "pelvis.R"), 1.0), "spine05": (("spine05",), 1.0),
-        "spine_low": (("spine04", "spine03"), 1.0), "spine_high": (("spine02", "spine01"), 30.0),
+        "pelvis": (("pelvis.L", "pelvis.R"), 1.0), "spine05": (("spine05",), 100.0),
+        "spine_low": (("spine04", "spine03"), 100.0), "spine_high": (("spine02", "spine01"), 100.0),
         "neck": (("neck01", "neck02", "neck03"), 0.1), "head": (("head",), 0.1),
         "clavicle.L": (("clavicle.L",), 3.0), "clavicle.R": (("clavicle.R",), 3.0),
         "upperarm01.L": (("upperarm01.L",), 0.05), "upperarm01.R": (("upperarm01.R",), 0.05),
@@ -177,16 +211,15 @@ class AnnyBody:
         "foot.L": (("foot.L",), 0.2), "foot.R": (("foot.R",), 0.2),
     }  # fmt: skip
     REG_BASE = 1e-4
-    # The IK's points and weights (the truth is always the JOINT_BONE / surface convention). As
-    # near as found to the shipped files' IK: the clip's Neck (between the shoulders, where
-    # anny has no joint: neck01 is ~9 cm higher) is not a target; the clip's Head pulls the
-    # middle of the eyes (so the face tilts up a little, as in the shipped files; ``--head-ik
-    # centre`` pulls the truth's head centre instead); the big toes pull the middle of the
-    # toe1-1 and toe2-1 heads (the ball of the foot).
-    JOINT_WEIGHTS = {**dict.fromkeys(MARKERS, 1.0), "Neck": 0.0}
-    HEAD_DIRECTION_WEIGHT = 0.0
+    # The IK's points and weights (the truth is always the JOINT_BONE / surface convention), as
+    # near as found to the shipped files' IK: the clip's Neck (between the shoulders, where anny
+    # has no joint: neck01 is ~9 cm higher) is not a target, nor the clip's Head as a point (anny's
+    # head would have to bow or throw back to reach it); instead the head's axis (neck01 -> head
+    # centre) is aligned with the clip's Neck -> Head direction. The big toes pull the middle of
+    # the toe1-1 and toe2-1 heads (the ball of the foot), lightly.
+    JOINT_WEIGHTS = {**dict.fromkeys(MARKERS, 1.0), "Neck": 0.0, "Head": 0.0, "RBigToe": 0.1, "LBigToe": 0.1}
+    HEAD_DIRECTION_WEIGHT = 1.0  # x (neck01 -> head centre length)^2, on the unit vectors' difference
     IK_POINTS: dict = {
-        "Head": ("mid", "eye.L", "eye.R"),
         "RBigToe": ("mid", "toe1-1.R", "toe2-1.R"),
         "LBigToe": ("mid", "toe1-1.L", "toe2-1.L"),
     }
@@ -338,14 +371,27 @@ class AnnyBody:
         return v.detach().numpy().astype(np.float32)
 
     # ------------------------------------------------------------------------------------ colours
-    def face_colours(self, top: str, bottoms: str, skin: str, hair: str, top_colour: str, bottoms_colour: str):
+    def face_colours(
+        self, top: str, bottoms: str, skin: str, hair: str, top_colour: str, bottoms_colour: str
+    ):
         """(T, 3) uint8 BGR per triangle, and the count of triangles per class."""
         rv, W, S, bi, H = self.rv, self.W, self.faces, self.bone_index, self.rest_heads
         c = rv[S].mean(1)  # rest-pose centroids
         Wf = W[S].mean(1)  # face-mean skinning weights
         body = self.seg["body"]
-        eyes = self.seg["eye_back.L"] | self.seg["eye_front.L"] | self.seg["eye_back.R"] | self.seg["eye_front.R"]
-        arm_bones = [b for b in self.labels if b.split(".")[0].startswith(("shoulder", "upperarm", "lowerarm", "wrist", "finger", "metacarpal"))]
+        eyes = (
+            self.seg["eye_back.L"]
+            | self.seg["eye_front.L"]
+            | self.seg["eye_back.R"]
+            | self.seg["eye_front.R"]
+        )
+        arm_bones = [
+            b
+            for b in self.labels
+            if b.split(".")[0].startswith(
+                ("shoulder", "upperarm", "lowerarm", "wrist", "finger", "metacarpal")
+            )
+        ]
         arm = Wf[:, [bi(b) for b in arm_bones]].sum(1) >= 0.5
         side = np.where(c[:, 0] >= 0, "L", "R")
 
@@ -363,7 +409,12 @@ class AnnyBody:
         t_thigh = along("upperleg01", "lowerleg01")
         t_shank = along("lowerleg01", "foot")
         t_upperarm = along("upperarm01", "lowerarm01")
-        leg = Wf[:, [bi(b) for b in self.labels if b.startswith(("upperleg", "lowerleg", "foot", "toe"))]].sum(1) >= 0.5
+        leg = (
+            Wf[:, [bi(b) for b in self.labels if b.startswith(("upperleg", "lowerleg", "foot", "toe"))]].sum(
+                1
+            )
+            >= 0.5
+        )
 
         labels = np.full(len(S), "skin", dtype=object)
         if hair == "short":
@@ -458,7 +509,7 @@ def solve_ik(body: AnnyBody, targets: np.ndarray, iters: int = 60, log=print):
                                 tolerance_grad=1e-10, tolerance_change=1e-14, history_size=50,
                                 line_search_fn="strong_wolfe")  # fmt: skip
 
-        def closure():
+        def closure(opt=opt, x=x, tgt=tgt, f=f, prev=prev):
             opt.zero_grad()
             T, P = body.forward(x)
             J = body.joints(T, P, body.IK_POINTS)[0]
@@ -512,7 +563,9 @@ def render_preview(verts: np.ndarray, faces: np.ndarray, bgr: np.ndarray, path: 
         vis = n[:, 1] < 0
         order = np.argsort(-tri[vis][:, :, 1].mean(1))
         cols = np.clip(rgb[vis] * (0.35 + 0.65 * np.abs(n[vis][:, 1:2])), 0, 1)[order]
-        ax.add_collection(PolyCollection(tri[vis][order][:, :, [0, 2]], facecolors=cols, edgecolors=cols, linewidths=0.2))
+        ax.add_collection(
+            PolyCollection(tri[vis][order][:, :, [0, 2]], facecolors=cols, edgecolors=cols, linewidths=0.2)
+        )
         ax.set_xlim(v[:, 0].min() - 0.1, v[:, 0].max() + 0.1)
         ax.set_ylim(min(-0.05, v[:, 2].min() - 0.03), v[:, 2].max() + 0.05)
         ax.axhline(0.0, color="k", lw=0.6)
@@ -545,7 +598,9 @@ def check_against(out: dict, ref_path: Path, log=print) -> dict:
         log(f"  faces identical; face colours agree on {100 * same.mean():.1f}% of the triangles")
         for col in np.unique(ref["face_bgr"], axis=0):
             m = (ref["face_bgr"] == col).all(1)
-            log(f"    reference colour {tuple(int(c) for c in col)}: {m.sum()} triangles, {100 * same[m].mean():.1f}% same")
+            log(
+                f"    reference colour {tuple(int(c) for c in col)}: {m.sum()} triangles, {100 * same[m].mean():.1f}% same"
+            )
     return {"per_joint_mm": rows, "mean_mm": float(d.mean()), "max_mm": float(d.max())}
 
 
@@ -553,8 +608,12 @@ def check_against(out: dict, ref_path: Path, log=print) -> dict:
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--shape", default="female", help="a preset (see --list-shapes)")
-    ap.add_argument("--phenotype", action="append", default=[], metavar="NAME=VALUE", help="override one phenotype")
-    ap.add_argument("--motion", default="walk", help="TRC path, or a clip name (walk, run, kick, punch, dance_a)")
+    ap.add_argument(
+        "--phenotype", action="append", default=[], metavar="NAME=VALUE", help="override one phenotype"
+    )
+    ap.add_argument(
+        "--motion", default="walk", help="TRC path, or a clip name (walk, run, kick, punch, dance_a)"
+    )
     ap.add_argument("--out", type=Path, help="output .npz (e.g. bench_out/anny/NAME.npz)")
     ap.add_argument("--top", choices=["shirt", "swimsuit", "none"])
     ap.add_argument("--bottoms", choices=["shorts", "trousers", "none"])
@@ -562,8 +621,12 @@ def parse_args(argv=None):
     ap.add_argument("--hair", choices=["short", "none"])
     ap.add_argument("--top-colour", choices=sorted(COLOURS))
     ap.add_argument("--bottoms-colour", choices=sorted(COLOURS))
-    ap.add_argument("--head-ik", choices=["eyes", "centre", "direction"], default="eyes",
-                    help="which head point the clip's Head pulls: the eyes' middle (the shipped files' look) or the truth's head centre")
+    ap.add_argument(
+        "--head-ik",
+        choices=["direction", "centre"],
+        default="direction",
+        help="the head's axis along the clip's Neck -> Head (default, as the shipped files), or its centre onto the clip's Head",
+    )
     ap.add_argument("--floor", choices=["median", "none"], default="median")
     ap.add_argument("--frames", type=int, help="only the first N frames (a quick try)")
     ap.add_argument("--iters", type=int, default=60, help="L-BFGS iterations per frame (x4 on the first)")
@@ -612,10 +675,8 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)  # the machine is shared; one core is enough
     body = AnnyBody(spec["phenotypes"])
     if args.head_ik == "centre":
-        body.IK_POINTS = {k: v for k, v in body.IK_POINTS.items() if k != "Head"}
-    elif args.head_ik == "direction":
-        body.JOINT_WEIGHTS = {**body.JOINT_WEIGHTS, "Head": 0.0}
-        body.HEAD_DIRECTION_WEIGHT = 1.0
+        body.JOINT_WEIGHTS = {**body.JOINT_WEIGHTS, "Head": 1.0}
+        body.HEAD_DIRECTION_WEIGHT = 0.0
     t_model = time.perf_counter()
     I = {m: i for i, m in enumerate(MARKERS)}
     motion_leg = np.mean(
@@ -639,7 +700,9 @@ def main(argv=None) -> int:
         verts[:, :, 2] += shift
         joints = joints.copy()
         joints[:, :, 2] += shift
-    bgr, counts = body.face_colours(spec["top"], spec["bottoms"], spec["skin"], spec["hair"], spec["top_colour"], spec["bottoms_colour"])
+    bgr, counts = body.face_colours(
+        spec["top"], spec["bottoms"], spec["skin"], spec["hair"], spec["top_colour"], spec["bottoms_colour"]
+    )
     t_skin = time.perf_counter()
 
     meta = {
@@ -660,7 +723,10 @@ def main(argv=None) -> int:
         "anny_version": ANNY_VERSION,
         "height_m": round(body.height_m, 3),
         "mass_kg": round(body.mass_kg, 1),
-        "ik_residual_mm": {"mean": round(1000 * float(residual.mean()), 1), "max": round(1000 * float(residual.max()), 1)},
+        "ik_residual_mm": {
+            "mean": round(1000 * float(residual.mean()), 1),
+            "max": round(1000 * float(residual.max()), 1),
+        },
         "origin": f"anny {ANNY_VERSION} (NAVER; code Apache-2.0, MakeHuman/MPFB2 assets CC0), posed by IK to "
         f"../motions/{motion.name} scaled by motion_scale (bench/make_anny_meshes.py)",
     }
@@ -674,12 +740,19 @@ def main(argv=None) -> int:
         "meta": json.dumps(meta),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(args.out, **out)
+    np.savez_compressed(args.out, **out)
     per_joint = 1000 * residual.mean(0)
-    print(f"wrote {args.out}: {verts.shape[0]} frames, {verts.shape[1]} vertices, {len(body.faces)} triangles; colours {counts}")
-    print("IK residual per joint, mm (mean): " + ", ".join(f"{m} {r:.0f}" for m, r in zip(MARKERS, per_joint, strict=True)))
+    print(
+        f"wrote {args.out}: {verts.shape[0]} frames, {verts.shape[1]} vertices, {len(body.faces)} triangles; colours {counts}"
+    )
+    print(
+        "IK residual per joint, mm (mean): "
+        + ", ".join(f"{m} {r:.0f}" for m, r in zip(MARKERS, per_joint, strict=True))
+    )
     zmin = verts[:, :, 2].min(1)
-    print(f"lowest vertex z per frame: min {zmin.min():.3f}, median {np.median(zmin):.3f}, max {zmin.max():.3f} m (floor shift {shift:+.3f} m)")
+    print(
+        f"lowest vertex z per frame: min {zmin.min():.3f}, median {np.median(zmin):.3f}, max {zmin.max():.3f} m (floor shift {shift:+.3f} m)"
+    )
     print(
         f"time: model {t_model - t_start:.1f} s, IK {t_ik - t_model:.1f} s ({1000 * (t_ik - t_model) / len(X):.0f} ms/frame), "
         f"skinning+colours {t_skin - t_ik:.1f} s, total {time.perf_counter() - t_start:.1f} s"
@@ -688,7 +761,13 @@ def main(argv=None) -> int:
         check_against(out, args.check)
     if args.preview:
         f = args.preview_frame if args.preview_frame is not None else len(verts) // 2
-        render_preview(verts[f], out["faces"], bgr, args.preview, f"{args.out.name} frame {f}: {args.shape}, {motion.stem}")
+        render_preview(
+            verts[f],
+            out["faces"],
+            bgr,
+            args.preview,
+            f"{args.out.name} frame {f}: {args.shape}, {motion.stem}",
+        )
         print(f"preview: {args.preview}")
     return 0
 
