@@ -152,7 +152,8 @@ def _synth_mesh(args) -> int:
           f"{len(info['cameras'])} cameras ({', '.join(info['cameras'])}) into {info['take']}; truth.trc holds "
           "the mesh skeleton's joints (not our body's: tracker eval reports the offset-free error and the IK floor)")  # fmt: skip
     take = Path(info["take"])
-    print(f"next: tracker track {shlex.quote(str(take))} --out result/")
+    print(next_line("tracker", "track", take, "--init", take / "truth.trc", "--out", "result/",
+                    why="from the true joints' first frame; then tracker eval with --truth"))  # fmt: skip
     return 0
 
 
