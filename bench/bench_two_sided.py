@@ -17,9 +17,9 @@ import os
 import platform
 import tempfile
 import warnings
-from dataclasses import replace
 from pathlib import Path
 
+from bench_mesh import two_sided
 from bench_tracking import clip_path, default_clips
 
 from tracker.io.qcsv import read_q_csv
@@ -33,15 +33,9 @@ from tracker.synth.clip import synthesise_take
 
 def option_sets(weight: float) -> dict[str, RunOptions]:
     """The four option sets compared, by column name."""
-
-    def two_sided(o: RunOptions) -> RunOptions:
-        return replace(
-            o, tracker=replace(o.tracker, solver=replace(o.tracker.solver, silhouette_weight=weight))
-        )
-
     base, cal = RunOptions(), RunOptions(calibrate="on")
-    return {"today": base, "calibrated": cal, f"two-sided {weight:g}": two_sided(base),
-            f"calibrated + two-sided {weight:g}": two_sided(cal)}  # fmt: skip
+    return {"today": base, "calibrated": cal, f"two-sided {weight:g}": two_sided(base, weight),
+            f"calibrated + two-sided {weight:g}": two_sided(cal, weight)}  # fmt: skip
 
 
 def main() -> None:

@@ -186,6 +186,8 @@ class FrameSolver:
         self.prior_term = PriorTerm(body, o.prior, o.spin_prior, o.spin_rest)
         self.keypoint_term = KeypointTerm(body, rig, o.keypoint_weight, o.keypoint_scale)
         self.silhouette_term = SilhouetteTerm(body, rig, o)
+        self._term_of = {ChamferState: self.chamfer_term, PriorState: self.prior_term,
+                         SilhouetteState: self.silhouette_term, KeypointState: self.keypoint_term}  # fmt: skip
 
     # --- evaluation ---------------------------------------------------------------------
     @staticmethod
@@ -243,10 +245,8 @@ class FrameSolver:
         terms' blocks summed in their order."""
         nv = self.body.nv
         H, g = np.zeros((nv, nv)), np.zeros(nv)
-        by_state = {ChamferState: self.chamfer_term, PriorState: self.prior_term,
-                    SilhouetteState: self.silhouette_term, KeypointState: self.keypoint_term}  # fmt: skip
         for st in state.terms:
-            by_state[type(st)].add_normal_equations(st, H, g)
+            self._term_of[type(st)].add_normal_equations(st, H, g)
         return H, g
 
     # --- the bounded step ---------------------------------------------------------------

@@ -124,6 +124,38 @@ def views_seeing(rig: Rig, points_world: np.ndarray) -> np.ndarray:
     return counts
 
 
+def synth_rig(cameras: int, size: tuple[int, int], rig_path=None) -> Rig:
+    """The cameras of a synthetic take: the calibration at ``rig_path``, else a ring of
+    ``cameras`` at ``size``.
+
+    Raises:
+        OptionError: fewer than two cameras (``tracker track`` needs two views).
+    """
+    if not rig_path and not cameras >= 2:
+        raise OptionError("cameras", "an integer >= 2 (tracker track needs two views at least)", cameras)
+    rig = Rig.load(rig_path) if rig_path else Rig.ring(cameras, size)
+    if len(rig) < 2:
+        raise OptionError("--rig", "a calibration of two cameras or more (tracker track needs two views)",
+                          str(rig_path))  # fmt: skip
+    return rig
+
+
+def warn_few_views(rig: Rig, points_world: np.ndarray, hint: str = "") -> np.ndarray:
+    """Warn when, in some frame, fewer than 2 cameras see all of ``points_world`` (F, K, 3)
+    metres (``views_seeing``); returns the indices of those frames."""
+    views = views_seeing(rig, points_world)
+    few = np.flatnonzero(views < 2)
+    if len(few):
+        first = int(few[0])
+        warnings.warn(
+            f"synth: in {len(few)} of {len(views)} frames fewer than 2 cameras see the whole subject "
+            f"(every keypoint inside the image; frame {first}: {views[first]} of {len(rig)}), and "
+            f"tracker track needs two views{hint}",
+            stacklevel=3,
+        )
+    return few
+
+
 def centred(trc: Trc) -> Trc:
     """The clip moved horizontally so that its mean pelvis position is at x = y = 0."""
     hip = trc.names.index("Hip") if "Hip" in trc.names else 0
@@ -178,12 +210,7 @@ def synthesise_take(
     for option, value, low in (("loop", loop, 1), ("frames", frames, 1)):
         if value is not None and not value >= low:
             raise OptionError(option, f"an integer >= {low}", value)
-    if not rig_path and not cameras >= 2:
-        raise OptionError("cameras", "an integer >= 2 (tracker track needs two views at least)", cameras)
-    rig = Rig.load(rig_path) if rig_path else Rig.ring(cameras, size)
-    if len(rig) < 2:
-        raise OptionError("--rig", "a calibration of two cameras or more (tracker track needs two views)",
-                          str(rig_path))  # fmt: skip
+    rig = synth_rig(cameras, size, rig_path)
     source = motion if isinstance(motion, Trc) else shipped_clip(motion)
     trc = source if isinstance(source, Trc) else read_trc(source, up=motion_up, flag="--motion-up")
     name = "the clip" if isinstance(source, Trc) else Path(source).name
@@ -196,17 +223,8 @@ def synthesise_take(
     # limb to another spin branch between two frames)
     body, qs, results = fit_sequence(body or Body.from_urdf(), trc, restart=None)
     ik_mm = [1e3 * r.mean for r in results]
-    views = views_seeing(rig, np.array([body.keypoints(q) for q in qs]))
-    few = np.flatnonzero(views < 2)
-    if len(few):
-        first = int(few[0])
-        hint = "; without --carry-root the loops stay in place" if carry_root and loop > 1 else ""
-        warnings.warn(
-            f"synth: in {len(few)} of {len(qs)} frames fewer than 2 cameras see the whole subject "
-            f"(every keypoint inside the image; frame {first}: {views[first]} of {len(rig)}), and "
-            f"tracker track needs two views{hint}",
-            stacklevel=2,
-        )
+    hint = "; without --carry-root the loops stay in place" if carry_root and loop > 1 else ""
+    few = warn_few_views(rig, np.array([body.keypoints(q) for q in qs]), hint)
     options = SynthOptions(noise_sigma=noise, clutter=clutter, seed=seed, background_frames=5)
 
     report = FrameProgress("synth", bool(progress))

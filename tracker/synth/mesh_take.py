@@ -9,15 +9,13 @@ is not ours, so no configuration of ours is its truth).
 
 from __future__ import annotations
 
-import warnings
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from tracker.camera.rig import Rig
 from tracker.errors import OptionError
-from tracker.synth.clip import views_seeing
+from tracker.synth.clip import synth_rig, warn_few_views
 from tracker.synth.mesh import MESH_SUPERSAMPLE, MeshMotion, load_mesh_motion, render_mesh
 from tracker.synth.scene import SynthOptions
 from tracker.synth.writer import write_rendered_take
@@ -84,25 +82,13 @@ def synthesise_mesh_take(
     """
     if frames is not None and not frames >= 1:
         raise OptionError("frames", "an integer >= 1", frames)
-    if not rig_path and not cameras >= 2:
-        raise OptionError("cameras", "an integer >= 2 (tracker track needs two views at least)", cameras)
-    rig = Rig.load(rig_path) if rig_path else Rig.ring(cameras, size)
-    if len(rig) < 2:
-        raise OptionError("--rig", "a calibration of two cameras or more (tracker track needs two views)",
-                          str(rig_path))  # fmt: skip
+    rig = synth_rig(cameras, size, rig_path)
     source = mesh if isinstance(mesh, MeshMotion) else shipped_mesh(mesh)
     motion = source if isinstance(source, MeshMotion) else load_mesh_motion(source)
     if frames is not None:
         motion = motion.frames(range(min(int(frames), motion.n_frames)))
     motion = centred_mesh(motion)
-    views = views_seeing(rig, motion.truth)
-    few = np.flatnonzero(views < 2)
-    if len(few):
-        warnings.warn(
-            f"synth: in {len(few)} of {motion.n_frames} frames fewer than 2 cameras see the whole "
-            f"subject (frame {int(few[0])}: {views[few[0]]} of {len(rig)}), and tracker track needs two views",
-            stacklevel=2,
-        )
+    few = warn_few_views(rig, motion.truth)
 
     def render_frame(f: int):
         normals = motion.vertex_normals(f)
