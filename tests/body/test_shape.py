@@ -68,9 +68,32 @@ def test_a_taper_factor_changes_k_over_the_cone_length(taper_space):
     assert "head.taper" not in space.names and "pelvis.taper" not in space.names
 
 
-@pytest.mark.parametrize("taper", [False, True])
-def test_shape_jacobian_matches_finite_differences(space, taper_space, taper):
-    space = taper_space if taper else space
+@pytest.fixture(scope="module")
+def shift_space():
+    return ShapeSpace(Body.from_urdf(), taper=True, shifts=True)
+
+
+def test_a_shift_moves_the_cones_not_the_joints(shift_space):
+    space = shift_space
+    x = space.ones()
+    x[space.names.index("torso.shift_x")] = 1.3  # 30 mm forward
+    x[space.names.index("foot.shift_x")] = 0.8  # 20 mm back
+    x[space.names.index("trunk.length")] = 1.05  # the shift adds to the scaled placement
+    body, scaled = space.body(x), space.body(np.where(np.arange(space.size) == space.names.index("trunk.length"), 1.05, 1.0))
+    q = body.neutral()
+    assert np.allclose(body.keypoints(q), scaled.keypoints(q), atol=1e-12)
+    cones = {c.name: c.link2cone.translation for c in body.cones}
+    ref = {c.name: c.link2cone.translation for c in scaled.cones}
+    assert np.allclose(cones["torso"] - ref["torso"], [0.03, 0, 0], atol=1e-12)
+    for side in "rl":
+        assert np.allclose(cones[f"foot_{side}"] - ref[f"foot_{side}"], [-0.02, 0, 0], atol=1e-12)
+    assert np.allclose(cones["pelvis"], ref["pelvis"], atol=1e-12)
+    assert space.describe(x)["shifts_m"]["torso.shift_x"] == pytest.approx(0.03)
+
+
+@pytest.mark.parametrize("variant", ["plain", "taper+shifts"])
+def test_shape_jacobian_matches_finite_differences(space, shift_space, variant):
+    space = shift_space if variant == "taper+shifts" else space
     rng = np.random.default_rng(3)
     x = space.clip(1 + rng.uniform(-0.1, 0.1, space.size))
     body = space.body(x)

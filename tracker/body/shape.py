@@ -15,6 +15,11 @@ The vector ``x`` (dimensionless, 1 = the base body) holds, in ``ShapeSpace.names
   (1/metre), i.e. ``x - 1`` is the change of the section's scale ``1 + k z`` over the cone's
   length, a fraction of the radii at z = 0. Off by default: on a few frames the chamfer term
   separates it poorly from ``a`` and ``b``.
+- ``<group>.shift_<axis>`` (only with ``ShapeSpace(..., shifts=True)``, the pairs
+  ``SHIFT_PARAMS``): the group's cones move in their link frame along the link axis by
+  ``(x - 1) * SHIFT_SCALE_M`` metres, the joints staying: where a person's flesh lies about
+  the joint centres (a belly ahead of the hips, a heel behind the ankle). Keypoints do not
+  move with it.
 
 Bounds (``ShapeSpace.lower`` / ``upper``) come from anthropometry: in ANSUR II (Gordon et al.
 2014, US Army, 4082 men and 1986 women), limb and trunk circumferences from the 5th
@@ -27,7 +32,9 @@ parameter p by ``R (dX/dp + X_theta dtheta/dp) + dt/dp``, where theta solves
 ``F cos + G sin + H = 0`` (``F = b c_x``, ``G = a c_y``, ``H = -a b (1 + k c_z)``, c the
 camera centre in the cone frame), so ``dtheta/dp = -(F_p cos + G_p sin + H_p) / (G cos - F sin)``.
 A length moves every point below the scaled joint offsets rigidly (``dt/dp``, through the
-kinematics) and stretches its own cone along z. A taper moves a point (at its fixed z) by
+kinematics) and stretches its own cone along z. A shift moves its cones' points rigidly
+(``dt/dp = R_link e SHIFT_SCALE_M``) and slides them (the camera centre moves by ``-dt`` in
+the cone frame). A taper moves a point (at its fixed z) by
 ``R (dX/dk + X_theta dtheta/dk) / (z2 - z1)``, ``dX/dk = (a z cos, b z sin, 0)``,
 ``dtheta/dk = a b c_z / (G cos - F sin)`` (``H_k = -a b c_z``).
 """
@@ -52,6 +59,14 @@ TAPER_BOUNDS = (0.75, 1.25)
 #: Cone groups with a taper parameter (``ShapeSpace(taper=True)``): the long limb cones, whose
 #: outline shows the taper over many pixels.
 TAPER_GROUPS = ("upper_arm", "forearm", "thigh", "shank")
+#: Cone shifts (``ShapeSpace(shifts=True)``): (group, link axis) pairs. The trunk's cones
+#: forward (the belly and the buttocks about the hip and spine joints) and the torso's up (the
+#: shoulders' height under the torso's outline), the feet forward (the heel about the ankle).
+SHIFT_PARAMS = (("pelvis", "x"), ("abdomen", "x"), ("torso", "x"), ("torso", "z"), ("foot", "x"))
+#: Metres of cone shift per unit of its factor, and the factor's bounds: +-50 mm (not from
+#: anthropometry: a third of the trunk's depth; the heel's length behind the ankle).
+SHIFT_SCALE_M = 0.1
+SHIFT_BOUNDS = (0.5, 1.5)
 #: Cone groups without radius parameters: the clavicle's cone lies inside the torso's, no
 #: image sees its outline.
 FIXED_GROUPS = ("clavicle",)
@@ -83,9 +98,11 @@ class ShapeSpace:
             factor against the reference, widened to contain 1.
         taper: give the limb groups (``TAPER_GROUPS``) a taper parameter each, after the
             lengths.
+        shifts: give the cone shifts of ``SHIFT_PARAMS`` a parameter each, after the tapers.
     """
 
-    def __init__(self, base: Body, reference: Body | None = None, taper: bool = False):
+    def __init__(self, base: Body, reference: Body | None = None, taper: bool = False,
+                 shifts: bool = False):  # fmt: skip
         self.base = base
         self.groups = tuple(
             g for g in dict.fromkeys(_group(c.name) for c in base.cones) if g not in FIXED_GROUPS
@@ -97,11 +114,16 @@ class ShapeSpace:
             + tuple(f"{s}.length" for s in self.segments)
             + tuple(f"{g}.taper" for g in self.taper_groups)
         )
+        self.shift_params = tuple((g, ax) for g, ax in SHIFT_PARAMS if g in self.groups) if shifts else ()
+        self.names += tuple(f"{g}.shift_{ax}" for g, ax in self.shift_params)
         nr, ns, nt = 2 * len(self.groups), len(self.segments), len(self.taper_groups)
+        nh = len(self.shift_params)
         self.n_radii = nr
         #: the lengths' slice of x (the tapers follow it)
         self.lengths = slice(nr, nr + ns)
-        bounds = np.array([RADIUS_BOUNDS] * nr + [LENGTH_BOUNDS] * ns + [TAPER_BOUNDS] * nt, float)
+        bounds = np.array(
+            [RADIUS_BOUNDS] * nr + [LENGTH_BOUNDS] * ns + [TAPER_BOUNDS] * nt + [SHIFT_BOUNDS] * nh, float
+        )
         self.lower, self.upper = bounds[:, 0].copy(), bounds[:, 1].copy()
         self._rescale_bounds(reference or Body.from_urdf())
         #: per cone, its group's index in ``groups``, -1 for cones without radius parameters
@@ -113,6 +135,12 @@ class ShapeSpace:
             [nr + ns + self.taper_groups.index(_group(c.name)) if _group(c.name) in self.taper_groups else -1
              for c in base.cones]
         )  # fmt: skip
+        #: per cone, per link axis, the index in x of its shift parameter, -1 for none
+        self.cone_shift = np.full((len(base.cones), 3), -1)
+        for p, (g, ax) in enumerate(self.shift_params):
+            for i, c in enumerate(base.cones):
+                if _group(c.name) == g:
+                    self.cone_shift[i, "xyz".index(ax)] = nr + ns + nt + p
         self._seg = [_segment_links(s) for s in self.segments]
         self._base_ab = np.array([[c.shape.a, c.shape.b] for c in base.cones])
         self._cache: tuple[bytes, Body] | None = None
@@ -176,6 +204,8 @@ class ShapeSpace:
         radii = {c.name: self._base_ab[i] * (x[2 * g : 2 * g + 2] if g >= 0 else 1.0)
                  for i, (c, g) in enumerate(zip(self.base.cones, self.cone_group, strict=True))}  # fmt: skip
         tapers = {c.name: x[j] - 1.0 for c, j in zip(self.base.cones, self.cone_taper, strict=True) if j >= 0}
+        shifts = {c.name: self._cone_shift_m(x, i) for i, c in enumerate(self.base.cones)
+                  if np.any(self.cone_shift[i] >= 0)}  # fmt: skip
         for link in root.findall("link"):
             cone = link.find(CONE_TAG)
             if cone is not None and link.get("name") in radii:
@@ -185,10 +215,18 @@ class ShapeSpace:
                 if link.get("name") in tapers:  # over the (scaled) cone's own length
                     z1, z2, k = (float(cone.get(f)) for f in ("z1", "z2", "k"))
                     cone.set("k", repr(k + float(tapers[link.get("name")]) / (z2 - z1)))
+                if link.get("name") in shifts:  # after the lengths scaled the placement
+                    xyz = np.array(cone.get("xyz", "0 0 0").split(), float) + shifts[link.get("name")]
+                    cone.set("xyz", " ".join(repr(float(v)) for v in xyz))
         ET.register_namespace("tracker", CONE_NS)
         body = Body.from_xml(ET.tostring(root, encoding="unicode"), self.base.description.source)
         self._cache = (key, body)
         return body
+
+    def _cone_shift_m(self, x: np.ndarray, i: int) -> np.ndarray:
+        """Cone i's shift (3,), metres in its link frame."""
+        js = self.cone_shift[i]
+        return np.where(js >= 0, x[js] - 1.0, 0.0) * SHIFT_SCALE_M
 
     # --- derivatives ------------------------------------------------------------------
     def _link_shifts(self, body: Body, x: np.ndarray) -> list[dict[str, np.ndarray]]:
@@ -269,7 +307,8 @@ class ShapeSpace:
             for i, cn in enumerate(body.cones):
                 if cn.name in links:
                     Rl = body.data.oMf[body.frame_id(cn.name)].rotation
-                    dt_c[i] += Rl @ (mask * cn.link2cone.translation) / sigma
+                    placed = cn.link2cone.translation - self._cone_shift_m(x, i)  # the scaled part
+                    dt_c[i] += Rl @ (mask * placed) / sigma
                     col = scales[cn.name] * _rpy_matrix(specs[cn.name].rpy)[:, 2]
                     alpha[i] = float(np.sum(mask * col * col) / (sigma * (col @ col)))
             if not np.any(dt_c) and not np.any(alpha):
@@ -292,6 +331,18 @@ class ShapeSpace:
             dXk += Xth[rows] * dth_k[:, None]
             length = (P.z2 - P.z1)[cone[rows]]
             J[rows, :, jt[rows]] = np.einsum("mij,mj->mi", Rm[rows], dXk) / length[:, None]
+        # shifts: the cone moves rigidly by dt = R_link e SHIFT_SCALE_M, its points slide
+        for axis in range(3):
+            js = self.cone_shift[cone, axis]
+            rows = np.flatnonzero(js >= 0)
+            if not len(rows):
+                continue
+            R_link = np.array([body.data.oMf[body.frame_id(cn.name)].rotation for cn in body.cones])
+            dt = R_link[cone[rows], :, axis] * SHIFT_SCALE_M
+            dc = -np.einsum("mji,mj->mi", Rm[rows], dt)
+            dH = -a[rows] * b[rows] * k[rows] * dc[:, 2]
+            dth = -(b[rows] * dc[:, 0] * ct[rows] + a[rows] * dc[:, 1] * st[rows] + dH) / D[rows]
+            J[rows, :, js[rows]] = dt + np.einsum("mij,mj->mi", Rm[rows], Xth[rows] * dth[:, None])
         return J
 
     def keypoint_jacobian(self, body: Body, x: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -324,8 +375,11 @@ class ShapeSpace:
             }
         seg, seg0 = body.segment_lengths(), default.segment_lengths()
         lengths = {k: {"length": v, "default": seg0.get(k)} for k, v in seg.items()}
+        shifts = {f"{g}.shift_{ax}": round(float(x[self.names.index(f"{g}.shift_{ax}")] - 1.0) * SHIFT_SCALE_M, 4)
+                  for g, ax in self.shift_params}  # fmt: skip
         return {
             "factors": dict(zip(self.names, map(float, x), strict=True)),
             "radii_m": radii,
             "lengths_m": lengths,
+            **({"shifts_m": shifts} if shifts else {}),
         }

@@ -22,6 +22,7 @@ from tracker.cli.messages import (
     prepare_demo_out,
     result_next_lines,
     resuming_line,
+    shape_line,
 )
 from tracker.errors import OptionError, TrackerError
 
@@ -222,6 +223,8 @@ def cmd_track(args) -> int:
         lines = _track_report(summary, out, Path(args.take))
         if args.init is None and args.init_q is None and not args.resume:
             lines.insert(-1, f"track: {AUTO_START_LINE}")
+        if not args.resume and (line := shape_line("track", out)):
+            lines.insert(-1, line)
         print("\n".join(lines))
     return 0
 

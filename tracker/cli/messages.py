@@ -132,3 +132,21 @@ def prepare_demo_out(out: Path, force: bool) -> str | None:
     if not replaced:
         return None
     return f"demo: replacing the previous demo's {' and '.join(n + '/' for n in replaced)} in {out.resolve()}"
+
+
+def shape_line(command: str, out: Path) -> str | None:
+    """What the run's shape calibration did (run.json's ``calibration``): its gain and whether
+    the calibrated body is the one tracked; None without a calibration."""
+    import json
+
+    try:
+        rep = json.loads((Path(out) / "run.json").read_text()).get("calibration")
+    except (OSError, ValueError):
+        return None
+    if not rep or "gain" not in rep:
+        return None
+    gain = f"its shape removes {100 * rep['gain']:.1f}% of the silhouettes' cost"
+    if rep.get("adopted") or rep.get("forced"):
+        return f"{command}: shape calibrated on {len(rep['frames'])} frames ({gain}): tracked with it (body.urdf)"
+    return (f"{command}: shape calibrated on {len(rep['frames'])} frames ({gain}, under "
+            f"{100 * rep['min_gain']:.0f}%): the start body fits, tracked with it")  # fmt: skip

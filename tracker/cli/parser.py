@@ -222,10 +222,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--body", default=None,
                    help="the subject's calibrated URDF (tracker calibrate): used as is, not scaled or calibrated")  # fmt: skip
     s.add_argument("--calibrate", action="store_true",
-                   help="fit the subject's radii and lengths (tracker calibrate) before tracking; by default only "
-                        "with the automatic start (no --init, no --init-q)")  # fmt: skip
+                   help="use the calibrated shape whatever it gains (by default the subject's shape is fitted "
+                        "first and used when it removes 10%% or more of the silhouettes' cost)")  # fmt: skip
     s.add_argument("--no-calibrate", action="store_true",
-                   help="no shape calibration, not even with the automatic start")  # fmt: skip
+                   help="no shape calibration (the default or --urdf body, scaled by --init)")  # fmt: skip
     s.add_argument("--out", required=True, help="result folder")
     s.add_argument("--frames", type=int, default=None, help="track only the first N frames")
     s.add_argument("--cameras", type=_camera_list, default=None, metavar="A,B,...", dest="camera_subset",

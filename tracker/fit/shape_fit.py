@@ -52,6 +52,9 @@ class CalibrationOptions:
         lengths: fit the segment lengths too; False: radii only (the lengths stay the start
             body's, e.g. scaled by IK from a TRC's 3-D keypoints).
         taper: fit the limb cones' taper ``k`` too (``ShapeSpace(taper=True)``).
+        shifts: fit the cone shifts too (``ShapeSpace(shifts=True)``).
+        pose_iter: iterations of the first stage, the poses alone with the base body (its cost
+            is the reference of the shape's gain, ``CalibrationResult.cost_base``).
     """
 
     frames: int = 10
@@ -62,12 +65,16 @@ class CalibrationOptions:
     solver: SolverOptions = field(default_factory=lambda: SolverOptions(samples_per_line=10))
     lengths: bool = True
     taper: bool = False
+    shifts: bool = False
+    pose_iter: int = 10
 
     def __post_init__(self):
         if not (isinstance(self.frames, int) and self.frames >= 1):
             raise OptionError("CalibrationOptions.frames", "an integer >= 1", self.frames)
-        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
-            raise OptionError("CalibrationOptions.max_iter", "an integer >= 1", self.max_iter)
+        for name in ("max_iter", "pose_iter"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 0 + (name == "max_iter")):
+                raise OptionError(f"CalibrationOptions.{name}", "an integer >= 1" if name == "max_iter" else "an integer >= 0", v)
         for name in ("shape_prior", "damping", "cost_tol"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
@@ -88,6 +95,13 @@ class CalibrationResult(NamedTuple):
         disagreement_before: per frame, silhouette disagreement (fraction of the observed
             area, ``tracker.fit.limbs``) of the base body at the start poses.
         disagreement_after: the same for the calibrated body at the fitted poses.
+        cost_base: the cost of the base body (x = 1) with its poses fitted alone: the
+            shape's gain is ``1 - cost / cost_base``.
+        std: (P,) posterior standard deviation of each factor, ``sigma^2 S^-1`` (S the shape
+            block of the Gauss-Newton matrix with the poses eliminated, prior included; sigma^2
+            the residuals' variance at the optimum).
+        prior_ratio: (P,) that std against the prior's alone: near 1, the images say nothing
+            about the factor; well below (< 0.5), they determine it.
     """
 
     x: np.ndarray
@@ -99,6 +113,9 @@ class CalibrationResult(NamedTuple):
     seconds: float
     disagreement_before: np.ndarray
     disagreement_after: np.ndarray
+    cost_base: float
+    std: np.ndarray
+    prior_ratio: np.ndarray
 
 
 def choose_frames(qs: np.ndarray, n: int) -> np.ndarray:
@@ -205,7 +222,7 @@ def calibrate(
             f"calibrate: needs one finite ({base.nq},) start pose per frame, got {qs.shape} for {len(evidence)} frames"
         )
     t0 = time.perf_counter()
-    space = ShapeSpace(base, taper=o.taper)
+    space = ShapeSpace(base, taper=o.taper, shifts=o.shifts)
     x = space.ones()
     solver0 = FrameSolver(base, rig, o.solver)
     qs = np.array([base.clip(q) for q in qs])
@@ -224,58 +241,81 @@ def calibrate(
         d = x - 1.0
         return solver, states, sum(s.cost for s in states) + 0.5 * o.shape_prior * float(d @ d)
 
-    solver, states, cost = evaluate(x, qs)
-    costs = [cost]
-    lam = o.damping
-    iterations = 0
-    P = space.size
-    while iterations < o.max_iter:
-        iterations += 1
-        blocks = [_blocks(solver, space, x, s, f.labels) for s, f in zip(states, frames, strict=True)]
+    def schur(x, blocks, lam, P):
+        """The shape system with the poses eliminated: (S, rhs, per-frame (A_ff, g_f, H_fs))."""
         Hss = sum(b[3] for b in blocks) + o.shape_prior * np.eye(P)
         gs = sum(b[4] for b in blocks) + o.shape_prior * (x - 1.0)
-        # shape factors on a bound, pushed outward: held there (removed from the step)
-        held = ((x <= space.lower) & (gs > 0)) | ((x >= space.upper) & (gs < 0))
-        free = ~held
-        if not o.lengths:
-            free[space.lengths] = False
-        accepted = False
-        for _ in range(6):
-            S = Hss + lam * np.diag(np.diag(Hss))
-            rhs = -gs.copy()
-            solves = []
-            for H, g, Hfs, _, _ in blocks:
-                A = H + lam * np.diag(np.diag(H))
-                Y = np.linalg.solve(A, np.column_stack([Hfs, g]))
-                S -= Hfs.T @ Y[:, :P]
-                rhs += Hfs.T @ Y[:, P]
-                solves.append(A)
-            dx = np.zeros(P)
-            dx[free] = np.linalg.solve(S[np.ix_(free, free)], rhs[free])
-            x_new = space.clip(x + dx)
-            body_new = space.body(x_new)
-            qs_new = []
-            for (_, g, Hfs, _, _), A, q in zip(blocks, solves, qs, strict=True):
-                dv = solver.bounded_step(A, g + Hfs @ (x_new - x), q)
-                qs_new.append(body_new.clip(pin.integrate(body_new.model, q, dv)))
-            qs_new = np.array(qs_new)
-            trial = evaluate(x_new, qs_new)
-            if trial[2] < cost:
-                accepted = True
+        S, rhs = Hss + lam * np.diag(np.diag(Hss)), -gs
+        solves = []
+        for H, g, Hfs, _, _ in blocks:
+            A = H + lam * np.diag(np.diag(H))
+            Y = np.linalg.solve(A, np.column_stack([Hfs, g]))
+            S = S - Hfs.T @ Y[:, :P]
+            rhs = rhs + Hfs.T @ Y[:, P]
+            solves.append(A)
+        return S, rhs, gs, solves
+
+    def fit(x, qs, solver, states, cost, fit_shape: bool, max_iter: int):
+        """Levenberg-Marquardt from (x, qs); the shape frozen unless ``fit_shape``."""
+        costs, lam, iterations, P = [cost], o.damping, 0, space.size
+        while iterations < max_iter:
+            iterations += 1
+            blocks = [_blocks(solver, space, x, s, f.labels) for s, f in zip(states, frames, strict=True)]
+            accepted = False
+            for _ in range(6):
+                S, rhs, gs, solves = schur(x, blocks, lam, P)
+                # shape factors on a bound, pushed outward: held there (removed from the step)
+                free = ~(((x <= space.lower) & (gs > 0)) | ((x >= space.upper) & (gs < 0)))
+                free &= fit_shape
+                if not o.lengths:
+                    free[space.lengths] = False
+                dx = np.zeros(P)
+                if free.any():
+                    dx[free] = np.linalg.solve(S[np.ix_(free, free)], rhs[free])
+                x_new = space.clip(x + dx)
+                body_new = space.body(x_new)
+                qs_new = []
+                for (_, g, Hfs, _, _), A, q in zip(blocks, solves, qs, strict=True):
+                    dv = solver.bounded_step(A, g + Hfs @ (x_new - x), q)
+                    qs_new.append(body_new.clip(pin.integrate(body_new.model, q, dv)))
+                qs_new = np.array(qs_new)
+                trial = evaluate(x_new, qs_new)
+                if trial[2] < cost:
+                    accepted = True
+                    break
+                lam *= 10.0
+            if not accepted:
                 break
-            lam *= 10.0
-        if not accepted:
-            break
-        decrease = cost - trial[2]
-        prev = cost
-        x, qs = x_new, qs_new
-        solver, states, cost = trial
-        costs.append(cost)
-        lam = max(lam * 0.3, 1e-9)
-        if decrease < o.cost_tol * prev:
-            break
+            decrease, prev = cost - trial[2], cost
+            x, qs = x_new, qs_new
+            solver, states, cost = trial
+            costs.append(cost)
+            lam = max(lam * 0.3, 1e-9)
+            if decrease < o.cost_tol * prev:
+                break
+        return x, qs, solver, states, cost, costs, iterations
+
+    # the poses alone first (the base body's best), then the shape with them
+    solver, states, cost = evaluate(x, qs)
+    cost_start = cost
+    x, qs, solver, states, cost, costs0, it0 = fit(x, qs, solver, states, cost, False, o.pose_iter)
+    cost_base = cost
+    x, qs, solver, states, cost, costs1, it1 = fit(x, qs, solver, states, cost, True, o.max_iter)
+    costs, iterations = (cost_start, *costs0[1:], *costs1[1:]), it0 + it1
+    blocks = [_blocks(solver, space, x, s, f.labels) for s, f in zip(states, frames, strict=True)]
+    S = schur(x, blocks, 0.0, space.size)[0]
+    # posterior std: sigma^2 S^-1, sigma^2 the residuals' variance (data cost 0.5 sum w r^2)
+    n_res = sum(int(st.used.sum()) + (len(st.silhouette.r) if st.silhouette is not None else 0) for st in states)
+    d = x - 1.0
+    data = max(cost - 0.5 * o.shape_prior * float(d @ d), 0.0)
+    sigma2 = 2.0 * data / max(n_res - space.size - len(frames) * base.nv, 1)
+    Sinv = np.linalg.pinv(S)
+    std = np.sqrt(np.maximum(np.diag(Sinv), 0.0) * sigma2)
+    # the images' share: the posterior's variance against the prior's alone (sigma^2 / shape_prior)
+    ratio = np.sqrt(np.maximum(np.diag(Sinv), 0.0) * o.shape_prior)
     body = space.body(x)
     after = np.array([disagreement(body, rig, f.evidence, q) for f, q in zip(frames, qs, strict=True)])
     return CalibrationResult(
-        x, body, qs, cost, tuple(costs), iterations, time.perf_counter() - t0, before, after
+        x, body, qs, cost, tuple(costs), iterations, time.perf_counter() - t0, before, after,
+        cost_base, std, ratio,
     )

@@ -36,12 +36,15 @@ class TakeCalibration(NamedTuple):
         frames: (F,) take frame indices used.
         q0: (nq,) the calibrated pose of frame 0 (the start of a track).
         report: what was fitted, for run.json (``report_of``).
+        adopted: the shape's gain reaches ``MIN_SHAPE_GAIN``: a run with ``calibrate="auto"``
+            tracks with ``result.body``; else with the start body, as if not calibrated.
     """
 
     result: CalibrationResult
     frames: np.ndarray
     q0: np.ndarray
     report: dict
+    adopted: bool
 
 
 def _trc_poses(body: Body, trc_path: Path, indices: np.ndarray, up: str = "auto") -> np.ndarray | None:
@@ -165,6 +168,24 @@ def frame_evidence(take_dir, indices, options, source: str) -> tuple[list[list],
         src.close()
 
 
+#: The calibrated body is adopted (``RunOptions.calibrate="auto"``) when its shape removes at
+#: least this share of the cost the start body leaves with its poses fitted alone. Measured
+#: (docs/results.md): our own renders, where the start body is the true one, 0.2-1.5%, and 8.7%
+#: on a dance whose small hands change (adopting it there changes its MPJPE by 0.01 mm); the
+#: real Pose2Sim take 15%; realistic meshes 35-45%.
+MIN_SHAPE_GAIN = 0.1
+
+#: A factor whose posterior std is below this fraction of the prior's alone is determined by the
+#: images (its variance cut by 4 or more); the others are held by the prior.
+DETERMINED_RATIO = 0.5
+
+
+def shape_gain(result: CalibrationResult) -> float:
+    """The fitted shape's share of the cost it removes against the base body with its poses
+    fitted alone (``CalibrationResult.cost_base``): 0 when the shape changes nothing."""
+    return float(1.0 - result.cost / result.cost_base) if result.cost_base > 0 else 0.0
+
+
 def report_of(space: ShapeSpace, result: CalibrationResult, frames: np.ndarray) -> dict:
     """run.json's ``calibration`` entry: the fitted radii and lengths against the default
     body's, the silhouette disagreement before / after, the frames and the time."""
@@ -176,7 +197,11 @@ def report_of(space: ShapeSpace, result: CalibrationResult, frames: np.ndarray) 
             "disagreement_after": [round(float(v), 4) for v in result.disagreement_after],
             "iterations": result.iterations,
             "cost_before": result.costs[0],
+            "cost_base": result.cost_base,
             "cost_after": result.cost,
+            "gain": round(shape_gain(result), 4),
+            "posterior_std": {n: round(float(v), 4) for n, v in zip(space.names, result.std, strict=True)},
+            "determined": [n for n, r in zip(space.names, result.prior_ratio, strict=True) if r < DETERMINED_RATIO],
             "seconds": round(result.seconds, 2),
         }
     )
@@ -226,6 +251,7 @@ def calibrate_take(
     co = calibration or CalibrationOptions(
         lengths=not (init_trc is not None and options.scale),
         taper=bool(getattr(options, "calibrate_taper", False)),
+        shifts=bool(getattr(options, "calibrate_shifts", False)),
     )
     if isinstance(take_dir, OpenTake):  # the run's opened take: its description, no second open
         n, take_dir = take_dir.take.n_frames, take_dir.take.path
@@ -265,8 +291,11 @@ def calibrate_take(
     finally:
         src.close()
     result = calibrate(body, rig, evidence, qs[pick], co)
-    space = ShapeSpace(body, taper=co.taper)
+    space = ShapeSpace(body, taper=co.taper, shifts=co.shifts)
     q_start = result.qs[0] if chosen[0] == 0 else q0
     report = report_of(space, result, chosen)
     report["seconds_total"] = round(time.perf_counter() - t0, 2)  # with the short track, evidence
-    return TakeCalibration(result, chosen, q_start, report)
+    adopted = shape_gain(result) >= MIN_SHAPE_GAIN
+    report["adopted"] = adopted
+    report["min_gain"] = MIN_SHAPE_GAIN
+    return TakeCalibration(result, chosen, q_start, report, adopted)

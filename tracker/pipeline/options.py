@@ -35,16 +35,18 @@ class RunOptions:
         rate: the take's frame rate, Hz (``--rate``), for a take that states none or whose
             videos state a wrong one; None: take.json's, else the videos' own
             (``tracker.io.take.Take.frame_rate``; run.json records the rate used and its source).
-        calibrate: fit the subject's shape (``tracker.pipeline.calibrate_take``) before tracking: "on",
-            "off", or "auto" (the default): only for the automatic start, where no TRC or q.csv
-            gives the pose. On the real Pose2Sim take it fits the girth the default body lacks
-            (silhouette disagreement 0.169 -> 0.119, no frame flagged) in about 3 s once
-            (docs/results.md). Not with a
-            TRC: there the gain depends on the renderer, and every TRC-initialised result
-            would change.
+        calibrate: fit the subject's shape (``tracker.pipeline.calibrate_take``) before tracking:
+            "auto" (the default): with or without a start TRC (``tracker track --body``, a
+            calibrated body, sets "off"); the calibrated body is used when its shape removes at least
+            ``MIN_SHAPE_GAIN`` (10%) of the cost the start body leaves (realistic meshes
+            35-45%, the real Pose2Sim take 15%, our own renders under 9%: there the start
+            body is kept and the track is unchanged); "on": calibrate and always use the calibrated body; "off": never.
+            run.json keeps the report either way.
         calibrate_taper: the calibration fits the limb cones' taper too
             (``CalibrationOptions.taper``). Off by default: on the real Pose2Sim take it
             flags 3 frames against 0 without, for the same keypoint distance (docs/results.md).
+        calibrate_shifts: the calibration fits the cone shifts too (``CalibrationOptions.shifts``:
+            where the flesh lies about the joints).
         cameras: track with these cameras of the calibration only (``--cameras``; at least
             two); None: every camera. The left-out cameras' frames are not read.
         camera_map: (calibration name, frame folder name) pairs (``--camera-map``) for
@@ -101,6 +103,7 @@ class RunOptions:
     rate: float | None = None
     calibrate: str = "auto"
     calibrate_taper: bool = False
+    calibrate_shifts: bool = False
     look_ahead: bool | None = None
     evidence_process: bool = False
     cameras: tuple[str, ...] | None = None

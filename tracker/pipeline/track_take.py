@@ -144,9 +144,7 @@ def track_take(
                     raise TrackingError(f"{init_q}: needs rows of {body.nq} q values, got shape {qs.shape}")
                 q0 = qs[0]
             calibration = None
-            if options.calibrate == "on" or (
-                options.calibrate == "auto" and init_trc is None and init_q is None
-            ):
+            if options.calibrate in ("on", "auto"):
                 from tracker.pipeline.calibrate_take import calibrate_take
 
                 cal = calibrate_take(
@@ -159,7 +157,9 @@ def track_take(
                     segmenters=segmenters,
                     start_poses=start_poses,
                 )
-                body, q0, calibration = cal.result.body, cal.q0, cal.report
+                calibration = {**cal.report, "forced": options.calibrate == "on"}
+                if options.calibrate == "on" or cal.adopted:
+                    body, q0 = cal.result.body, cal.q0
             out_dir.mkdir(parents=True, exist_ok=True)
             if (out_dir / ".resume").is_dir():  # left by an older interrupted resume
                 shutil.rmtree(out_dir / ".resume")
