@@ -4,7 +4,7 @@ For every mesh motion (the shipped ones, ``tracker/data/meshes``, and any ``.npz
 is rendered (``tracker.synth.mesh_take``: the scene, noise and background frames of our
 synthetic takes, the mesh skeleton's joints as truth) into a rig, and tracked from the truth's
 first frame (IK with subject scaling) on background-subtracted silhouettes, twice: with the
-default options, and with the subject's shape calibrated first (``calibrate="on"``). The table
+default options (the subject's shape calibrated, used when it gains), and without calibration. The table
 gives per run the MPJPE, the offset-free MPJPE (each keypoint's mean offset in its body frame
 removed), the floor (our body fitted by IK onto the true joints: the joint-definition offset,
 raw and offset-free), the share of flagged frames and the fps. Everything in one run.
@@ -41,16 +41,20 @@ def two_sided(options: RunOptions, weight: float) -> RunOptions:
     return replace(options, tracker=replace(options.tracker, solver=solver))
 
 
-def modes(weight: float | None) -> dict[str, RunOptions]:
-    """The option sets compared: default and calibrated, each one-sided and (with ``weight``)
-    two-sided."""
-    out = {"default": RunOptions(), "calibrated": RunOptions(calibrate="on")}
+def modes(weight: float | None, shifts: bool = False) -> dict[str, RunOptions]:
+    """The option sets compared: without calibration, the default (the shape calibrated, used
+    when it gains) and with ``weight`` the default two-sided; with ``shifts`` the default whose
+    calibration fits the cone shifts too."""
+    out = {"no calibration": RunOptions(calibrate="off"), "default": RunOptions()}
     if weight:
-        out.update({f"{k} + two-sided {weight:g}": two_sided(v, weight) for k, v in list(out.items())})
+        out[f"default + two-sided {weight:g}"] = two_sided(RunOptions(), weight)
+    if shifts:
+        out["default + shifts"] = RunOptions(calibrate_shifts=True)
     return out
 
 
-def run_mesh(mesh: str, rig: str, size, frames: int | None, work: Path, weight: float | None) -> list[dict]:
+def run_mesh(mesh: str, rig: str, size, frames: int | None, work: Path, weight: float | None,
+             shifts: bool = False) -> list[dict]:  # fmt: skip
     take = work / f"take_{Path(mesh).stem}_{rig}"
     kw = dict(size=size, frames=frames, progress=False)
     if rig == "irregular5":
@@ -62,7 +66,7 @@ def run_mesh(mesh: str, rig: str, size, frames: int | None, work: Path, weight: 
         info = synthesise_mesh_take(mesh, take, **kw)
     truth = read_trc(take / "truth.trc")
     rows = []
-    for k, (mode, options) in enumerate(modes(weight).items()):
+    for k, (mode, options) in enumerate(modes(weight, shifts).items()):
         out = work / f"out_{Path(mesh).stem}_{rig}_{k}"
         t0 = time.perf_counter()
         with warnings.catch_warnings():
@@ -104,6 +108,7 @@ def main() -> None:
         metavar="WEIGHT",
         help="also run with the image->model silhouette term at this weight",
     )
+    ap.add_argument("--shifts", action="store_true", help="also run with the cone shifts calibrated")
     args = ap.parse_args()
     print(
         f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
@@ -116,7 +121,7 @@ def main() -> None:
         rows = [
             r
             for mesh in args.meshes
-            for r in run_mesh(mesh, args.rig, args.size, args.frames, work, args.two_sided)
+            for r in run_mesh(mesh, args.rig, args.size, args.frames, work, args.two_sided, args.shifts)
         ]
     print()
     print(

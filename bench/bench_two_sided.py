@@ -2,10 +2,11 @@
 
 For every clip (the shared ones when ``../shared/data/motions`` is there, else the shipped walk
 and kick), a take is synthesised (6 cameras 640x480, noise, background subtraction) and tracked
-from the truth's first frame with four option sets: today's default (one-sided chamfer, no
-calibration with ``--init``), ``calibrate="on"``, ``silhouette_weight=W`` and both. The matched
-body must not lose anything (the own-renderer clips within +0.3 mm): this is the table that
-decides the defaults. Prints the machine and a Markdown table of MPJPE (mm) per clip.
+from the truth's first frame with four option sets (``option_sets``): without calibration, the
+default (calibrated; the shape used when it gains), the calibration forced, and the default
+with ``silhouette_weight=W``. The matched body must not lose anything (the own-renderer clips
+within +0.3 mm of no calibration): this is the table that decides the defaults. The q.csv of
+the default and of no calibration are compared byte for byte. Prints the machine and a Markdown table of MPJPE (mm) per clip.
 
     python bench/bench_two_sided.py [--clips walk run ...] [--weight 1] [--keep DIR]
 """
@@ -32,10 +33,12 @@ from tracker.synth.clip import synthesise_take
 
 
 def option_sets(weight: float) -> dict[str, RunOptions]:
-    """The four option sets compared, by column name."""
-    base, cal = RunOptions(), RunOptions(calibrate="on")
-    return {"today": base, "calibrated": cal, f"two-sided {weight:g}": two_sided(base, weight),
-            f"calibrated + two-sided {weight:g}": two_sided(cal, weight)}  # fmt: skip
+    """The option sets compared, by column name: without calibration (the default before
+    calibration was), the default (calibrated, the shape used when it gains), the calibrated
+    shape forced, and the default two-sided."""
+    off, cal = RunOptions(calibrate="off"), RunOptions(calibrate="on")
+    return {"no calibration": off, "default": RunOptions(), "calibration forced": cal,
+            f"default + two-sided {weight:g}": two_sided(RunOptions(), weight)}  # fmt: skip
 
 
 def main() -> None:
@@ -48,7 +51,7 @@ def main() -> None:
         f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
     )
     sets = option_sets(args.weight)
-    table = {}
+    table, same = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.keep or tmp)
         for clip in args.clips:
@@ -62,12 +65,13 @@ def main() -> None:
                     out = work / f"out_{clip}_{k}"
                     track_take(take, out, init_trc=take / "truth.trc", options=options, force=True)
                     table[clip, name] = evaluate_run(read_results(out), truth, truth_q).mpjpe_mm
+                same[clip] = (work / f"out_{clip}_0" / "q.csv").read_bytes() == (work / f"out_{clip}_1" / "q.csv").read_bytes()
             print(clip, " ".join(f"{table[clip, n]:.2f}" for n in sets), flush=True)
     print()
-    print("| clip | " + " | ".join(sets) + " |")
-    print("|---|" + "---|" * len(sets))
+    print("| clip | " + " | ".join(sets) + " | default's q.csv = no calibration's |")
+    print("|---|" + "---|" * (len(sets) + 1))
     for clip in args.clips:
-        print(f"| {clip} | " + " | ".join(f"{table[clip, n]:.2f}" for n in sets) + " |")
+        print(f"| {clip} | " + " | ".join(f"{table[clip, n]:.2f}" for n in sets) + f" | {'yes' if same[clip] else 'no'} |")
     print("\nMPJPE, mm, against the rendered body's keypoints; tracked from the truth's first frame.")
 
 

@@ -14,15 +14,23 @@ from tracker.body.shape import ShapeSpace
 
 
 def changed_body(
-    base: Body, rng: np.random.Generator, radius_spread: float = 0.2, length_spread: float = 0.05
+    base: Body,
+    rng: np.random.Generator,
+    radius_spread: float = 0.2,
+    length_spread: float = 0.05,
+    width_spread: float | None = None,
 ) -> tuple[Body, np.ndarray]:
     """A body whose cone radii differ from ``base``'s by up to ``radius_spread`` (fraction,
     uniform, per symmetric group and half-axis) and segment lengths by up to
-    ``length_spread``; returns it and its ``ShapeSpace(base)`` vector."""
+    ``length_spread``, the hip and shoulder widths by up to ``width_spread`` (None: as the
+    lengths, drawn with them); returns it and its ``ShapeSpace(base)`` vector."""
     space = ShapeSpace(base)
     x = np.ones(space.size)
     x[: space.n_radii] = 1 + rng.uniform(-radius_spread, radius_spread, space.n_radii)
     x[space.n_radii :] = 1 + rng.uniform(-length_spread, length_spread, space.size - space.n_radii)
+    if width_spread is not None:
+        widths = [space.names.index(f"{w}.length") for w in ("hip_width", "shoulder_width")]
+        x[widths] = 1 + rng.choice([-1, 1], 2) * rng.uniform(0.5 * width_spread, width_spread, 2)
     return space.body(x), x
 
 
