@@ -72,9 +72,11 @@ class _Source:
         from tracker.evidence.builder import EvidenceBuilder
         from tracker.io.take import open_take
 
-        self.opened = open_take(
-            take_dir, options.image_scale, cameras=options.cameras, camera_map=options.camera_map
-        )
+        with warnings.catch_warnings():  # the run's (or the command's) own open said them
+            warnings.simplefilter("ignore")
+            self.opened = open_take(
+                take_dir, options.image_scale, cameras=options.cameras, camera_map=options.camera_map
+            )
         self.frames, self.rig, self.source = self.opened.frames, self.opened.rig, source
         if source == "segmenter":
             from tracker.evidence.segmented import SegmenterEvidence
@@ -234,7 +236,8 @@ def calibrate_take(
         frames: take frame indices to use (default: chosen among the candidates).
         calibration: the solver's settings (default: ``CalibrationOptions()``, without the
             lengths when ``init_trc`` scaled them, ``options.scale``; with the tapers when
-            ``options.calibrate_taper``).
+            ``options.calibrate_taper``, the shifts when ``options.calibrate_shifts``, and the
+            run's ``silhouette_weight``).
         segmenters: the run's segmenter models (``segmenter_models``), made here when None.
         start_poses: (frame indices, (N, nq) configurations) of the automatic start's frames
             (``AutoStart.qs``: fitted to their triangulated keypoints): the candidates, in
@@ -253,6 +256,11 @@ def calibrate_take(
         taper=bool(getattr(options, "calibrate_taper", False)),
         shifts=bool(getattr(options, "calibrate_shifts", False)),
     )
+    if calibration is None:  # the run's image->model silhouette term, in calibration too
+        from dataclasses import replace
+
+        weight = options.tracker.solver.silhouette_weight
+        co = replace(co, solver=replace(co.solver, silhouette_weight=weight))
     if isinstance(take_dir, OpenTake):  # the run's opened take: its description, no second open
         n, take_dir = take_dir.take.n_frames, take_dir.take.path
     else:
