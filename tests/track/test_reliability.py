@@ -153,15 +153,16 @@ def test_blank_and_noise_frames_give_no_evidence_with_background_subtraction(tak
     frames.close()
 
 
-def test_an_empty_silhouette_in_one_view_is_skipped_with_a_note(take, tmp_path):
+def test_an_empty_silhouette_in_one_view_is_skipped_and_flagged_as_a_lost_view(take, tmp_path):
     for f in range(3, 9):
         _blank_mask(take, "cam0", f)
     summary, _ = _track(take, tmp_path / "r")
     rows = read_results(tmp_path / "r").diagnostics
     assert [int(r["n_views"]) for r in rows[3:9]] == [5] * 6
-    # a note names the view that lost the person; the frame is not a failure
-    assert [i for i, f in enumerate(_flags(tmp_path / "r")) if f == {"empty:cam0"}] == list(range(3, 9))
-    assert summary["flagged_frames"] == 0
+    # the frame is flagged "lost_view", and a note names the view that lost the person
+    flagged = [i for i, f in enumerate(_flags(tmp_path / "r")) if f == {"empty:cam0", "lost_view"}]
+    assert flagged == list(range(3, 9))
+    assert summary["flagged_frames"] == 6 and summary["flag_counts"]["lost_view"] == 6
     assert _errors_mm(tmp_path / "r", take).max() < TRACKED_MM
 
 

@@ -23,6 +23,7 @@ from tracker.cli.messages import (
     result_next_lines,
     resuming_line,
     shape_line,
+    track_report,
 )
 from tracker.errors import OptionError, TrackerError
 
@@ -158,29 +159,6 @@ def _synth_mesh(args) -> int:
     return 0
 
 
-def _track_report(summary: dict, out: Path, take: Path) -> list[str]:
-    """A few lines saying what a run did (summary.json holds the numbers)."""
-    from tracker.io.flags import FAILURE_FLAGS, describe_flag
-
-    counts = summary.get("flag_counts", {})
-    # each flag with its meaning in plain words; docs/formats.md, "Frame flags", says what to do
-    failures = ", ".join(f"{k} {v} ({describe_flag(k)})" for k, v in counts.items() if k in FAILURE_FLAGS)
-    notes = ", ".join(f"{k} {v} ({describe_flag(k)})" for k, v in counts.items() if k not in FAILURE_FLAGS)
-    lines = [
-        f"track: {frames_said(summary)}, median "
-        f"{summary['median_iterations']:g} iterations per frame, RMS chamfer {summary['rms_px_mean']:.2f} px "
-        "(mean distance of the model's contours to the image's edges; about 1 px is a good fit)",
-        f"track: flagged frames {summary['flagged_frames']} (frames the checks doubt"
-        + (f": {failures})" if failures else ")")
-        + (f"; notes (not failures), in frames: {notes}" if notes else "")
-        + ('; every flag is explained in docs/formats.md, "Frame flags"' if counts else ""),
-        f"track: results in {out} (q.csv, keypoints.trc, frames.csv, summary.json, run.json, body.urdf, "
-        "calibration.toml)",
-        result_next_lines(out, truth=take / "truth.trc"),  # last: cmd_track inserts before it
-    ]
-    return lines
-
-
 def _say_if(say, line: str | None) -> None:
     if line:
         say(line)
@@ -220,7 +198,7 @@ def cmd_track(args) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        lines = _track_report(summary, out, Path(args.take))
+        lines = track_report(summary, out, Path(args.take))
         if args.init is None and args.init_q is None and not args.resume:
             lines.insert(-1, f"track: {AUTO_START_LINE}")
         if not args.resume and (line := shape_line("track", out)):

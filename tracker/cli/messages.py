@@ -150,3 +150,41 @@ def shape_line(command: str, out: Path) -> str | None:
         return f"{command}: shape calibrated on {len(rep['frames'])} frames ({gain}): tracked with it (body.urdf)"
     return (f"{command}: shape calibrated on {len(rep['frames'])} frames ({gain}, under "
             f"{100 * rep['min_gain']:.0f}%): the start body fits, tracked with it")  # fmt: skip
+
+
+def mismatch_line(command: str, mismatch: dict) -> str:
+    """The one line for a take whose every frame sits above the absolute thresholds
+    (summary.json's ``model_mismatch``, ``tracker.track.floor.whole_take_mismatch``)."""
+    parts = []
+    if "median_disagreement" in mismatch:
+        parts.append(f"silhouette disagreement {100 * mismatch['median_disagreement']:.1f}% "
+                     f"(a fitting body: under {100 * mismatch['disagreement_threshold']:.0f}%)")  # fmt: skip
+    if "median_unexplained" in mismatch:
+        parts.append(f"outline unexplained {100 * mismatch['median_unexplained']:.1f}% "
+                     f"(under {100 * mismatch['unexplained_threshold']:.0f}%)")  # fmt: skip
+    return (f"{command}: model mismatch over the whole take, median {', '.join(parts)}: frames are judged "
+            f"against the take's own floor; {mismatch['advice']}")  # fmt: skip
+
+
+def track_report(summary: dict, out: Path, take: Path) -> list[str]:
+    """A few lines saying what a run did (summary.json holds the numbers)."""
+    from tracker.io.flags import FAILURE_FLAGS, describe_flag
+
+    counts = summary.get("flag_counts", {})
+    # each flag with its meaning in plain words; docs/formats.md, "Frame flags", says what to do
+    failures = ", ".join(f"{k} {v} ({describe_flag(k)})" for k, v in counts.items() if k in FAILURE_FLAGS)
+    notes = ", ".join(f"{k} {v} ({describe_flag(k)})" for k, v in counts.items() if k not in FAILURE_FLAGS)
+    lines = [
+        f"track: {frames_said(summary)}, median "
+        f"{summary['median_iterations']:g} iterations per frame, RMS chamfer {summary['rms_px_mean']:.2f} px "
+        "(mean distance of the model's contours to the image's edges; about 1 px is a good fit)",
+        f"track: flagged frames {summary['flagged_frames']} (frames the checks doubt"
+        + (f": {failures})" if failures else ")")
+        + (f"; notes (not failures), in frames: {notes}" if notes else "")
+        + ('; every flag is explained in docs/formats.md, "Frame flags"' if counts else ""),
+        *([mismatch_line("track", summary["model_mismatch"])] if summary.get("model_mismatch") else []),
+        f"track: results in {out} (q.csv, keypoints.trc, frames.csv, summary.json, run.json, body.urdf, "
+        "calibration.toml)",
+        result_next_lines(out, truth=take / "truth.trc"),  # last: cmd_track inserts before it
+    ]
+    return lines

@@ -40,6 +40,7 @@ from tracker.util.atomic import write_text_atomic
 #: frame unreadable), "empty:<camera>" (a view predicted to show the person had no silhouette).
 FAILURE_FLAGS = (
     "no_evidence", "few_points", "jump", "outside_volume", "limits", "unexplained", "mismatch", "solver_error",
+    "lost_view",
 )  # fmt: skip
 #: Failure flags after which the fit is not trusted for the prediction (no velocity from it; the
 #: last good pose stays the recovery's start). "unexplained" and "mismatch" alone are reported
@@ -60,6 +61,10 @@ class FrameRecord(NamedTuple):
         iterations: the fit's iterations (0 without a fit).
         fit_ms: milliseconds spent fitting; None when unknown.
         evidence_ms: milliseconds spent building the evidence; None when unknown.
+        unexplained: the outline share far from the model (``tracker.track.checks``); None
+            when not measured.
+        disagreement: the silhouette disagreement (fraction of the observed area); None when
+            not measured.
     """
 
     flags: tuple[str, ...] = ()
@@ -68,11 +73,14 @@ class FrameRecord(NamedTuple):
     iterations: int = 0
     fit_ms: float | None = None
     evidence_ms: float | None = None
+    unexplained: float | None = None
+    disagreement: float | None = None
 
 
 FRAME_FIELDS = (
     "frame", "time", "iterations", "evaluations", "rms_px", "cost_per_point", "n_points", "n_views",
-    "fit_ms", "evidence_ms", "failed", "flags", "retried", "disagreement",
+    "fit_ms", "evidence_ms", "failed", "flags", "retried", "disagreement", "unexplained",
+    "unexplained_limit", "disagreement_limit",
 )  # fmt: skip
 
 
@@ -175,6 +183,8 @@ def frame_record(row: Mapping[str, object]) -> FrameRecord:
         int(float(row.get("iterations") or 0)),
         _number(row.get("fit_ms")),
         _number(row.get("evidence_ms")),
+        _number(row.get("unexplained")),
+        _number(row.get("disagreement")),
     )
 
 

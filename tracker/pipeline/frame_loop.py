@@ -202,6 +202,7 @@ def run_frames(run: TrackRun) -> dict:
             outcome = tracker.step(i, evidence_fn)
             notes = tuple(f"dropped:{name}" for name in rig.names if name in problems)
             notes += tuple(f"empty:{name}" for name in rig.names if name in empty)
+            notes += ("lost_view",) if empty else ()
             if notes:
                 outcome = replace(outcome, flags=outcome.flags + notes)
             writer.write(outcome.frame, outcome.q, outcome.keypoints, outcome.diagnostics())
@@ -213,14 +214,14 @@ def run_frames(run: TrackRun) -> dict:
             if progress is not None:
                 progress(outcome, n_total)
             if (i + 1) % SUMMARY_EVERY == 0:
-                writer.write_summary(_summary(writer, time.perf_counter() - wall0, take_dir, rig, start))
-        summary = _summary(writer, time.perf_counter() - wall0, take_dir, rig, start)
+                writer.write_summary(_summary(writer, time.perf_counter() - wall0, take_dir, rig, start, tracker))
+        summary = _summary(writer, time.perf_counter() - wall0, take_dir, rig, start, tracker)
         writer.write_summary(summary)
     finally:
         if summary is None and writer.records:  # interrupted (Ctrl-C) or failed: the frames so far
             try:
                 first = min(start, len(writer.records))
-                writer.write_summary(_summary(writer, time.perf_counter() - wall0, take_dir, rig, first))
+                writer.write_summary(_summary(writer, time.perf_counter() - wall0, take_dir, rig, first, tracker))
             except OSError:  # the error in flight says more than this one
                 pass
         if ahead is not None:
@@ -256,7 +257,9 @@ def _silhouette_fault(reason: str) -> bool:
 SUMMARY_EVERY = 50
 
 
-def _summary(writer: ResultWriter, wall_s: float, take_dir, rig: Rig, start: int) -> dict:
+def _summary(writer: ResultWriter, wall_s: float, take_dir, rig: Rig, start: int, tracker) -> dict:
+    from tracker.track.floor import whole_take_mismatch
+
     records = writer.records
     summary = summarise(records[start:], wall_s)  # timings and fps: this call's frames only
     totals = summarise(records)
@@ -264,6 +267,11 @@ def _summary(writer: ResultWriter, wall_s: float, take_dir, rig: Rig, start: int
                 "mean_iterations", "rms_px_mean", "rms_px_median"):  # fmt: skip
         summary[key] = totals[key]
     summary.update({"take": str(take_dir), "cameras": list(rig.names), "resumed_from": start})
+    o = tracker.options
+    trigger = o.limbs.trigger_for(max(c.height for c in tracker.rig.cameras)) if o.limbs else None
+    mismatch = whole_take_mismatch(records, o.unexplained_max or None, trigger)
+    if mismatch is not None:
+        summary["model_mismatch"] = mismatch
     return summary
 
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from tracker.errors import OptionError
 from tracker.fit.limbs import LimbSearchOptions
 from tracker.fit.solver import SolverOptions
+from tracker.track.floor import FloorOptions
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,10 @@ class TrackerOptions:
             fraction is 0.03-0.06 on the synthetic takes, a lost arm 0.12-0.17); 0 disables.
         unexplained_px: distance from the model's contour generators beyond which a
             silhouette boundary pixel is unexplained, pixels.
+        floor: the take's own floor of the "unexplained" and "mismatch" flags
+            (``tracker.track.floor``): a frame is flagged when above the frames before it, not
+            only above the absolute thresholds; None: the absolute thresholds alone. The
+            recovery and the lost-limb search still start at the absolute thresholds.
         limbs: settings of the silhouette test and the lost-limb search (``tracker.fit.limbs``):
             the search runs (with ``recover``) on fits whose silhouette disagreement exceeds
             ``limbs.trigger`` or that are still "unexplained" after the recovery; None disables
@@ -70,6 +75,7 @@ class TrackerOptions:
     unexplained_px: float = 4.0
     limbs: LimbSearchOptions | None = field(default_factory=LimbSearchOptions)
     keypoint_far: float = 3.0
+    floor: FloorOptions | None = field(default_factory=FloorOptions)
 
     def __post_init__(self):
         if self.prediction not in ("velocity", "previous"):

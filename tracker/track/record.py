@@ -33,6 +33,10 @@ class FrameOutcome:
         disagreement: silhouette disagreement of the output pose (``tracker.fit.limbs``), as a
             fraction of the observed silhouettes' area; None without a fit or with the limb
             search disabled.
+        unexplained: the share of the silhouettes' outline far from the output pose's model
+            (``tracker.track.checks.unexplained_fraction``); None when not measured.
+        limits: (unexplained, disagreement) limits the frame was judged against (the take's
+            floor, ``tracker.track.floor``); None without a floor.
     """
 
     frame: int
@@ -45,6 +49,8 @@ class FrameOutcome:
     flags: tuple[str, ...]
     retried: bool = False
     disagreement: float | None = None
+    unexplained: float | None = None
+    limits: tuple[float | None, float | None] | None = None
 
     @property
     def failed(self) -> bool:
@@ -61,6 +67,8 @@ class FrameOutcome:
             f.iterations if f else 0,
             1e3 * self.fit_s,
             1e3 * self.evidence_s,
+            self.unexplained,
+            self.disagreement,
         )
 
     def diagnostics(self) -> dict:
@@ -79,7 +87,14 @@ class FrameOutcome:
             "flags": "|".join(self.flags),
             "retried": self.retried,
             "disagreement": "" if self.disagreement is None else self.disagreement,
+            "unexplained": "" if self.unexplained is None else self.unexplained,
+            "unexplained_limit": _blank(self.limits and self.limits[0]),
+            "disagreement_limit": _blank(self.limits and self.limits[1]),
         }
+
+
+def _blank(value) -> float | str:
+    return "" if value is None else value
 
 
 def _finite(value: float) -> float | None:

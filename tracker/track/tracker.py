@@ -1,36 +1,25 @@
 """The frame loop: predict, gather evidence around the prediction, fit, check, recover, record.
 
-Per frame: predict the pose (constant velocity on the manifold, or the previous pose), predict
-each camera's body box from the extremal contours at the prediction, build the evidence in that
-region of interest (so the cost follows the person, not the image size), and fit with the
-FrameSolver. A fit that stops at the iteration cap is continued (``extra_iter``): on fast
-motion the cap, not the evidence, is what loses a limb.
+Per frame: predict the pose (constant velocity on the manifold, or the previous pose) and each
+camera's body box, build the evidence in that region of interest, fit with the FrameSolver
+(continued by ``extra_iter`` at the iteration cap: on fast motion the cap loses limbs).
 
-Every fit is checked for divergence: the RMS chamfer distance jumps ("jump"), keypoints leave
-the capture volume ("outside_volume": seen by fewer than ``volume_views`` cameras), joints newly
-pinned at their limits ("limits"), part of the silhouettes' outline far from every contour
-generator of the model ("unexplained": the reverse chamfer test, which sees a limb lost inside
-the torso), a non-finite result ("solver_error"). A suspect fit is redone from the last good
-pose, once with more Levenberg-Marquardt damping and once coarse to fine (a wide robust loss
-first), and from the current root with the last good joint angles; the best clean candidate is
-kept ("recovered"). Then the fit's silhouettes (cones drawn in closed form) are compared with
-the observed ones; a fit whose disagreement exceeds 3% of the observed area, or that is still
-"unexplained", gets the lost-limb search (``tracker.fit.limbs``): limb postures on a grid, ranked
-by silhouette disagreement, the best refitted, kept when the silhouettes agree better
-("refound:<limb>"); still above 3% afterwards, the frame is flagged "mismatch". A fit that is
-only "unexplained" or "mismatch" is reported but kept for the prediction (it converged: part of
-the image is just not matched); after the other flags the prediction does not use the flagged
-fit's velocity. Frames without
-evidence ("no_evidence", or "few_points") carry the prediction with a decaying velocity
-(``coast_decay``), so that the pose coasts to a stop instead of flying off, and tracking picks
-up from there when the evidence returns.
+Checks: the RMS chamfer jumps ("jump"), keypoints leave the capture volume ("outside_volume"),
+joints newly pinned at their limits ("limits"), part of the silhouettes' outline far from the
+model ("unexplained", the reverse chamfer test), a non-finite result ("solver_error"). A suspect
+fit is redone from the last good pose (more damping; coarse to fine; the current root with the
+last good joint angles) and the best clean candidate kept ("recovered"). A silhouette
+disagreement above 3% of the observed area, or "unexplained", starts the lost-limb search
+(``tracker.fit.limbs``; "refound:<limb>"); still above, the frame is "mismatch". The reported
+"unexplained" and "mismatch" are then judged against the take's own floor
+(``tracker.track.floor``). "unexplained" / "mismatch" fits are kept for the prediction; after
+the other flags the prediction does not use the fit's velocity. Frames without evidence
+("no_evidence", "few_points") coast on a decaying velocity (``coast_decay``).
 
-The loop's state (previous poses, velocity, last good pose, RMS history) is a function of the
+The loop's state (poses, velocity, last good pose, RMS history, the floor) is a function of the
 frames written so far (their q and frames.csv rows): ``restore`` replays them, so a resumed run
-continues exactly as an unbroken one.
-
-The loop's settings are ``tracker.track.options.TrackerOptions``; what it returns of a frame is
-``tracker.track.record.FrameOutcome``.
+continues exactly as an unbroken one. Settings: ``tracker.track.options.TrackerOptions``; a
+frame's result: ``tracker.track.record.FrameOutcome``.
 """
 
 from __future__ import annotations
@@ -48,6 +37,7 @@ from tracker.contours.extremal import extremal_contours
 from tracker.errors import TrackingError
 from tracker.evidence.evidence import EvidenceFn
 from tracker.fit.limbs import search_limbs, silhouette_model
+from tracker.track.floor import TakeFloor, judge
 from tracker.fit.solver import FitResult, FrameSolver
 from tracker.io.results import DIVERGENCE_FLAGS, FrameRecord
 from tracker.track.checks import capture_counts, keypoints_far, unexplained_fraction
@@ -91,6 +81,8 @@ class Tracker:
         self._first = True
         self._rms: list[float] = []
         self._unit_cost: list[float] = []
+        self.floor = TakeFloor(o.floor) if o.floor is not None else None
+        self._unexplained: tuple[bytes, float] | None = None  # (q bytes, value) of the last test
 
     # --- state ------------------------------------------------------------------------
     def _advance(self, q: np.ndarray, kind: str, rms: float | None = None, unit: float | None = None):
@@ -119,9 +111,8 @@ class Tracker:
         self._first = False
 
     def restore(self, qs: np.ndarray, records: Sequence[FrameRecord]) -> None:
-        """Continue after frames already tracked (``--resume``): their q (F, nq) and their
-        records (``tracker.io.results.frame_record`` reads them from frames.csv), replayed so
-        that the prediction, the checks and the recovery continue exactly as in an unbroken run."""
+        """Continue after frames already tracked (``--resume``): their q (F, nq) and records
+        (``tracker.io.results.frame_record``), replayed: the run continues as an unbroken one."""
         for q, record in zip(qs, records, strict=True):
             flags = set(record.flags)
             if flags & {"no_evidence", "few_points", "solver_error"}:
@@ -133,6 +124,8 @@ class Tracker:
             # a fresh copy: a row of a 2-D array can sit off the 16-byte alignment that fresh
             # arrays have, and Eigen's unaligned code paths round differently (1e-12)
             self._advance(np.array(q, dtype=float, copy=True), kind, record.rms_px, record.cost_per_point)
+            if self.floor is not None:
+                self.floor.add_frame(record.flags, record.unexplained, record.disagreement)
 
     def predict(self, steps: int = 1) -> np.ndarray:
         """The predicted configuration ``steps`` frames after the last one (1: the next frame),
@@ -183,6 +176,9 @@ class Tracker:
             flags[:0] = problems
             if fit is not None and not {"few_points", "solver_error"} & set(problems):
                 q = fit.q
+        unexplained, limits = None, None
+        if fit is not None and self.floor is not None and not {"few_points", "solver_error"} & set(flags):
+            flags, limits, unexplained = self._against_floor(flags, q, per_camera, disagreement)
         t2 = time.perf_counter()
         if fit is None or {"few_points", "solver_error"} & set(flags):
             self._advance(q, "coast")
@@ -191,7 +187,19 @@ class Tracker:
         else:  # fine, or "unexplained" / "mismatch" only: reported, but the fit is the best there is
             self._advance(q, "good", fit.rms_px, fit.cost / max(fit.n_points, 1))
         kp = self.body.keypoints(q)
-        return FrameOutcome(frame, q, kp, fit, n_views, t2 - t1, t1 - t0, tuple(flags), retried, disagreement)
+        if self.floor is not None:
+            self.floor.add_frame(flags, unexplained, disagreement)
+        return FrameOutcome(frame, q, kp, fit, n_views, t2 - t1, t1 - t0, tuple(flags), retried, disagreement,
+                            unexplained, limits)  # fmt: skip
+
+    def _against_floor(self, flags: list[str], q: np.ndarray, per_camera: list, disagreement):
+        """``tracker.track.floor.judge`` of the frame: (flags, limits, unexplained fraction)."""
+        o, cached = self.options, self._unexplained
+        u = cached[1] if cached is not None and cached[0] == q.tobytes() else None
+        if u is None and o.unexplained_max > 0:
+            u = self.unexplained(q, per_camera)
+        trigger = o.limbs.trigger_for(max(cam.height for cam in self.rig.cameras)) if o.limbs else None
+        return (*judge(self.floor, flags, u, o.unexplained_max, disagreement, trigger), u)
 
     def check(self, fit: FitResult | None, evidence: list | None = None) -> list[str]:
         """Failure flags of a fit against the recent history (empty: the fit looks right).
@@ -229,7 +237,9 @@ class Tracker:
     def unexplained(self, q: np.ndarray, evidence: list) -> float:
         """Fraction of the silhouettes' boundary pixels farther than ``unexplained_px`` from
         every contour generator of the body at q (``tracker.track.checks.unexplained_fraction``)."""
-        return unexplained_fraction(self.body, self.rig, q, evidence, self.options.unexplained_px)
+        value = unexplained_fraction(self.body, self.rig, q, evidence, self.options.unexplained_px)
+        self._unexplained = (np.asarray(q).tobytes(), value)
+        return value
 
     def keypoints_far(self, q: np.ndarray, per_camera: list) -> bool:
         """``tracker.track.checks.keypoints_far`` with the loop's keypoint term and settings."""
