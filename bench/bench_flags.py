@@ -30,9 +30,11 @@ import cv2
 import numpy as np
 
 import tracker.pipeline.frame_loop as frame_loop
+from tracker.body import Body
 from tracker.io.results import FAILURE_FLAGS, read_results
 from tracker.io.trc import read_trc
 from tracker.pipeline.evaluation import evaluate_run
+from tracker.pipeline.options import RunOptions
 from tracker.pipeline.track_take import track_take
 from tracker.track.tracker import Tracker
 
@@ -90,13 +92,16 @@ def _blank_view(take: Path, copy: Path, at: int) -> Path:
     return copy
 
 
-def _run(take: Path, out: Path, frames: int | None, tracker_class=Tracker):
+def _run(take: Path, out: Path, frames: int | None, tracker_class=Tracker, body: Path | None = None):
+    """A default run; with ``body`` (the clean run's body.urdf) that body as it is (scaled and
+    calibrated already: the induced cases do not calibrate again)."""
     saved = frame_loop.Tracker
     frame_loop.Tracker = tracker_class
+    kw = {"body": Body.from_urdf(body), "options": RunOptions(calibrate="off", scale=False)} if body else {}
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            summary = track_take(take, out, init_trc=take / "truth.trc", frames=frames, force=True)
+            summary = track_take(take, out, init_trc=take / "truth.trc", frames=frames, force=True, **kw)
     finally:
         frame_loop.Tracker = saved
     res = read_results(out)
@@ -111,7 +116,9 @@ def _found(flags, at: int) -> bool:
 
 
 def bench_take(take: Path, work: Path, frames: int) -> dict:
-    summary, per_frame, _ = _run(take, work / f"clean_{take.name}", frames)
+    clean = work / f"clean_{take.name}"
+    summary, per_frame, _ = _run(take, clean, frames)
+    body = clean / "body.urdf"
     row = {"take": take.name, "frames": summary["frames"], "flagged": summary["flagged_frames"],
            "flag_counts": {k: v for k, v in summary["flag_counts"].items() if k in FAILURE_FLAGS},
            "mismatch": "model_mismatch" in summary, "mpjpe": float(np.nanmean(per_frame))}  # fmt: skip
@@ -120,12 +127,12 @@ def bench_take(take: Path, work: Path, frames: int) -> dict:
         if at + 3 > summary["frames"]:
             continue
         for name, joint, deg in LIMBS:
-            _, err, flags = _run(take, work / "case", at + 3, _perturbing(at, _turn(joint, deg)))
+            _, err, flags = _run(take, work / "case", at + 3, _perturbing(at, _turn(joint, deg)), body)
             cases["limb"].append((_found(flags, at), bool(np.nanmax(err[at : at + 3]) > LOST_MM)))
-        _, err, flags = _run(take, work / "case", at + 3, _perturbing(at, _swap_legs))
+        _, err, flags = _run(take, work / "case", at + 3, _perturbing(at, _swap_legs), body)
         cases["legs swapped"].append((_found(flags, at), bool(np.nanmax(err[at : at + 3]) > LOST_MM)))
         blank = _blank_view(take, work / "blank_take", at)
-        _, err, flags = _run(blank, work / "case", at + 5)
+        _, err, flags = _run(blank, work / "case", at + 5, body=body)
         cases["view blanked"].append((_found(flags, at), True))
         shutil.rmtree(blank)
     row["cases"] = cases
