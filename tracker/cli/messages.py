@@ -152,9 +152,20 @@ def shape_line(command: str, out: Path) -> str | None:
             f"{100 * rep['min_gain']:.0f}%): the start body fits, tracked with it")  # fmt: skip
 
 
-def mismatch_line(command: str, mismatch: dict) -> str:
+def mismatch_line(command: str, mismatch: dict, out: Path | None = None) -> str:
     """The one line for a take whose every frame sits above the absolute thresholds
-    (summary.json's ``model_mismatch``, ``tracker.track.floor.whole_take_mismatch``)."""
+    (summary.json's ``model_mismatch``, ``tracker.track.floor.whole_take_mismatch``); when the
+    run's body is calibrated already (``out``'s run.json), the advice says so."""
+    import json
+
+    advice = mismatch["advice"]
+    try:
+        rep = json.loads((Path(out) / "run.json").read_text()).get("calibration") if out else None
+    except (OSError, ValueError):
+        rep = None
+    if rep and (rep.get("adopted") or rep.get("forced")):
+        advice = ("the body was calibrated and still does not fit: look at the overlays (tracker overlay) "
+                  "for a lost limb or a second person in the silhouettes")  # fmt: skip
     parts = []
     if "median_disagreement" in mismatch:
         parts.append(f"silhouette disagreement {100 * mismatch['median_disagreement']:.1f}% "
@@ -163,7 +174,7 @@ def mismatch_line(command: str, mismatch: dict) -> str:
         parts.append(f"outline unexplained {100 * mismatch['median_unexplained']:.1f}% "
                      f"(under {100 * mismatch['unexplained_threshold']:.0f}%)")  # fmt: skip
     return (f"{command}: model mismatch over the whole take, median {', '.join(parts)}: frames are judged "
-            f"against the take's own floor; {mismatch['advice']}")  # fmt: skip
+            f"against the take's own floor; {advice}")  # fmt: skip
 
 
 def track_report(summary: dict, out: Path, take: Path) -> list[str]:
@@ -182,7 +193,7 @@ def track_report(summary: dict, out: Path, take: Path) -> list[str]:
         + (f": {failures})" if failures else ")")
         + (f"; notes (not failures), in frames: {notes}" if notes else "")
         + ('; every flag is explained in docs/formats.md, "Frame flags"' if counts else ""),
-        *([mismatch_line("track", summary["model_mismatch"])] if summary.get("model_mismatch") else []),
+        *([mismatch_line("track", summary["model_mismatch"], out)] if summary.get("model_mismatch") else []),
         f"track: results in {out} (q.csv, keypoints.trc, frames.csv, summary.json, run.json, body.urdf, "
         "calibration.toml)",
         result_next_lines(out, truth=take / "truth.trc"),  # last: cmd_track inserts before it
