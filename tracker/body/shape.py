@@ -258,7 +258,7 @@ class ShapeSpace:
             out.append(shifts)
         return out
 
-    def point_jacobian(self, body: Body, x: np.ndarray, q: np.ndarray, contours, rig) -> np.ndarray:
+    def point_jacobian(self, body: Body, x: np.ndarray, q: np.ndarray, contours, rig, rows=None) -> np.ndarray:
         """d points_world / d x of contour points, (M, 3, size) metres per unit factor.
 
         Args:
@@ -267,13 +267,15 @@ class ShapeSpace:
             q: (nq,) the configuration the contours were computed at.
             contours: ``tracker.contours.extremal_contours(body, q, rig, ...)``.
             rig: the cameras of the contours.
+            rows: indices of the contour points wanted (then M = len(rows)); None: all.
         """
         R, t, _ = body.kinematics(q, jacobians=False)
         P = body.cone_params
-        cone = contours.cone
+        sel = slice(None) if rows is None else np.asarray(rows, int)
+        cone = contours.cone[sel]
         Rm, tm = R[cone], t[cone]
-        centres = np.array([cam.center for cam in rig.cameras])[contours.camera]
-        X = np.einsum("mji,mj->mi", Rm, contours.points_world - tm)  # cone frame
+        centres = np.array([cam.center for cam in rig.cameras])[contours.camera[sel]]
+        X = np.einsum("mji,mj->mi", Rm, contours.points_world[sel] - tm)  # cone frame
         c = np.einsum("mji,mj->mi", Rm, centres - tm)
         a, b, k = P.a[cone], P.b[cone], P.k[cone]
         s = 1 + k * X[:, 2]

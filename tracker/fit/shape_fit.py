@@ -167,21 +167,26 @@ def _keypoint_shape_rows(solver: FrameSolver, space: ShapeSpace, x, q, labels) -
     return np.concatenate(rows) if rows else np.zeros((0, 2, space.size))
 
 
-def _blocks(solver: FrameSolver, space: ShapeSpace, x, state, labels):
-    """(H_ff, g_f, H_fs, H_ss, g_s) of one frame at its state."""
+def _blocks(solver: FrameSolver, space: ShapeSpace, x, state, labels, shape: bool = True):
+    """(H_ff, g_f, H_fs, H_ss, g_s) of one frame at its state (the shape blocks zero unless
+    ``shape``: the poses-alone stage does not need them)."""
     H, g = solver.normal_equations(state)
     con, used = state.contours, state.used
     P = space.size
     Hfs, Hss, gs = np.zeros((len(g), P)), np.zeros((P, P)), np.zeros(P)
+    if not shape:
+        return H, g, Hfs, Hss, gs
     sil = state.silhouette
     # contour-point terms: (model point indices, image direction of the residual, weights, r)
     point_terms = [(np.flatnonzero(used), state.grad, state.weights, state.r)] if used.any() else []
     if sil is not None and len(sil.r):
         point_terms.append((sil.model_index, sil.direction, sil.weights, sil.r))
-    Jw_all = space.point_jacobian(solver.body, x, state.q, con, solver.rig) if point_terms else None
+    # the shape Jacobian of the points the terms use only
+    need = np.unique(np.concatenate([t[0] for t in point_terms])) if point_terms else None
+    Jw = space.point_jacobian(solver.body, x, state.q, con, solver.rig, rows=need) if point_terms else None
     for idx, direction, w, r in point_terms:
         _, JI = solver.rig.project_indexed(con.camera[idx], con.points_world[idx])
-        rows_s = np.einsum("ui,uij,ujp->up", direction, JI, Jw_all[idx])
+        rows_s = np.einsum("ui,uij,ujp->up", direction, JI, Jw[np.searchsorted(need, idx)])
         rows6 = np.einsum("ui,uij->uj", direction, con.local_jacobian[idx])
         rows_p = np.einsum("uj,ujv->uv", rows6, con.cone_jacobians[con.cone[idx]])
         Hfs += rows_p.T @ (w[:, None] * rows_s)
@@ -260,7 +265,7 @@ def calibrate(
         costs, lam, iterations, P = [cost], o.damping, 0, space.size
         while iterations < max_iter:
             iterations += 1
-            blocks = [_blocks(solver, space, x, s, f.labels) for s, f in zip(states, frames, strict=True)]
+            blocks = [_blocks(solver, space, x, s, f.labels, fit_shape) for s, f in zip(states, frames, strict=True)]
             accepted = False
             for _ in range(6):
                 S, rhs, gs, solves = schur(x, blocks, lam, P)
