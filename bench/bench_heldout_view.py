@@ -116,6 +116,53 @@ def held_out_distances(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4
     }
 
 
+def held_out_iou(take: Path, rig: Rig, left_out: str, body: Body, qs: np.ndarray) -> list[float | None]:
+    """Per frame, the IoU of the tracker's silhouette in camera ``left_out`` (the cones drawn
+    at its pose) with that view's segmenter mask (MediaPipe, image mode, around the model's box
+    with its keypoints as the subject check); None where the segmenter finds no one there."""
+    from tracker.contours.silhouette import SilhouetteModel
+    from tracker.evidence.segmented import SegmenterEvidence
+    from tracker.evidence.segmenter import MediaPipeSegmenter
+    from tracker.track.segmenter_loop import predicted_keypoints
+    from tracker.track.tracker import Tracker
+
+    single = Rig((rig[left_out],))
+    seg = SegmenterEvidence(MediaPipeSegmenter())
+    trk = Tracker(body, single, qs[0])
+    out = []
+    with open_take(take, 1.0) as opened:
+        for f, q in enumerate(qs):
+            image = opened.frames.read(f)[left_out]
+            ev = seg.frame({left_out: image}, trk.predicted_boxes(q), predicted_keypoints(trk, single, q))[left_out]
+            if ev is None or ev.empty:
+                out.append(None)
+                continue
+            model = SilhouetteModel(body, single, [ev])
+            obs, drawn = model.observed[0] > 0, model.draw(q)[0] > 0
+            out.append(float(np.count_nonzero(obs & drawn) / max(np.count_nonzero(obs | drawn), 1)))
+    seg.close()
+    return out
+
+
+def worst_frames(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4, n: int = 6) -> list[tuple[int, float, str]]:
+    """The ``n`` frames of the largest median pixel distance in the left-out view: (frame,
+    median px, the keypoint farthest off)."""
+    names = [k for k in DETECTOR_NAMES if k in body.keypoint_names]
+    det = [DETECTOR_NAMES.index(k) for k in names]
+    bod = [body.keypoint_names.index(k) for k in names]
+    rows = []
+    for f, r4 in enumerate(ref4):
+        if r4 is None or f >= len(qs) or left_out not in r4[1]:
+            continue
+        u, conf = r4[1][left_out].keypoints[det], r4[1][left_out].confidence[det]
+        ok = (conf >= MIN_CONFIDENCE) & np.isfinite(u).all(1)
+        if not ok.any():
+            continue
+        d = np.linalg.norm(rig[left_out].project(body.landmarks(qs[f])[bod][ok]) - u[ok], axis=1)
+        rows.append((f, float(np.median(d)), str(np.array(names)[ok][int(np.argmax(d))])))
+    return sorted(rows, key=lambda r: -r[1])[:n]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--take", help="the extracted Demo_MultiPerson folder")
@@ -150,12 +197,16 @@ def main() -> None:
                 folder,
                 options=RunOptions(cameras=kept, subject_near=tuple(subject), landmarks=args.landmarks),
                 frames=args.frames,
+                force=True,
             )
         wall = time.perf_counter() - t
         body = Body.from_urdf(folder / "body.urdf")
         _, qs, _ = read_q_csv(folder / "q.csv")
         d = held_out_distances(rig, k, body, qs, ref4, ref3)
-        d.update(flagged=summary["flagged_frames"], wall_s=wall)
+        ious = [v for v in held_out_iou(take, rig, k, body, qs) if v is not None]
+        d.update(flagged=summary["flagged_frames"], wall_s=wall, worst=worst_frames(rig, k, body, qs, ref4),
+                 iou=float(np.median(ious)) if ious else float("nan"),
+                 iou_p10=float(np.percentile(ious, 10)) if ious else float("nan"))  # fmt: skip
         rows.append(d)
     print(
         f"machine: {platform.node()} {platform.processor() or platform.machine()}, python {platform.python_version()}"
@@ -166,16 +217,21 @@ def main() -> None:
     print()
     print(
         "| left out | frames | tracker px (median / p90) | triangulation px (median / p90) | triangulation missed "
-        "| tracker mm to 4-view | triangulation mm to 4-view | on him: tracker / triangulation | flagged | tracker s |"
+        "| tracker mm to 4-view | triangulation mm to 4-view | on him: tracker / triangulation | flagged | tracker s "
+        "| silhouette IoU in the left-out view (median / p10) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for d in rows:
         print(
             f"| {d['left_out']} | {d['frames']} | {d['model_px']:.1f} / {d['model_px_p90']:.0f} | "
             f"{d['triangulated_px']:.1f} / {d['triangulated_px_p90']:.0f} | {d['triangulation_missed_frames']} | "
             f"{d['model_mm_to_4view']:.0f} | {d['triangulated_mm_to_4view']:.0f} | "
-            f"{100 * d['model_on_him']:.0f}% / {100 * d['triangulation_on_him']:.0f}% | {d['flagged']} | {d['wall_s']:.0f} |"
+            f"{100 * d['model_on_him']:.0f}% / {100 * d['triangulation_on_him']:.0f}% | {d['flagged']} | {d['wall_s']:.0f} | "
+            f"{d['iou']:.2f} / {d['iou_p10']:.2f} |"
         )
+    print("\nthe worst frames of each row (frame: median px, the keypoint farthest off):")
+    for d in rows:
+        print(f"  without {d['left_out']}: " + ", ".join(f"{f}: {v:.0f} ({k})" for f, v, k in d["worst"]))
     names = list(rows[0]["per_keypoint_px"]) if rows else []
     print("\nper keypoint, median over the left-out cameras' rows (tracker / triangulation, px):")
     for n in names:
