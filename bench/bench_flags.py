@@ -164,13 +164,13 @@ def main() -> None:
                     synthesise_mesh_take(mesh, take, size=(640, 480), frames=args.frames, progress=False)
                 takes.append(take)
             for clip in args.clips:
-                from bench_tracking import clip_path
+                from bench_tracking import clip_motion
 
                 from tracker.synth.clip import synthesise_take
 
                 take = work / f"take_clip_{clip}"
                 if not (take / "take.json").is_file():
-                    synthesise_take(clip_path(clip), take, cameras=6, size=(640, 480), frames=args.frames)
+                    synthesise_take(clip_motion(clip), take, cameras=6, size=(640, 480), frames=args.frames)
                 takes.append(take)
         rows = []
         for take in takes:

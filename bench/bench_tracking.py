@@ -8,7 +8,8 @@ residual, finite-difference Jacobian, same bounds) fits a few frames from the sa
 our solver. An HD row tracks 4 cameras of 1920x1080. Everything is measured in the same run.
 
 The clips are the shared ones (../shared/data/motions: walk run kick punch dance_a) when that
-folder is there, else the shipped ones (tracker/data: walk kick). The scipy comparison runs once
+folder is there, else the shipped ones (tracker/data: walk kick), and ``walk_spun``: the walk
+turned one turn per second about a horizontal axis (the fast-rotation motion). The scipy comparison runs once
 per BLAS thread setting (``--blas-threads``, default 1 and the library's default), both solvers
 under the same limit (threadpoolctl, of the dev extra): scipy's ratio moves several-fold with it.
 
@@ -72,6 +73,21 @@ def thread_limit(threads: str):
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(limits=int(threads))
+
+
+#: the fast-rotation test motion: a clip spun one turn per second about a horizontal axis
+#: (``tracker.synth.spin.spun_trc``), named ``<clip>_spun``
+SPUN_SUFFIX = "_spun"
+
+
+def clip_motion(name: str):
+    """What ``synthesise_take`` takes for a clip name: the clip's TRC path, or for
+    ``<clip>_spun`` the clip spun one turn per second about the world y axis."""
+    if name.endswith(SPUN_SUFFIX):
+        from tracker.synth.spin import spun_trc
+
+        return spun_trc(read_trc(clip_path(name[: -len(SPUN_SUFFIX)])), 1.0)
+    return clip_path(name)
 
 
 def clip_path(name: str) -> Path:
@@ -296,8 +312,9 @@ def scipy_baseline(take: Path, frames: list[int]) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--clips", nargs="+", default=default_clips(),
-                        help="clip names (default: the shared clips if present, else the shipped ones)")  # fmt: skip
+    parser.add_argument("--clips", nargs="+", default=[*default_clips(), "walk" + SPUN_SUFFIX],
+                        help="clip names (default: the shared clips if present, else the shipped ones, and "
+                             "walk_spun: the walk turned one turn per second about a horizontal axis)")  # fmt: skip
     parser.add_argument("--frames", type=int, default=None, help="frames per clip (default: all)")
     parser.add_argument("--size", default="640x480")
     parser.add_argument("--cameras", type=int, default=6, help="cameras of the synthetic ring")
@@ -349,7 +366,7 @@ def main() -> None:
     for clip in args.clips:
         take = root / clip / "take"
         synthesise_take(
-            clip_path(clip),
+            clip_motion(clip),
             take,
             cameras=args.cameras,
             size=(w, h),
@@ -453,7 +470,7 @@ def scipy_table(args, root: Path, size: tuple[int, int]) -> None:
     for clip in args.clips:
         take = root / clip / "take"
         if not (take / "take.json").is_file():
-            synthesise_take(clip_path(clip), take, cameras=args.cameras, size=size, frames=args.frames,
+            synthesise_take(clip_motion(clip), take, cameras=args.cameras, size=size, frames=args.frames,
                             noise=args.noise, seed=1)  # fmt: skip
         for threads in args.blas_threads:
             with thread_limit(threads):
@@ -475,7 +492,7 @@ def stage_table(args, root: Path, size: tuple[int, int]) -> None:
              "process": ("process",), "all": ("one-frame", "serial", True, "process")}[args.look_ahead]  # fmt: skip
     for clip in args.clips:
         take = root / clip / "take"
-        synthesise_take(clip_path(clip), take, cameras=args.cameras, size=size, frames=args.frames,
+        synthesise_take(clip_motion(clip), take, cameras=args.cameras, size=size, frames=args.frames,
                         noise=args.noise, seed=1)  # fmt: skip
         variants = [(b, a, d) for b in args.stages for a in modes for d in args.distances]
         for backend in args.stages:
