@@ -267,7 +267,8 @@ def run_batch(
         pending: dict = {}
         plans: dict = {}  # chunked takes: their ChunkPlan
         waiting: deque = deque()  # (job, chunk index or None), not sent yet
-        queue = distributed.as_completed()
+        # this client's loop: the default client's may be another's (a test's, a notebook's)
+        queue = distributed.as_completed(loop=client.loop)
 
         def submit(job: TakeJob, index: int | None = None) -> None:
             attempts[job.name, index] = attempts.get((job.name, index), 0) + 1
