@@ -163,6 +163,35 @@ def worst_frames(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4, n: i
     return sorted(rows, key=lambda r: -r[1])[:n]
 
 
+def worst_sheet(take: Path, rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4, worst, path: Path) -> None:
+    """A PNG of the worst frames in the left-out view: the model's contours, its detector
+    keypoints (red) and the view's detection of the subject (green), side by side."""
+    import cv2
+
+    from viz.overlay import label_image, overlay_images
+
+    names = [k for k in DETECTOR_NAMES if k in body.keypoint_names]
+    det = [DETECTOR_NAMES.index(k) for k in names]
+    bod = [body.keypoint_names.index(k) for k in names]
+    tiles = []
+    with open_take(take, 1.0) as opened:
+        for f, px, far in worst:
+            image = opened.frames.read(f)[left_out]
+            tile = overlay_images(body, qs[f], rig, {left_out: image})[left_out]
+            r = max(3, tile.shape[0] // 200)
+            for u in rig[left_out].project(body.landmarks(qs[f])[bod]):
+                if np.isfinite(u).all():
+                    cv2.circle(tile, (int(u[0]), int(u[1])), r, (0, 0, 255), -1)
+            u, conf = ref4[f][1][left_out].keypoints[det], ref4[f][1][left_out].confidence[det]
+            for v in u[(conf >= MIN_CONFIDENCE) & np.isfinite(u).all(1)]:
+                cv2.circle(tile, (int(v[0]), int(v[1])), r, (0, 200, 0), -1)
+            h = 640
+            tile = cv2.resize(tile, (int(tile.shape[1] * h / tile.shape[0]), h), interpolation=cv2.INTER_AREA)
+            tiles.append(label_image(tile, f"{left_out} frame {f}: {px:.0f} px, worst {far}"))
+    if tiles:
+        cv2.imwrite(str(path), np.concatenate(tiles, axis=1))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--take", help="the extracted Demo_MultiPerson folder")
@@ -207,6 +236,7 @@ def main() -> None:
         d.update(flagged=summary["flagged_frames"], wall_s=wall, worst=worst_frames(rig, k, body, qs, ref4),
                  iou=float(np.median(ious)) if ious else float("nan"),
                  iou_p10=float(np.percentile(ious, 10)) if ious else float("nan"))  # fmt: skip
+        worst_sheet(take, rig, k, body, qs, ref4, d["worst"][:4], out / f"worst_without_{k}.png")
         rows.append(d)
     print(
         f"machine: {platform.node()} {platform.processor() or platform.machine()}, python {platform.python_version()}"

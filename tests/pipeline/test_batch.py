@@ -195,7 +195,11 @@ def test_long_takes_go_to_different_workers_whatever_their_order(tmp_path, monke
 
     monkeypatch.setattr(batch, "run_take_task", fake_task)
     with (
-        LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster,
+        # no memory limit: in-process workers measure the test process's memory, which an
+        # earlier test's peak may hold above Dask's pause threshold (the tasks then never run)
+        LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None, memory_limit=0
+        ) as cluster,
         Client(cluster) as client,
     ):
         report = batch.run_batch(tmp_path / "root", tmp_path / "out", client=client, progress=False)
