@@ -9,8 +9,10 @@ clips), tracked with the default options from the truth's first frame:
   one limb turned by 45 degrees at the shoulder or hip (``LIMBS``) or the legs swapped; or one
   view (the first camera) is blanked for 5 frames from f. A case is *found* when one of frames
   f .. f + 2 has a failure flag or a ``refound`` note (the lost-limb search re-placed a limb);
-  a case is a *loss* when its MPJPE exceeds 30 mm in one of those frames (a wrong start the fit
-  undoes by itself is no loss). The table gives found / cases and found / losses per kind.
+  a case is a *loss* when its MPJPE exceeds the clean run's by more than 20 mm in one of those
+  frames (a wrong start the fit undoes by itself is no loss; on a body not ours the clean run
+  itself can be above 30 mm, so the loss is what the perturbation added). The table gives
+  found / cases and found / losses per kind; the losses not found are listed after it.
 
     python bench/bench_flags.py [--meshes walk_female_shirt ...] [--clips walk punch ...]
                                 [--keep DIR] [--frames 40]
@@ -42,7 +44,7 @@ from tracker.track.tracker import Tracker
 LIMBS = (("right arm", "shoulder_r_flexion", 45.0), ("left arm", "shoulder_l_abduction", 45.0),
          ("right leg", "hip_r_flexion", 45.0), ("left leg", "hip_l_abduction", -45.0))  # fmt: skip
 AT_FRAMES = (10, 20, 30)
-LOST_MM = 30.0
+LOST_MM = 20.0  # the MPJPE a loss adds to the clean run's, mm
 
 
 def _perturbing(at: int, change):
@@ -115,6 +117,14 @@ def _found(flags, at: int) -> bool:
     return any(f & set(FAILURE_FLAGS) or any(x.startswith("refound:") for x in f) for f in window)
 
 
+def _case(label: str, flags, err, clean, at: int) -> tuple:
+    """(found, loss, label, the MPJPE added to the clean run's (max over f .. f + 2, mm), the
+    window's flags)."""
+    added = float(np.nanmax(np.asarray(err[at : at + 3]) - np.asarray(clean[at : at + 3])))
+    seen = "|".join(sorted(set().union(*flags[at : at + 3]))) if flags[at : at + 3] else ""
+    return _found(flags, at), added > LOST_MM, label, added, seen
+
+
 def bench_take(take: Path, work: Path, frames: int) -> dict:
     clean = work / f"clean_{take.name}"
     summary, per_frame, _ = _run(take, clean, frames)
@@ -128,12 +138,12 @@ def bench_take(take: Path, work: Path, frames: int) -> dict:
             continue
         for name, joint, deg in LIMBS:
             _, err, flags = _run(take, work / "case", at + 3, _perturbing(at, _turn(joint, deg)), body)
-            cases["limb"].append((_found(flags, at), bool(np.nanmax(err[at : at + 3]) > LOST_MM)))
+            cases["limb"].append(_case(f"{name} at {at}", flags, err, per_frame, at))
         _, err, flags = _run(take, work / "case", at + 3, _perturbing(at, _swap_legs), body)
-        cases["legs swapped"].append((_found(flags, at), bool(np.nanmax(err[at : at + 3]) > LOST_MM)))
+        cases["legs swapped"].append(_case(f"legs swapped at {at}", flags, err, per_frame, at))
         blank = _blank_view(take, work / "blank_take", at)
         _, err, flags = _run(blank, work / "case", at + 5, body=body)
-        cases["view blanked"].append((_found(flags, at), True))
+        cases["view blanked"].append((_found(flags, at), True, f"view blanked at {at}", 0.0, ""))
         shutil.rmtree(blank)
     row["cases"] = cases
     return row
@@ -184,12 +194,19 @@ def main() -> None:
         cells = []
         for kind in ("limb", "legs swapped", "view blanked"):
             c = r["cases"][kind]
-            found, lost = sum(f for f, _ in c), [f for f, loss in c if loss]
+            found, lost = sum(x[0] for x in c), [x[0] for x in c if x[1]]
             cells.append(f"{found} / {len(c)} ({sum(lost)} / {len(lost)})" if kind != "view blanked" else f"{found} / {len(c)}")
         counts = ", ".join(f"{k} {v}" for k, v in r["flag_counts"].items()) or "-"
         print(f"| {r['take']} | {r['mpjpe']:.1f} mm | {r['flagged']} / {r['frames']} ({100 * r['flagged'] / max(r['frames'], 1):.0f}%) "
               f"| {counts} | {'yes' if r['mismatch'] else 'no'} | " + " | ".join(cells) + " |")  # fmt: skip
-    print(f"\nfound: a failure flag or a refound note within 2 frames of the induced loss; loss: MPJPE > {LOST_MM:.0f} mm there.")
+    print(f"\nfound: a failure flag or a refound note within 2 frames of the induced loss; loss: the MPJPE "
+          f"{LOST_MM:.0f} mm above the clean run's there.")
+    print("\nlosses not found (take, case, MPJPE added mm, the window's flags):")
+    for r in rows:
+        for kind in ("limb", "legs swapped"):
+            for found, loss, label, added, seen in r["cases"][kind]:
+                if loss and not found:
+                    print(f"  {r['take']}: {label}, +{added:.0f} mm, flags: {seen or '-'}")
 
 
 if __name__ == "__main__":
