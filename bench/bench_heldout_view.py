@@ -44,7 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_real_video import cached_detections, demo_take, reference  # noqa: E402
 
 from tracker.body import Body  # noqa: E402
-from tracker.body.keypoint_names import DETECTOR_NAMES  # noqa: E402
+from tracker.body.keypoint_names import DETECTOR_NAMES, SWAP  # noqa: E402
 from tracker.camera.rig import Rig  # noqa: E402
 from tracker.io.qcsv import read_q_csv  # noqa: E402
 from tracker.io.take import open_take  # noqa: E402
@@ -52,6 +52,20 @@ from tracker.pipeline.options import RunOptions  # noqa: E402
 from tracker.pipeline.track_take import track_take  # noqa: E402
 
 MIN_CONFIDENCE = 0.5
+
+
+def swap_tolerant_px(cam, X: np.ndarray, u: np.ndarray, conf: np.ndarray, det: list[int]) -> tuple[np.ndarray, bool]:
+    """Pixel distances of 3-D keypoints ``X`` (in ``det``'s order) to a detection, with the
+    detection's left and right as they are or swapped, whichever gives the lower median (a
+    detector may swap the sides of a whole body in one view); (distances, swapped)."""
+    results = []
+    for order, swapped in ((np.arange(len(SWAP)), False), (SWAP, True)):
+        uu, cc = u[order][det], conf[order][det]
+        ok = (cc >= MIN_CONFIDENCE) & np.isfinite(uu).all(1) & np.isfinite(X).all(1)
+        d = np.linalg.norm(cam.project(X[ok]) - uu[ok], axis=1) if ok.any() else np.zeros(0)
+        results.append((float(np.median(d)) if len(d) else np.inf, d, swapped))
+    _, d, swapped = min(results, key=lambda r: r[0])  # a tie: the sides as they are
+    return d, swapped
 
 
 def held_out_distances(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4, ref3) -> dict:
@@ -65,6 +79,7 @@ def held_out_distances(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4
     hips = [DETECTOR_NAMES.index("RHip"), DETECTOR_NAMES.index("LHip")]
     per_kp = {n: ([], []) for n in names}
     frames = missed = 0
+    model_tol, tri_tol, model_swapped, tri_swapped = [], [], 0, 0
     for f, r4 in enumerate(ref4):
         if r4 is None or f >= len(qs) or left_out not in r4[1]:
             continue
@@ -75,6 +90,10 @@ def held_out_distances(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4
         X_ref = r4[0].points[det]
         d = np.linalg.norm(cam.project(X_model[ok]) - u[ok], axis=1)
         model_px += list(d)
+        full_u, full_c = r4[1][left_out].keypoints, r4[1][left_out].confidence
+        dt, sw = swap_tolerant_px(cam, X_model, full_u, full_c, det)
+        model_tol += list(dt)
+        model_swapped += int(sw)
         for n, v in zip(np.array(names)[ok], d, strict=True):
             per_kp[n][0].append(v)
         good3 = np.isfinite(X_ref).all(1)
@@ -92,6 +111,9 @@ def held_out_distances(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4
         both = ok & np.isfinite(X_tri).all(1)
         d = np.linalg.norm(cam.project(X_tri[both]) - u[both], axis=1)
         tri_px += list(d)
+        dt, sw = swap_tolerant_px(cam, X_tri, full_u, full_c, det)
+        tri_tol += list(dt)
+        tri_swapped += int(sw)
         for n, v in zip(np.array(names)[both], d, strict=True):
             per_kp[n][1].append(v)
         g = good3 & np.isfinite(X_tri).all(1)
@@ -113,6 +135,12 @@ def held_out_distances(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4
         "model_mm_to_4view": 1e3 * med(model_3d),
         "triangulated_mm_to_4view": 1e3 * med(tri_3d),
         "per_keypoint_px": {n: (med(a), med(b)) for n, (a, b) in per_kp.items()},
+        "model_px_tolerant": med(model_tol),
+        "model_px_tolerant_p90": float(np.percentile(model_tol, 90)) if model_tol else float("nan"),
+        "triangulated_px_tolerant": med(tri_tol),
+        "triangulated_px_tolerant_p90": float(np.percentile(tri_tol, 90)) if tri_tol else float("nan"),
+        "model_detector_swapped_frames": model_swapped,
+        "triangulated_detector_swapped_frames": tri_swapped,
     }
 
 
@@ -202,6 +230,7 @@ def main() -> None:
         "--landmarks", action="store_true", help="RunOptions(landmarks=True): place the detector's landmarks"
     )
     ap.add_argument("--left-out", default=None, help="cameras to leave out in turn (default: each)")
+    ap.add_argument("--reuse", action="store_true", help="use the result folders already in --out (no tracking)")
     args = ap.parse_args()
     take = demo_take(args)
     with open_take(take) as opened:
@@ -219,16 +248,19 @@ def main() -> None:
         ref3 = reference(sub, [{n: per[n] for n in kept} for per in found], near=subject)
         folder = out / (f"without_{k}" + ("_landmarks" if args.landmarks else ""))
         t = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            summary = track_take(
-                take,
-                folder,
-                options=RunOptions(cameras=kept, subject_near=tuple(subject), landmarks=args.landmarks),
-                frames=args.frames,
-                force=True,
-            )
-        wall = time.perf_counter() - t
+        if args.reuse and (folder / "summary.json").is_file():
+            summary, wall = json.loads((folder / "summary.json").read_text()), float("nan")
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                summary = track_take(
+                    take,
+                    folder,
+                    options=RunOptions(cameras=kept, subject_near=tuple(subject), landmarks=args.landmarks),
+                    frames=args.frames,
+                    force=True,
+                )
+            wall = time.perf_counter() - t
         body = Body.from_urdf(folder / "body.urdf")
         _, qs, _ = read_q_csv(folder / "q.csv")
         d = held_out_distances(rig, k, body, qs, ref4, ref3)
@@ -259,6 +291,14 @@ def main() -> None:
             f"{100 * d['model_on_him']:.0f}% / {100 * d['triangulation_on_him']:.0f}% | {d['flagged']} | {d['wall_s']:.0f} | "
             f"{d['iou']:.2f} / {d['iou_p10']:.2f} |"
         )
+    print("\nwith the left-out view's detection taken with its sides as they are or swapped, whichever fits "
+          "(frames where the swap fitted better: the detector or the method swapped left and right):")
+    print("| left out | tracker px (median / p90) | its frames swapped | triangulation px (median / p90) | its frames swapped |")
+    print("|---|---|---|---|---|")
+    for d in rows:
+        print(f"| {d['left_out']} | {d['model_px_tolerant']:.1f} / {d['model_px_tolerant_p90']:.0f} | "
+              f"{d['model_detector_swapped_frames']} | {d['triangulated_px_tolerant']:.1f} / "
+              f"{d['triangulated_px_tolerant_p90']:.0f} | {d['triangulated_detector_swapped_frames']} |")
     print("\nthe worst frames of each row (frame: median px, the keypoint farthest off):")
     for d in rows:
         print(f"  without {d['left_out']}: " + ", ".join(f"{f}: {v:.0f} ({k})" for f, v, k in d["worst"]))

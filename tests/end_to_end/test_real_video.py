@@ -302,3 +302,23 @@ def test_cli_cameras_and_subject_near_are_checked_before_any_work(small_take, tm
         assert info.value.code == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+@needs_video
+@pytest.mark.parametrize("start", ["init", "auto"])
+def test_a_segmenter_run_closes_every_model_it_made(video_like_take, tmp_path, monkeypatch, start):
+    """Each MediaPipe graph holds ~100 MB and its threads: a run closes all it made (the
+    automatic start's, the calibration's, the loop's), or a batch worker's memory grows by
+    ~0.6 GB a take (measured before the models were closed)."""
+    made = []
+    original = segmenter.MediaPipeSegmenter.__init__
+
+    def recording(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        made.append(self)
+
+    monkeypatch.setattr(segmenter.MediaPipeSegmenter, "__init__", recording)
+    init = video_like_take.parent / "init.trc" if start == "init" else None
+    track_take(video_like_take, tmp_path / "out", init_trc=init, frames=2,
+               options=RunOptions(workers=2, silhouettes="segmenter"))  # fmt: skip
+    assert made and all(m._pose is None for m in made), [m._pose is None for m in made]

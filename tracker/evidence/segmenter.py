@@ -91,6 +91,9 @@ class Segmenter(ABC):
     def reset(self) -> None:  # noqa: B027 - a stateless model has nothing to forget
         """Forget the previous calls (a model whose detections depend on them)."""
 
+    def close(self) -> None:  # noqa: B027 - a model without resources has nothing to free
+        """Free the model's resources (its graph and threads); it cannot detect after."""
+
     def detect_people(self, image: np.ndarray, max_people: int = 3) -> list[PersonDetection]:
         """Up to ``max_people`` people of the whole image (for a first frame, where nobody is
         tracked yet).
@@ -243,6 +246,14 @@ class MediaPipeSegmenter(Segmenter):
             side = self.max_side if self.video else 64
             self._pose.process(np.zeros((side, side, 3), np.uint8))
         self._lock = threading.Lock()  # a MediaPipe graph runs one image at a time
+
+    def close(self) -> None:
+        """Close MediaPipe's graph (its threads and ~100 MB; left open, every run's models
+        stayed in memory until the process ended)."""
+        with self._lock:
+            if self._pose is not None:
+                self._pose.close()
+                self._pose = None
 
     def reset(self) -> None:
         """Forget the previous calls (video mode: the next call runs the person detector).

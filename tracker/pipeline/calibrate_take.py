@@ -78,11 +78,14 @@ class _Source:
                 take_dir, options.image_scale, cameras=options.cameras, camera_map=options.camera_map
             )
         self.frames, self.rig, self.source = self.opened.frames, self.opened.rig, source
+        self._own = None
         if source == "segmenter":
             from tracker.evidence.segmented import SegmenterEvidence
             from tracker.track.segmenter_loop import segmenter_models
 
-            models, trackers = segmenters or segmenter_models(options, self.rig.names)
+            if segmenters is None:  # made here: closed here
+                segmenters = self._own = segmenter_models(options, self.rig.names)
+            models, trackers = segmenters
             self.builder = SegmenterEvidence(
                 models, options.evidence, workers=options.workers, trackers=trackers
             )
@@ -112,7 +115,10 @@ class _Source:
         return self.evidence(i, tracker.predicted_boxes(q), predicted_keypoints(tracker, self.rig, q))
 
     def close(self) -> None:
+        from tracker.track.segmenter_loop import close_segmenter_models
+
         self.builder.close()
+        close_segmenter_models(self._own)
         self.opened.close()
 
 

@@ -32,7 +32,7 @@ from tracker.io.take import OpenTake
 from tracker.pipeline.options import RunOptions
 from tracker.track.record import FrameOutcome, summarise
 from tracker.track.segmenter_loop import predicted_keypoints as _predicted_keypoints
-from tracker.track.segmenter_loop import segmenter_models, tracker_options_for
+from tracker.track.segmenter_loop import close_segmenter_models, segmenter_models, tracker_options_for
 from tracker.track.tracker import Tracker
 
 
@@ -75,11 +75,14 @@ def run_frames(run: TrackRun) -> dict:
     options, n_total, done, progress = run.options, run.n_total, run.done, run.progress
     take_dir, rate, source, image_scale = run.opened.take.path, run.rate_hz, run.source, run.opened.scale
     segmenters = run.segmenters
+    own = None  # segmenter models made here (not the run's): closed here
     tracker = Tracker(body, rig, q0, tracker_options_for(options.tracker, source))
     if source == "segmenter":
         from tracker.evidence.segmented import SegmenterEvidence
 
-        models, trackers = segmenters or segmenter_models(options, rig.names)
+        if segmenters is None:
+            segmenters = own = segmenter_models(options, rig.names)
+        models, trackers = segmenters
         builder = SegmenterEvidence(models, options.evidence, workers=options.workers, trackers=trackers)
     else:
         builder = EvidenceBuilder.from_take(
@@ -229,6 +232,7 @@ def run_frames(run: TrackRun) -> dict:
         reader.close()
         writer.close()
         builder.close()
+        close_segmenter_models(own)
         if detections is not None:
             detections.close()
     return summary

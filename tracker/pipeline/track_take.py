@@ -32,7 +32,7 @@ from tracker.io.take import open_take
 from tracker.pipeline.frame_loop import TrackRun, run_frames
 from tracker.pipeline.options import RunOptions, options_dict, silhouette_source
 from tracker.pipeline.run_record import record_resume
-from tracker.track.segmenter_loop import segmenter_models
+from tracker.track.segmenter_loop import close_segmenter_models, segmenter_models
 from tracker.track.tracker import FrameOutcome
 
 
@@ -197,6 +197,7 @@ def track_take(
         )
         return run_frames(run)
     finally:
+        close_segmenter_models(segmenters)
         opened.close()
         held.close()
 
@@ -217,25 +218,29 @@ def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions
     step = max(1, min(5, n_frames // max(count, 1)))  # 5: varied postures, read by decoding
     indices = list(range(0, min(n_frames, step * count), step))[:count]
     near = None if options.subject_near is None else np.array(options.subject_near)
-    models = models or segmenter_models(options, rig.names)
+    own = None if models else segmenter_models(options, rig.names)  # made here: closed here
+    models = models or own
     from tracker.evidence.segmenter import ModelPool
 
-    with (
-        # the detector: full resolution
-        open_take(take_dir, cameras=options.cameras, camera_map=options.camera_map) as full,
-        ThreadPoolExecutor(options.workers) as pool,
-    ):
-        start = auto_start(
-            body or Body.from_urdf(),
-            rig,
-            _read_ahead(full.frames, indices),
-            ModelPool(models[0]),
-            scale=options.scale,
-            near=near,
-            landmarks=options.landmarks,
-            trackers=models[1],
-            pool=pool if options.workers > 1 else None,
-        )
+    try:
+        with (
+            # the detector: full resolution
+            open_take(take_dir, cameras=options.cameras, camera_map=options.camera_map) as full,
+            ThreadPoolExecutor(options.workers) as pool,
+        ):
+            start = auto_start(
+                body or Body.from_urdf(),
+                rig,
+                _read_ahead(full.frames, indices),
+                ModelPool(models[0]),
+                scale=options.scale,
+                near=near,
+                landmarks=options.landmarks,
+                trackers=models[1],
+                pool=pool if options.workers > 1 else None,
+            )
+    finally:
+        close_segmenter_models(own)
     poses = (np.array(start.frames), start.qs) if start.qs is not None and len(start.qs) > 1 else None
     return start.body, start.q, poses
 

@@ -62,3 +62,12 @@ def segmenter_models(options, cameras) -> tuple[list, dict | None]:
     models = [MediaPipeSegmenter() for _ in range(max(1, options.workers))]
     trackers = {n: MediaPipeSegmenter(video=True) for n in cameras} if options.segmenter_video else None
     return models, trackers
+
+
+def close_segmenter_models(segmenters) -> None:
+    """Close ``segmenter_models``' models (their owner does, once the run is over)."""
+    if segmenters is None:
+        return
+    models, trackers = segmenters
+    for model in [*models, *(trackers or {}).values()]:
+        model.close()
