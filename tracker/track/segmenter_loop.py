@@ -69,5 +69,5 @@ def close_segmenter_models(segmenters) -> None:
     if segmenters is None:
         return
     models, trackers = segmenters
-    for model in [*models, *(trackers or {}).values()]:
+    for model in [*(models or ()), *(trackers or {}).values()]:
         model.close()
