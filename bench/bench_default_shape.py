@@ -53,7 +53,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--keep", default=None)
     args = ap.parse_args()
-    print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    print(
+        f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    )
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.keep or tmp)
@@ -63,19 +65,26 @@ def main() -> None:
                 warnings.simplefilter("ignore")
                 cap = work / f"capsules_{seed}"
                 if not (cap / "take.json").is_file():
-                    make_take(cap, "walk", args.frames, 5, seed, renderer="capsules", rig="irregular", masks=False)
+                    make_take(
+                        cap, "walk", args.frames, 5, seed, renderer="capsules", rig="irregular", masks=False
+                    )
                 heavy = work / f"heavier_{seed}"
                 if not (heavy / "take.json").is_file():
                     heavier_take(heavy, args.frames, seed)
             for name, take in ((f"capsules {seed}, 5 irregular, distortion, no masks", cap),
                                (f"heavier x1.25 {seed}, 4 cameras", heavy)):  # fmt: skip
                 row = {"take": name}
-                for mode, options in (("no calibration", RunOptions(calibrate="off")), ("default", RunOptions())):
+                for mode, options in (
+                    ("no calibration", RunOptions(calibrate="off")),
+                    ("default", RunOptions()),
+                ):
                     out = work / f"out_{take.name}_{mode.replace(' ', '_')}"
                     t0 = time.perf_counter()
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")
-                        summary = track_take(take, out, init_trc=take / "truth.trc", options=options, force=True)
+                        summary = track_take(
+                            take, out, init_trc=take / "truth.trc", options=options, force=True
+                        )
                     row[mode] = mpjpe(out, read_trc(take / "truth.trc"))
                     row[f"{mode} flagged"] = f"{summary['flagged_frames']} / {summary['frames']}"
                     row[f"{mode} s"] = time.perf_counter() - t0
@@ -86,12 +95,16 @@ def main() -> None:
                 rows.append(row)
                 print(row, flush=True)
     print()
-    print("| take | MPJPE no calibration | MPJPE default | flagged (default) | shape gain | used | calibration s | run s (default) |")
+    print(
+        "| take | MPJPE no calibration | MPJPE default | flagged (default) | shape gain | used | calibration s | run s (default) |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['take']} | {r['no calibration']:.1f} mm | {r['default']:.1f} mm | {r['default flagged']} | "
               f"{100 * (r['gain'] or 0):.0f}% | {'yes' if r['adopted'] else 'no'} | {r['cal_s']} | {r['default s']:.0f} |")  # fmt: skip
-    print("\nMPJPE: mean over frames and keypoints, mm; tracked from the truth's first frame (the init TRC scales the lengths).")
+    print(
+        "\nMPJPE: mean over frames and keypoints, mm; tracked from the truth's first frame (the init TRC scales the lengths)."
+    )
 
 
 if __name__ == "__main__":

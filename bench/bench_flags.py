@@ -157,7 +157,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--keep", default=None, help="folder for the takes and runs")
     args = ap.parse_args()
-    print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    print(
+        f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    )
     print(f"settings: 6 cameras 640x480 ring, --init from the truth, default options, frames {args.frames}; "
           f"induced at frames {AT_FRAMES}")  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
@@ -188,19 +190,27 @@ def main() -> None:
             rows.append(row)
             print(row["take"], row["flagged"], "/", row["frames"], row["flag_counts"], flush=True)
     print()
-    print("| take | MPJPE | flagged (clean run) | its flags | whole-take mismatch | limb turned 45°: found / cases (losses found / losses) | legs swapped | view blanked 5 frames |")
+    print(
+        "| take | MPJPE | flagged (clean run) | its flags | whole-take mismatch | limb turned 45°: found / cases (losses found / losses) | legs swapped | view blanked 5 frames |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         cells = []
         for kind in ("limb", "legs swapped", "view blanked"):
             c = r["cases"][kind]
             found, lost = sum(x[0] for x in c), [x[0] for x in c if x[1]]
-            cells.append(f"{found} / {len(c)} ({sum(lost)} / {len(lost)})" if kind != "view blanked" else f"{found} / {len(c)}")
+            cells.append(
+                f"{found} / {len(c)} ({sum(lost)} / {len(lost)})"
+                if kind != "view blanked"
+                else f"{found} / {len(c)}"
+            )
         counts = ", ".join(f"{k} {v}" for k, v in r["flag_counts"].items()) or "-"
         print(f"| {r['take']} | {r['mpjpe']:.1f} mm | {r['flagged']} / {r['frames']} ({100 * r['flagged'] / max(r['frames'], 1):.0f}%) "
               f"| {counts} | {'yes' if r['mismatch'] else 'no'} | " + " | ".join(cells) + " |")  # fmt: skip
-    print(f"\nfound: a failure flag or a refound note within 2 frames of the induced loss; loss: the MPJPE "
-          f"{LOST_MM:.0f} mm above the clean run's there.")
+    print(
+        f"\nfound: a failure flag or a refound note within 2 frames of the induced loss; loss: the MPJPE "
+        f"{LOST_MM:.0f} mm above the clean run's there."
+    )
     print("\nlosses not found (take, case, MPJPE added mm, the window's flags):")
     for r in rows:
         for kind in ("limb", "legs swapped"):

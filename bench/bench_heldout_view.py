@@ -54,7 +54,9 @@ from tracker.pipeline.track_take import track_take  # noqa: E402
 MIN_CONFIDENCE = 0.5
 
 
-def swap_tolerant_px(cam, X: np.ndarray, u: np.ndarray, conf: np.ndarray, det: list[int]) -> tuple[np.ndarray, bool]:
+def swap_tolerant_px(
+    cam, X: np.ndarray, u: np.ndarray, conf: np.ndarray, det: list[int]
+) -> tuple[np.ndarray, bool]:
     """Pixel distances of 3-D keypoints ``X`` (in ``det``'s order) to a detection, with the
     detection's left and right as they are or swapped, whichever gives the lower median (a
     detector may swap the sides of a whole body in one view); (distances, swapped)."""
@@ -161,7 +163,9 @@ def held_out_iou(take: Path, rig: Rig, left_out: str, body: Body, qs: np.ndarray
     with open_take(take, 1.0) as opened:
         for f, q in enumerate(qs):
             image = opened.frames.read(f)[left_out]
-            ev = seg.frame({left_out: image}, trk.predicted_boxes(q), predicted_keypoints(trk, single, q))[left_out]
+            ev = seg.frame({left_out: image}, trk.predicted_boxes(q), predicted_keypoints(trk, single, q))[
+                left_out
+            ]
             if ev is None or ev.empty:
                 out.append(None)
                 continue
@@ -172,7 +176,9 @@ def held_out_iou(take: Path, rig: Rig, left_out: str, body: Body, qs: np.ndarray
     return out
 
 
-def worst_frames(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4, n: int = 6) -> list[tuple[int, float, str]]:
+def worst_frames(
+    rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4, n: int = 6
+) -> list[tuple[int, float, str]]:
     """The ``n`` frames of the largest median pixel distance in the left-out view: (frame,
     median px, the keypoint farthest off)."""
     names = [k for k in DETECTOR_NAMES if k in body.keypoint_names]
@@ -191,7 +197,9 @@ def worst_frames(rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4, n: i
     return sorted(rows, key=lambda r: -r[1])[:n]
 
 
-def worst_sheet(take: Path, rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4, worst, path: Path) -> None:
+def worst_sheet(
+    take: Path, rig: Rig, left_out: str, body: Body, qs: np.ndarray, ref4, worst, path: Path
+) -> None:
     """A PNG of the worst frames in the left-out view: the model's contours, its detector
     keypoints (red) and the view's detection of the subject (green), side by side."""
     import cv2
@@ -230,7 +238,9 @@ def main() -> None:
         "--landmarks", action="store_true", help="RunOptions(landmarks=True): place the detector's landmarks"
     )
     ap.add_argument("--left-out", default=None, help="cameras to leave out in turn (default: each)")
-    ap.add_argument("--reuse", action="store_true", help="use the result folders already in --out (no tracking)")
+    ap.add_argument(
+        "--reuse", action="store_true", help="use the result folders already in --out (no tracking)"
+    )
     args = ap.parse_args()
     take = demo_take(args)
     with open_take(take) as opened:
@@ -291,14 +301,20 @@ def main() -> None:
             f"{100 * d['model_on_him']:.0f}% / {100 * d['triangulation_on_him']:.0f}% | {d['flagged']} | {d['wall_s']:.0f} | "
             f"{d['iou']:.2f} / {d['iou_p10']:.2f} |"
         )
-    print("\nwith the left-out view's detection taken with its sides as they are or swapped, whichever fits "
-          "(frames where the swap fitted better: the detector or the method swapped left and right):")
-    print("| left out | tracker px (median / p90) | its frames swapped | triangulation px (median / p90) | its frames swapped |")
+    print(
+        "\nwith the left-out view's detection taken with its sides as they are or swapped, whichever fits "
+        "(frames where the swap fitted better: the detector or the method swapped left and right):"
+    )
+    print(
+        "| left out | tracker px (median / p90) | its frames swapped | triangulation px (median / p90) | its frames swapped |"
+    )
     print("|---|---|---|---|---|")
     for d in rows:
-        print(f"| {d['left_out']} | {d['model_px_tolerant']:.1f} / {d['model_px_tolerant_p90']:.0f} | "
-              f"{d['model_detector_swapped_frames']} | {d['triangulated_px_tolerant']:.1f} / "
-              f"{d['triangulated_px_tolerant_p90']:.0f} | {d['triangulated_detector_swapped_frames']} |")
+        print(
+            f"| {d['left_out']} | {d['model_px_tolerant']:.1f} / {d['model_px_tolerant_p90']:.0f} | "
+            f"{d['model_detector_swapped_frames']} | {d['triangulated_px_tolerant']:.1f} / "
+            f"{d['triangulated_px_tolerant_p90']:.0f} | {d['triangulated_detector_swapped_frames']} |"
+        )
     print("\nthe worst frames of each row (frame: median px, the keypoint farthest off):")
     for d in rows:
         print(f"  without {d['left_out']}: " + ", ".join(f"{f}: {v:.0f} ({k})" for f, v, k in d["worst"]))

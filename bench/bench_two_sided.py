@@ -65,13 +65,19 @@ def main() -> None:
                     out = work / f"out_{clip}_{k}"
                     track_take(take, out, init_trc=take / "truth.trc", options=options, force=True)
                     table[clip, name] = evaluate_run(read_results(out), truth, truth_q).mpjpe_mm
-                same[clip] = (work / f"out_{clip}_0" / "q.csv").read_bytes() == (work / f"out_{clip}_1" / "q.csv").read_bytes()
+                same[clip] = (work / f"out_{clip}_0" / "q.csv").read_bytes() == (
+                    work / f"out_{clip}_1" / "q.csv"
+                ).read_bytes()
             print(clip, " ".join(f"{table[clip, n]:.2f}" for n in sets), flush=True)
     print()
     print("| clip | " + " | ".join(sets) + " | default's q.csv = no calibration's |")
     print("|---|" + "---|" * (len(sets) + 1))
     for clip in args.clips:
-        print(f"| {clip} | " + " | ".join(f"{table[clip, n]:.2f}" for n in sets) + f" | {'yes' if same[clip] else 'no'} |")
+        print(
+            f"| {clip} | "
+            + " | ".join(f"{table[clip, n]:.2f}" for n in sets)
+            + f" | {'yes' if same[clip] else 'no'} |"
+        )
     print("\nMPJPE, mm, against the rendered body's keypoints; tracked from the truth's first frame.")
 
 

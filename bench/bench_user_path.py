@@ -132,7 +132,13 @@ def command(take: Path, init: Path | None, frames: int, extra: list[str]) -> dic
         run = json.loads((out / "run.json").read_text())
     n, fps = int(summary["frames"]), float(summary["fps"])
     calibration = float((run.get("calibration") or {}).get("seconds_total", 0.0))
-    return {"wall": wall, "frames": n, "steady_fps": fps, "startup": wall - n / fps, "calibration": calibration}
+    return {
+        "wall": wall,
+        "frames": n,
+        "steady_fps": fps,
+        "startup": wall - n / fps,
+        "calibration": calibration,
+    }
 
 
 def imports() -> float:
@@ -144,10 +150,14 @@ def imports() -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("take", type=Path)
-    ap.add_argument("--init", type=Path, default=None, help="start TRC (default: the take's truth.trc if any)")
+    ap.add_argument(
+        "--init", type=Path, default=None, help="start TRC (default: the take's truth.trc if any)"
+    )
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--threads", type=int, default=2, help="decode threads of the floor, evidence workers in memory")
+    ap.add_argument(
+        "--threads", type=int, default=2, help="decode threads of the floor, evidence workers in memory"
+    )
     ap.add_argument("--cli-args", default="", help="more tracker track options, one string")
     args = ap.parse_args()
     init = args.init or (args.take / "truth.trc" if (args.take / "truth.trc").is_file() else None)

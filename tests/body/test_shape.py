@@ -79,7 +79,10 @@ def test_a_shift_moves_the_cones_not_the_joints(shift_space):
     x[space.names.index("torso.shift_x")] = 1.3  # 30 mm forward
     x[space.names.index("foot.shift_x")] = 0.8  # 20 mm back
     x[space.names.index("trunk.length")] = 1.05  # the shift adds to the scaled placement
-    body, scaled = space.body(x), space.body(np.where(np.arange(space.size) == space.names.index("trunk.length"), 1.05, 1.0))
+    body, scaled = (
+        space.body(x),
+        space.body(np.where(np.arange(space.size) == space.names.index("trunk.length"), 1.05, 1.0)),
+    )
     q = body.neutral()
     assert np.allclose(body.keypoints(q), scaled.keypoints(q), atol=1e-12)
     cones = {c.name: c.link2cone.translation for c in body.cones}

@@ -350,7 +350,9 @@ def test_resume_on_the_segmenters_video_mode_is_the_unbroken_run(
     from tracker.pipeline.track_take import track_take
 
     monkeypatch.setattr(frame_loop, "segmenter_models", segmenter_models_once)
-    monkeypatch.setattr(frame_loop, "close_segmenter_models", lambda segmenters: None)  # the module's, kept open
+    monkeypatch.setattr(
+        frame_loop, "close_segmenter_models", lambda segmenters: None
+    )  # the module's, kept open
     monkeypatch.setattr(segmented, "KEY_EVERY", 3, raising=False)
     options = RunOptions(workers=2, silhouettes="segmenter")
 

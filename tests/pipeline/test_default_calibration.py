@@ -13,7 +13,6 @@ from tracker.body import Body
 from tracker.camera.rig import Rig
 from tracker.fit.shape_fit import CalibrationOptions
 from tracker.ik.subject import fit_sequence
-from tracker.io.qcsv import read_q_csv
 from tracker.io.trc import Trc, read_trc
 from tracker.pipeline.calibrate_take import MIN_SHAPE_GAIN, calibrate_take
 from tracker.pipeline.options import RunOptions
@@ -34,7 +33,9 @@ def take(tmp_path_factory):
     """A walk on the clip-scaled body with radii changed by up to 20 %, lengths by up to 5 % and
     the hip and shoulder widths by 7.5-15 %, 4 cameras of 320 x 240 with masks."""
     trc = read_trc(shipped_clip("walk"))
-    trc = Trc(trc.names, trc.points[:FRAMES], trc.times[:FRAMES], trc.frame_numbers[:FRAMES], trc.rate, trc.units)
+    trc = Trc(
+        trc.names, trc.points[:FRAMES], trc.times[:FRAMES], trc.frame_numbers[:FRAMES], trc.rate, trc.units
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         clip_body, _, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
@@ -76,9 +77,17 @@ def test_a_matched_body_is_calibrated_but_kept(tmp_path):
         warnings.simplefilter("ignore")
         body, qs, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
         folder = tmp_path / "take"
-        write_synthetic_take(folder, body, qs, Rig.ring(4, (320, 240)), rate=trc.rate, options=SynthOptions(seed=3))
+        write_synthetic_take(
+            folder, body, qs, Rig.ring(4, (320, 240)), rate=trc.rate, options=SynthOptions(seed=3)
+        )
         track_take(folder, tmp_path / "auto", init_trc=folder / "truth.trc", frames=3)
-        track_take(folder, tmp_path / "off", init_trc=folder / "truth.trc", frames=3, options=RunOptions(calibrate="off"))
+        track_take(
+            folder,
+            tmp_path / "off",
+            init_trc=folder / "truth.trc",
+            frames=3,
+            options=RunOptions(calibrate="off"),
+        )
     report = json.loads((tmp_path / "auto" / "run.json").read_text())["calibration"]
     assert not report["adopted"] and report["gain"] < MIN_SHAPE_GAIN / 2
     assert (tmp_path / "auto" / "q.csv").read_bytes() == (tmp_path / "off" / "q.csv").read_bytes()
@@ -130,7 +139,9 @@ def _with_clutter(folder, out, true: Body, qs, rig, *, bystander: bool, halo_px:
     shutil.copytree(folder, out)
     q_side = qs.copy()
     q_side[:, 1] += 0.9
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * halo_px + 1, 2 * halo_px + 1)) if halo_px else None
+    kernel = (
+        cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * halo_px + 1, 2 * halo_px + 1)) if halo_px else None
+    )
     for f in ROBUST_FRAMES:
         for cam in rig:
             mask_path = out / "masks" / cam.name / f"{f:06d}.png"
@@ -152,12 +163,24 @@ def _with_clutter(folder, out, true: Body, qs, rig, *, bystander: bool, halo_px:
 @pytest.mark.parametrize(
     "name, clutter",
     [
-        pytest.param("bystander", dict(bystander=True, halo_px=0), marks=pytest.mark.xfail(
-            strict=True, reason="a bystander 0.9 m beside moves shank.a by 5.0% (abdomen.a 4.2%): "
-            "where the two overlap in a view the chamfer finds the other's edges")),
-        pytest.param("halo", dict(bystander=False, halo_px=5), marks=pytest.mark.xfail(
-            strict=True, reason="a 5 px halo at 320 x 240 (3-4 cm) grows torso.a by 24%: the mask's "
-            "boundary is an edge of the chamfer map, beside the image's own outline")),
+        pytest.param(
+            "bystander",
+            dict(bystander=True, halo_px=0),
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="a bystander 0.9 m beside moves shank.a by 5.0% (abdomen.a 4.2%): "
+                "where the two overlap in a view the chamfer finds the other's edges",
+            ),
+        ),
+        pytest.param(
+            "halo",
+            dict(bystander=False, halo_px=5),
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="a 5 px halo at 320 x 240 (3-4 cm) grows torso.a by 24%: the mask's "
+                "boundary is an edge of the chamfer map, beside the image's own outline",
+            ),
+        ),
     ],
 )
 def test_a_bystander_and_a_halo_move_the_calibrated_radii_by_under_5_percent(take, tmp_path, name, clutter):

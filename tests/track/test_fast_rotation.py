@@ -75,9 +75,12 @@ def test_a_fast_rotation_loses_no_limb(runs):
     assert runs["thread"][0] < 2.5 * runs["slow"][0], (runs["thread"][0], runs["slow"][0])
 
 
-@pytest.mark.xfail(strict=True, reason="12.5 mm against 6.1 (2.06x) here, 320x240 with background subtraction: "
-                   "the error grows where the body lies horizontal or inverted (frames 7-10, 18-22), the prediction not the "
-                   "cause (the previous pose as prediction: 11.6 mm); with masks 6.9 against 4.6 mm (1.5x). The evidence "
-                   "holds most of it: each frame fitted from the truth's own pose gives 6.25 against 3.65 mm (1.7x)")
+@pytest.mark.xfail(
+    strict=True,
+    reason="12.5 mm against 6.1 (2.06x) here, 320x240 with background subtraction: "
+    "the error grows where the body lies horizontal or inverted (frames 7-10, 18-22), the prediction not the "
+    "cause (the previous pose as prediction: 11.6 mm); with masks 6.9 against 4.6 mm (1.5x). The evidence "
+    "holds most of it: each frame fitted from the truth's own pose gives 6.25 against 3.65 mm (1.7x)",
+)
 def test_a_fast_rotation_tracks_within_1_5x_of_the_slow_motion(runs):
     assert runs["thread"][0] < 1.5 * runs["slow"][0]

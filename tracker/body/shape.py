@@ -258,7 +258,9 @@ class ShapeSpace:
             out.append(shifts)
         return out
 
-    def point_jacobian(self, body: Body, x: np.ndarray, q: np.ndarray, contours, rig, rows=None) -> np.ndarray:
+    def point_jacobian(
+        self, body: Body, x: np.ndarray, q: np.ndarray, contours, rig, rows=None
+    ) -> np.ndarray:
         """d points_world / d x of contour points, (M, 3, size) metres per unit factor.
 
         Args:

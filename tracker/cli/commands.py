@@ -17,7 +17,6 @@ from pathlib import Path
 from tracker.cli.messages import (
     Progress,
     calibration_line,
-    frames_said,
     next_line,
     prepare_demo_out,
     result_next_lines,

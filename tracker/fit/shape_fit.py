@@ -74,7 +74,11 @@ class CalibrationOptions:
         for name in ("max_iter", "pose_iter"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 0 + (name == "max_iter")):
-                raise OptionError(f"CalibrationOptions.{name}", "an integer >= 1" if name == "max_iter" else "an integer >= 0", v)
+                raise OptionError(
+                    f"CalibrationOptions.{name}",
+                    "an integer >= 1" if name == "max_iter" else "an integer >= 0",
+                    v,
+                )
         for name in ("shape_prior", "damping", "cost_tol"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
@@ -265,7 +269,9 @@ def calibrate(
         costs, lam, iterations, P = [cost], o.damping, 0, space.size
         while iterations < max_iter:
             iterations += 1
-            blocks = [_blocks(solver, space, x, s, f.labels, fit_shape) for s, f in zip(states, frames, strict=True)]
+            blocks = [
+                _blocks(solver, space, x, s, f.labels, fit_shape) for s, f in zip(states, frames, strict=True)
+            ]
             accepted = False
             for _ in range(6):
                 S, rhs, gs, solves = schur(x, blocks, lam, P)
@@ -310,7 +316,9 @@ def calibrate(
     blocks = [_blocks(solver, space, x, s, f.labels) for s, f in zip(states, frames, strict=True)]
     S = schur(x, blocks, 0.0, space.size)[0]
     # posterior std: sigma^2 S^-1, sigma^2 the residuals' variance (data cost 0.5 sum w r^2)
-    n_res = sum(int(st.used.sum()) + (len(st.silhouette.r) if st.silhouette is not None else 0) for st in states)
+    n_res = sum(
+        int(st.used.sum()) + (len(st.silhouette.r) if st.silhouette is not None else 0) for st in states
+    )
     d = x - 1.0
     data = max(cost - 0.5 * o.shape_prior * float(d @ d), 0.0)
     sigma2 = 2.0 * data / max(n_res - space.size - len(frames) * base.nv, 1)
@@ -321,6 +329,16 @@ def calibrate(
     body = space.body(x)
     after = np.array([disagreement(body, rig, f.evidence, q) for f, q in zip(frames, qs, strict=True)])
     return CalibrationResult(
-        x, body, qs, cost, tuple(costs), iterations, time.perf_counter() - t0, before, after,
-        cost_base, std, ratio,
+        x,
+        body,
+        qs,
+        cost,
+        tuple(costs),
+        iterations,
+        time.perf_counter() - t0,
+        before,
+        after,
+        cost_base,
+        std,
+        ratio,
     )

@@ -209,7 +209,9 @@ def report_of(space: ShapeSpace, result: CalibrationResult, frames: np.ndarray) 
             "cost_after": result.cost,
             "gain": round(shape_gain(result), 4),
             "posterior_std": {n: round(float(v), 4) for n, v in zip(space.names, result.std, strict=True)},
-            "determined": [n for n, r in zip(space.names, result.prior_ratio, strict=True) if r < DETERMINED_RATIO],
+            "determined": [
+                n for n, r in zip(space.names, result.prior_ratio, strict=True) if r < DETERMINED_RATIO
+            ],
             "seconds": round(result.seconds, 2),
         }
     )

@@ -31,8 +31,8 @@ from tracker.io.results import ResultWriter, row_values
 from tracker.io.take import OpenTake
 from tracker.pipeline.options import RunOptions
 from tracker.track.record import FrameOutcome, summarise
-from tracker.track.segmenter_loop import predicted_keypoints as _predicted_keypoints
 from tracker.track.segmenter_loop import close_segmenter_models, segmenter_models, tracker_options_for
+from tracker.track.segmenter_loop import predicted_keypoints as _predicted_keypoints
 from tracker.track.tracker import Tracker
 
 
@@ -217,14 +217,18 @@ def run_frames(run: TrackRun) -> dict:
             if progress is not None:
                 progress(outcome, n_total)
             if (i + 1) % SUMMARY_EVERY == 0:
-                writer.write_summary(_summary(writer, time.perf_counter() - wall0, take_dir, rig, start, tracker))
+                writer.write_summary(
+                    _summary(writer, time.perf_counter() - wall0, take_dir, rig, start, tracker)
+                )
         summary = _summary(writer, time.perf_counter() - wall0, take_dir, rig, start, tracker)
         writer.write_summary(summary)
     finally:
         if summary is None and writer.records:  # interrupted (Ctrl-C) or failed: the frames so far
             try:
                 first = min(start, len(writer.records))
-                writer.write_summary(_summary(writer, time.perf_counter() - wall0, take_dir, rig, first, tracker))
+                writer.write_summary(
+                    _summary(writer, time.perf_counter() - wall0, take_dir, rig, first, tracker)
+                )
             except OSError:  # the error in flight says more than this one
                 pass
         if ahead is not None:

@@ -27,7 +27,12 @@ def spun_trc(trc: Trc, turns_per_second: float = 1.0, axis=(0.0, 1.0, 0.0)) -> T
         ValueError: the clip has no pelvis markers.
     """
     axis = np.asarray(axis, float)
-    if axis.shape != (3,) or not np.all(np.isfinite(axis)) or np.linalg.norm(axis[:2]) < 1e-9 or abs(axis[2]) > 1e-9:
+    if (
+        axis.shape != (3,)
+        or not np.all(np.isfinite(axis))
+        or np.linalg.norm(axis[:2]) < 1e-9
+        or abs(axis[2]) > 1e-9
+    ):
         raise OptionError("spun_trc axis", "a horizontal (x, y, 0) direction", tuple(axis))
     if not np.isfinite(turns_per_second):
         raise OptionError("spun_trc turns_per_second", "a finite number", turns_per_second)

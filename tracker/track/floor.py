@@ -119,7 +119,9 @@ def judge(floor: TakeFloor, flags, unexplained: float | None, unexplained_abs: f
 MISMATCH_ADVICE = "the body does not fit the person: run tracker calibrate, or pass --body"
 
 
-def whole_take_mismatch(records, unexplained_abs: float | None, disagreement_abs: float | None) -> dict | None:
+def whole_take_mismatch(
+    records, unexplained_abs: float | None, disagreement_abs: float | None
+) -> dict | None:
     """The take's median "unexplained" and disagreement over its frames (``FrameRecord``s)
     against the absolute thresholds: a dict (the medians, the thresholds, ``MISMATCH_ADVICE``)
     when a median is above its threshold (the model misses the person in every frame, not a

@@ -37,10 +37,10 @@ from tracker.contours.extremal import extremal_contours
 from tracker.errors import TrackingError
 from tracker.evidence.evidence import EvidenceFn
 from tracker.fit.limbs import search_limbs, silhouette_model
-from tracker.track.floor import TakeFloor, judge
 from tracker.fit.solver import FitResult, FrameSolver
 from tracker.io.results import DIVERGENCE_FLAGS, FrameRecord
 from tracker.track.checks import capture_counts, keypoints_far, unexplained_fraction
+from tracker.track.floor import TakeFloor, judge
 from tracker.track.options import TrackerOptions
 from tracker.track.record import FrameOutcome
 
