@@ -157,7 +157,8 @@ def held_out_iou(take: Path, rig: Rig, left_out: str, body: Body, qs: np.ndarray
     from tracker.track.tracker import Tracker
 
     single = Rig((rig[left_out],))
-    seg = SegmenterEvidence(MediaPipeSegmenter())
+    model = MediaPipeSegmenter()
+    seg = SegmenterEvidence(model)
     trk = Tracker(body, single, qs[0])
     out = []
     with open_take(take, 1.0) as opened:
@@ -173,6 +174,7 @@ def held_out_iou(take: Path, rig: Rig, left_out: str, body: Body, qs: np.ndarray
             obs, drawn = model.observed[0] > 0, model.draw(q)[0] > 0
             out.append(float(np.count_nonzero(obs & drawn) / max(np.count_nonzero(obs | drawn), 1)))
     seg.close()
+    model.close()
     return out
 
 

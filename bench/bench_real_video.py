@@ -77,6 +77,7 @@ def detections(take: Path, rig: Rig, frames: int) -> list[dict[str, list[Candida
             for i in range(frames)
         ]
     finally:
+        seg.close()
         src.close()
 
 
