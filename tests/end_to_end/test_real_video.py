@@ -211,7 +211,7 @@ def test_look_ahead_detections_give_the_same_result_serial_threaded_and_resumed(
 
     def run(out, workers, frames=None, resume=False):
         track_take(video_like_take, out, init_trc=None if resume else init, frames=frames, resume=resume,
-                   options=RunOptions(workers=workers, silhouettes="segmenter", look_ahead=True))  # fmt: skip
+                   options=RunOptions(workers=workers, silhouettes="segmenter", look_ahead=True, calibrate="off"))  # fmt: skip
         return (out / "q.csv").read_bytes()
 
     serial = run(tmp_path / "serial", 1)
@@ -231,7 +231,7 @@ def test_video_mode_detections_are_the_same_serial_and_threaded_and_image_mode_r
     init = video_like_take.parent / "init.trc"
 
     def run(out, workers, video, frames=None, resume=False):
-        options = RunOptions(workers=workers, silhouettes="segmenter", segmenter_video=video)
+        options = RunOptions(workers=workers, silhouettes="segmenter", segmenter_video=video, calibrate="off")
         track_take(video_like_take, out, init_trc=None if resume else init, frames=frames, resume=resume,
                    options=options)  # fmt: skip
         return (out / "q.csv").read_bytes()

@@ -47,6 +47,7 @@ def _run(
         look_ahead=look_ahead,
         evidence=evidence,
         evidence_process=process,
+        calibrate="off",  # the frame loop's evidence is compared here, not the shape calibration
     )
     init = None if resume else take / "init.trc"
     track_take(take, out, init_trc=init, options=options, frames=frames, resume=resume)
