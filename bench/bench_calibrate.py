@@ -91,7 +91,7 @@ def make_take(out: Path, clip: str, frames: int, cameras: int, seed: int, render
               rig: str = "ring", masks: bool = True):  # fmt: skip
     trc = read_trc(shipped_clip(clip))
     n = min(frames, trc.points.shape[0])
-    trc = Trc(trc.names, trc.points[:n], trc.times[:n], trc.frame_numbers[:n], trc.rate, trc.units)
+    trc = trc.first(n)
     clip_body, _, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
     true, _ = changed_body(clip_body, np.random.default_rng(seed))
     _, qs, _ = fit_sequence(true, trc, scale=False, restart=None)

@@ -24,7 +24,7 @@ from tracker.body import Body
 from tracker.body.shape import ShapeSpace
 from tracker.camera.rig import Rig
 from tracker.ik.subject import fit_sequence
-from tracker.io.trc import Trc, read_trc
+from tracker.io.trc import read_trc
 from tracker.pipeline.options import RunOptions
 from tracker.pipeline.track_take import track_take
 from tracker.synth.clip import shipped_clip
@@ -36,7 +36,7 @@ def heavier_take(out: Path, frames: int, seed: int) -> None:
     """The walk on the clip-scaled body with every cone's radii x1.25, 4 cameras 320 x 240."""
     trc = read_trc(shipped_clip("walk"))
     n = min(frames, trc.points.shape[0])
-    trc = Trc(trc.names, trc.points[:n], trc.times[:n], trc.frame_numbers[:n], trc.rate, trc.units)
+    trc = trc.first(n)
     clip_body, _, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
     space = ShapeSpace(clip_body)
     x = space.ones()

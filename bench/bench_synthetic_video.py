@@ -64,9 +64,8 @@ def girthier(body: Body, factor: float) -> Body:
 def render(clip: str, frames: int, cameras: int, girth: float, out: Path) -> tuple[Path, Body]:
     trc = read_trc(clip_path(clip))
     n = min(frames, trc.points.shape[0])
-    from tracker.io.trc import Trc
 
-    trc = Trc(trc.names, trc.points[:n], trc.times[:n], trc.frame_numbers[:n], trc.rate, trc.units)
+    trc = trc.first(n)
     body, qs, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
     body = girthier(body, girth)
     rig = Rig.ring(cameras, (640, 480))

@@ -78,13 +78,13 @@ def video_take(tmp_path_factory):
     from tracker.body import Body
     from tracker.camera.rig import Rig
     from tracker.ik import fit_sequence
-    from tracker.io.trc import Trc, read_trc, write_trc
+    from tracker.io.trc import read_trc, write_trc
     from tracker.synth.clip import shipped_clip
     from tracker.synth.scene import SynthOptions
     from tracker.synth.writer import write_synthetic_take
 
     trc = read_trc(shipped_clip("walk"))
-    trc = Trc(trc.names, trc.points[:6], trc.times[:6], trc.frame_numbers[:6], trc.rate, trc.units)
+    trc = trc.first(6)
     body, qs, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
     take = tmp_path_factory.mktemp("video") / "take"
     write_synthetic_take(

@@ -188,10 +188,9 @@ def test_readme_real_video_command_runs_on_videos_without_masks(tmp_path, capsys
 def video_like_take(tmp_path_factory):
     """4 cameras 640x480, 5 frames of the walk, clutter, no masks, no empty scene."""
     from tracker.ik import fit_sequence
-    from tracker.io.trc import Trc
 
     trc = read_trc(Path_walk())
-    trc = Trc(trc.names, trc.points[:5], trc.times[:5], trc.frame_numbers[:5], trc.rate, trc.units)
+    trc = trc.first(5)
     body, qs, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
     take = tmp_path_factory.mktemp("videolike") / "take"
     write_synthetic_take(

@@ -14,7 +14,7 @@ from tracker.errors import OptionError
 from tracker.fit.shape_fit import CalibrationOptions, choose_frames
 from tracker.ik.subject import fit_sequence
 from tracker.io.qcsv import read_q_csv
-from tracker.io.trc import Trc, read_trc
+from tracker.io.trc import read_trc
 from tracker.pipeline.calibrate_take import calibrate_take
 from tracker.pipeline.options import RunOptions
 from tracker.pipeline.track_take import calibration_start, track_take
@@ -31,9 +31,7 @@ def take(tmp_path_factory):
     """A walk rendered on the clip-scaled body with radii changed by up to 20 % and lengths by
     up to 5 %, 4 cameras of 320 x 240 with masks."""
     trc = read_trc(shipped_clip("walk"))
-    trc = Trc(
-        trc.names, trc.points[:FRAMES], trc.times[:FRAMES], trc.frame_numbers[:FRAMES], trc.rate, trc.units
-    )
+    trc = trc.first(FRAMES)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         clip_body, _, _ = fit_sequence(Body.from_urdf(), trc, restart=None)

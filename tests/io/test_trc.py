@@ -238,3 +238,15 @@ def test_writer_rejects_bad_input(tmp_path):
     with pytest.raises(ValueError, match="units"):
         write_trc(tmp_path / "a.trc", ["a"], np.zeros((3, 1, 3)), 30, units="in")
     assert not list(tmp_path.iterdir())  # nothing half-written
+
+
+def test_first_keeps_the_first_frames_and_all_when_asked_for_more(tmp_path):
+    points = np.arange(4 * 2 * 3, dtype=float).reshape(4, 2, 3)
+    write_trc(tmp_path / "m.trc", ("A", "B"), points, rate=50.0)
+    trc = read_trc(tmp_path / "m.trc")
+    two = trc.first(2)
+    assert two.points.shape == (2, 2, 3) and np.allclose(two.points, points[:2])
+    assert (
+        list(two.frame_numbers) == list(trc.frame_numbers[:2]) and two.rate == 50.0 and two.names == trc.names
+    )
+    assert trc.first(10).n_frames == 4

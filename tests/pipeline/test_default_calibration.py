@@ -13,7 +13,7 @@ from tracker.body import Body
 from tracker.camera.rig import Rig
 from tracker.fit.shape_fit import CalibrationOptions
 from tracker.ik.subject import fit_sequence
-from tracker.io.trc import Trc, read_trc
+from tracker.io.trc import read_trc
 from tracker.pipeline.calibrate_take import MIN_SHAPE_GAIN, calibrate_take
 from tracker.pipeline.options import RunOptions
 from tracker.pipeline.track_take import calibration_start, track_take
@@ -33,9 +33,7 @@ def take(tmp_path_factory):
     """A walk on the clip-scaled body with radii changed by up to 20 %, lengths by up to 5 % and
     the hip and shoulder widths by 7.5-15 %, 4 cameras of 320 x 240 with masks."""
     trc = read_trc(shipped_clip("walk"))
-    trc = Trc(
-        trc.names, trc.points[:FRAMES], trc.times[:FRAMES], trc.frame_numbers[:FRAMES], trc.rate, trc.units
-    )
+    trc = trc.first(FRAMES)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         clip_body, _, _ = fit_sequence(Body.from_urdf(), trc, restart=None)
@@ -72,7 +70,7 @@ def test_a_matched_body_is_calibrated_but_kept(tmp_path):
     tracks with the start body, as with calibrate="off", to the bit."""
     trc = read_trc(shipped_clip("walk"))
     n = 6
-    trc = Trc(trc.names, trc.points[:n], trc.times[:n], trc.frame_numbers[:n], trc.rate, trc.units)
+    trc = trc.first(n)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         body, qs, _ = fit_sequence(Body.from_urdf(), trc, restart=None)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tracker.io.results import read_results
-from tracker.io.trc import Trc, read_trc
+from tracker.io.trc import read_trc
 from tracker.pipeline.evaluation import evaluate_run
 from tracker.pipeline.options import RunOptions
 from tracker.pipeline.track_take import track_take
@@ -23,7 +23,7 @@ FRAMES = 24  # 0.8 s at 30 Hz: upside down at frame 15
 def takes(tmp_path_factory):
     trc = read_trc(shipped_clip("walk"))
     n = min(FRAMES, trc.points.shape[0])
-    trc = Trc(trc.names, trc.points[:n], trc.times[:n], trc.frame_numbers[:n], trc.rate, trc.units)
+    trc = trc.first(n)
     root = tmp_path_factory.mktemp("spin")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

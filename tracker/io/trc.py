@@ -68,6 +68,11 @@ class Trc:
         """Number of markers K."""
         return len(self.names)
 
+    def first(self, n: int) -> Trc:
+        """The first ``n`` frames (all of them when ``n`` >= F), the rest as it is."""
+        n = int(n)
+        return Trc(self.names, self.points[:n], self.times[:n], self.frame_numbers[:n], self.rate, self.units)
+
     def frame(self, i: int) -> dict[str, np.ndarray]:
         """Frame ``i`` (0-based row index, negative allowed) as ``{name: (3,) metres}``."""
         return dict(zip(self.names, self.points[i], strict=True))

@@ -218,7 +218,7 @@ def synthesise_take(
     trc = centred(loop_clip(trc, loop, carry_root))
     if frames is not None:
         n = min(int(frames), trc.points.shape[0])
-        trc = Trc(trc.names, trc.points[:n], trc.times[:n], trc.frame_numbers[:n], trc.rate, trc.units)
+        trc = trc.first(n)
     # no cold restarts: the rendered motion must be smooth (a restart can switch a straight
     # limb to another spin branch between two frames)
     body, qs, results = fit_sequence(body or Body.from_urdf(), trc, restart=None)
