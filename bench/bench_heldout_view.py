@@ -239,6 +239,10 @@ def main() -> None:
     ap.add_argument(
         "--landmarks", action="store_true", help="RunOptions(landmarks=True): place the detector's landmarks"
     )
+    ap.add_argument(
+        "--keypoints-every", type=int, default=RunOptions.keypoints_every,
+        help="RunOptions.keypoints_every: the pose model on one frame in K per view, a light mask model between",
+    )  # fmt: skip
     ap.add_argument("--left-out", default=None, help="cameras to leave out in turn (default: each)")
     ap.add_argument(
         "--reuse", action="store_true", help="use the result folders already in --out (no tracking)"
@@ -258,7 +262,11 @@ def main() -> None:
         kept = tuple(n for n in rig.names if n != k)
         sub = Rig(tuple(rig[n] for n in kept))
         ref3 = reference(sub, [{n: per[n] for n in kept} for per in found], near=subject)
-        folder = out / (f"without_{k}" + ("_landmarks" if args.landmarks else ""))
+        folder = out / (
+            f"without_{k}"
+            + ("_landmarks" if args.landmarks else "")
+            + (f"_every{args.keypoints_every}" if args.keypoints_every != 1 else "")
+        )
         t = time.perf_counter()
         if args.reuse and (folder / "summary.json").is_file():
             summary, wall = json.loads((folder / "summary.json").read_text()), float("nan")
@@ -268,7 +276,12 @@ def main() -> None:
                 summary = track_take(
                     take,
                     folder,
-                    options=RunOptions(cameras=kept, subject_near=tuple(subject), landmarks=args.landmarks),
+                    options=RunOptions(
+                        cameras=kept,
+                        subject_near=tuple(subject),
+                        landmarks=args.landmarks,
+                        keypoints_every=args.keypoints_every,
+                    ),
                     frames=args.frames,
                     force=True,
                 )
@@ -280,13 +293,14 @@ def main() -> None:
         d.update(flagged=summary["flagged_frames"], wall_s=wall, worst=worst_frames(rig, k, body, qs, ref4),
                  iou=float(np.median(ious)) if ious else float("nan"),
                  iou_p10=float(np.percentile(ious, 10)) if ious else float("nan"))  # fmt: skip
-        worst_sheet(take, rig, k, body, qs, ref4, d["worst"][:4], out / f"worst_without_{k}.png")
+        worst_sheet(take, rig, k, body, qs, ref4, d["worst"][:4], out / f"worst_{folder.name}.png")
         rows.append(d)
     print(
         f"machine: {platform.node()} {platform.processor() or platform.machine()}, python {platform.python_version()}"
     )
     print(
-        f"take: {take} ({len(rig)} cameras, {args.frames} frames); each row: one camera left out of both methods"
+        f"take: {take} ({len(rig)} cameras, {args.frames} frames, keypoints every {args.keypoints_every}); "
+        "each row: one camera left out of both methods"
     )
     print()
     print(

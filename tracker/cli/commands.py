@@ -63,6 +63,7 @@ def _run_options(args):
         camera_map=getattr(args, "camera_map", None),
         subject_near=getattr(args, "subject_near", None),
         init_up=getattr(args, "init_up", "auto"),
+        keypoints_every=getattr(args, "keypoints_every", 1),
     )
 
 

@@ -52,6 +52,7 @@ OPTION_FLAGS = {
     "RunOptions.scale": "--no-scale",
     "RunOptions.use_masks": "--ignore-masks",
     "RunOptions.workers": "--workers",
+    "RunOptions.keypoints_every": "--keypoints-every",
     "RunOptions.look_ahead": "--look-ahead",
     "RunOptions.evidence_process": "--look-ahead",
     "RunOptions.image_scale": "--image-scale",

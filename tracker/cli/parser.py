@@ -91,6 +91,10 @@ def _solver_args(p: argparse.ArgumentParser) -> None:
                         "first available in that order (default %(default)s)")  # fmt: skip
     g.add_argument("--no-keypoints", action="store_true",
                    help="leave the segmenter's 2-D keypoints out of the fit (chamfer term only)")  # fmt: skip
+    g.add_argument("--keypoints-every", type=int, default=run.keypoints_every, metavar="K",
+                   help="with the segmenter, each view runs the pose model (mask and keypoints) on one "
+                        "frame in K, staggered over the views, and a light mask-only model on the others; "
+                        "1: the pose model everywhere (speed and quality: docs/results.md; default %(default)s)")  # fmt: skip
     g.add_argument("--workers", type=int, default=run.workers,
                    help="threads building the cameras' evidence (default %(default)s)")  # fmt: skip
     g.add_argument("--look-ahead", choices=["auto", "off", "thread", "process"], default="auto",

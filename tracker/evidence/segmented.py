@@ -24,9 +24,11 @@ import cv2
 import numpy as np
 
 from tracker.body.keypoint_names import SWAP
+from tracker.errors import OptionError
 from tracker.evidence.builder import build_evidence
 from tracker.evidence.evidence import BBox, Evidence, EvidenceOptions
 from tracker.evidence.keypoints2d import Keypoints2D
+from tracker.evidence.mask_segmenter import has_keypoints
 from tracker.evidence.roi import Roi
 from tracker.evidence.segmenter import PersonDetection, Segmenter
 
@@ -115,6 +117,15 @@ class SegmenterEvidence:
             that makes that camera's first detection of every frame with a predicted box,
             in frame order; a detection that fails the subject check is painted over and the
             crop searched again by ``segmenter``. None: ``segmenter`` does every detection.
+        mask_model: a light model that gives a mask and no keypoints
+            (``tracker.evidence.mask_segmenter``), used with ``keypoints_every`` > 1.
+        keypoints_every: with ``mask_model``, each view runs the pose model (mask and
+            keypoints) on one frame in this many, staggered over the views (camera k of the
+            first frame's order at the frames i with (i + k) % keypoints_every == 0), and
+            ``mask_model`` on the others: that view then has a mask and no keypoints that
+            frame. A mask whose box fails the subject check (``min_iou``) falls back to the
+            pose model. Frames without an index (the calibration's) and views without a
+            predicted box always run the pose model. 1: the pose model every frame.
     """
 
     def __init__(
@@ -127,7 +138,14 @@ class SegmenterEvidence:
         workers: int = 1,
         ahead_context: float = 1.6,
         trackers: Mapping[str, Segmenter] | None = None,
+        mask_model: Segmenter | None = None,
+        keypoints_every: int = 1,
     ):
+        if int(keypoints_every) != keypoints_every or keypoints_every < 1:
+            raise OptionError("SegmenterEvidence.keypoints_every", "a whole number >= 1", keypoints_every)
+        self.mask_model = mask_model
+        self.keypoints_every = int(keypoints_every)
+        self._phase: dict[str, int] = {}  # camera -> its place in the stagger
         models = list(segmenter) if isinstance(segmenter, (list, tuple)) else [segmenter]
         self.segmenter = models[0]
         self._free: queue.SimpleQueue = queue.SimpleQueue()
@@ -232,12 +250,14 @@ class SegmenterEvidence:
         box: BBox | None,
         predicted: np.ndarray | None = None,
         ahead: tuple[PersonDetection | None, str, BBox | None] | None = None,
+        index: int | None = None,
     ) -> Evidence:
         """Evidence of one camera from its image, predicted box and predicted keypoints.
 
         ``ahead``: the look-ahead detection of this view (``lookahead``) with the box it was
         made around; it is used when its crop holds ``box`` and it passes the subject check
-        against this prediction, else the view is detected again around ``box``."""
+        against this prediction, else the view is detected again around ``box``. ``index``:
+        the frame (``keypoints_every``)."""
         image = np.asarray(image)
         if image.ndim == 2:
             image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
@@ -248,6 +268,10 @@ class SegmenterEvidence:
             inside = crop.x0 <= box[0] and crop.y0 <= box[1] and box[2] <= crop.x1 and box[3] <= crop.y1
             if inside and ahead[0] is not None and self._is_subject(ahead[0], box, predicted):
                 det = ahead[0]
+        if det is None and box is not None and self._mask_turn(name, index):
+            det = self.mask_model.detect(image, self.crop_box(box, size))
+            if det is not None and not self._is_subject(det, box, None):
+                det = None  # the light mask is not the subject's: the pose model looks
         if det is None:
             det, why = self.detect(image, box, predicted, tracker=self.trackers.get(name))
         if det is None:
@@ -255,7 +279,15 @@ class SegmenterEvidence:
         mask = np.zeros((size[1], size[0]), np.uint8)
         mask[det.roi.slices] = keep_overlapping(det.mask, det.roi, box)
         ev = build_evidence(image, mask, box, self.options, name)
+        if not has_keypoints(det):
+            return ev
         return replace(ev, keypoints=Keypoints2D(det.keypoints, det.confidence))
+
+    def _mask_turn(self, name: str, index: int | None) -> bool:
+        """True when camera ``name``'s frame ``index`` takes the light mask model."""
+        if self.mask_model is None or self.keypoints_every == 1 or index is None or name not in self._phase:
+            return False
+        return (int(index) + self._phase[name]) % self.keypoints_every != 0
 
     def lookahead(
         self,
@@ -303,6 +335,8 @@ class SegmenterEvidence:
         (and at a key frame, ``KEY_EVERY``, the video-mode models start afresh)."""
         boxes, predicted = boxes or {}, predicted or {}
         names = list(images)
+        for n in names:  # here, not in the worker threads: the stagger is the first frame's order
+            self._phase.setdefault(n, len(self._phase))
         if index is not None and index >= 1 and index == key_frame(index):
             for model in self.trackers.values():
                 model.reset()
@@ -312,7 +346,7 @@ class SegmenterEvidence:
             ahead = pending.result() if hasattr(pending, "result") else pending()
 
         def one(n):
-            return self.camera(n, images[n], boxes.get(n), predicted.get(n), ahead.get(n))
+            return self.camera(n, images[n], boxes.get(n), predicted.get(n), ahead.get(n), index)
 
         if self._pool is None or len(names) < 2:
             return {n: one(n) for n in names}

@@ -295,22 +295,25 @@ class TakeFrames:
         error ``read`` raises: a camera that drops a frame mid-take is a missing view.
         """
         index = self._index(index)
-        images: dict[str, np.ndarray | None] = {}
-        mask_images: dict[str, np.ndarray | None] = {}
-        problems: dict[str, str] = {}
-        for name, src in self._sources.items():
+        cameras = {name: self.read_camera_available(name, index, masks) for name in self._sources}
+        return AvailableFrame.of(cameras, masks)
+
+    def read_camera_available(self, name: str, index: int, masks: bool = False) -> CameraFrame:
+        """Frame ``index`` of camera ``name`` (and its mask, with ``masks``), read tolerantly as
+        ``read_available`` reads it. Cameras may be read in parallel (one thread per camera:
+        a video is read in frame order by one thread at a time)."""
+        index = self._index(index)
+        image = mask = problem = None
+        try:
+            image = self._checked(name, self._sources[name], index)
+        except EvidenceError as exc:
+            problem = str(exc)
+        if masks and name in self._masks:
             try:
-                images[name] = self._checked(name, src, index)
+                mask = self._checked(name, self._masks[name], index, mask=True)
             except EvidenceError as exc:
-                images[name] = None
-                problems[name] = str(exc)
-            if masks and name in self._masks:
-                try:
-                    mask_images[name] = self._checked(name, self._masks[name], index, mask=True)
-                except EvidenceError as exc:
-                    mask_images[name] = None
-                    problems.setdefault(name, str(exc))
-        return AvailableFrame(images, mask_images if masks else None, problems)
+                problem = problem or str(exc)
+        return CameraFrame(image, mask, masks and name in self._masks, problem)
 
     def read_camera(self, name: str, index: int) -> np.ndarray:
         """Frame ``index`` of one camera."""
@@ -375,6 +378,22 @@ class TakeFrames:
         self.close()
 
 
+class CameraFrame(NamedTuple):
+    """One camera's frame, read tolerantly (``TakeFrames.read_camera_available``).
+
+    Attributes:
+        image: (H, W, 3) BGR / (H, W) grey uint8, or None when unreadable.
+        mask: (H, W) uint8, or None when unreadable or not asked for.
+        has_mask: True when a mask was asked for and the camera has masks.
+        problem: why the image or mask is unreadable (names the file), or None.
+    """
+
+    image: np.ndarray | None
+    mask: np.ndarray | None
+    has_mask: bool
+    problem: str | None
+
+
 class AvailableFrame(NamedTuple):
     """One frame of every camera, read tolerantly (``TakeFrames.read_available``).
 
@@ -388,3 +407,11 @@ class AvailableFrame(NamedTuple):
     images: dict[str, np.ndarray | None]
     masks: dict[str, np.ndarray | None] | None
     problems: dict[str, str]
+
+    @classmethod
+    def of(cls, cameras: dict[str, CameraFrame], masks: bool) -> AvailableFrame:
+        """The frame of every camera from each camera's ``CameraFrame`` (in camera order)."""
+        images = {name: c.image for name, c in cameras.items()}
+        mask_images = {name: c.mask for name, c in cameras.items() if c.has_mask} if masks else None
+        problems = {name: c.problem for name, c in cameras.items() if c.problem is not None}
+        return cls(images, mask_images, problems)

@@ -78,6 +78,11 @@ class _Source:
                 take_dir, options.image_scale, cameras=options.cameras, camera_map=options.camera_map
             )
         self.frames, self.rig, self.source = self.opened.frames, self.opened.rig, source
+        from tracker.io.prefetch import FramePrefetcher
+
+        # the next frame asked for is decoded (each camera in its thread) while this one's
+        # evidence is built
+        self.reader = FramePrefetcher(self.frames, use_masks=source == "masks", depth=1)
         self._own = None
         if source == "segmenter":
             from tracker.evidence.segmented import SegmenterEvidence
@@ -91,32 +96,35 @@ class _Source:
             )
         else:
             self.builder = EvidenceBuilder.from_take(
-                self.frames, options.evidence, use_masks=source == "masks"
+                self.frames, options.evidence, workers=options.workers, use_masks=source == "masks"
             )
 
-    def evidence(self, i: int, boxes=None, predicted=None) -> dict:
+    def evidence(self, i: int, boxes=None, predicted=None, next_index: int | None = None) -> dict:
         """Evidence per camera name of frame i (the frame loop's ``EvidenceFn``); with the
         segmenter, ``predicted`` (per camera, the predicted keypoints) is its check that the
-        person found is the subject, as in the run."""
-        got = self.frames.read_available(int(i), masks=self.source == "masks")
-        images = {n: im for n, im in got.images.items() if im is not None}
+        person found is the subject, as in the run. ``next_index``: the frame asked for next,
+        decoded meanwhile."""
+        images, masks, _ = self.reader.get(int(i), next_index)
+        images = {n: im for n, im in images.items() if im is not None}
         if self.source == "segmenter":
             return self.builder.frame(images, boxes, predicted)
-        return self.builder.frame(images, boxes, got.masks, skip_unboxed=boxes is not None)
+        return self.builder.frame(images, boxes, masks, skip_unboxed=boxes is not None)
 
-    def evidence_at(self, i: int, tracker, q: np.ndarray) -> dict:
+    def evidence_at(self, i: int, tracker, q: np.ndarray, next_index: int | None = None) -> dict:
         """Evidence of frame i for a known pose q of it: with the segmenter, around the boxes
         of the body at q with its keypoints as the subject check (the whole image would be
         searched for anyone, the bystander too); the whole images otherwise."""
         if self.source != "segmenter":
-            return self.evidence(i)
+            return self.evidence(i, next_index=next_index)
         from tracker.track.segmenter_loop import predicted_keypoints
 
-        return self.evidence(i, tracker.predicted_boxes(q), predicted_keypoints(tracker, self.rig, q))
+        boxes, predicted = tracker.predicted_boxes(q), predicted_keypoints(tracker, self.rig, q)
+        return self.evidence(i, boxes, predicted, next_index)
 
     def close(self) -> None:
         from tracker.track.segmenter_loop import close_segmenter_models
 
+        self.reader.close()
         self.builder.close()
         close_segmenter_models(self._own)
         self.opened.close()
@@ -143,7 +151,7 @@ def _tracked_outcomes(src: _Source, body: Body, q0: np.ndarray, options, span: i
         predicted = None
         if src.source == "segmenter" and boxes:
             predicted = predicted_keypoints(tracker, src.rig, tracker.predict())
-        return src.evidence(i, boxes, predicted)
+        return src.evidence(i, boxes, predicted, i + 1 if i + 1 < span else None)
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -171,7 +179,12 @@ def frame_evidence(take_dir, indices, options, source: str) -> tuple[list[list],
     processing scale."""
     src = _Source(Path(take_dir), options, source)
     try:
-        return [[src.evidence(i).get(n) for n in src.rig.names] for i in indices], src.rig
+        indices = [int(i) for i in indices]
+        nexts = [*indices[1:], None]
+        return [
+            [src.evidence(i, next_index=j).get(n) for n in src.rig.names]
+            for i, j in zip(indices, nexts, strict=True)
+        ], src.rig
     finally:
         src.close()
 
@@ -299,9 +312,13 @@ def calibrate_take(
         pick = np.arange(len(candidates)) if frames is not None else choose_frames(qs, co.frames)
         chosen = candidates[pick]
         tracker = _tracker(src, body, q0, options)
+        nexts = [*(int(i) for i in chosen[1:]), None]
         evidence = [
             [ev.get(n) for n in src.rig.names]
-            for ev in (src.evidence_at(i, tracker, q) for i, q in zip(chosen, qs[pick], strict=True))
+            for ev in (
+                src.evidence_at(int(i), tracker, q, j)
+                for i, q, j in zip(chosen, qs[pick], nexts, strict=True)
+            )
         ]
         rig = src.rig
     finally:

@@ -3,18 +3,16 @@ folder, frame by frame (``tracker track``'s inner loop).
 
 ``TrackRun`` holds what a run has opened and decided before its first frame (the take, the
 cameras, the body and its first pose, the options, what is resumed); ``run_frames`` tracks it,
-reading frame i + 1 (``FramePrefetcher``) and building its evidence (the look-ahead,
+reading the frames ahead (``tracker.io.prefetch``) and building its evidence (the look-ahead,
 ``tracker.evidence.lookahead``) beside frame i's fit.
 """
 
 from __future__ import annotations
 
 import shutil
-import threading
 import time
 import warnings
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -26,7 +24,7 @@ from tracker.evidence.builder import EvidenceBuilder
 from tracker.evidence.evidence import Evidence
 from tracker.evidence.lookahead import EvidenceAhead
 from tracker.evidence.roi import Roi
-from tracker.io.frames import TakeFrames
+from tracker.io.prefetch import FramePrefetcher
 from tracker.io.results import ResultWriter, row_values
 from tracker.io.take import OpenTake
 from tracker.pipeline.options import RunOptions
@@ -76,6 +74,7 @@ def run_frames(run: TrackRun) -> dict:
     take_dir, rate, source, image_scale = run.opened.take.path, run.rate_hz, run.source, run.opened.scale
     segmenters = run.segmenters
     own = None  # segmenter models made here (not the run's): closed here
+    mask_model = None  # the light mask model (``RunOptions.keypoints_every``), made and closed here
     tracker = Tracker(body, rig, q0, tracker_options_for(options.tracker, source))
     if source == "segmenter":
         from tracker.evidence.segmented import SegmenterEvidence
@@ -83,13 +82,24 @@ def run_frames(run: TrackRun) -> dict:
         if segmenters is None:
             segmenters = own = segmenter_models(options, rig.names)
         models, trackers = segmenters
-        builder = SegmenterEvidence(models, options.evidence, workers=options.workers, trackers=trackers)
+        if options.keypoints_every > 1:
+            from tracker.evidence.mask_segmenter import MediaPipeMaskSegmenter
+
+            mask_model = MediaPipeMaskSegmenter()
+        builder = SegmenterEvidence(
+            models,
+            options.evidence,
+            workers=options.workers,
+            trackers=trackers,
+            mask_model=mask_model,
+            keypoints_every=options.keypoints_every,
+        )
     else:
         builder = EvidenceBuilder.from_take(
             take, options.evidence, workers=options.workers, use_masks=source == "masks"
         )
     use_masks = source == "masks"
-    reader = FramePrefetcher(take, use_masks=use_masks)
+    reader = FramePrefetcher(take, use_masks=use_masks, stop=n_total)
     ahead = None  # made inside the try below: if it cannot start, the finally closes the rest
     # masks / background: the regions always come from the two-frame rule of EvidenceAhead,
     # built beside the fit (a thread or a process) or, off, when the frame asks: the same
@@ -237,6 +247,8 @@ def run_frames(run: TrackRun) -> dict:
         writer.close()
         builder.close()
         close_segmenter_models(own)
+        if mask_model is not None:
+            mask_model.close()
         if detections is not None:
             detections.close()
     return summary
@@ -281,49 +293,3 @@ def _summary(writer: ResultWriter, wall_s: float, take_dir, rig: Rig, start: int
     if mismatch is not None:
         summary["model_mismatch"] = mismatch
     return summary
-
-
-class FramePrefetcher:
-    """Reads frame i + 1 (images and masks, PNG or video decoding) in a background thread
-    while frame i is being tracked: decoding releases the GIL, so it overlaps the fit.
-
-    Frames are read tolerantly (``TakeFrames.read_available``): ``get`` returns the images,
-    the masks (or None) and, per camera whose frame or mask is unreadable, the reason.
-    """
-
-    def __init__(self, take: TakeFrames, use_masks: bool = True):
-        self.take = take
-        self.use_masks = use_masks and any(take.has_masks(n) for n in take.cameras)
-        self._pool = ThreadPoolExecutor(1)
-        self._pending: dict[int, Future] = {}
-        self._got = -1  # the last frame ``get`` returned
-        self._lock = threading.Lock()  # peek may run in a look-ahead thread
-
-    def _read(self, i: int):
-        return self.take.read_available(i, masks=self.use_masks)
-
-    def peek(self, i: int):
-        """(images, masks or None, problems) of frame i, which stays to be ``get``; it is read
-        now unless it is being read already (a frame ``get`` has returned already is read
-        again, and not kept)."""
-        with self._lock:
-            future = self._pending.get(i)
-            if future is None:  # every read in the one reading thread: decoders are not thread-safe
-                future = self._pool.submit(self._read, i)
-                if i > self._got:
-                    self._pending[i] = future
-        result = future.result()
-        return result.images, result.masks, result.problems
-
-    def get(self, i: int, next_index: int | None = None):
-        """(images, masks or None, problems) of frame i; starts reading ``next_index``."""
-        with self._lock:
-            future = self._pending.pop(i, None) or self._pool.submit(self._read, i)
-            self._got = max(self._got, i)
-            if next_index is not None and next_index not in self._pending:
-                self._pending[next_index] = self._pool.submit(self._read, next_index)
-        result = future.result()
-        return result.images, result.masks, result.problems
-
-    def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)

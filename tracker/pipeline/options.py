@@ -72,6 +72,12 @@ class RunOptions:
             51, 101, ...: ``tracker.evidence.segmented.KEY_EVERY``), and a ``--resume``d run
             makes the detections since the last one again, so it is the unbroken run to the
             bit. False: every detection independent (and nothing to make again).
+        keypoints_every: with the segmenter, each view runs the pose model (its mask and
+            keypoints) on one frame in this many, staggered over the views, and a light
+            person-mask model (``tracker.evidence.mask_segmenter``, 7x cheaper) on the others,
+            which then have a mask and no keypoints (``SegmenterEvidence.keypoints_every``).
+            1: the pose model on every view of every frame. Speed and quality of each
+            setting on the real take: docs/results.md (bench/bench_segmenter.py).
         look_ahead: build frame i + 1's evidence beside frame i's fit. With masks or
             background subtraction the regions of interest always come from the same rule
             (``tracker.evidence.lookahead``: the prediction two frames ahead, made before frame
@@ -111,6 +117,7 @@ class RunOptions:
     subject_near: tuple[float, float, float] | None = None
     landmarks: bool = False
     segmenter_video: bool = True
+    keypoints_every: int = 1
     init_up: str = "auto"
 
     def __post_init__(self):
@@ -137,6 +144,9 @@ class RunOptions:
                     "RunOptions.camera_map", "(camera, folder) pairs", self.camera_map
                 ) from None
             object.__setattr__(self, "camera_map", pairs)
+        every = self.keypoints_every
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+            raise OptionError("RunOptions.keypoints_every", "a whole number >= 1", every)
         if self.init_up not in ("auto", "z", "y"):
             raise OptionError("RunOptions.init_up", "'auto', 'z' or 'y'", self.init_up)
         if self.calibrate not in ("auto", "on", "off"):

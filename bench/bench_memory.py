@@ -1,0 +1,279 @@
+"""Benchmark: peak memory of ``tracker track`` against the take's length (issue 31).
+
+Target: the peak resident memory of the command on a 2,000-frame synthetic take is at most 1.2x
+that on a 200-frame one; a frame loop that streams its results keeps memory flat however long
+the take.
+
+- **takes**: a shipped clip (``--clip``, default walk) looped in place
+  (``tracker.synth.clip.loop_clip``) to each length of ``--frames`` (default 200 2000), rendered
+  by ``tracker.synth.clip.synthesise_take`` with small images (``--cameras`` 4, ``--size``
+  320x240, masks/ written) so that the render and the run are quick. They are kept under
+  ``--root`` (/work/scratch/mem/takes) and, with ``--reuse``, reused when their take.json
+  matches.
+- **the command**: ``python -m tracker.cli track TAKE --out DIR --force --quiet --init
+  TAKE/truth.trc`` (plus ``--cli-args``; the shape calibration runs by default) in a fresh
+  wrapper process that reports ``resource.getrusage(RUSAGE_CHILDREN).ru_maxrss``: the peak RSS of
+  the command alone. ``--repeats`` rounds, the lengths interleaved, medians.
+- **what grows** (``--profile``, or by default when the ratio is above the target): one
+  in-process run of ``tracker.pipeline.track_take.track_take`` on the longest take with
+  ``tracemalloc`` snapshots every ``--every`` frames (from its ``progress`` callback); the
+  allocation sites whose live bytes grow between the first snapshot and the last, as file:line
+  and bytes per frame, and the process's RSS at each snapshot.
+
+    python bench/bench_memory.py [--frames 200 2000] [--repeats 3] [--reuse] [--cameras 4]
+        [--size 320x240] [--clip walk] [--cli-args "--no-calibrate ..."] [--profile | --no-profile]
+        [--every 100] [--top 15]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path("/work/scratch/mem/takes")
+TARGET = 1.2
+
+#: run as ``python -c WRAPPER ARGS...``: runs ARGS as a child and prints its peak RSS (KiB on
+#: Linux) and its wall time as JSON on the last line of stderr
+WRAPPER = """
+import json, resource, subprocess, sys, time
+t0 = time.perf_counter()
+proc = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+wall = time.perf_counter() - t0
+sys.stderr.write(proc.stderr[-4000:])
+peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+sys.stderr.write("\\n" + json.dumps({"rc": proc.returncode, "maxrss_kib": peak, "wall": wall}) + "\\n")
+"""
+
+
+def take_settings(clip: str, frames: int, cameras: int, size: tuple[int, int]) -> dict:
+    return {"clip": clip, "frames": frames, "cameras": cameras, "size": list(size)}
+
+
+def make_take(root: Path, clip: str, frames: int, cameras: int, size: tuple[int, int], reuse: bool) -> Path:
+    """The synthetic take of ``frames`` frames: the clip looped in place, rendered (or, with
+    ``reuse``, the one rendered before with the same settings)."""
+    from tracker.io.trc import read_trc
+    from tracker.synth.clip import shipped_clip, synthesise_take
+
+    take = root / f"{clip}_{cameras}x{size[0]}x{size[1]}_{frames}"
+    want = take_settings(clip, frames, cameras, size)
+    stamp = take / "bench_memory.json"
+    if reuse and (take / "take.json").is_file() and stamp.is_file() and json.loads(stamp.read_text()) == want:
+        return take
+    path = shipped_clip(clip)
+    n = read_trc(path).n_frames
+    loops = 1 + math.ceil(max(frames - n, 0) / max(n - 1, 1))
+    t0 = time.perf_counter()
+    info = synthesise_take(path, take, cameras=cameras, size=size, frames=frames, loop=loops)
+    if info["frames"] != frames:
+        raise SystemExit(f"{take}: rendered {info['frames']} frames, wanted {frames}")
+    stamp.write_text(json.dumps(want) + "\n")
+    print(
+        f"rendered {take} ({frames} frames, {loops} loops of {clip}) in {time.perf_counter() - t0:.0f} s",
+        flush=True,
+    )
+    return take
+
+
+def peak_rss(take: Path, extra: list[str]) -> dict:
+    """One ``tracker track`` of the whole take in a fresh wrapper process: its peak RSS (MB), wall
+    time (s, the process from start to end) and steady fps (summary.json's, the frame loop's)."""
+    with tempfile.TemporaryDirectory(dir=take.parent) as tmp:
+        out = Path(tmp) / "result"
+        cmd = [sys.executable, "-m", "tracker.cli", "track", str(take), "--out", str(out), "--force", "--quiet",
+               "--init", str(take / "truth.trc"), *extra]  # fmt: skip
+        proc = subprocess.run([sys.executable, "-c", WRAPPER, *cmd], capture_output=True, text=True)
+        lines = proc.stderr.strip().splitlines()
+        got = json.loads(lines[-1]) if lines and lines[-1].startswith("{") else {"rc": proc.returncode}
+        if proc.returncode != 0 or got["rc"] != 0:
+            raise SystemExit(f"tracker track failed ({got['rc']}):\n{proc.stderr[-3000:]}")
+        summary = json.loads((out / "summary.json").read_text())
+    return {
+        "mb": got["maxrss_kib"] / 1024.0,  # ru_maxrss is in KiB on Linux
+        "wall": got["wall"],
+        "frames": int(summary["frames"]),
+        "steady_fps": float(summary["fps"]),
+    }
+
+
+def _rss_mb() -> float:
+    """This process's resident set now, MB (Linux /proc)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def profile(take: Path, extra: list[str], every: int, top: int, frames: int | None) -> None:
+    """What grows with the frames: ``track_take`` in this process with a ``tracemalloc`` snapshot
+    every ``every`` frames; prints the allocation sites (file:line) whose live memory grows from
+    the first snapshot to the last, in bytes per frame, with the RSS at each snapshot."""
+    import tracemalloc
+
+    from tracker.cli.commands import _run_options
+    from tracker.cli.parser import build_parser
+    from tracker.pipeline.track_take import track_take
+
+    with tempfile.TemporaryDirectory(dir=take.parent) as tmp:
+        out = Path(tmp) / "result"
+        init = take / "truth.trc"
+        argv = ["track", str(take), "--out", str(out), "--force", "--quiet", "--init", str(init), *extra]
+        args = build_parser().parse_args(argv)
+        options = _run_options(args)  # the command's own settings for these options
+        snaps: list[tuple[int, float, tracemalloc.Snapshot]] = []
+        noise = (
+            tracemalloc.Filter(False, tracemalloc.__file__),
+            tracemalloc.Filter(False, "<frozen importlib._bootstrap>"),
+            tracemalloc.Filter(False, "<frozen importlib._bootstrap_external>"),
+            tracemalloc.Filter(False, "<unknown>"),
+        )
+
+        def progress(outcome, total: int) -> None:
+            done = outcome.frame + 1
+            if done % every == 0:
+                snaps.append((done, _rss_mb(), tracemalloc.take_snapshot().filter_traces(noise)))
+                traced = snaps[-1][2].statistics("filename")
+                print(f"  frame {done}: RSS {snaps[-1][1]:.1f} MB, traced "
+                      f"{sum(s.size for s in traced) / 2**20:.1f} MB", flush=True)  # fmt: skip
+
+        print(f"\nprofile: track_take in this process on {take.name} ({frames or 'all'} frames), "
+              f"tracemalloc snapshot every {every} frames", flush=True)  # fmt: skip
+        tracemalloc.start(16)
+        t0 = time.perf_counter()
+        try:
+            track_take(
+                take, out, init_trc=init, options=options, frames=frames, force=True, progress=progress
+            )
+        finally:
+            tracemalloc.stop()
+        print(f"  ({time.perf_counter() - t0:.0f} s with tracemalloc on)")
+    if len(snaps) < 2:
+        print("profile: fewer than two snapshots; lower --every")
+        return
+    (f0, rss0, s0), (f1, rss1, s1) = snaps[0], snaps[-1]
+    span = f1 - f0
+    xs = np.array([s[0] for s in snaps], float)
+    rss_slope = np.polyfit(xs, [s[1] for s in snaps], 1)[0] * 2**20
+    traced = [sum(t.size for t in s[2].statistics("filename")) for s in snaps]
+    traced_slope = np.polyfit(xs, traced, 1)[0]
+    print(f"\ngrowth from frame {f0} to {f1}: RSS {rss0:.1f} -> {rss1:.1f} MB ({rss_slope:.0f} bytes/frame, "
+          f"least squares), traced {traced[0] / 2**20:.1f} -> {traced[-1] / 2**20:.1f} MB "
+          f"({traced_slope:.0f} bytes/frame)")  # fmt: skip
+    grown = [d for d in s1.compare_to(s0, "lineno") if d.size_diff > 0]
+    grown.sort(key=lambda d: d.size_diff, reverse=True)
+    print(f"\ntop {top} allocation sites by growth (live bytes at frame {f1} minus frame {f0}):")
+    print("| site (file:line, innermost frame) | bytes/frame | blocks/frame | live at end, KB |")
+    print("|---|---|---|---|")
+    for d in grown[:top]:
+        fr = d.traceback[0]
+        print(f"| {_short(fr.filename)}:{fr.lineno} | {d.size_diff / span:.0f} | {d.count_diff / span:.2f} | "
+              f"{d.size / 1024:.0f} |")  # fmt: skip
+    by_tb = [d for d in s1.compare_to(s0, "traceback") if d.size_diff > 0]
+    by_tb.sort(key=lambda d: d.size_diff, reverse=True)
+    print("\nwhere the three largest come from (call stacks, innermost last, the tracker's frames):")
+    for d in by_tb[:3]:
+        print(f"- {d.size_diff / span:.0f} bytes/frame:")
+        for fr in d.traceback:  # outermost first
+            if "tracker" in fr.filename or "bench" in fr.filename:
+                print(f"    {_short(fr.filename)}:{fr.lineno}")
+
+
+def _short(filename: str) -> str:
+    """A path from its package on (``tracker/io/results.py``), else its last two parts."""
+    parts = Path(filename).parts
+    for anchor in ("tracker", "bench", "site-packages"):
+        if anchor in parts:
+            i = len(parts) - 1 - parts[::-1].index(anchor)
+            return "/".join(parts[i + (anchor == "site-packages") :])
+    return "/".join(parts[-2:])
+
+
+def _git_state() -> str:
+    repo = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=repo, capture_output=True, text=True
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "tracker"], cwd=repo, capture_output=True, text=True
+        )
+    except OSError:
+        return "unknown"
+    n = len(dirty.stdout.splitlines())
+    return head.stdout.strip() + (f" + {n} uncommitted files under tracker/" if n else "")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument(
+        "--frames", type=int, nargs="+", default=[200, 2000], help="take lengths (default 200 2000)"
+    )
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--clip", default="walk", help="shipped clip to loop (walk, kick) or a TRC path")
+    ap.add_argument("--cameras", type=int, default=4)
+    ap.add_argument("--size", default="320x240", help="image size WxH (default 320x240)")
+    ap.add_argument("--root", type=Path, default=ROOT, help=f"where the takes are kept (default {ROOT})")
+    ap.add_argument("--reuse", action="store_true", help="reuse takes rendered before with the same settings")
+    ap.add_argument("--cli-args", default="", help="more tracker track options, one string")
+    prof = ap.add_mutually_exclusive_group()
+    prof.add_argument("--profile", action="store_true", help="profile what grows even when the ratio is met")
+    prof.add_argument("--no-profile", action="store_true", help="never profile")
+    ap.add_argument(
+        "--profile-frames", type=int, default=None, help="frames of the profiled run (default all)"
+    )
+    ap.add_argument("--every", type=int, default=100, help="frames between two tracemalloc snapshots")
+    ap.add_argument("--top", type=int, default=15, help="allocation sites listed")
+    args = ap.parse_args()
+    width, height = (int(v) for v in args.size.lower().split("x"))
+    extra = shlex.split(args.cli_args)
+    lengths = sorted(set(args.frames))
+    takes = {
+        n: make_take(args.root, args.clip, n, args.cameras, (width, height), args.reuse) for n in lengths
+    }
+    print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, Python "
+          f"{platform.python_version()}, load {' '.join(f'{v:.1f}' for v in os.getloadavg())}; tracker {_git_state()}")  # fmt: skip
+    print(f"takes: {args.clip} looped, {args.cameras} cameras {width}x{height}, masks, noise 3; tracker track "
+          f"--init TAKE/truth.trc --force --quiet {' '.join(extra) or '(defaults: shape calibration on)'}; "
+          f"peak RSS = ru_maxrss of the command's process; {args.repeats} rounds, interleaved, medians")  # fmt: skip
+    runs: dict[int, list[dict]] = {n: [] for n in lengths}
+    for r in range(args.repeats):
+        for n in lengths:
+            runs[n].append(peak_rss(takes[n], extra))
+            c = runs[n][-1]
+            print(f"round {r + 1}, {n} frames: peak RSS {c['mb']:.1f} MB, {c['wall']:.1f} s, "
+                  f"steady {c['steady_fps']:.1f} fps, load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
+    med = {
+        n: {k: float(np.median([c[k] for c in runs[n]])) for k in ("mb", "wall", "steady_fps")}
+        for n in lengths
+    }
+    print()
+    print("| frames | peak RSS, MB (median) | min - max | wall, s | fps, whole process | fps, steady |")
+    print("|---|---|---|---|---|---|")
+    for n in lengths:
+        mbs = [c["mb"] for c in runs[n]]
+        print(f"| {n} | {med[n]['mb']:.1f} | {min(mbs):.1f} - {max(mbs):.1f} | {med[n]['wall']:.1f} | "
+              f"{n / med[n]['wall']:.2f} | {med[n]['steady_fps']:.2f} |")  # fmt: skip
+    short, long = lengths[0], lengths[-1]
+    ratio = med[long]["mb"] / med[short]["mb"]
+    slope = (med[long]["mb"] - med[short]["mb"]) * 2**20 / (long - short) if long > short else 0.0
+    verdict = "meets" if ratio <= TARGET else "misses"
+    print(f"\npeak RSS {long} / {short} frames: {ratio:.3f} ({verdict} the target <= {TARGET}); "
+          f"{slope:.0f} bytes/frame between them")  # fmt: skip
+    if not args.no_profile and (args.profile or ratio > TARGET):
+        profile(takes[long], extra, args.every, args.top, args.profile_frames)
+
+
+if __name__ == "__main__":
+    main()
