@@ -12,7 +12,8 @@ from __future__ import annotations
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 
-from tracker.io.frames import AvailableFrame, CameraFrame, TakeFrames
+from tracker.io.available import AvailableFrame, CameraFrame
+from tracker.io.frames import TakeFrames
 
 #: Frames read ahead of the one the loop asked for: one is being tracked while the next
 #: decode; two keeps a slow frame's decoding from holding up the next (about 2 x 6 images).
