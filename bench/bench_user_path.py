@@ -16,12 +16,15 @@ What a user waits for is the whole command, not the fit. For one take, in one ru
   minus frames / steady fps.
 - **imports**: ``python -c "import tracker.cli, tracker.pipeline.track_take"``, the part of the
   start-up no take changes; the calibration's share is run.json's ``seconds_total``.
+- **the baseline** (``--baseline DIR``, a checkout of another version, e.g. ``git worktree add
+  DIR <commit>``): the same command run from that code (``PYTHONPATH=DIR``), interleaved with
+  this one, and the ratio of the two.
 
 Ratios to the floor are measured in the same run; they are the robust figures on a shared
 machine.
 
     python bench/bench_user_path.py TAKE [--init TRC] [--frames N] [--repeats 3] [--threads 2]
-        [--cli-args "--no-calibrate ..."]
+        [--cli-args "--no-calibrate ..."] [--baseline DIR]
 """
 
 from __future__ import annotations
@@ -117,14 +120,16 @@ def in_memory(take: Path, init: Path, frames: int, threads: int) -> tuple[float,
     return wall, n
 
 
-def command(take: Path, init: Path | None, frames: int, extra: list[str]) -> dict:
-    """Wall time, frames and steady fps of ``tracker track`` as a process."""
+def command(take: Path, init: Path | None, frames: int, extra: list[str], code: Path | None = None) -> dict:
+    """Wall time, frames and steady fps of ``tracker track`` as a process (of the tracker in
+    folder ``code`` when given: ``PYTHONPATH=code``)."""
+    env = dict(os.environ, PYTHONPATH=str(code)) if code is not None else None
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "result"
         args = [sys.executable, "-m", "tracker.cli", "track", str(take), "--out", str(out), "--force", "--quiet",
                 "--frames", str(frames), *(["--init", str(init)] if init else []), *extra]  # fmt: skip
         t0 = time.perf_counter()
-        proc = subprocess.run(args, capture_output=True, text=True)
+        proc = subprocess.run(args, capture_output=True, text=True, env=env, cwd=tmp)
         wall = time.perf_counter() - t0
         if proc.returncode != 0:
             raise SystemExit(f"tracker track failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
@@ -159,14 +164,21 @@ def main() -> None:
         "--threads", type=int, default=2, help="decode threads of the floor, evidence workers in memory"
     )
     ap.add_argument("--cli-args", default="", help="more tracker track options, one string")
+    ap.add_argument(
+        "--baseline", type=Path, default=None, help="a checkout of another version to compare with"
+    )
+    ap.add_argument("--baseline-args", default=None, help="its tracker track options (default: --cli-args)")
     args = ap.parse_args()
+    args.take = args.take.resolve()  # the commands run in a folder of their own
     init = args.init or (args.take / "truth.trc" if (args.take / "truth.trc").is_file() else None)
+    init = init.resolve() if init is not None else None
     extra = shlex.split(args.cli_args)
     print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"load {os.getloadavg()[0]:.1f}")  # fmt: skip
     print(f"take: {args.take}, {args.frames} frames, init: {init or 'automatic start'}, threads {args.threads}, "
           f"repeats {args.repeats} (interleaved), tracker track {' '.join(extra) or '(defaults)'}")  # fmt: skip
-    floor, memory, cli, imp = [], [], [], []
+    floor, memory, cli, imp, base = [], [], [], [], []
+    base_extra = shlex.split(args.baseline_args) if args.baseline_args is not None else extra
     for r in range(args.repeats):
         s, n = decode_floor(args.take, args.frames, args.threads)
         floor.append(n / s)
@@ -175,6 +187,11 @@ def main() -> None:
             memory.append(m[1] / m[0])
         c = command(args.take, init, args.frames, extra)
         cli.append(c)
+        if args.baseline is not None:
+            base.append(command(args.take, init, args.frames, base_extra, args.baseline))
+            b = base[-1]
+            print(f"  baseline: {b['frames'] / b['wall']:.2f} fps ({b['wall']:.1f} s, steady {b['steady_fps']:.1f} fps, "
+                  f"start-up {b['startup']:.1f} s)", flush=True)  # fmt: skip
         imp.append(imports())
         print(f"round {r + 1}: floor {floor[-1]:.1f} fps, in memory {memory[-1] if m else float('nan'):.1f} fps, "
               f"command {c['frames'] / c['wall']:.2f} fps ({c['wall']:.1f} s, steady {c['steady_fps']:.1f} fps, "
@@ -190,6 +207,15 @@ def main() -> None:
     print(f"| tracker in memory | {mem:.1f} | {mem / med:.2f} |")
     print(f"| tracker track, steady (frame loop) | {steady:.1f} | {steady / med:.2f} |")
     print(f"| tracker track, whole process | {whole:.2f} | {whole / med:.2f} |")
+    if base:
+        b_whole = float(np.median([b["frames"] / b["wall"] for b in base]))
+        b_steady = float(np.median([b["steady_fps"] for b in base]))
+        print(f"| baseline ({args.baseline}), steady | {b_steady:.1f} | {b_steady / med:.2f} |")
+        print(f"| baseline ({args.baseline}), whole process | {b_whole:.2f} | {b_whole / med:.2f} |")
+        print()
+        print(f"this code against the baseline: steady {steady / b_steady:.2f}x, whole process {whole / b_whole:.2f}x; "
+              f"baseline start-up {np.median([b['startup'] for b in base]):.1f} s, "
+              f"calibration {np.median([b['calibration'] for b in base]):.1f} s")  # fmt: skip
     print()
     print(f"start-up of the command (wall - frames / steady fps): {np.median([c['startup'] for c in cli]):.1f} s, "
           f"of which imports {np.median(imp):.1f} s and the shape calibration "
