@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import json
+import os
 import warnings
 from dataclasses import asdict, dataclass, field
 
@@ -15,6 +16,21 @@ from tracker.errors import OptionError, TrackingError
 from tracker.evidence.evidence import EvidenceOptions
 from tracker.io.frames import TakeFrames
 from tracker.track.tracker import TrackerOptions
+
+#: The evidence threads of a run at most: each view's evidence is independent, so more cores
+#: build more views at once up to one per camera; with the segmenter each thread holds a model
+#: of its own (about 100 MB).
+MAX_WORKERS = 4
+
+
+def default_workers() -> int:
+    """The evidence threads of a run: the cores this process may run on (its CPU affinity: a
+    cpuset limits it, a CPU quota does not), from 1 to ``MAX_WORKERS``."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, MAX_WORKERS))
 
 
 @dataclass(frozen=True)
@@ -26,7 +42,8 @@ class RunOptions:
         evidence: image evidence settings.
         scale: scale the body's segments to the subject from the init TRC (IK) first.
         workers: threads building the cameras' evidence in parallel (the result does not depend
-            on it).
+            on it); default ``default_workers()``, the cores this process may use, at most
+            ``MAX_WORKERS``.
         use_masks: use the take's masks/ when present; False: background subtraction always.
         image_scale: process the images at this fraction of their resolution (the cameras are
             scaled to match, ``Rig.scaled``); "auto": the largest of 1, 1/2, 1/3, ... that
@@ -101,7 +118,7 @@ class RunOptions:
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     evidence: EvidenceOptions = field(default_factory=EvidenceOptions)
     scale: bool = True
-    workers: int = 2
+    workers: int = field(default_factory=lambda: default_workers())
     use_masks: bool = True
     image_scale: float | str = "auto"
     silhouettes: str = "auto"
