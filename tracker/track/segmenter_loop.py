@@ -40,15 +40,15 @@ def predicted_keypoints(tracker: Tracker, rig: Rig, q: np.ndarray) -> dict[str, 
     from tracker.body.keypoint_names import DETECTOR_NAMES
 
     body = tracker.body
-    X = tracker.body.landmarks(q)
+    names = body.keypoint_names
+    have = np.array([d for d, name in enumerate(DETECTOR_NAMES) if name in names], int)
+    X = body.landmarks(q)[[names.index(DETECTOR_NAMES[d]) for d in have]]
     out = {}
     for cam in rig.cameras:
         pix = np.full((len(DETECTOR_NAMES), 2), np.nan)
-        for d, name in enumerate(DETECTOR_NAMES):
-            if name in body.keypoint_names:
-                p = X[body.keypoint_names.index(name)]
-                if cam.in_front(p[None])[0]:
-                    pix[d] = cam.project(p[None])[0]
+        front = cam.in_front(X)
+        if front.any():
+            pix[have[front]] = cam.project(X[front])
         out[cam.name] = pix
     return out
 
