@@ -116,7 +116,7 @@ def _rss_mb() -> float:
     return float("nan")
 
 
-def profile(take: Path, extra: list[str], every: int, top: int, frames: int | None) -> None:
+def profile(take: Path, extra: list[str], every: int, top: int, frames: int | None, depth: int) -> None:
     """What grows with the frames: ``track_take`` in this process with a ``tracemalloc`` snapshot
     every ``every`` frames; prints the allocation sites (file:line) whose live memory grows from
     the first snapshot to the last, in bytes per frame, with the RSS at each snapshot."""
@@ -150,7 +150,7 @@ def profile(take: Path, extra: list[str], every: int, top: int, frames: int | No
 
         print(f"\nprofile: track_take in this process on {take.name} ({frames or 'all'} frames), "
               f"tracemalloc snapshot every {every} frames", flush=True)  # fmt: skip
-        tracemalloc.start(16)
+        tracemalloc.start(depth)
         t0 = time.perf_counter()
         try:
             track_take(
@@ -180,6 +180,8 @@ def profile(take: Path, extra: list[str], every: int, top: int, frames: int | No
         fr = d.traceback[0]
         print(f"| {_short(fr.filename)}:{fr.lineno} | {d.size_diff / span:.0f} | {d.count_diff / span:.2f} | "
               f"{d.size / 1024:.0f} |")  # fmt: skip
+    if depth < 2:
+        return
     by_tb = [d for d in s1.compare_to(s0, "traceback") if d.size_diff > 0]
     by_tb.sort(key=lambda d: d.size_diff, reverse=True)
     print("\nwhere the three largest come from (call stacks, innermost last, the tracker's frames):")
@@ -235,6 +237,9 @@ def main() -> None:
     )
     ap.add_argument("--every", type=int, default=100, help="frames between two tracemalloc snapshots")
     ap.add_argument("--top", type=int, default=15, help="allocation sites listed")
+    ap.add_argument(
+        "--depth", type=int, default=1, help="frames of the call stack tracemalloc keeps (slower)"
+    )
     args = ap.parse_args()
     width, height = (int(v) for v in args.size.lower().split("x"))
     extra = shlex.split(args.cli_args)
@@ -272,7 +277,7 @@ def main() -> None:
     print(f"\npeak RSS {long} / {short} frames: {ratio:.3f} ({verdict} the target <= {TARGET}); "
           f"{slope:.0f} bytes/frame between them")  # fmt: skip
     if not args.no_profile and (args.profile or ratio > TARGET):
-        profile(takes[long], extra, args.every, args.top, args.profile_frames)
+        profile(takes[long], extra, args.every, args.top, args.profile_frames, args.depth)
 
 
 if __name__ == "__main__":

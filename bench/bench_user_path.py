@@ -33,6 +33,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import shlex
 import subprocess
 import sys
@@ -128,9 +129,9 @@ def command(take: Path, init: Path | None, frames: int, extra: list[str], code: 
         out = Path(tmp) / "result"
         args = [sys.executable, "-m", "tracker.cli", "track", str(take), "--out", str(out), "--force", "--quiet",
                 "--frames", str(frames), *(["--init", str(init)] if init else []), *extra]  # fmt: skip
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), _children_cpu()
         proc = subprocess.run(args, capture_output=True, text=True, env=env, cwd=tmp)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
         if proc.returncode != 0:
             raise SystemExit(f"tracker track failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
         summary = json.loads((out / "summary.json").read_text())
@@ -143,7 +144,14 @@ def command(take: Path, init: Path | None, frames: int, extra: list[str], code: 
         "steady_fps": fps,
         "startup": wall - n / fps,
         "calibration": calibration,
+        "cpu": cpu,
     }
+
+
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of the finished child processes so far."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def imports() -> float:
@@ -191,11 +199,11 @@ def main() -> None:
             base.append(command(args.take, init, args.frames, base_extra, args.baseline))
             b = base[-1]
             print(f"  baseline: {b['frames'] / b['wall']:.2f} fps ({b['wall']:.1f} s, steady {b['steady_fps']:.1f} fps, "
-                  f"start-up {b['startup']:.1f} s)", flush=True)  # fmt: skip
+                  f"start-up {b['startup']:.1f} s, {b['cpu']:.1f} CPU s)", flush=True)  # fmt: skip
         imp.append(imports())
         print(f"round {r + 1}: floor {floor[-1]:.1f} fps, in memory {memory[-1] if m else float('nan'):.1f} fps, "
               f"command {c['frames'] / c['wall']:.2f} fps ({c['wall']:.1f} s, steady {c['steady_fps']:.1f} fps, "
-              f"start-up {c['startup']:.1f} s), imports {imp[-1]:.1f} s", flush=True)  # fmt: skip
+              f"start-up {c['startup']:.1f} s, {c['cpu']:.1f} CPU s), imports {imp[-1]:.1f} s", flush=True)  # fmt: skip
     med = float(np.median(floor))
     whole = float(np.median([c["frames"] / c["wall"] for c in cli]))
     steady = float(np.median([c["steady_fps"] for c in cli]))
@@ -213,13 +221,17 @@ def main() -> None:
         print(f"| baseline ({args.baseline}), steady | {b_steady:.1f} | {b_steady / med:.2f} |")
         print(f"| baseline ({args.baseline}), whole process | {b_whole:.2f} | {b_whole / med:.2f} |")
         print()
+        b_cpu = float(np.median([b["cpu"] for b in base]))
+        print(f"CPU seconds of the whole command (the load-robust figure): {np.median([c['cpu'] for c in cli]):.1f} s, "
+              f"baseline {b_cpu:.1f} s")  # fmt: skip
         print(f"this code against the baseline: steady {steady / b_steady:.2f}x, whole process {whole / b_whole:.2f}x; "
               f"baseline start-up {np.median([b['startup'] for b in base]):.1f} s, "
               f"calibration {np.median([b['calibration'] for b in base]):.1f} s")  # fmt: skip
     print()
     print(f"start-up of the command (wall - frames / steady fps): {np.median([c['startup'] for c in cli]):.1f} s, "
           f"of which imports {np.median(imp):.1f} s and the shape calibration "
-          f"{np.median([c['calibration'] for c in cli]):.1f} s; whole command {np.median([c['wall'] for c in cli]):.1f} s")  # fmt: skip
+          f"{np.median([c['calibration'] for c in cli]):.1f} s; whole command {np.median([c['wall'] for c in cli]):.1f} s, "
+          f"{np.median([c['cpu'] for c in cli]):.1f} CPU s")  # fmt: skip
 
 
 if __name__ == "__main__":
