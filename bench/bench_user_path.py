@@ -30,6 +30,7 @@ machine.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import platform
@@ -136,6 +137,9 @@ def command(take: Path, init: Path | None, frames: int, extra: list[str], code: 
             raise SystemExit(f"tracker track failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
         summary = json.loads((out / "summary.json").read_text())
         run = json.loads((out / "run.json").read_text())
+        with open(out / "frames.csv", newline="") as f:
+            row0 = next(csv.DictReader(f))
+        first_ms = float(row0["evidence_ms"]) + float(row0["fit_ms"])
     n, fps = int(summary["frames"]), float(summary["fps"])
     calibration = float((run.get("calibration") or {}).get("seconds_total", 0.0))
     return {
@@ -145,6 +149,7 @@ def command(take: Path, init: Path | None, frames: int, extra: list[str], code: 
         "startup": wall - n / fps,
         "calibration": calibration,
         "cpu": cpu,
+        "first_ms": first_ms,
     }
 
 
@@ -232,6 +237,7 @@ def main() -> None:
           f"of which imports {np.median(imp):.1f} s and the shape calibration "
           f"{np.median([c['calibration'] for c in cli]):.1f} s; whole command {np.median([c['wall'] for c in cli]):.1f} s, "
           f"{np.median([c['cpu'] for c in cli]):.1f} CPU s")  # fmt: skip
+    print(f"first frame (its evidence and fit, frames.csv): {np.median([c['first_ms'] for c in cli]):.0f} ms")
 
 
 if __name__ == "__main__":
