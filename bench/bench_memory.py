@@ -132,7 +132,8 @@ def profile(take: Path, extra: list[str], every: int, top: int, frames: int | No
         argv = ["track", str(take), "--out", str(out), "--force", "--quiet", "--init", str(init), *extra]
         args = build_parser().parse_args(argv)
         options = _run_options(args)  # the command's own settings for these options
-        snaps: list[tuple[int, float, tracemalloc.Snapshot]] = []
+        points: list[tuple[int, float, int, int]] = []  # frame, RSS MB, traced, tracemalloc's own
+        kept: dict[str, tuple[int, tracemalloc.Snapshot]] = {}  # the first and the last snapshot only
         noise = (
             tracemalloc.Filter(False, tracemalloc.__file__),
             tracemalloc.Filter(False, "<frozen importlib._bootstrap>"),
@@ -143,10 +144,19 @@ def profile(take: Path, extra: list[str], every: int, top: int, frames: int | No
         def progress(outcome, total: int) -> None:
             done = outcome.frame + 1
             if done % every == 0:
-                snaps.append((done, _rss_mb(), tracemalloc.take_snapshot().filter_traces(noise)))
-                traced = snaps[-1][2].statistics("filename")
-                print(f"  frame {done}: RSS {snaps[-1][1]:.1f} MB, traced "
-                      f"{sum(s.size for s in traced) / 2**20:.1f} MB", flush=True)  # fmt: skip
+                kept.pop("last", None)  # freed before the next is taken: held snapshots do not grow
+                snap = tracemalloc.take_snapshot().filter_traces(noise)
+                kept["last" if "first" in kept else "first"] = (done, snap)
+                points.append(
+                    (
+                        done,
+                        _rss_mb(),
+                        tracemalloc.get_traced_memory()[0],
+                        tracemalloc.get_tracemalloc_memory(),
+                    )
+                )
+                print(f"  frame {done}: RSS {points[-1][1]:.1f} MB (tracemalloc's own {points[-1][3] / 2**20:.1f}), "
+                      f"traced {points[-1][2] / 2**20:.1f} MB", flush=True)  # fmt: skip
 
         print(f"\nprofile: track_take in this process on {take.name} ({frames or 'all'} frames), "
               f"tracemalloc snapshot every {every} frames", flush=True)  # fmt: skip
@@ -159,18 +169,18 @@ def profile(take: Path, extra: list[str], every: int, top: int, frames: int | No
         finally:
             tracemalloc.stop()
         print(f"  ({time.perf_counter() - t0:.0f} s with tracemalloc on)")
-    if len(snaps) < 2:
+    if "last" not in kept:
         print("profile: fewer than two snapshots; lower --every")
         return
-    (f0, rss0, s0), (f1, rss1, s1) = snaps[0], snaps[-1]
+    (f0, s0), (f1, s1) = kept["first"], kept["last"]
     span = f1 - f0
-    xs = np.array([s[0] for s in snaps], float)
-    rss_slope = np.polyfit(xs, [s[1] for s in snaps], 1)[0] * 2**20
-    traced = [sum(t.size for t in s[2].statistics("filename")) for s in snaps]
-    traced_slope = np.polyfit(xs, traced, 1)[0]
-    print(f"\ngrowth from frame {f0} to {f1}: RSS {rss0:.1f} -> {rss1:.1f} MB ({rss_slope:.0f} bytes/frame, "
-          f"least squares), traced {traced[0] / 2**20:.1f} -> {traced[-1] / 2**20:.1f} MB "
-          f"({traced_slope:.0f} bytes/frame)")  # fmt: skip
+    xs = np.array([p[0] for p in points], float)
+    rss = np.array([p[1] * 2**20 - p[3] for p in points])  # less tracemalloc's own memory
+    traced = np.array([p[2] for p in points], float)
+    print(f"\ngrowth from frame {f0} to {f1} (least squares over the snapshots): RSS less tracemalloc's own "
+          f"{rss[0] / 2**20:.1f} -> {rss[-1] / 2**20:.1f} MB, {np.polyfit(xs, rss, 1)[0]:.0f} bytes/frame; "
+          f"traced {traced[0] / 2**20:.1f} -> {traced[-1] / 2**20:.1f} MB, "
+          f"{np.polyfit(xs, traced, 1)[0]:.0f} bytes/frame")  # fmt: skip
     grown = [d for d in s1.compare_to(s0, "lineno") if d.size_diff > 0]
     grown.sort(key=lambda d: d.size_diff, reverse=True)
     print(f"\ntop {top} allocation sites by growth (live bytes at frame {f1} minus frame {f0}):")
