@@ -246,13 +246,22 @@ def _auto_start(take_dir: Path, rig: Rig, body: Body | None, options: RunOptions
 
 
 def _read_ahead(frames: TakeFrames, indices: list[int]):
-    """(index, images) of ``indices`` in order, the next one decoded in a thread meanwhile."""
-    with ThreadPoolExecutor(1) as pool:
-        pending = pool.submit(frames.read, indices[0]) if indices else None
+    """(index, images) of ``indices`` in order (``TakeFrames.read``: a bad frame raises), the
+    next one decoded meanwhile, each camera in its own thread (a video read in order by one)."""
+    readers = {name: ThreadPoolExecutor(1) for name in frames.cameras}
+
+    def submit(i):
+        return {name: pool.submit(frames.read_camera, name, i) for name, pool in readers.items()}
+
+    try:
+        pending = submit(indices[0]) if indices else None
         for k, i in enumerate(indices):
-            images = pending.result()
-            pending = pool.submit(frames.read, indices[k + 1]) if k + 1 < len(indices) else None
+            images = {name: f.result() for name, f in pending.items()}
+            pending = submit(indices[k + 1]) if k + 1 < len(indices) else None
             yield i, images
+    finally:
+        for pool in readers.values():
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _say_nothing_to_resume(out_dir: Path, auto: bool) -> None:
