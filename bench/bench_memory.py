@@ -7,22 +7,28 @@ the take.
 - **takes**: a shipped clip (``--clip``, default walk) looped in place
   (``tracker.synth.clip.loop_clip``) to each length of ``--frames`` (default 200 2000), rendered
   by ``tracker.synth.clip.synthesise_take`` with small images (``--cameras`` 4, ``--size``
-  320x240, masks/ written) so that the render and the run are quick. They are kept under
-  ``--root`` (/work/scratch/mem/takes) and, with ``--reuse``, reused when their take.json
-  matches.
+  320x240, masks/ written, sensor noise 3) so that the render and the run are quick (the
+  2,000-frame take: about 6 minutes, 1 GB). They are kept under ``--root``
+  (/work/scratch/mem/takes) and, with ``--reuse``, reused when rendered with the same settings.
 - **the command**: ``python -m tracker.cli track TAKE --out DIR --force --quiet --init
-  TAKE/truth.trc`` (plus ``--cli-args``; the shape calibration runs by default) in a fresh
-  wrapper process that reports ``resource.getrusage(RUSAGE_CHILDREN).ru_maxrss``: the peak RSS of
-  the command alone. ``--repeats`` rounds, the lengths interleaved, medians.
+  TAKE/truth.trc`` (plus ``--cli-args``; the shape calibration runs by default) as the child of
+  a fresh wrapper process, which reports ``resource.getrusage(RUSAGE_CHILDREN).ru_maxrss``: the
+  peak RSS of the command alone. The wrapper also samples the child's VmRSS every 0.25 s with the
+  frames written to q.csv by then: the frame loop's own RSS, from a tenth of the frames in to the
+  last frame, tells growth in the loop from a peak set at start-up (imports, kernels, the shape
+  calibration). ``--repeats`` rounds, the lengths interleaved, medians; wall time and fps too (the
+  machine is shared: memory is the robust figure, not the times).
 - **what grows** (``--profile``, or by default when the ratio is above the target): one
-  in-process run of ``tracker.pipeline.track_take.track_take`` on the longest take with
-  ``tracemalloc`` snapshots every ``--every`` frames (from its ``progress`` callback); the
-  allocation sites whose live bytes grow between the first snapshot and the last, as file:line
-  and bytes per frame, and the process's RSS at each snapshot.
+  in-process run of ``tracker.pipeline.track_take.track_take`` (the command's options, parsed by
+  its own parser) on the longest take (``--profile-frames`` of it) with ``tracemalloc`` snapshots
+  every ``--every`` frames, taken from its ``progress`` callback: the process's RSS at each, the
+  traced (Python and NumPy) bytes per frame, and the allocation sites whose live bytes grow from
+  the first snapshot to the last, as file:line and bytes per frame (``--depth`` > 1: with the
+  tracker's call stacks of the three largest, slower).
 
     python bench/bench_memory.py [--frames 200 2000] [--repeats 3] [--reuse] [--cameras 4]
         [--size 320x240] [--clip walk] [--cli-args "--no-calibrate ..."] [--profile | --no-profile]
-        [--every 100] [--top 15]
+        [--profile-frames N] [--every 100] [--top 15] [--depth 1]
 """
 
 from __future__ import annotations
@@ -44,16 +50,31 @@ import numpy as np
 ROOT = Path("/work/scratch/mem/takes")
 TARGET = 1.2
 
-#: run as ``python -c WRAPPER ARGS...``: runs ARGS as a child and prints its peak RSS (KiB on
-#: Linux) and its wall time as JSON on the last line of stderr
+#: run as ``python -c WRAPPER QCSV ARGS...``: runs ARGS as a child and prints, as JSON on the last
+#: line of stderr, its peak RSS (``ru_maxrss``, KiB on Linux), its wall time and samples of its RSS
+#: (/proc VmRSS, KiB) every 0.25 s with the rows of QCSV written by then (the frames tracked)
 WRAPPER = """
-import json, resource, subprocess, sys, time
-t0 = time.perf_counter()
-proc = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+import json, resource, subprocess, sys, tempfile, time
+from pathlib import Path
+qcsv, t0, samples, log = Path(sys.argv[1]), time.perf_counter(), [], tempfile.TemporaryFile("w+")
+proc = subprocess.Popen(sys.argv[2:], stdout=subprocess.DEVNULL, stderr=log, text=True)
+status = Path(f"/proc/{proc.pid}/status")
+while proc.poll() is None:
+    try:
+        rss = next(int(l.split()[1]) for l in status.read_text().splitlines() if l.startswith("VmRSS:"))
+        rows = qcsv.read_bytes().count(b"\\n") - 1 if qcsv.is_file() else -1
+    except (OSError, StopIteration):
+        break
+    samples.append((rows, rss))
+    time.sleep(0.25)
+proc.wait()
 wall = time.perf_counter() - t0
-sys.stderr.write(proc.stderr[-4000:])
+log.seek(0)
+err = log.read()
+sys.stderr.write(err[-4000:])
 peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-sys.stderr.write("\\n" + json.dumps({"rc": proc.returncode, "maxrss_kib": peak, "wall": wall}) + "\\n")
+got = {"rc": proc.returncode, "maxrss_kib": peak, "wall": wall, "samples": samples}
+sys.stderr.write("\\n" + json.dumps(got) + "\\n")
 """
 
 
@@ -72,16 +93,18 @@ def make_take(root: Path, clip: str, frames: int, cameras: int, size: tuple[int,
     stamp = take / "bench_memory.json"
     if reuse and (take / "take.json").is_file() and stamp.is_file() and json.loads(stamp.read_text()) == want:
         return take
+    stamp.unlink(missing_ok=True)  # written again once the take is complete
     path = shipped_clip(clip)
     n = read_trc(path).n_frames
     loops = 1 + math.ceil(max(frames - n, 0) / max(n - 1, 1))
+    print(f"rendering {take} ({frames} frames, {loops} loops of {clip}) ...", flush=True)
     t0 = time.perf_counter()
     info = synthesise_take(path, take, cameras=cameras, size=size, frames=frames, loop=loops)
     if info["frames"] != frames:
         raise SystemExit(f"{take}: rendered {info['frames']} frames, wanted {frames}")
     stamp.write_text(json.dumps(want) + "\n")
     print(
-        f"rendered {take} ({frames} frames, {loops} loops of {clip}) in {time.perf_counter() - t0:.0f} s",
+        f"rendered {take.name} in {time.perf_counter() - t0:.0f} s",
         flush=True,
     )
     return take
@@ -89,22 +112,34 @@ def make_take(root: Path, clip: str, frames: int, cameras: int, size: tuple[int,
 
 def peak_rss(take: Path, extra: list[str]) -> dict:
     """One ``tracker track`` of the whole take in a fresh wrapper process: its peak RSS (MB), wall
-    time (s, the process from start to end) and steady fps (summary.json's, the frame loop's)."""
+    time (s, the process from start to end), steady fps (summary.json's, the frame loop's), and
+    the RSS of the frame loop (MB) at its first and last sampled frames, with those frames."""
     with tempfile.TemporaryDirectory(dir=take.parent) as tmp:
         out = Path(tmp) / "result"
         cmd = [sys.executable, "-m", "tracker.cli", "track", str(take), "--out", str(out), "--force", "--quiet",
                "--init", str(take / "truth.trc"), *extra]  # fmt: skip
-        proc = subprocess.run([sys.executable, "-c", WRAPPER, *cmd], capture_output=True, text=True)
+        proc = subprocess.run(
+            [sys.executable, "-c", WRAPPER, str(out / "q.csv"), *cmd], capture_output=True, text=True
+        )
         lines = proc.stderr.strip().splitlines()
         got = json.loads(lines[-1]) if lines and lines[-1].startswith("{") else {"rc": proc.returncode}
         if proc.returncode != 0 or got["rc"] != 0:
             raise SystemExit(f"tracker track failed ({got['rc']}):\n{proc.stderr[-3000:]}")
         summary = json.loads((out / "summary.json").read_text())
+    # the frame loop's samples, from a tenth of the frames in (past its first frames' one-off
+    # allocations) up to the first with every frame written (then the process ends)
+    last = max((rows for rows, _ in got["samples"]), default=0)
+    loop = [(rows, kib / 1024.0) for rows, kib in got["samples"] if rows >= max(1, last // 10)]
+    if loop:
+        loop = loop[: 1 + next(k for k, (rows, _) in enumerate(loop) if rows == last)]
     return {
         "mb": got["maxrss_kib"] / 1024.0,  # ru_maxrss is in KiB on Linux
         "wall": got["wall"],
         "frames": int(summary["frames"]),
         "steady_fps": float(summary["fps"]),
+        "loop_first": loop[0] if loop else (0, float("nan")),  # (frames written, RSS MB)
+        "loop_last": loop[-1] if loop else (0, float("nan")),
+        "loop_max": max((mb for _, mb in loop), default=float("nan")),
     }
 
 
@@ -134,18 +169,12 @@ def profile(take: Path, extra: list[str], every: int, top: int, frames: int | No
         options = _run_options(args)  # the command's own settings for these options
         points: list[tuple[int, float, int, int]] = []  # frame, RSS MB, traced, tracemalloc's own
         kept: dict[str, tuple[int, tracemalloc.Snapshot]] = {}  # the first and the last snapshot only
-        noise = (
-            tracemalloc.Filter(False, tracemalloc.__file__),
-            tracemalloc.Filter(False, "<frozen importlib._bootstrap>"),
-            tracemalloc.Filter(False, "<frozen importlib._bootstrap_external>"),
-            tracemalloc.Filter(False, "<unknown>"),
-        )
 
         def progress(outcome, total: int) -> None:
             done = outcome.frame + 1
             if done % every == 0:
                 kept.pop("last", None)  # freed before the next is taken: held snapshots do not grow
-                snap = tracemalloc.take_snapshot().filter_traces(noise)
+                snap = tracemalloc.take_snapshot()  # unfiltered: filter_traces is slow on many traces
                 kept["last" if "first" in kept else "first"] = (done, snap)
                 points.append(
                     (
@@ -177,11 +206,17 @@ def profile(take: Path, extra: list[str], every: int, top: int, frames: int | No
     xs = np.array([p[0] for p in points], float)
     rss = np.array([p[1] * 2**20 - p[3] for p in points])  # less tracemalloc's own memory
     traced = np.array([p[2] for p in points], float)
-    print(f"\ngrowth from frame {f0} to {f1} (least squares over the snapshots): RSS less tracemalloc's own "
-          f"{rss[0] / 2**20:.1f} -> {rss[-1] / 2**20:.1f} MB, {np.polyfit(xs, rss, 1)[0]:.0f} bytes/frame; "
-          f"traced {traced[0] / 2**20:.1f} -> {traced[-1] / 2**20:.1f} MB, "
-          f"{np.polyfit(xs, traced, 1)[0]:.0f} bytes/frame")  # fmt: skip
-    grown = [d for d in s1.compare_to(s0, "lineno") if d.size_diff > 0]
+    half = len(xs) // 2  # the second half: the steady growth, past one-off compiles and caches
+
+    def slope(y: np.ndarray, lo: int = 0) -> float:
+        return float(np.polyfit(xs[lo:], y[lo:], 1)[0]) if len(xs) - lo >= 2 else float("nan")
+
+    print(f"\ngrowth from frame {f0} to {f1} (least squares over the snapshots; over their second half):\n"
+          f"  RSS less tracemalloc's own {rss[0] / 2**20:.1f} -> {rss[-1] / 2**20:.1f} MB, "
+          f"{slope(rss):.0f} bytes/frame ({slope(rss, half):.0f})\n"
+          f"  traced (Python and NumPy) {traced[0] / 2**20:.1f} -> {traced[-1] / 2**20:.1f} MB, "
+          f"{slope(traced):.0f} bytes/frame ({slope(traced, half):.0f})")  # fmt: skip
+    grown = [d for d in s1.compare_to(s0, "lineno") if d.size_diff > 0 and not _own(d.traceback, progress)]
     grown.sort(key=lambda d: d.size_diff, reverse=True)
     print(f"\ntop {top} allocation sites by growth (live bytes at frame {f1} minus frame {f0}):")
     print("| site (file:line, innermost frame) | bytes/frame | blocks/frame | live at end, KB |")
@@ -192,14 +227,27 @@ def profile(take: Path, extra: list[str], every: int, top: int, frames: int | No
               f"{d.size / 1024:.0f} |")  # fmt: skip
     if depth < 2:
         return
-    by_tb = [d for d in s1.compare_to(s0, "traceback") if d.size_diff > 0]
+    by_tb = [d for d in s1.compare_to(s0, "traceback") if d.size_diff > 0 and not _own(d.traceback, progress)]
     by_tb.sort(key=lambda d: d.size_diff, reverse=True)
     print("\nwhere the three largest come from (call stacks, innermost last, the tracker's frames):")
     for d in by_tb[:3]:
         print(f"- {d.size_diff / span:.0f} bytes/frame:")
-        for fr in d.traceback:  # outermost first
+        for fr in reversed(d.traceback):  # a Traceback iterates innermost first
             if "tracker" in fr.filename or "bench" in fr.filename:
                 print(f"    {_short(fr.filename)}:{fr.lineno}")
+
+
+def _own(traceback, callback) -> bool:
+    """An allocation of the profiler itself (the snapshots, the records ``callback`` keeps, the
+    imports), not of the run."""
+    code = callback.__code__
+    lines = range(code.co_firstlineno, max(line for *_, line in code.co_lines() if line) + 1)
+    inner = traceback[0].filename
+    return (
+        inner.endswith("tracemalloc.py")
+        or inner.startswith("<frozen importlib")
+        or any(f.filename == code.co_filename and f.lineno in lines for f in traceback)
+    )
 
 
 def _short(filename: str) -> str:
@@ -267,25 +315,35 @@ def main() -> None:
         for n in lengths:
             runs[n].append(peak_rss(takes[n], extra))
             c = runs[n][-1]
-            print(f"round {r + 1}, {n} frames: peak RSS {c['mb']:.1f} MB, {c['wall']:.1f} s, "
-                  f"steady {c['steady_fps']:.1f} fps, load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
-    med = {
-        n: {k: float(np.median([c[k] for c in runs[n]])) for k in ("mb", "wall", "steady_fps")}
-        for n in lengths
-    }
+            print(f"round {r + 1}, {n} frames: peak RSS {c['mb']:.1f} MB (frame loop: {c['loop_first'][1]:.1f} MB "
+                  f"at frame {c['loop_first'][0]}, {c['loop_last'][1]:.1f} at {c['loop_last'][0]}, max "
+                  f"{c['loop_max']:.1f}), {c['wall']:.1f} s, steady {c['steady_fps']:.1f} fps, "
+                  f"load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
+    keys = ("mb", "wall", "steady_fps", "loop_max")
+    med = {n: {k: float(np.median([c[k] for c in runs[n]])) for k in keys} for n in lengths}
+    for n in lengths:
+        for k in ("loop_first", "loop_last"):
+            med[n][k] = float(np.median([c[k][1] for c in runs[n]]))
+            med[n][k + "_frame"] = int(np.median([c[k][0] for c in runs[n]]))
     print()
-    print("| frames | peak RSS, MB (median) | min - max | wall, s | fps, whole process | fps, steady |")
-    print("|---|---|---|---|---|---|")
+    print("| frames | peak RSS, MB (median) | min - max | frame loop: RSS from a tenth of the frames to the last, MB | "
+          "frame loop max, MB | wall, s | fps, whole process | fps, steady |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
     for n in lengths:
         mbs = [c["mb"] for c in runs[n]]
-        print(f"| {n} | {med[n]['mb']:.1f} | {min(mbs):.1f} - {max(mbs):.1f} | {med[n]['wall']:.1f} | "
-              f"{n / med[n]['wall']:.2f} | {med[n]['steady_fps']:.2f} |")  # fmt: skip
+        m = med[n]
+        print(f"| {n} | {m['mb']:.1f} | {min(mbs):.1f} - {max(mbs):.1f} | {m['loop_first']:.1f} (frame "
+              f"{m['loop_first_frame']}) -> {m['loop_last']:.1f} (frame {m['loop_last_frame']}) | "
+              f"{m['loop_max']:.1f} | {m['wall']:.1f} | {n / m['wall']:.2f} | {m['steady_fps']:.2f} |")  # fmt: skip
     short, long = lengths[0], lengths[-1]
     ratio = med[long]["mb"] / med[short]["mb"]
     slope = (med[long]["mb"] - med[short]["mb"]) * 2**20 / (long - short) if long > short else 0.0
     verdict = "meets" if ratio <= TARGET else "misses"
+    m = med[long]
+    growth = (m["loop_last"] - m["loop_first"]) * 2**20 / max(m["loop_last_frame"] - m["loop_first_frame"], 1)
     print(f"\npeak RSS {long} / {short} frames: {ratio:.3f} ({verdict} the target <= {TARGET}); "
-          f"{slope:.0f} bytes/frame between them")  # fmt: skip
+          f"{slope:.0f} bytes per frame of the take between the two peaks; the frame loop of the "
+          f"{long}-frame take grows {growth:.0f} bytes/frame (RSS at its first and last sampled frames)")  # fmt: skip
     if not args.no_profile and (args.profile or ratio > TARGET):
         profile(takes[long], extra, args.every, args.top, args.profile_frames, args.depth)
 

@@ -152,9 +152,9 @@ class _SegmenterLike:
     def __init__(self, inner):
         self.inner, self.rig, self.source, self.asked = inner, inner.rig, "segmenter", []
 
-    def evidence(self, i, boxes=None, predicted=None):
+    def evidence(self, i, boxes=None, predicted=None, next_index=None):
         self.asked.append((i, boxes, predicted))
-        return self.inner.evidence(i, boxes)
+        return self.inner.evidence(i, boxes, next_index=next_index)
 
 
 def test_short_track_runs_as_the_segmenter_run_does(take):
