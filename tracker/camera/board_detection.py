@@ -64,9 +64,18 @@ def _grey(image: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
 
 
-def _subpixel(grey: np.ndarray, corners: np.ndarray, spacing_px: float) -> np.ndarray:
-    """cornerSubPix with a window of about a third of the corner spacing (3 to 11 px half-size)."""
-    half = int(np.clip(spacing_px / 3.0, 3, 11))
+def _clear_fraction(board: Board) -> float:
+    """Fraction of the corner spacing around a corner free of anything but the two squares'
+    edges: half a square on a checkerboard, the marker's inset on a ChArUco board."""
+    if isinstance(board, CharucoBoard):
+        return 0.5 * (1.0 - board.marker_m / board.square_m)
+    return 0.5
+
+
+def _subpixel(grey: np.ndarray, corners: np.ndarray, spacing_px: float, clear: float) -> np.ndarray:
+    """cornerSubPix with a half-window of 2/3 of the clear area around a corner (``clear`` of the
+    spacing; 2 to 11 px), so no marker edge enters the window."""
+    half = int(np.clip(spacing_px * clear * 2.0 / 3.0, 2, 11))
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
     pts = np.ascontiguousarray(corners, np.float32).reshape(-1, 1, 2)
     return cv2.cornerSubPix(grey, pts, (half, half), (-1, -1), crit).reshape(-1, 2).astype(np.float64)
@@ -85,12 +94,14 @@ def _neighbour_pairs(ids: np.ndarray, cols: int) -> np.ndarray:
     return np.array(pairs, int).reshape(-1, 2)
 
 
-def edge_rise_px(grey: np.ndarray, ids: np.ndarray, corners_px: np.ndarray, cols: int) -> float:
+def edge_rise_px(
+    grey: np.ndarray, ids: np.ndarray, corners_px: np.ndarray, cols: int, reach: float = 0.35
+) -> float:
     """Median 10-90 % intensity rise distance across the square edges between neighbouring
     corners, pixels (NaN without a measurable edge).
 
     Each profile runs across the edge through the midpoint of two neighbouring corners, over
-    +-0.35 of their spacing, sampled every 0.25 px (bilinear).
+    +-``reach`` of their spacing (81 bilinear samples).
     """
     pairs = _neighbour_pairs(ids, cols)
     if not len(pairs):
@@ -104,7 +115,7 @@ def edge_rise_px(grey: np.ndarray, ids: np.ndarray, corners_px: np.ndarray, cols
         return float("nan")
     normal = np.column_stack([-d[:, 1], d[:, 0]]) / length[:, None]
     steps = np.linspace(-1.0, 1.0, 81)
-    reach = 0.35 * length
+    reach = reach * length
     pts = (a + d / 2)[:, None, :] + normal[:, None, :] * (reach[:, None] * steps)[:, :, None]
     prof = cv2.remap(grey.astype(np.float32), pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
                      cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
@@ -206,12 +217,13 @@ def detect_board(
         if len(ids) < max(6, min_corner_fraction * board.n_corners):
             return Rejection("partial", f"{len(ids)} of {board.n_corners} ChArUco corners")
     spacing = _spacing_px(ids, corners, cols)
-    corners = _subpixel(grey, corners, spacing)
+    clear = _clear_fraction(board)
+    corners = _subpixel(grey, corners, spacing, clear)
     if isinstance(board, Checkerboard):
         corners = _orient_checkerboard(grey, board, corners)
     if _touches_border(corners, size, BORDER_PX):
         return Rejection("partial", f"board corners within {BORDER_PX:g} px of the image border")
-    blur = edge_rise_px(grey, ids, corners, cols)
+    blur = edge_rise_px(grey, ids, corners, cols, reach=0.7 * clear)
     limit = max(max_blur_px, BLUR_FRACTION * spacing)
     if np.isfinite(blur) and blur > limit:
         return Rejection("blurred", f"edges rise over {blur:.1f} px (> {limit:.1f})")
