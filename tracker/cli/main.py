@@ -8,6 +8,7 @@
     tracker batch sessions/ --out results/         every take under sessions/, on Dask (extra batch)
     tracker eval result/ --truth take/truth.trc
     tracker export result/ --format bvh|mot|osim|trc|c3d  BVH, OpenSim, markers
+    tracker cameras intrinsics|extrinsics DIR ...  calibrate the cameras from a board (tracker.cli.cameras)
     tracker view / overlay                         (optional extra ``viz``)
 
 

@@ -333,6 +333,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="up axis of BVH, TRC (default y: Pose2Sim's (X, Y, Z) = our (y, z, x)) and C3D (default z)")  # fmt: skip
     s.set_defaults(func=cmd_export)
 
+    from tracker.cli.cameras import add_cameras_parser
+
+    add_cameras_parser(sub)
+
     try:
         from viz.cli import add_commands
     except ImportError:
