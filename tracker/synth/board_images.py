@@ -14,6 +14,7 @@ the world; the camera is a ``tracker.camera.Camera`` (world -> camera).
 from __future__ import annotations
 
 from functools import lru_cache
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -61,7 +62,7 @@ def texture(board: Board) -> tuple[np.ndarray, float, np.ndarray]:
 
 @lru_cache(maxsize=16)
 def _rays(K: bytes, dist: bytes, size: tuple[int, int], supersample: int) -> np.ndarray:
-    """(H, W, supersample**2, 3) camera-frame rays (z = 1) of each pixel's sub-pixel samples:
+    """(H, W, supersample**2, 2) float32 camera-frame rays (x, y; z = 1) of each pixel's samples:
     undistorted exactly every ``RAY_GRID_PX`` pixels (and beyond the border), bilinearly
     interpolated between (the map is smooth: the error is below 1e-3 px)."""
     w, h = size
@@ -86,7 +87,7 @@ def _rays(K: bytes, dist: bytes, size: tuple[int, int], supersample: int) -> np.
     mu, mv = u.reshape(h, w * k).astype(np.float32), v.reshape(h, w * k).astype(np.float32)
     x = cv2.remap(np.ascontiguousarray(grid[..., 0]), mu, mv, cv2.INTER_LINEAR).reshape(h, w, k)
     y = cv2.remap(np.ascontiguousarray(grid[..., 1]), mu, mv, cv2.INTER_LINEAR).reshape(h, w, k)
-    return np.stack([x, y, np.ones_like(x)], axis=-1).astype(np.float64)
+    return np.stack([x, y], axis=-1)
 
 
 def render_board(
@@ -144,23 +145,65 @@ def _board_box(camera: Camera, T: np.ndarray, shape, ppm: float, origin: np.ndar
 
 
 def _look(camera: Camera, T: np.ndarray, rays: np.ndarray, img, ppm, origin, background) -> np.ndarray:
-    """Mean texture value over each pixel's rays (h, w, k, 3 camera frame); ``background`` where
+    """Mean texture value over each pixel's rays (h, w, k, 2: x, y at z = 1, camera frame); ``background`` where
     a ray misses the board."""
     # board -> camera: x_c = R_cb X_b + t_cb
     R_cb = camera.R @ T[:3, :3]
     t_cb = camera.R @ T[:3, 3] + camera.t
     n_c, d = R_cb[:, 2], float(R_cb[:, 2] @ t_cb)  # plane: n . x = d
-    denom = rays @ n_c
+    x, y = rays[..., 0], rays[..., 1]  # float32, z = 1
+    n32 = n_c.astype(np.float32)
+    denom = n32[0] * x + n32[1] * y + n32[2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = d / denom
+        s = np.float32(d) / denom
     hit = (s > 0) & np.isfinite(s)
-    X_b = (rays * s[..., None] - t_cb) @ R_cb  # into the board frame
-    tx = ((X_b[..., 0] - origin[0]) * ppm).astype(np.float32)
-    ty = ((X_b[..., 1] - origin[1]) * ppm).astype(np.float32)
+    # X_b = R_cb.T (s ray - t_cb), its first two components, then texture pixels
+    cx, cy, cz = s * x - np.float32(t_cb[0]), s * y - np.float32(t_cb[1]), s - np.float32(t_cb[2])
+    Rt = R_cb.T.astype(np.float32)
+    tx = (Rt[0, 0] * cx + Rt[0, 1] * cy + Rt[0, 2] * cz - np.float32(origin[0])) * np.float32(ppm)
+    ty = (Rt[1, 0] * cx + Rt[1, 1] * cy + Rt[1, 2] * cz - np.float32(origin[1])) * np.float32(ppm)
     front = float((R_cb.T @ -t_cb)[2]) < 0  # camera centre at board z < 0: sees the front
     tex = img if front else np.full_like(img, BACK_SIDE)
     h, w, k = rays.shape[:3]
-    look = cv2.remap(tex, tx.reshape(h, -1), ty.reshape(h, -1), cv2.INTER_LINEAR,
+    look = cv2.remap(tex, tx.reshape(h, -1).astype(np.float32), ty.reshape(h, -1).astype(np.float32), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0).reshape(h, w, k)  # fmt: skip
     inside = hit & (look >= 0)
     return np.where(inside, look, background[..., None]).mean(axis=2)
+
+
+def board_facing(board: Board, centre, toward, tilt_rotvec=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(4, 4) board -> world of a board centred at ``centre`` (3,), its printed side facing the
+    horizontal direction ``toward`` (3,; its z component ignored), rows of corners level,
+    then turned by ``tilt_rotvec`` (3,) radians about its own axes. World Z up, metres."""
+    d = np.array([toward[0], toward[1], 0.0], float)
+    z = -d / np.linalg.norm(d)  # the board's z points away from the viewers
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x /= np.linalg.norm(x)
+    R = np.column_stack([x, np.cross(z, x), z]) @ cv2.Rodrigues(np.asarray(tilt_rotvec, float))[0]
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.asarray(centre, float) - R @ board.object_points.mean(axis=0)
+    return T
+
+
+def board_on_floor(origin=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(4, 4) board -> world of a board lying printed side up on the floor (world Z = 0), its
+    first corner at ``origin``, its rows along world X: the board frame is (X, -Y, -Z)."""
+    T = np.diag([1.0, -1.0, -1.0, 1.0])
+    T[:3, 3] = origin
+    return T
+
+
+def write_board_folder(
+    folder, rig, board: Board, placements, noise: float = 2.0, seed: int = 0, ext: str = ".png"
+):
+    """Write a calibration folder: ``folder/<camera>/<frame:06d><ext>`` for every camera of
+    ``rig`` and every (4, 4) board -> world of ``placements`` (frame i = placement i), the
+    layout ``tracker cameras`` reads. Returns the folder (a ``Path``)."""
+    rng = np.random.default_rng(seed)
+    folder = Path(folder)
+    for cam in rig:
+        (folder / cam.name).mkdir(parents=True, exist_ok=True)
+        for i, T in enumerate(placements):
+            cv2.imwrite(str(folder / cam.name / f"{i:06d}{ext}"), render_board(cam, board, T, 2, noise, rng))
+    return folder
