@@ -45,6 +45,7 @@ def report_path(out: Path, what: str) -> Path:
 
 def _intrinsics_entry(cam: CameraViews, intr: Intrinsics) -> dict:
     frames = sorted(cam.views)
+    seen = [cam.views[frames[i]].corners_px for i in intr.used]  # the area the fit is good for
     return {
         "rms_px": intr.rms_px,
         "size": list(intr.size),
@@ -58,6 +59,8 @@ def _intrinsics_entry(cam: CameraViews, intr: Intrinsics) -> dict:
         "view_rms_px": [float(e) for e in intr.view_rms_px],
         "dropped_badly_fitted": [cam.files[frames[i]] for i in intr.dropped],
         "image_coverage": coverage([cam.views[frames[i]] for i in intr.used], intr.size),
+        "seen_min_px": np.vstack(seen).min(axis=0).tolist(),
+        "seen_max_px": np.vstack(seen).max(axis=0).tolist(),
     }  # fmt: skip
 
 
