@@ -7,6 +7,9 @@ multi-view triangulation.
 - ``calibration_files``: Pose2Sim/anipose TOML and EasyMocap YAML.
 - ``qualisys``: Qualisys ``.qca.txt`` calibrations.
 - ``triangulation``: robust multi-view triangulation of 2-D keypoints.
+- calibrating cameras from a board: ``boards`` (checkerboard, ChArUco), ``board_detection``
+  (sub-pixel corners, blurred / partial boards rejected), ``intrinsics`` (K and distortion),
+  ``extrinsics`` (the rig from shared views), ``bundle`` (its bundle adjustment, SciPy).
 
 May import: L0 (``tracker.errors``, ``tracker.util``) and ``tracker.body.keypoint_names``.
 """

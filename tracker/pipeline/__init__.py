@@ -8,6 +8,9 @@ on Dask, evaluation against the truth.
 - ``batch``: many takes on Dask; ``worker``: one take as a Dask job.
 - ``sessions``: the take folders under a session folder.
 - ``evaluation``: MPJPE and joint-angle errors against a truth TRC.
+- ``camera_calibration``: ``tracker cameras intrinsics|extrinsics`` (a folder of board images
+  or videos per camera -> TOML and report), with ``camera_views`` (the frames, the boards
+  found) and ``rig_picture`` (the rig as a PNG).
 
 May import: L0-L6.
 """

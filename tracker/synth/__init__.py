@@ -12,6 +12,8 @@
 - :mod:`tracker.synth.capsules`: a second renderer, round cones (not the tracker's shapes).
 - :mod:`tracker.synth.rigs`: :func:`~tracker.synth.rigs.irregular_rig`, five cameras placed
   unevenly, with lens distortion.
+- :mod:`tracker.synth.board_images`: a checkerboard or ChArUco board rendered through a camera
+  (the truth of the camera-calibration tests and bench).
 
 May import: L0-L4 (``body``, ``camera``, ``io``, ``ik``).
 """
