@@ -55,9 +55,9 @@ def placements(rig: Rig, n: int, rng: np.random.Generator) -> list[np.ndarray]:
     return out
 
 
-def rig_errors(got: Rig, true: Rig) -> tuple[float, float, float]:
+def rig_errors(got: Rig, true: Rig) -> tuple[float, float, float, float]:
     """Largest camera-centre error (mm) and rotation error (deg) after the best rigid alignment,
-    and the largest focal-length error (%)."""
+    the largest focal-length error (%) and principal-point error (px)."""
     ref = true[0]
     C_true = np.array([ref.R @ (c.center - ref.center) for c in true])
     R_true = [c.R @ ref.R.T for c in true]
@@ -70,7 +70,8 @@ def rig_errors(got: Rig, true: Rig) -> tuple[float, float, float]:
     mm = 1000 * np.linalg.norm(a @ A.T - b, axis=1).max()
     deg = max(np.degrees(np.linalg.norm(Rotation.from_matrix(r @ A.T @ rt.T).as_rotvec())) for r, rt in zip(R, R_true, strict=True))
     focal = max(abs(c.K[0, 0] / t.K[0, 0] - 1) * 100 for c, t in zip(got, true, strict=True))
-    return mm, deg, focal
+    pp = max(float(np.linalg.norm(c.K[:2, 2] - t.K[:2, 2])) for c, t in zip(got, true, strict=True))
+    return mm, deg, focal, pp
 
 
 def timed(fn, runs: int) -> list[float]:
@@ -102,8 +103,11 @@ def main() -> None:
             ("extrinsics --intrinsics", timed(lambda: run_extrinsics(folder, BOARD, calib, intrinsics=intr), args.runs)),
             ("extrinsics", timed(lambda: run_extrinsics(folder, BOARD, calib2), args.runs)),
         ]
-        report = run_extrinsics(folder, BOARD, calib, intrinsics=intr, say=lambda s: None)
-        errors = [rig_errors(Rig.load(p), rig) for p in (calib, calib2)]
+        true_intr = tmp / "true.toml"
+        rig.save(true_intr)
+        calib3 = tmp / "calibration3.toml"
+        report = run_extrinsics(folder, BOARD, calib3, intrinsics=true_intr, say=lambda s: None)
+        errors = [rig_errors(Rig.load(p), rig) for p in (calib3, calib2)]
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     print(f"machine: {platform.node()} {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}, load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")  # fmt: skip
@@ -116,10 +120,10 @@ def main() -> None:
     for name, times in rows:
         print(f"| {name:26s} | {statistics.median(times):8.1f} | {min(times):5.1f} | {max(times):5.1f} |")
     print()
-    print("| extrinsics              | centre error mm (max) | rotation error deg (max) | focal error % (max) |")
-    print("|-------------------------|-----------------------|--------------------------|---------------------|")
-    for name, (mm, deg, focal) in zip(["--intrinsics (fitted first)", "intrinsics from the same views"], errors, strict=True):
-        print(f"| {name:23s} | {mm:21.2f} | {deg:24.3f} | {focal:19.3f} |")
+    print("| extrinsics with | centre error mm (max) | rotation error deg (max) | focal error % (max) | principal point error px (max) |")
+    print("|---|---|---|---|---|")
+    for name, (mm, deg, focal, pp) in zip(["the true intrinsics", "intrinsics fitted from these views"], errors, strict=True):
+        print(f"| {name} | {mm:.2f} | {deg:.3f} | {focal:.3f} | {pp:.1f} |")
 
 
 if __name__ == "__main__":

@@ -124,6 +124,20 @@ def _blur(max_blur_px: float | None) -> dict:
     return {} if max_blur_px is None else {"max_blur_px": max_blur_px}
 
 
+def _fitted_or_none(board: Board, cam: CameraViews, partial: bool, say) -> Intrinsics | None:
+    """The camera's intrinsics from its views; None if it has none, or (``partial``) if they
+    cannot be fitted (said)."""
+    if not cam.views:
+        return None
+    try:
+        return _fit_camera(board, cam, MAX_VIEWS, False, say)
+    except CalibrationError as e:
+        if not partial:
+            raise
+        say(f"warning: {cam.name} left out (--partial): {e}")
+        return None
+
+
 def _given_intrinsics(path: Path, cams: list[CameraViews]) -> list[Intrinsics]:
     known = {camera_name(c.name): c for c in load_cameras(path)}
     out = []
@@ -183,9 +197,13 @@ def run_extrinsics(
     if intrinsics is not None:
         intr = _given_intrinsics(Path(intrinsics), cams)
     else:
-        intr = [_fit_camera(board, c, MAX_VIEWS, False, say) if c.views else None for c in cams]
+        intr = [_fitted_or_none(board, c, partial, say) for c in cams]
     views = {(k, i): v for k, c in enumerate(cams) for i, v in c.views.items() if intr[k] is not None}
-    intr = [x if x is not None else intr[next(k for k, y in enumerate(intr) if y is not None)] for x in intr]
+    if all(x is None for x in intr):
+        raise CalibrationError(f"{folder}: no camera's intrinsics could be fitted")
+    # a camera without intrinsics has no views left: calibrate_extrinsics leaves it out (partial);
+    # it only needs a placeholder in the list
+    intr = [x if x is not None else next(y for y in intr if y is not None) for x in intr]
     ext = calibrate_extrinsics(
         board, intr, names, views, world=world, floor_placement=floor_frame, partial=partial
     )

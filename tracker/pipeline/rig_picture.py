@@ -30,10 +30,13 @@ def _display(up_is_z: bool) -> np.ndarray:
 def _viewer(points: np.ndarray, from_above: bool) -> Camera:
     centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
     radius = max(float(np.linalg.norm(points - centre, axis=1).max()), 0.5)
+    # far enough for a sphere of ``radius`` to fit the panel's height (its smaller field of view)
+    half_fov = np.arctan(np.tan(np.radians(25.0)) * PANEL[1] / PANEL[0])
+    far = 1.1 * radius / np.sin(half_fov)
     if from_above:
-        eye = centre + np.array([0.0, -1e-3 * radius, 2.6 * radius])
+        eye = centre + np.array([0.0, -1e-3 * radius, far])
     else:
-        eye = centre + 2.3 * radius * np.array([0.45, -0.75, 0.5]) / np.linalg.norm([0.45, -0.75, 0.5])
+        eye = centre + far * np.array([0.45, -0.75, 0.5]) / np.linalg.norm([0.45, -0.75, 0.5])
     return Camera.look_at("view", eye, centre, PANEL, fov_deg=50.0)
 
 
