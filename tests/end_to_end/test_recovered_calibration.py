@@ -1,7 +1,8 @@
 """A take tracked with the calibration ``tracker cameras extrinsics`` recovers from boards scores
 as the take tracked with its true calibration (issue 33: within 10 %).
 
-The take: the shipped walk in a ring of 4 cameras, 320 x 240, 6 frames. Its "calibration
+The take: the shipped walk in a ring of 4 cameras 2.4 m up (so that a board on the floor is
+not seen edge on), 320 x 240, 6 frames. Its "calibration
 session": a checkerboard rendered through the same cameras at twice the resolution (640 x 480,
 as one calibrates at full resolution and tracks downscaled), lying on the floor at the world
 origin in frame 0 and waved in the middle in 30 more frames, 0.3 px of noise on its detected
@@ -25,6 +26,7 @@ from tracker.camera.rig import Rig
 from tracker.io.results import read_results
 from tracker.io.trc import read_trc
 from tracker.pipeline.evaluation import evaluate_run
+from tracker.pipeline.options import RunOptions
 from tracker.pipeline.track_take import track_take
 from tracker.synth.board_images import board_facing, board_on_floor, render_board
 from tracker.synth.clip import shipped_clip, synthesise_take
@@ -49,8 +51,13 @@ def recovered_rig(true: Rig, rng: np.random.Generator) -> Rig:
                 continue  # behind the board: its blank back
             v = detect_board(BOARD, render_board(cam, BOARD, T, supersample=2, rng=rng))
             if isinstance(v, BoardView):
-                views[c, p] = BoardView(v.ids, v.corners_px + rng.normal(0, 0.3, v.corners_px.shape), v.blur_px)
-    intr = [Intrinsics(c.K, c.dist, c.size, 0.0, (), np.zeros(0), (), np.zeros((0, 3)), np.zeros((0, 3))) for c in full]
+                views[c, p] = BoardView(
+                    v.ids, v.corners_px + rng.normal(0, 0.3, v.corners_px.shape), v.blur_px
+                )
+    intr = [
+        Intrinsics(c.K, c.dist, c.size, 0.0, (), np.zeros(0), (), np.zeros((0, 3)), np.zeros((0, 3)))
+        for c in full
+    ]
     ext = calibrate_extrinsics(BOARD, intr, full.names, views, world="board", floor_placement=0)
     # the floor board's first corner is at (-0.6, 0.4, 0): the world's origin is 0.6 m away from it
     shift = np.array([-0.6, 0.4, 0.0])
@@ -61,7 +68,8 @@ def recovered_rig(true: Rig, rng: np.random.Generator) -> Rig:
 def _mpjpe(take, out) -> float:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        track_take(take, out, init_trc=take / "truth.trc", frames=FRAMES)
+        # the subject's shape calibration off: it is not what is compared, and it is most of the time
+        track_take(take, out, init_trc=take / "truth.trc", frames=FRAMES, options=RunOptions(calibrate="off"))
         return evaluate_run(read_results(out), read_trc(take / "truth.trc")).mpjpe_mm
 
 
@@ -70,7 +78,8 @@ def test_a_take_tracked_with_the_recovered_calibration_scores_as_with_the_true_o
     take = tmp_path / "take"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        synthesise_take(shipped_clip("walk"), take, cameras=4, size=(320, 240), frames=FRAMES, seed=3)
+        Rig.ring(4, (320, 240), height=2.4, fov_deg=55.0).save(tmp_path / "rig.toml")
+        synthesise_take(shipped_clip("walk"), take, rig_path=tmp_path / "rig.toml", frames=FRAMES, seed=3)
     true = Rig.load(take / "calibration.toml")
     got = recovered_rig(true, np.random.default_rng(0))
     for g, t in zip(got, true, strict=True):
@@ -79,4 +88,5 @@ def test_a_take_tracked_with_the_recovered_calibration_scores_as_with_the_true_o
     shutil.copytree(take, recalibrated)
     got.save(recalibrated / "calibration.toml")
     with_true, with_got = _mpjpe(take, tmp_path / "r_true"), _mpjpe(recalibrated, tmp_path / "r_got")
+    print(f"MPJPE with the true calibration {with_true:.1f} mm, with the recovered one {with_got:.1f} mm")
     assert with_got <= 1.10 * with_true, (with_got, with_true)
