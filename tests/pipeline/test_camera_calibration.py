@@ -240,3 +240,28 @@ def test_a_folder_without_cameras_says_what_it_expects(tmp_path, capsys):
         ["cameras", "intrinsics", str(tmp_path), *ARGS, "--out", str(tmp_path / "i.toml")], capsys
     )
     assert status == 2 and "no camera found: expected one folder of images" in err
+
+
+def test_the_parent_of_the_camera_folders_gets_a_hint(folders, capsys):
+    status, err = _run(
+        ["cameras", "intrinsics", str(folders), *ARGS, "--out", str(folders / "i.toml")], capsys
+    )
+    assert (
+        status == 2
+        and f"extrinsics/, intrinsics/ hold folders: pass one of them, e.g. {folders / 'extrinsics'}" in err
+    )
+
+
+def test_a_camera_given_as_a_video_is_read_frame_by_frame(folders, tmp_path, capsys):
+    files = sorted((folders / "intrinsics" / "int_cam0_img").iterdir())[:10]
+    (tmp_path / "d").mkdir()
+    writer = cv2.VideoWriter(
+        str(tmp_path / "d" / "cam0.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 10, (640, 480)
+    )
+    for f in files:
+        writer.write(cv2.imread(str(f)))
+    writer.release()
+    assert main(["cameras", "intrinsics", str(tmp_path / "d"), *ARGS, "--out", str(tmp_path / "i.toml")]) == 0
+    assert "cam0: board in 10 of 10 frames" in capsys.readouterr().out
+    report = json.loads((tmp_path / "i_report.json").read_text())
+    assert report["cameras"]["cam0"]["frames_used"][0] == "cam0.avi frame 0"

@@ -83,9 +83,17 @@ def camera_sources(folder: Path) -> list[tuple[str, Path]]:
         elif p.is_file() and p.suffix.lower() in VIDEO_EXTENSIONS:
             found.append((camera_name(p.stem), p))
     if not found:
+        deeper = sorted(
+            p.name + "/" for p in folder.iterdir() if p.is_dir() and any(q.is_dir() for q in p.iterdir())
+        )
+        hint = (
+            f" ({', '.join(deeper)} hold folders: pass one of them, e.g. {folder / deeper[0]})"
+            if deeper
+            else ""
+        )
         raise FormatError(
             f"{folder}: no camera found: expected one folder of images ({', '.join(IMAGE_EXTENSIONS)}) "
-            f"or one video ({', '.join(VIDEO_EXTENSIONS)}) per camera"
+            f"or one video ({', '.join(VIDEO_EXTENSIONS)}) per camera{hint}"
         )
     names = [n for n, _ in found]
     dup = sorted({n for n in names if names.count(n) > 1})
