@@ -48,6 +48,19 @@ def test_a_checkerboard_turned_upside_down_keeps_its_corner_order():
     assert err.max() < 0.25, err.max()
 
 
+def test_a_mirrored_or_turned_corner_order_is_put_back():
+    """Whatever order the detector gives (each row reversed, or all turned), the board's own is
+    restored from the grid's handedness and the outer squares' colours."""
+    from tracker.camera.board_detection import _orient_checkerboard
+
+    T = _facing(CHECKER)
+    image = render_board(CAM, CHECKER, T)
+    truth = CAM.project(CHECKER.object_points @ T[:3, :3].T + T[:3, 3])
+    grid = truth.reshape(CHECKER.rows, CHECKER.cols, 2)
+    for order in (grid, grid[:, ::-1], grid[::-1, ::-1], grid[::-1, :]):
+        assert np.array_equal(_orient_checkerboard(image, CHECKER, order.reshape(-1, 2)), truth)
+
+
 def test_a_blurred_board_is_rejected_and_its_edge_rise_measured():
     T = _facing(CHECKER, distance=1.0)  # squares ~28 px: the profiles (+-0.35 of it) hold the edge
     sharp = render_board(CAM, CHECKER, T, noise=0.0)

@@ -141,15 +141,23 @@ def _touches_border(corners_px: np.ndarray, size: tuple[int, int], margin: float
 
 
 def _orient_checkerboard(grey: np.ndarray, board: Checkerboard, corners: np.ndarray) -> np.ndarray:
-    """The corners in the board's own order: corner 0 next to a dark outer square.
+    """The corners in the board's own order: rows of corners turning clockwise into columns in
+    the image (as the printed side seen from the front does), corner 0 next to a dark outer
+    square.
 
-    findChessboardCorners may return the order turned by a half turn; on a board with
-    cols + rows odd, the outer squares at corner 0 and at the last corner differ in colour, so
-    the image tells the two orders apart (on a symmetric board nothing can; left as found).
+    findChessboardCorners knows neither the board's face nor its colours: its order may be
+    mirrored (each row reversed) or turned by a half turn. A mirrored order is turned back by
+    the grid's handedness; on a board with cols + rows odd the outer squares at corner 0 and at
+    the last corner differ in colour, which tells the half turn (on a symmetric board nothing
+    can; left as found).
     """
+    g = corners.reshape(board.rows, board.cols, 2)
+    a, b = g[0, 1] - g[0, 0], g[1, 0] - g[0, 0]
+    if a[0] * b[1] - a[1] * b[0] < 0:  # x cross y points out of the image: seen mirrored
+        g = g[:, ::-1]
+        corners = g.reshape(-1, 2).copy()
     if board.symmetric:
         return corners
-    g = corners.reshape(board.rows, board.cols, 2)
 
     def outside(c0, c_col, c_row):  # centre of the square diagonally outside corner c0
         return c0 - 0.5 * (c_col - c0) - 0.5 * (c_row - c0)
