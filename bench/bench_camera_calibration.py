@@ -68,7 +68,10 @@ def rig_errors(got: Rig, true: Rig) -> tuple[float, float, float, float]:
     U, _, Vt = np.linalg.svd(a.T @ b)
     A = (U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt).T
     mm = 1000 * np.linalg.norm(a @ A.T - b, axis=1).max()
-    deg = max(np.degrees(np.linalg.norm(Rotation.from_matrix(r @ A.T @ rt.T).as_rotvec())) for r, rt in zip(R, R_true, strict=True))
+    deg = max(
+        np.degrees(np.linalg.norm(Rotation.from_matrix(r @ A.T @ rt.T).as_rotvec()))
+        for r, rt in zip(R, R_true, strict=True)
+    )
     focal = max(abs(c.K[0, 0] / t.K[0, 0] - 1) * 100 for c, t in zip(got, true, strict=True))
     pp = max(float(np.linalg.norm(c.K[:2, 2] - t.K[:2, 2])) for c, t in zip(got, true, strict=True))
     return mm, deg, focal, pp
@@ -95,12 +98,17 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         t = time.perf_counter()
-        folder = write_board_folder(tmp / "frames", rig, BOARD, placements(rig, args.frames, np.random.default_rng(args.seed)))
+        folder = write_board_folder(
+            tmp / "frames", rig, BOARD, placements(rig, args.frames, np.random.default_rng(args.seed))
+        )
         render_s = time.perf_counter() - t
         intr, calib, calib2 = tmp / "intrinsics.toml", tmp / "calibration.toml", tmp / "calibration2.toml"
         rows = [
             ("intrinsics", timed(lambda: run_intrinsics(folder, BOARD, intr), args.runs)),
-            ("extrinsics --intrinsics", timed(lambda: run_extrinsics(folder, BOARD, calib, intrinsics=intr), args.runs)),
+            (
+                "extrinsics --intrinsics",
+                timed(lambda: run_extrinsics(folder, BOARD, calib, intrinsics=intr), args.runs),
+            ),
             ("extrinsics", timed(lambda: run_extrinsics(folder, BOARD, calib2), args.runs)),
         ]
         true_intr = tmp / "true.toml"
@@ -120,9 +128,13 @@ def main() -> None:
     for name, times in rows:
         print(f"| {name:26s} | {statistics.median(times):8.1f} | {min(times):5.1f} | {max(times):5.1f} |")
     print()
-    print("| extrinsics with | centre error mm (max) | rotation error deg (max) | focal error % (max) | principal point error px (max) |")
+    print(
+        "| extrinsics with | centre error mm (max) | rotation error deg (max) | focal error % (max) | principal point error px (max) |"
+    )
     print("|---|---|---|---|---|")
-    for name, (mm, deg, focal, pp) in zip(["the true intrinsics", "intrinsics fitted from these views"], errors, strict=True):
+    for name, (mm, deg, focal, pp) in zip(
+        ["the true intrinsics", "intrinsics fitted from these views"], errors, strict=True
+    ):
         print(f"| {name} | {mm:.2f} | {deg:.3f} | {focal:.3f} | {pp:.1f} |")
 
 

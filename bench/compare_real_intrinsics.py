@@ -54,7 +54,9 @@ def main() -> None:
     }
     raw = {n: Camera(n, c.K, c.dist * 64, c.R, c.t, c.size) for n, c in refs["Qualisys"].items()}
     print(f"machine: {platform.node()} {platform.machine()}, Python {platform.python_version()}")
-    print("| camera | reference | fx % | fy % | principal point px | distortion px (image / boards' area) | our RMS px | views used (found / images) |")
+    print(
+        "| camera | reference | fx % | fy % | principal point px | distortion px (image / boards' area) | our RMS px | views used (found / images) |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for name, cam in ours.items():
         rep = report["cameras"][name]
@@ -73,7 +75,9 @@ def main() -> None:
             used = f"{len(rep['frames_used'])} ({rep['boards_found']} / {rep['frames']})"
             print(f"| {name} | {label} | {fx:+.2f} | {fy:+.2f} | {pp:.1f} | {d.max():.1f} / {d[inside].max():.1f} | "
                   f"{rep['rms_px']:.3f} | {used} |")  # fmt: skip
-    dropped = {n: r["dropped_badly_fitted"] for n, r in report["cameras"].items() if r["dropped_badly_fitted"]}
+    dropped = {
+        n: r["dropped_badly_fitted"] for n, r in report["cameras"].items() if r["dropped_badly_fitted"]
+    }
     print(f"\nviews dropped as badly fitted: {json.dumps(dropped)}")
 
 
