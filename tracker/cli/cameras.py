@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from tracker.errors import OptionError
+from tracker.errors import OptionError, TrackerError
 
 
 def _board_args(s: argparse.ArgumentParser) -> None:
@@ -66,9 +66,20 @@ def cmd_extrinsics(args) -> int:
     board = _board(args)
     if args.floor_frame is not None and args.floor_frame < 0:
         raise OptionError("--floor-frame", "a frame number >= 0", args.floor_frame)
-    run_extrinsics(Path(args.dir), board, Path(args.out), intrinsics=args.intrinsics, world=args.world,
-                   floor_frame=args.floor_frame, partial=args.partial,
-                   max_frames=_positive("--max-frames", args.max_frames), max_blur_px=args.max_blur)  # fmt: skip
+    html = None
+    if args.html is not None:
+        try:
+            from viz.rig_view import save_rig_html as html
+        except ImportError as exc:
+            raise TrackerError(f"--html needs the viz extra (pip install 'tracker[viz]'): {exc}") from None
+    report = run_extrinsics(Path(args.dir), board, Path(args.out), intrinsics=args.intrinsics, world=args.world,
+                            floor_frame=args.floor_frame, partial=args.partial,
+                            max_frames=_positive("--max-frames", args.max_frames), max_blur_px=args.max_blur)  # fmt: skip
+    if html is not None:
+        from tracker.camera.rig import Rig
+
+        path = html(Rig.load(args.out), report["board_outlines_m"], args.html, up_is_z=report["up"] == "z")
+        print(f"wrote {path} (meshcat: the cameras, the boards and a body for scale; opens offline)")
     return 0
 
 
@@ -115,4 +126,6 @@ def add_cameras_parser(sub) -> None:
                    help="frames examined per camera, evenly spaced (default: all)")  # fmt: skip
     s.add_argument("--partial", action="store_true",
                    help="calibrate the cameras that share board views, leave the others out (said)")  # fmt: skip
+    s.add_argument("--html", default=None, metavar="FILE",
+                   help="also write the rig as a meshcat page (extra viz): cameras, boards, a body for scale")  # fmt: skip
     s.set_defaults(func=cmd_extrinsics)

@@ -31,7 +31,7 @@ from tracker.pipeline.camera_views import (
     find_boards,
     no_board_error,
 )
-from tracker.pipeline.rig_picture import draw_rig
+from tracker.pipeline.rig_picture import board_outline, draw_rig
 from tracker.util.atomic import write_text_atomic
 
 #: Default most frames examined per camera (evenly spaced through a longer video or folder).
@@ -216,6 +216,7 @@ def run_extrinsics(
         for j in range(i + 1, len(names))
     }
     first = cams[0]
+    outline = board_outline(board)
     report = {
         "board": board.describe(),
         "world": "floor board" if ext.world_placement is not None else f"camera {ext.cameras[0].name}",
@@ -229,6 +230,10 @@ def run_extrinsics(
         "frames_adjusted": len(ext.placements),
         "left_out": list(ext.left_out),
         "camera_centres_m": {c.name: [float(v) for v in c.center] for c in ext.cameras},
+        "up": "z" if ext.world_placement is not None else "-y",
+        "board_outlines_m": [
+            np.round((T[:3, :3] @ outline.T).T + T[:3, 3], 6).tolist() for T in ext.board_poses
+        ],
     }
     write_text_atomic(report_path(out, "report.json"), json.dumps(report, indent=2) + "\n")
     floor = ext.placements.index(ext.world_placement) if ext.world_placement in ext.placements else None

@@ -69,7 +69,7 @@ def _frustum(cam: Camera, depth: float) -> tuple[np.ndarray, np.ndarray]:
 def _panel(
     cameras, board: Board, board_poses, floor: int | None, M: np.ndarray, from_above: bool
 ) -> np.ndarray:
-    outline_b = _board_outline(board)
+    outline_b = board_outline(board)
     outlines = [(T[:3, :3] @ outline_b.T).T + T[:3, 3] for T in board_poses]
     centres = np.array([c.center for c in cameras])
     pts = np.vstack([centres, *outlines, np.zeros((1, 3))]) @ M.T
@@ -105,7 +105,7 @@ def _panel(
     return img
 
 
-def _board_outline(board: Board) -> np.ndarray:
+def board_outline(board: Board) -> np.ndarray:
     """(4, 3) the board's printed area's corners, board frame, metres."""
     pts = board.object_points
     lo, hi = pts[:, :2].min(axis=0) - board.square_m, pts[:, :2].max(axis=0) + board.square_m
