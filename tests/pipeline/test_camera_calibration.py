@@ -265,3 +265,27 @@ def test_a_camera_given_as_a_video_is_read_frame_by_frame(folders, tmp_path, cap
     assert "cam0: board in 10 of 10 frames" in capsys.readouterr().out
     report = json.loads((tmp_path / "i_report.json").read_text())
     assert report["cameras"]["cam0"]["frames_used"][0] == "cam0.avi frame 0"
+
+
+def test_a_charuco_board_calibrates_through_the_command_line(tmp_path, capsys):
+    from tracker.camera.boards import CharucoBoard
+
+    charuco = CharucoBoard.from_text("7x5", 0.1, 0.075, "DICT_4X4_50")
+    cam, rng = RIG[0], np.random.default_rng(7)
+    images = []
+    for u, v in rng.uniform(0.4, 0.6, (8, 2)):
+        ray = cam.unproject(np.array([u * cam.width, v * cam.height]))
+        T = board_facing(
+            charuco,
+            cam.center + rng.uniform(1.2, 1.5) * ray,
+            -cam.R[2],
+            rng.uniform(-0.6, 0.6, 3) * [1, 1, 0.2],
+        )
+        images.append(render_board(cam, charuco, T, supersample=2, rng=rng))
+    write(tmp_path / "d", "cam0", images)
+    argv = ["cameras", "intrinsics", str(tmp_path / "d"), "--charuco", "7x5", "--square", "0.1", "--marker", "0.075",
+            "--out", str(tmp_path / "i.toml")]  # fmt: skip
+    assert main(argv) == 0
+    assert "cam0: board in 8 of 8 frames" in capsys.readouterr().out
+    (got,) = Rig.load(tmp_path / "i.toml")
+    assert got.K[0, 0] == pytest.approx(cam.K[0, 0], rel=0.01)  # 8 views, no noise added: 1 %
