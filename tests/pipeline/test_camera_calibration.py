@@ -289,3 +289,13 @@ def test_a_charuco_board_calibrates_through_the_command_line(tmp_path, capsys):
     assert "cam0: board in 8 of 8 frames" in capsys.readouterr().out
     (got,) = Rig.load(tmp_path / "i.toml")
     assert got.K[0, 0] == pytest.approx(cam.K[0, 0], rel=0.01)  # 8 views, no noise added: 1 %
+
+
+def test_a_deleted_image_in_a_numbered_folder_is_a_missing_frame_not_an_error(folders, tmp_path, capsys):
+    files = sorted((folders / "intrinsics" / "int_cam0_img").iterdir())[:6]
+    (tmp_path / "d" / "cam0").mkdir(parents=True)
+    for k, f in enumerate(files):
+        if k != 2:  # the user deleted 000002.png
+            (tmp_path / "d" / "cam0" / f"{k:06d}.png").write_bytes(f.read_bytes())
+    assert main(["cameras", "intrinsics", str(tmp_path / "d"), *ARGS, "--out", str(tmp_path / "i.toml")]) == 0
+    assert "cam0: board in 5 of 6 frames (rejected: 1 missing)" in capsys.readouterr().out

@@ -6,7 +6,8 @@ board found in each frame (``tracker.camera.board_detection``, on two threads).
 
 A camera's name is its folder's or video's name without Pose2Sim's decorations
 (``int_cam01_img`` and ``ext_cam01_img`` -> ``cam01``). Frame ``i`` of every camera is one
-instant (the extrinsics pair them by number): images in name order, video frames in order.
+instant (the extrinsics pair them by number): images in name order (numbered names by number:
+a gap is a frame that camera lacks, counted as ``missing``), video frames in order.
 """
 
 from __future__ import annotations
@@ -126,40 +127,44 @@ def find_boards(
     """
     source, indices = _frames(path, max_frames)
     out = CameraViews(name, path, n_frames=len(indices))
-    first: tuple[int, int] | None = None
-    first_file = ""
+    first: list = []  # (size, file) of the first frame
+
+    def job(i: int, image: np.ndarray | None = None):
+        image = source.read(i) if image is None else image
+        return (image.shape[1], image.shape[0]), detect_board(board, image, max_blur_px)
+
+    def collect(i: int, done) -> None:
+        size, result = done.result()
+        if not first:
+            first.append((size, out.files[i]))
+        elif size != first[0][0]:
+            (w, h), file = first[0]
+            raise CalibrationError(
+                f"camera {name!r}: images of different sizes in {path}: {file} is {w}x{h}, "
+                f"{out.files[i]} is {size[0]}x{size[1]} (width x height)"
+            )
+        (out.views if isinstance(result, BoardView) else out.rejected)[i] = result
+
     try:
         with ThreadPoolExecutor(DETECTION_THREADS) as pool:
             pending = []
             for i in indices:
-                image = source.read(i)  # decoding in order (a video reads sequentially)
-                size = (image.shape[1], image.shape[0])
-                file = source.file(i).name if path.is_dir() else f"{path.name} frame {i}"
-                if first is None:
-                    first, first_file = size, file
-                elif size != first:
-                    raise CalibrationError(
-                        f"camera {name!r}: images of different sizes in {path}: {first_file} is "
-                        f"{first[0]}x{first[1]}, {file} is {size[0]}x{size[1]} (width x height)"
-                    )
-                out.files[i] = file
-                pending.append((i, pool.submit(detect_board, board, image, max_blur_px)))
+                out.files[i] = source.file(i).name if path.is_dir() else f"{path.name} frame {i}"
+                if path.is_dir() and not source.file(i).is_file():  # a gap in numbered names
+                    out.rejected[i] = Rejection("missing", f"no {out.files[i]} (a gap in the numbering)")
+                    continue
+                # image files decode in the threads too; a video decodes in order, here
+                pending.append(
+                    (i, pool.submit(job, i) if path.is_dir() else pool.submit(job, i, source.read(i)))
+                )
                 if len(pending) > 2 * DETECTION_THREADS:  # bounded: frames in memory
-                    _collect(out, *pending.pop(0))
-            for job in pending:
-                _collect(out, *job)
+                    collect(*pending.pop(0))
+            for i, done in pending:
+                collect(i, done)
     finally:
         source.close()
-    out.size = first or (0, 0)
+    out.size = first[0][0] if first else (0, 0)
     return out
-
-
-def _collect(out: CameraViews, index: int, job) -> None:
-    result = job.result()
-    if isinstance(result, BoardView):
-        out.views[index] = result
-    else:
-        out.rejected[index] = result
 
 
 def no_board_error(cam: CameraViews) -> CalibrationError:
