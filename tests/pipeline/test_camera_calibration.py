@@ -235,6 +235,12 @@ def test_a_bad_board_option_is_one_line_naming_the_flag(tmp_path, capsys, extra,
     assert status == 2 and message in err and err.count("\n") == 1
 
 
+def test_an_out_in_a_missing_folder_is_refused_before_the_work(tmp_path, capsys):
+    out = tmp_path / "nowhere" / "i.toml"
+    status, err = _run(["cameras", "intrinsics", str(tmp_path), *ARGS, "--out", str(out)], capsys)
+    assert status == 2 and f"its folder {out.parent} does not exist" in err
+
+
 def test_a_folder_without_cameras_says_what_it_expects(tmp_path, capsys):
     status, err = _run(
         ["cameras", "intrinsics", str(tmp_path), *ARGS, "--out", str(tmp_path / "i.toml")], capsys

@@ -23,7 +23,7 @@ from tracker.camera.calibration_files import load_cameras, save_toml
 from tracker.camera.camera import Camera
 from tracker.camera.extrinsics import calibrate_extrinsics
 from tracker.camera.intrinsics import MAX_VIEWS, Intrinsics, calibrate_intrinsics, coverage
-from tracker.errors import CalibrationError, FrameCountMismatch
+from tracker.errors import CalibrationError, FormatError, FrameCountMismatch
 from tracker.pipeline.camera_views import (
     CameraViews,
     camera_name,
@@ -94,7 +94,7 @@ def run_intrinsics(
         CalibrationError: a camera with no usable board (unless ``partial``: left out, said),
             too few views, or images of different sizes.
     """
-    out = Path(out)
+    out = _writable(out)
     report: dict = {"board": board.describe(), "cameras": {}, "left_out": {}}
     cams = []
     for name, path in camera_sources(folder):
@@ -118,6 +118,16 @@ def run_intrinsics(
     write_text_atomic(report_path(out, "report.json"), json.dumps(report, indent=2) + "\n")
     say(f"wrote {out} and {report_path(out, 'report.json')}")
     return report
+
+
+def _writable(out: Path) -> Path:
+    """``out``, checked before the work: its folder must exist."""
+    out = Path(out)
+    if not out.parent.is_dir():
+        raise FormatError(
+            f"{out}: its folder {out.parent} does not exist (create it, or choose another --out)"
+        )
+    return out
 
 
 def _blur(max_blur_px: float | None) -> dict:
@@ -180,7 +190,7 @@ def run_extrinsics(
     Raises:
         CalibrationError, FrameCountMismatch: naming the camera, file or frame.
     """
-    out = Path(out)
+    out = _writable(out)
     sources = camera_sources(folder)
     if len(sources) < 2:
         raise CalibrationError(f"{folder}: one camera ({sources[0][0]}); the extrinsics need two or more")
