@@ -54,7 +54,8 @@ class BoardView:
 
 @dataclass(frozen=True)
 class Rejection:
-    """An image not used: ``reason`` is ``"no board"``, ``"partial"`` or ``"blurred"``."""
+    """An image not used: ``reason`` is ``"no board"``, ``"partial"`` or ``"blurred"`` (and, from a
+    calibration folder, ``"missing"``: a gap in its numbered names)."""
 
     reason: str
     detail: str
