@@ -27,7 +27,7 @@ the take.
   tracker's call stacks of the three largest, slower).
 
     python bench/bench_memory.py [--frames 200 2000] [--repeats 3] [--reuse] [--cameras 4]
-        [--size 320x240] [--clip walk] [--cli-args "--no-calibrate ..."] [--profile | --no-profile]
+        [--size 320x240] [--clip walk] [--cli-args="--no-calibrate ..."] [--profile | --no-profile]
         [--profile-frames N] [--every 100] [--top 15] [--depth 1]
 """
 
@@ -222,7 +222,7 @@ def profile(take: Path, extra: list[str], every: int, top: int, frames: int | No
     print("| site (file:line, innermost frame) | bytes/frame | blocks/frame | live at end, KB |")
     print("|---|---|---|---|")
     for d in grown[:top]:
-        fr = d.traceback[0]
+        fr = d.traceback[-1]
         print(f"| {_short(fr.filename)}:{fr.lineno} | {d.size_diff / span:.0f} | {d.count_diff / span:.2f} | "
               f"{d.size / 1024:.0f} |")  # fmt: skip
     if depth < 2:
@@ -232,7 +232,7 @@ def profile(take: Path, extra: list[str], every: int, top: int, frames: int | No
     print("\nwhere the three largest come from (call stacks, innermost last, the tracker's frames):")
     for d in by_tb[:3]:
         print(f"- {d.size_diff / span:.0f} bytes/frame:")
-        for fr in reversed(d.traceback):  # a Traceback iterates innermost first
+        for fr in d.traceback:  # a Traceback iterates outermost first
             if "tracker" in fr.filename or "bench" in fr.filename:
                 print(f"    {_short(fr.filename)}:{fr.lineno}")
 
@@ -242,7 +242,7 @@ def _own(traceback, callback) -> bool:
     imports), not of the run."""
     code = callback.__code__
     lines = range(code.co_firstlineno, max(line for *_, line in code.co_lines() if line) + 1)
-    inner = traceback[0].filename
+    inner = traceback[-1].filename
     return (
         inner.endswith("tracemalloc.py")
         or inner.startswith("<frozen importlib")
@@ -286,7 +286,11 @@ def main() -> None:
     ap.add_argument("--size", default="320x240", help="image size WxH (default 320x240)")
     ap.add_argument("--root", type=Path, default=ROOT, help=f"where the takes are kept (default {ROOT})")
     ap.add_argument("--reuse", action="store_true", help="reuse takes rendered before with the same settings")
-    ap.add_argument("--cli-args", default="", help="more tracker track options, one string")
+    ap.add_argument(
+        "--cli-args",
+        default="",
+        help='more tracker track options, one string: --cli-args="--no-calibrate ..."',
+    )
     prof = ap.add_mutually_exclusive_group()
     prof.add_argument("--profile", action="store_true", help="profile what grows even when the ratio is met")
     prof.add_argument("--no-profile", action="store_true", help="never profile")
