@@ -98,18 +98,25 @@ class ImageFolderSource:
 
     def __init__(self, folder: Path, color: bool = True):
         self.path = folder
-        self.files = list_images(folder)
+        files = list_images(folder)
+        # file names, not Paths: ~60 against ~390 bytes a frame, which a long take feels
+        self._names = [p.name for p in files]
         self.color = color
-        self._by_number: dict[int, Path] | None = None
-        if self.files and all(p.stem.isdigit() for p in self.files):
-            numbers = [int(p.stem) for p in self.files]
+        self._by_number: dict[int, str] | None = None
+        if files and all(p.stem.isdigit() for p in files):
+            numbers = [int(p.stem) for p in files]
             self._first = numbers[0]
-            self._by_number = dict(zip(numbers, self.files, strict=True))
+            self._by_number = dict(zip(numbers, self._names, strict=True))
             self._count = numbers[-1] - numbers[0] + 1
-            self._width = len(self.files[0].stem)
-            self._suffix = self.files[0].suffix
+            self._width = len(files[0].stem)
+            self._suffix = files[0].suffix
         else:
-            self._count = len(self.files)
+            self._count = len(files)
+
+    @property
+    def files(self) -> list[Path]:
+        """The image files, in frame order."""
+        return [self.path / name for name in self._names]
 
     @property
     def n_frames(self) -> int:
@@ -118,7 +125,7 @@ class ImageFolderSource:
     @property
     def missing(self) -> int:
         """Frames absent from the numbering (dropped)."""
-        return self._count - len(self.files)
+        return self._count - len(self._names)
 
     @property
     def first_number(self) -> int | None:
@@ -127,9 +134,9 @@ class ImageFolderSource:
 
     def file(self, index: int) -> Path:
         if self._by_number is None:
-            return self.files[index]
+            return self.path / self._names[index]
         number = self._first + index
-        return self._by_number.get(number, self.path / f"{number:0{self._width}d}{self._suffix}")
+        return self.path / self._by_number.get(number, f"{number:0{self._width}d}{self._suffix}")
 
     def read(self, index: int) -> np.ndarray:
         path = self.file(index)
