@@ -70,9 +70,11 @@ def test_a_dropped_frame_is_a_problem_of_its_camera_only(take):  # noqa: F811
         reader.close()
 
 
-def test_videos_are_read_in_step_by_their_own_threads(tmp_path):
-    """Each camera's video is read in frame order by its camera's thread, whatever the order of
-    ``get`` and ``peek`` (a look-ahead thread peeks at the next frame)."""
+@pytest.mark.parametrize("threads", [None, 2])
+def test_videos_are_read_in_step_by_their_own_threads(tmp_path, threads):
+    """Each camera's video is read in frame order by its camera's thread (its own, or one it
+    shares with another camera), whatever the order of ``get`` and ``peek`` (a look-ahead thread
+    peeks at the next frame)."""
     rng = np.random.default_rng(1)
     (tmp_path / "videos").mkdir()
     names = ("a", "b", "c")
@@ -84,7 +86,7 @@ def test_videos_are_read_in_step_by_their_own_threads(tmp_path):
             writer.write(marker_frame(rng, i, k))
         writer.release()
     frames = TakeFrames(tmp_path, {n: (WIDTH, HEIGHT) for n in names})
-    reader = FramePrefetcher(frames, use_masks=False, depth=2, stop=N_FRAMES)
+    reader = FramePrefetcher(frames, use_masks=False, depth=2, stop=N_FRAMES, threads=threads)
     try:
         for i in range(N_FRAMES):
             if i + 1 < N_FRAMES:

@@ -33,16 +33,25 @@ class FramePrefetcher:
         use_masks: read the masks too (when any camera has them).
         depth: frames read ahead (>= 1).
         stop: frames from this index on are never read ahead (the run's last frame + 1).
+        threads: reading threads (None: one per camera); camera k is read by thread k % threads.
     """
 
-    def __init__(self, take: TakeFrames, use_masks: bool = True, depth: int = DEPTH, stop: int | None = None):
+    def __init__(
+        self,
+        take: TakeFrames,
+        use_masks: bool = True,
+        depth: int = DEPTH,
+        stop: int | None = None,
+        threads: int | None = None,
+    ):
         self.take = take
         self.use_masks = use_masks and any(take.has_masks(n) for n in take.cameras)
         self.depth = max(1, int(depth))
         self.stop = len(take) if stop is None else min(int(stop), len(take))
-        self._readers = {
-            name: ThreadPoolExecutor(1, thread_name_prefix=f"read-{name}") for name in take.cameras
-        }
+        n = len(take.cameras) if threads is None else max(1, min(int(threads), len(take.cameras)))
+        self._pools = [ThreadPoolExecutor(1, thread_name_prefix=f"read-{k}") for k in range(n)]
+        # camera k always on thread k % n: each camera's frames are read in order by one thread
+        self._readers = {name: self._pools[k % n] for k, name in enumerate(take.cameras)}
         self._pending: dict[int, dict[str, Future]] = {}
         self._got = -1  # the last frame ``get`` returned
         self._lock = threading.Lock()  # peek may run in a look-ahead thread
@@ -85,5 +94,5 @@ class FramePrefetcher:
         return self._result(futures)
 
     def close(self) -> None:
-        for reader in self._readers.values():
-            reader.shutdown(wait=True, cancel_futures=True)
+        for pool in self._pools:
+            pool.shutdown(wait=True, cancel_futures=True)
