@@ -1,10 +1,13 @@
 """The frames ahead of the one being tracked, decoded in the background (``FramePrefetcher``).
 
-Each camera has its own reading thread: PNG decoding (libpng) and video decoding (FFmpeg)
-release the GIL, so the cameras of a frame decode in parallel with each other and with the
-fit; one thread per camera keeps a video read in frame order by one thread at a time (its
-decoder is not thread-safe, and reading it in order avoids seeks). At most ``depth`` frames
-are read ahead of the last one returned, so memory stays flat however long the take.
+The cameras are read by a few threads, each camera always by the same one: PNG decoding
+(libpng) and video decoding (FFmpeg) release the GIL, so the cameras of a frame decode in
+parallel with each other and with the fit, and a video is read in frame order by one thread at
+a time (its decoder is not thread-safe, and reading it in order avoids seeks). The frame loop
+uses as many threads as evidence workers: on 2 cores, 6 x 640x480 PNGs with masks, the loop
+ran at 17.3 fps with 2 threads against 15.3 with one per camera (medians of 5 interleaved runs),
+and 14.5 with one (3 runs). At most ``depth`` frames are read ahead of the last one returned,
+so memory stays flat however long the take.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ DEPTH = 2
 
 class FramePrefetcher:
     """Reads frames i + 1 .. i + ``depth`` (images and masks, PNG or video) while frame i is
-    being tracked, each camera in its own thread.
+    being tracked, each camera by one of ``threads`` threads.
 
     Frames are read tolerantly (``TakeFrames.read_camera_available``): ``get`` and ``peek``
     return the images, the masks (or None) and, per camera whose frame or mask is unreadable,

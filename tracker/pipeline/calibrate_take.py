@@ -82,7 +82,9 @@ class _Source:
 
         # the next frame asked for is decoded (each camera in its thread) while this one's
         # evidence is built
-        self.reader = FramePrefetcher(self.frames, use_masks=source == "masks", depth=1)
+        self.reader = FramePrefetcher(
+            self.frames, use_masks=source == "masks", depth=1, threads=options.workers
+        )
         self._own = None
         if source == "segmenter":
             from tracker.evidence.segmented import SegmenterEvidence

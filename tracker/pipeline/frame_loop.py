@@ -99,7 +99,8 @@ def run_frames(run: TrackRun) -> dict:
             take, options.evidence, workers=options.workers, use_masks=source == "masks"
         )
     use_masks = source == "masks"
-    reader = FramePrefetcher(take, use_masks=use_masks, stop=n_total)
+    # as many reading threads as evidence workers (the cores): one per camera was slower on 2 cores
+    reader = FramePrefetcher(take, use_masks=use_masks, stop=n_total, threads=options.workers)
     ahead = None  # made inside the try below: if it cannot start, the finally closes the rest
     # masks / background: the regions always come from the two-frame rule of EvidenceAhead,
     # built beside the fit (a thread or a process) or, off, when the frame asks: the same
