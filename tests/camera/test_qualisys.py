@@ -43,7 +43,7 @@ def _toml_from_numbers(path: Path) -> None:
         rvec = cv2.Rodrigues(R)[0].ravel()
         rows.append(
             f'[{name}]\nname = "{name}"\nsize = [1088, 1920]\nmatrix = {K}\n'
-            f"distortions = {[v / 64 for v in c['d']]}\nrotation = {rvec.tolist()}\n"
+            f"distortions = {list(c['d'])}\nrotation = {rvec.tolist()}\n"
             f"translation = {t.tolist()}\nfisheye = false\n"
         )
     path.write_text("\n".join(rows))
@@ -86,3 +86,23 @@ def test_qca_that_is_not_xml_is_a_calibration_error(tmp_path):
     bad.write_text("not xml at all")
     with pytest.raises(CalibrationError, match="not a Qualisys calibration"):
         Rig.load(bad)
+
+
+def test_qca_distortion_is_that_of_a_checkerboard_calibration_of_the_same_camera(tmp_path):
+    """An independent check of the distortion's units: camera 02 of the Pose2Sim demo,
+    calibrated from its real checkerboard images (``tracker cameras intrinsics``, the
+    half-resolution sample in tests/data; distortion coefficients do not depend on the image
+    scale), against the Qualisys calibration of the same camera. Read as written, k1 and k2 are
+    0.0055 and 0.020 from the checkerboard's (-0.053, 0.157; two calibrations, 7 boards against
+    a Qualisys wand); divided by 64 (Pose2Sim's reading) they would be 0.053 and 0.155 off. The
+    bounds, 0.01 and 0.03, sit between."""
+    from tracker.cli.main import main
+
+    out = tmp_path / "intrinsics.toml"
+    board = DATA / "pose2sim_checkerboard"
+    assert main(["cameras", "intrinsics", str(board), "--checkerboard", "4x7", "--square", "0.06",
+                 "--out", str(out)]) == 0  # fmt: skip
+    (fitted,) = Rig.load(out)
+    qca = Rig.load(DATA / "two_cameras.qca.txt")["cam02"]
+    assert abs(qca.dist[0] - fitted.dist[0]) < 0.01
+    assert abs(qca.dist[1] - fitted.dist[1]) < 0.03

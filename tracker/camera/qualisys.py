@@ -1,12 +1,16 @@
 """Qualisys calibration files (``*.qca.txt``, XML), as the Pose2Sim demos ship them.
 
-Conversion to this project's cameras (OpenCV, world -> camera, metres), the one Pose2Sim uses:
+Conversion to this project's cameras (OpenCV, world -> camera, metres):
 
 - intrinsics are stored in sub-pixel units of 1/64 px: ``fx = focalLengthU / 64``,
   ``fy = focalLengthV / 64``, ``cx = centerPointU / 64 - fov_video.left``,
   ``cy = centerPointV / 64 - fov_video.top``;
 - distortion ``(k1, k2, p1, p2)`` = ``radialDistortion1, radialDistortion2,
-  tangentalDistortion1, tangentalDistortion2``, each divided by 64;
+  tangentalDistortion1, tangentalDistortion2`` as written: they are coefficients of the
+  normalised image coordinates, which have no pixel unit. (Pose2Sim divides them by 64 too;
+  the Pose2Sim demo's own checkerboard calibration of the same cameras gives k1 = -0.031 to
+  -0.053 and k2 = 0.01 to 0.15, against -0.046 to -0.048 and 0.137 to 0.140 as written and
+  about 1/64 of that divided: tests/camera/test_qualisys.py checks it on real images.)
 - image size ``(fov_video.right - fov_video.left + 1, fov_video.bottom - fov_video.top + 1)``;
 - ``transform`` gives the camera's position ``x, y, z`` in millimetres and a rotation ``Rq``
   (``r11 ... r33``, rows as written) whose camera axes are Qualisys' (y up, z backward); with
@@ -91,7 +95,7 @@ def load_qualisys(path: str | os.PathLike) -> list[Camera]:
             ]
         )
         keys = ("radialDistortion1", "radialDistortion2", "tangentalDistortion1", "tangentalDistortion2")
-        dist = np.array([val(k) for k in keys]) / SUBPIXEL
+        dist = np.array([val(k) for k in keys])  # unitless: not in 1/64 px
         tr = el.find("transform")
         Rq = np.array(
             [[_number(path, name, tr, "transform", f"r{r}{c}") for c in (1, 2, 3)] for r in (1, 2, 3)]
