@@ -170,8 +170,8 @@ def held_out_iou(take: Path, rig: Rig, left_out: str, body: Body, qs: np.ndarray
             if ev is None or ev.empty:
                 out.append(None)
                 continue
-            model = SilhouetteModel(body, single, [ev])
-            obs, drawn = model.observed[0] > 0, model.draw(q)[0] > 0
+            sil = SilhouetteModel(body, single, [ev])
+            obs, drawn = sil.observed[0] > 0, sil.draw(q)[0] > 0
             out.append(float(np.count_nonzero(obs & drawn) / max(np.count_nonzero(obs | drawn), 1)))
     seg.close()
     model.close()
