@@ -18,7 +18,7 @@ import numpy as np
 from tracker.body.keypoint_names import DETECTOR_NAMES
 from tracker.errors import TrackerError
 from tracker.evidence.roi import Roi
-from tracker.evidence.segmenter import PersonDetection, Segmenter, SegmenterUnavailable
+from tracker.evidence.segmenter import PersonDetection, Segmenter, SegmenterUnavailable, checked_input
 from tracker.util.native_stderr import silenced
 
 #: MediaPipe's selfie-segmentation models: 0, the general one (256 x 256 input); 1, the
@@ -65,13 +65,8 @@ class MediaPipeMaskSegmenter(Segmenter):
                 self._model = None
 
     def detect(self, image: np.ndarray, roi: Roi | None = None) -> PersonDetection | None:
-        image = np.asarray(image)
-        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
-            raise TrackerError(
-                f"mask segmenter: image must be (H, W, 3) BGR uint8, got {image.shape} {image.dtype}"
-            )
-        roi = roi or Roi.full((image.shape[1], image.shape[0]))
-        if roi.width < 16 or roi.height < 16:
+        image, roi = checked_input(image, roi, "mask segmenter")
+        if roi is None:
             return None
         rgb = np.ascontiguousarray(cv2.cvtColor(roi.crop(image), cv2.COLOR_BGR2RGB))
         with self._lock:

@@ -267,13 +267,8 @@ class MediaPipeSegmenter(Segmenter):
                 self._pose.process(np.zeros((self.max_side, self.max_side, 3), np.uint8))
 
     def detect(self, image: np.ndarray, roi: Roi | None = None) -> PersonDetection | None:
-        image = np.asarray(image)
-        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
-            raise TrackerError(
-                f"segmenter: image must be (H, W, 3) BGR uint8, got {image.shape} {image.dtype}"
-            )
-        roi = roi or Roi.full((image.shape[1], image.shape[0]))
-        if roi.width < 16 or roi.height < 16:
+        image, roi = checked_input(image, roi, "segmenter")
+        if roi is None:
             return None
         crop = roi.crop(image)
         scale = min(1.0, self.max_side / max(crop.shape[:2]))
@@ -313,6 +308,24 @@ class MediaPipeSegmenter(Segmenter):
                 prob = cv2.resize(prob, (roi.width, roi.height), interpolation=cv2.INTER_LINEAR)
             mask = np.where(prob > self.mask_threshold, 255, 0).astype(np.uint8)
         return PersonDetection(roi, mask, keypoints, np.clip(confidence, 0.0, 1.0))
+
+
+#: A region smaller than this many pixels on a side holds nobody a model could find.
+MIN_REGION = 16
+
+
+def checked_input(image: np.ndarray, roi: Roi | None, who: str) -> tuple[np.ndarray, Roi | None]:
+    """A model's image as an array and its region (the whole image when None), or None for a
+    region under ``MIN_REGION`` px on a side.
+
+    Raises:
+        TrackerError: an image that is not (H, W, 3) BGR uint8 (``who`` names the model).
+    """
+    image = np.asarray(image)
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+        raise TrackerError(f"{who}: image must be (H, W, 3) BGR uint8, got {image.shape} {image.dtype}")
+    roi = roi or Roi.full((image.shape[1], image.shape[0]))
+    return image, (roi if roi.width >= MIN_REGION and roi.height >= MIN_REGION else None)
 
 
 def available() -> bool:
