@@ -125,3 +125,16 @@ def test_plain_install_finds_the_default_model(tmp_path):
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("40 ")
     assert (Path(out.stdout.split()[1]).parent / "meshes" / "thigh_r.stl").is_file()
+
+
+def test_default_urdf_found_in_a_checkout_that_is_not_installed(monkeypatch):
+    """Without the installed ``tracker.model_data`` the default body is the checkout's
+    ``model/humanoid.urdf`` (run from a clone with ``PYTHONPATH`` and no ``pip install``)."""
+    import importlib.resources as resources
+
+    def missing(name):
+        raise ModuleNotFoundError(name)
+
+    monkeypatch.setattr(resources, "files", missing)
+    path = default_urdf_path()
+    assert path == ROOT / "model" / "humanoid.urdf" and path.is_file()

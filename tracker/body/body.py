@@ -60,7 +60,7 @@ def default_urdf_path() -> Path:
     try:
         return Path(str(resources.files("tracker.model_data").joinpath("humanoid.urdf")))
     except ModuleNotFoundError:
-        return Path(__file__).resolve().parent.parent / "model" / "humanoid.urdf"
+        return Path(__file__).resolve().parents[2] / "model" / "humanoid.urdf"  # tracker/body/ -> the checkout
 
 
 @dataclass(frozen=True)
