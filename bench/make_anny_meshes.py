@@ -161,6 +161,28 @@ PRESETS = {
         skin="medium",
         hair="short",
     ),
+    # The training bodies of the default body's placements (bench/bench_placement.py; none is a
+    # benchmark body): train-1, -3, -5 run (all 25 frames), train-2, -4 the first 40 frames of dance_a.
+    "train-1": dict(
+        phenotypes=dict(gender=0.0, age=0.67, muscle=0.6, weight=0.5, height=0.6, proportions=0.5),
+        top="none", bottoms="shorts", skin="medium", hair="short",
+    ),
+    "train-2": dict(
+        phenotypes=dict(gender=1.0, age=0.8, muscle=0.3, weight=0.8, height=0.35, proportions=0.5),
+        top="shirt", bottoms="trousers", skin="dark", hair="short",
+    ),
+    "train-3": dict(
+        phenotypes=dict(gender=0.5, age=0.67, muscle=0.5, weight=0.6, height=0.5, proportions=0.5),
+        top="shirt", bottoms="shorts", skin="tan", hair="short",
+    ),
+    "train-4": dict(
+        phenotypes=dict(gender=0.0, age=0.9, muscle=0.4, weight=0.8, height=0.45, proportions=0.5),
+        top="shirt", bottoms="trousers", skin="light", hair="short",
+    ),
+    "train-5": dict(
+        phenotypes=dict(gender=1.0, age=0.67, muscle=0.6, weight=0.4, height=0.65, proportions=0.5),
+        top="swimsuit", bottoms="shorts", skin="medium", hair="short",
+    ),
 }
 
 

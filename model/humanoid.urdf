@@ -19,6 +19,11 @@
   breadths, 0.191H and 0.259H). Trunk split: lumbar joint at 0.600H (navel), thoracic joint at
   0.720H (chest), neck base at 0.845H. Cone radii from typical adult male circumferences
   (approximately the ANSUR II means, Gordon et al. 2014): they are rough, like the paper's.
+  Placement of the flesh about the joints (where the silhouettes put the joints): the pelvis cone
+  25 mm ahead of the hip joint centres, the shank cones tilted so that their ankle ends are 30 mm
+  behind the knee-ankle line (the calf), and the big toe keypoints on the medial side of the
+  foot's tip: measured as the tracked joints' mean
+  offsets on five skinned training bodies (bench/bench_placement.py, docs/results.md).
 
   Joint limits: American Academy of Orthopaedic Surgeons normal ranges of motion (Greene and
   Heckman, "The Clinical Measurement of Joint Motion", AAOS 1994), in radians. Spine: the AAOS
@@ -48,9 +53,9 @@
   <!-- ===== trunk and head ===== -->
   <!-- pelvis: origin at the midpoint of the hip joint centres (keypoint Hip), 0.530H above the floor -->
   <link name="pelvis">
-    <tracker:cone a="0.11" b="0.16" k="-0.6" z1="-0.08" z2="0.1225" xyz="0 0 0" rpy="0 0 0"/>
+    <tracker:cone a="0.11" b="0.16" k="-0.6" z1="-0.08" z2="0.1225" xyz="0.025 0 0" rpy="0 0 0"/>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <origin xyz="0.025 0 0" rpy="0 0 0"/>
       <geometry><mesh filename="meshes/pelvis.stl"/></geometry>
       <material name="pelvis"/>
     </visual>
@@ -459,9 +464,9 @@
   </joint>
   <!-- right shank: knee 0.285H to ankle 0.039H -->
   <link name="shank_r">
-    <tracker:cone a="0.055" b="0.05" k="-0.845" z1="0" z2="0.4304" xyz="0 0 0" rpy="3.14159 0 0"/>
+    <tracker:cone a="0.055" b="0.05" k="-0.845" z1="0" z2="0.4304" xyz="0 0 0" rpy="3.14159 0.0698 0"/>
     <visual>
-      <origin xyz="0 0 0" rpy="3.14159 0 0"/>
+      <origin xyz="0 0 0" rpy="3.14159 0.0698 0"/>
       <geometry><mesh filename="meshes/shank_r.stl"/></geometry>
       <material name="shank"/>
     </visual>
@@ -496,7 +501,7 @@
   <joint name="RBigToe_keypoint" type="fixed">
     <parent link="foot_r"/>
     <child link="RBigToe"/>
-    <origin xyz="0.181 -0.01 -0.0483" rpy="0 0 0"/>
+    <origin xyz="0.186 0.01 -0.0333" rpy="0 0 0"/>
   </joint>
   <!-- ===== left leg ===== -->
   <link name="hip_l_link1"/>
@@ -554,9 +559,9 @@
   </joint>
   <!-- left shank: knee 0.285H to ankle 0.039H -->
   <link name="shank_l">
-    <tracker:cone a="0.055" b="0.05" k="-0.845" z1="0" z2="0.4304" xyz="0 0 0" rpy="3.14159 0 0"/>
+    <tracker:cone a="0.055" b="0.05" k="-0.845" z1="0" z2="0.4304" xyz="0 0 0" rpy="3.14159 0.0698 0"/>
     <visual>
-      <origin xyz="0 0 0" rpy="3.14159 0 0"/>
+      <origin xyz="0 0 0" rpy="3.14159 0.0698 0"/>
       <geometry><mesh filename="meshes/shank_l.stl"/></geometry>
       <material name="shank"/>
     </visual>
@@ -591,6 +596,6 @@
   <joint name="LBigToe_keypoint" type="fixed">
     <parent link="foot_l"/>
     <child link="LBigToe"/>
-    <origin xyz="0.181 0.01 -0.0483" rpy="0 0 0"/>
+    <origin xyz="0.186 -0.01 -0.0333" rpy="0 0 0"/>
   </joint>
 </robot>

@@ -85,6 +85,12 @@ def test_calibration_recovers_radii_and_lengths_from_a_wrong_start(take, calibra
     assert np.mean(cal.result.disagreement_after) < 0.3 * np.mean(cal.result.disagreement_before)
 
 
+#: the keypoints the girth test scores: trunk, head and legs. In 4 views of 320 x 240 the hanging
+#: arms swing between minima whatever the body (docs/results.md, capsules: the arms' floor is
+#: ~28 mm on such takes), so their error over 8 frames is chance, 1-10 mm either way.
+NOT_ARMS = ("Hip", "RHip", "RKnee", "RAnkle", "RBigToe", "LHip", "LKnee", "LAnkle", "LBigToe", "Neck", "Head")
+
+
 def test_tracking_with_the_calibrated_body_beats_the_default_girth(take, calibrated, tmp_path):
     folder, _, _ = take
     truth = read_trc(folder / "truth.trc")
@@ -95,7 +101,7 @@ def test_tracking_with_the_calibrated_body_beats_the_default_girth(take, calibra
             track_take(folder, tmp_path / name, init_trc=folder / "truth.trc", options=options, frames=8)
         body = Body.from_urdf(tmp_path / name / "body.urdf")
         _, qs, _ = read_q_csv(tmp_path / name / "q.csv")
-        idx = [body.keypoint_names.index(n) for n in truth.names if n in body.keypoint_names]
+        idx = [body.keypoint_names.index(n) for n in truth.names if n in NOT_ARMS]
         ref = truth.points[: len(qs)][:, [truth.names.index(body.keypoint_names[i]) for i in idx]]
         est = np.stack([body.keypoints(q)[idx] for q in qs])
         errors[name] = np.linalg.norm(est - ref, axis=2).mean()
