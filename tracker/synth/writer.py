@@ -173,7 +173,7 @@ def write_rendered_take(
         n_frames: F.
         render_frame: ``render_frame(f)`` -> per camera of the rig, ``(Render, cones)``: the
             body's render in that camera and the ``PosedCones`` that cast its floor shadow (or
-            None: no shadow).
+            None: no shadow); a Render None is the empty scene (nobody, an empty mask).
         rate: frame rate, Hz.
         options: the synthetic-scene options (default ``SynthOptions()``).
         truth_names, truth_points: truth.trc's markers and (F, K, 3) positions, metres.
@@ -220,8 +220,9 @@ def write_rendered_take(
         for f in range(F):
             for j, (cam, (r, cones)) in enumerate(zip(rig, render_frame(f), strict=True)):
                 write(out / "images" / cam.name / frame_name(f), scene.compose(j, f, r, cones))
-                if opts.masks:
-                    write(out / "masks" / cam.name / frame_name(f), np.where(r.mask, 255, 0).astype(np.uint8))
+                if opts.masks:  # r None: nobody in the frame
+                    mask = np.zeros((cam.height, cam.width), bool) if r is None else r.mask
+                    write(out / "masks" / cam.name / frame_name(f), np.where(mask, 255, 0).astype(np.uint8))
             drain(4 * len(rig))  # bounded memory: at most a few frames in flight
             if progress is not None:
                 progress(f + 1, F)
