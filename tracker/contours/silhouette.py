@@ -81,6 +81,7 @@ class SilhouetteModel:
         self.views = [(j, ev) for j, ev in enumerate(evidence) if ev is not None and not ev.empty]
         self.observed = []  # per view (h', w') uint8 {0, 1}: scaled, padded on cut sides
         self._maps = []  # per view (x0, y0, sx, sy, pad_left, pad_top): image -> mask pixels
+        hidden = []  # per view, where a nearer person is (``Evidence.hidden``), as ``observed``
         for _, ev in self.views:
             mask = (ev.silhouette > 0).astype(np.uint8)
             h, w = mask.shape
@@ -97,11 +98,21 @@ class SilhouetteModel:
             right, bottom = pad * (ev.roi.x1 < width), pad * (ev.roi.y1 < height)
             mask = cv2.copyMakeBorder(mask, top, bottom, left, right, cv2.BORDER_CONSTANT, value=0)
             self.observed.append(mask)
+            if getattr(ev, "hidden", None) is not None:
+                near = (ev.hidden_near > 0).astype(np.uint8)
+                if size != (w, h):
+                    near = cv2.resize(near, size, interpolation=cv2.INTER_NEAREST)
+                hidden.append(cv2.copyMakeBorder(near, top, bottom, left, right, cv2.BORDER_CONSTANT, value=0))
+            else:
+                hidden.append(None)
             self._maps.append((ev.roi.x0, ev.roi.y0, size[0] / w, size[1] / h, left, top))
         self.area = sum(int(cv2.countNonZero(o)) for o in self.observed)
         size = 2 * max(int(tolerance_px), 0) + 1
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
         self._outside = [1 - cv2.dilate(o, kernel) for o in self.observed]  # surely background
+        for v, near in enumerate(hidden):  # behind a nearer person: the model may lie there
+            if near is not None:
+                self._outside[v] = self._outside[v] * (1 - near)
         self._inside = [cv2.erode(o, kernel, borderValue=1) for o in self.observed]  # surely person
         self._rings = end_rings(body, ellipse_points)  # (C, 2n, 3) in the cone frames
         cams = [rig.cameras[j] for j, _ in self.views]

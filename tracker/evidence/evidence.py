@@ -12,6 +12,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 
+import cv2
 import numpy as np
 
 from tracker.errors import EvidenceError
@@ -113,6 +114,11 @@ class Evidence:
         reason: why the view has no evidence ("" when it has).
         keypoints: the view's detected 2-D keypoints (a learned segmenter's), or None; the
             solver's keypoint term uses them (``tracker.fit.keypoint_term``).
+        hidden: (h, w) bool crop, or None: pixels where another, nearer person's predicted
+            body lies (several people, ``tracker.track.people``). The silhouette holds none of
+            them; contour points on them are hidden from the fit (``hidden_at``), and the
+            silhouette's outline along them (an occlusion border, not this person's outline)
+            is left out of ``boundary`` and of the silhouette comparisons.
     """
 
     camera: str
@@ -123,13 +129,40 @@ class Evidence:
     chamfer: ChamferMap | None
     reason: str = ""
     keypoints: Keypoints2D | None = None
+    hidden: np.ndarray | None = None
 
     @cached_property
     def boundary(self) -> tuple[np.ndarray, int]:
         """The silhouette's inner boundary (``chamfer.silhouette_boundary``, (h, w) uint8 {0,
         255}) and its pixel count, computed once (the tracker's checks ask for it several
-        times a frame)."""
-        return boundary_pixels(self.silhouette)
+        times a frame); with ``hidden``, without the pixels within 2 px of it."""
+        if self.hidden is None:
+            return boundary_pixels(self.silhouette)
+        edge, _ = boundary_pixels(self.silhouette)
+        edge = cv2.bitwise_and(edge, cv2.bitwise_not(self.hidden_near))
+        return edge, int(cv2.countNonZero(edge))
+
+    @cached_property
+    def hidden_near(self) -> np.ndarray:
+        """(h, w) uint8 {0, 255}: ``hidden`` grown by 2 px (zeros without ``hidden``)."""
+        if self.hidden is None:
+            return np.zeros(self.silhouette.shape, np.uint8)
+        return cv2.dilate(self.hidden.astype(np.uint8) * 255, np.ones((5, 5), np.uint8))
+
+    def hidden_at(self, points_image: np.ndarray) -> np.ndarray:
+        """(M,) bool: the (M, 2) image points ``(x, y)`` fall on ``hidden`` (nearest pixel);
+        False everywhere without it, and outside the region."""
+        points_image = np.asarray(points_image, float).reshape(-1, 2)
+        out = np.zeros(len(points_image), bool)
+        if self.hidden is None or not len(points_image):
+            return out
+        with np.errstate(invalid="ignore"):
+            j = np.rint(points_image[:, 0]) - self.roi.x0
+            i = np.rint(points_image[:, 1]) - self.roi.y0
+            h, w = self.hidden.shape
+            inside = (j >= 0) & (j < w) & (i >= 0) & (i < h)
+        out[inside] = self.hidden[i[inside].astype(np.intp), j[inside].astype(np.intp)]
+        return out
 
     @property
     def empty(self) -> bool:

@@ -62,13 +62,19 @@ class SilhouetteState:
 
 def outline_points(evidence, max_points: int) -> np.ndarray:
     """(N, 2) full-image pixel coordinates of a view's silhouette outline, sampled evenly along
-    each outline contour so that N <= ``max_points`` (all of them when fewer)."""
+    each outline contour so that N <= ``max_points`` (all of them when fewer); without the
+    pixels along ``Evidence.hidden`` (another person in front)."""
     if evidence is None or evidence.empty:
         return np.zeros((0, 2))
     contours, _ = cv2.findContours(evidence.silhouette, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return np.zeros((0, 2))
     pts = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(float)
+    if getattr(evidence, "hidden", None) is not None:  # an occlusion border is not this outline
+        near = evidence.hidden_near[pts[:, 1].astype(np.intp), pts[:, 0].astype(np.intp)] > 0
+        pts = pts[~near]
+        if not len(pts):
+            return np.zeros((0, 2))
     step = max(1, int(np.ceil(len(pts) / max_points)))
     return pts[::step] + (evidence.roi.x0, evidence.roi.y0)
 

@@ -141,6 +141,9 @@ class ChamferTerm(CostTerm):
                 con = replace(con, visible=con.visible & held_contours.visible)
             else:
                 con = extremal_contours(self.body, q, self.rig, visibility=True, **kwargs)
+        hidden = [ev is not None and getattr(ev, "hidden", None) is not None for ev in frame.evidence]
+        if any(hidden):  # several people: points behind a nearer person do not count
+            con = replace(con, visible=con.visible & ~_hidden_points(con, frame.evidence, hidden))
         if frame.maps is not None and o.chamfer:
             used, r, grad, weights, losses = chamfer_residuals(
                 con.points, con.camera, con.visible, *frame.maps, LOSS_CODES[o.loss], o.loss_scale
@@ -183,6 +186,16 @@ class ChamferTerm(CostTerm):
         J = con.cone_jacobians.reshape(C * 6, nv)
         H += J.T @ np.matmul(Hc, con.cone_jacobians).reshape(C * 6, nv)
         g += J.T @ bc.reshape(-1)
+
+
+def _hidden_points(con: Contours, evidence: list, hidden: list[bool]) -> np.ndarray:
+    """(M,) bool: contour points on their view's ``Evidence.hidden`` pixels."""
+    out = np.zeros(len(con), bool)
+    bounds = np.searchsorted(con.camera, np.arange(len(evidence) + 1))
+    for j, ev in enumerate(evidence):
+        if hidden[j] and bounds[j] < bounds[j + 1]:
+            out[bounds[j] : bounds[j + 1]] = ev.hidden_at(con.points[bounds[j] : bounds[j + 1]])
+    return out
 
 
 @dataclass(frozen=True)
