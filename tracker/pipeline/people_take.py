@@ -1,0 +1,287 @@
+"""Track several people of a take into one result folder per person (``tracker track
+--max-people N`` with N > 1).
+
+Each person gets ``<out>/person_NN/`` with what a single-person run writes (q.csv, frames.csv,
+keypoints.trc, summary.json, body.urdf, calibration.toml, run.json) and the exports of
+``tracker export`` (markers.trc, markers.c3d, motion.mot, motion.bvh, body.osim); ``<out>/
+people.json`` lists the people, their frame spans, views and association quality
+(docs/formats.md, "Several people").
+
+The people come from one ``--init`` TRC each (numbered in their order; blank rows where the
+person is absent). A person starts in the first frame where its TRC gives the pelvis and its
+body there lies on foreground no tracked person explains in ``PeopleOptions.min_views`` views
+or more; it ends in the first frame in which fewer views show it, and starts again, with the
+same number and folder, when it is seen again. The frame loop is ``tracker.track.people``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tracker.body.body import Body
+from tracker.camera.rig import Rig
+from tracker.errors import OptionError, TrackerError, TrackingError
+from tracker.evidence.builder import EvidenceBuilder
+from tracker.evidence.roi import Roi
+from tracker.evidence.silhouette import clean_mask
+from tracker.ik.start import initial_pose_from_trc
+from tracker.io.prefetch import FramePrefetcher
+from tracker.io.result_folder import hold_result_folder
+from tracker.io.results import ResultWriter
+from tracker.io.take import open_take
+from tracker.io.trc import read_trc
+from tracker.pipeline.options import RunOptions, options_dict, silhouette_source
+from tracker.track.people import PeopleOptions, PeopleStep, depth_maps, unexplained_cover, views_shown
+from tracker.track.record import summarise
+from tracker.track.segmenter_loop import tracker_options_for
+from tracker.track.tracker import Tracker
+
+#: The exports written into every person's folder (``tracker.io.export.FORMATS``).
+PERSON_EXPORTS = ("trc", "c3d", "mot", "bvh", "osim")
+PEOPLE_JSON = "people.json"
+
+
+class NobodyFound(TrackingError):
+    """No person of a take was seen in enough views in any frame."""
+
+
+def person_folder(number: int) -> str:
+    """The folder name of person ``number`` (0-based): person_00, person_01, ..."""
+    return f"person_{number:02d}"
+
+
+@dataclass(eq=False)
+class _Person:
+    """One person of the run: the start file, the body, and while tracked its tracker."""
+
+    number: int
+    trc_path: Path
+    body: Body
+    pelvis: np.ndarray  # (F,) bool: frames where the TRC gives RHip and LHip
+    tracker: Tracker | None = None
+    writer: ResultWriter | None = None
+    spans: list = field(default_factory=list)  # [first, last] frames of each tracked stretch
+    views: dict = field(default_factory=dict)  # camera -> frames in which it showed the person
+    cover: list = field(default_factory=list)  # start frames' mean unexplained cover
+    last_root: np.ndarray | None = None
+    jumps_m: list = field(default_factory=list)  # root distance across each gap, metres
+    outcomes: list = field(default_factory=list)
+
+
+def track_people(
+    take_dir,
+    out_dir,
+    *,
+    init_trcs: list,
+    max_people: int,
+    body: Body | None = None,
+    options: RunOptions | None = None,
+    people: PeopleOptions | None = None,
+    frames: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Track up to ``max_people`` people of a take (module docstring); returns people.json's
+    content.
+
+    Args:
+        take_dir: the take folder.
+        out_dir: the result folder (one person_NN folder per person, people.json).
+        init_trcs: one TRC per person (``--init``), numbering them.
+        max_people: N >= 1, at least ``len(init_trcs)``.
+        body: the body every person starts from (default: the shipped model), scaled to each
+            person's TRC unless ``options.scale`` is False.
+        options: run settings (masks or background subtraction; no shape calibration yet).
+        people: the several-people settings.
+        frames: track only the first ``frames`` frames.
+        progress: called after every frame with (frames done, total frames).
+
+    Raises:
+        OptionError: a bad ``max_people`` or ``frames``, more TRCs than ``max_people``.
+        NobodyFound: no person was seen in ``people.min_views`` views in any frame.
+        TrackingError: no TRC given, a silhouette source other than masks or background.
+    """
+    options = options or RunOptions()
+    people = people or PeopleOptions()
+    if isinstance(max_people, bool) or int(max_people) != max_people or max_people < 1:
+        raise OptionError("--max-people", "a whole number >= 1", max_people)
+    if frames is not None and not (int(frames) == frames and frames >= 1):
+        raise OptionError("frames", "an integer >= 1", frames)
+    if not init_trcs:
+        raise TrackingError(
+            "track --max-people: give one --init TRC per person (the automatic start of several "
+            "people from detections is not available yet)"
+        )
+    if len(init_trcs) > max_people:
+        raise OptionError("--max-people", f"at least the number of --init files ({len(init_trcs)})", max_people)
+    take_dir, out_dir = Path(take_dir), Path(out_dir)
+    with open_take(take_dir, options.image_scale, rate=options.rate, cameras=options.cameras,
+                   camera_map=options.camera_map) as opened, hold_result_folder(out_dir):  # fmt: skip
+        take, rig, work_rig = opened.take, opened.take.rig, opened.rig
+        if opened.frames.cameras != rig.names:
+            rig = Rig(tuple(rig[n] for n in opened.frames.cameras))
+            work_rig = Rig(tuple(work_rig[n] for n in opened.frames.cameras))
+        if len(rig) < 2:
+            raise TrackingError(f"{take_dir}: tracking needs at least two cameras, the calibration has {len(rig)}")
+        video = (take_dir / "videos").is_dir()
+        source = silhouette_source(opened.frames, options.silhouettes, video, options.use_masks)
+        if source not in ("masks", "background"):
+            raise TrackingError(
+                f"{take_dir}: tracking several people needs masks or background subtraction "
+                f"(--silhouettes masks|background); this take's silhouettes would come from {source!r}"
+            )
+        n_total = take.n_frames if frames is None else min(int(frames), take.n_frames)
+        persons = [_start_file(k, Path(p), body, options, take.n_frames) for k, p in enumerate(init_trcs)]
+        return _run(opened, rig, work_rig, persons, out_dir, options, people, source, n_total,
+                    take.frame_rate.hz, progress)  # fmt: skip
+
+
+def _start_file(number: int, path: Path, body: Body | None, options: RunOptions, n_frames: int) -> _Person:
+    """The person of one --init TRC: its (scaled) body and the frames it can start in."""
+    trc = read_trc(path, up=options.init_up, flag="--init-up")
+    names = list(trc.names)
+    if "RHip" not in names or "LHip" not in names:
+        raise TrackingError(f"{path}: person {number}'s --init TRC needs RHip and LHip")
+    pelvis = np.all(np.isfinite(trc.points[:, [names.index("RHip"), names.index("LHip")]]), axis=(1, 2))
+    pelvis = np.pad(pelvis[:n_frames], (0, max(0, n_frames - len(pelvis))))
+    if not pelvis.any():
+        raise TrackingError(f"{path}: person {number}'s --init TRC has no frame with both RHip and LHip")
+    first = int(np.argmax(pelvis))
+    scaled, _ = initial_pose_from_trc(body or Body.from_urdf(), path, scale=options.scale, frame=first,
+                                      up=options.init_up)  # fmt: skip
+    return _Person(number, path, scaled, pelvis)
+
+
+def _unions(builder: EvidenceBuilder | None, images: dict, masks: dict | None, rig: Rig) -> dict:
+    """Per camera, the (H, W) uint8 mask of everybody: the take's mask, else the background
+    model's foreground over the whole image (cleaned as the single-person evidence is)."""
+    out = {}
+    for name, image in images.items():
+        if masks and name in masks and masks[name] is not None:
+            out[name] = masks[name]
+        elif builder is not None and name in builder.backgrounds:
+            size = (image.shape[1], image.shape[0])
+            foreground = builder.backgrounds[name].segment(image, Roi.full(size))
+            out[name] = clean_mask(foreground, builder.options.silhouette)
+    return out
+
+
+def _run(opened, rig, work_rig, persons, out_dir, options, people, source, n_total, rate, progress) -> dict:
+    take = opened.frames
+    builder = None
+    if source == "background":
+        builder = EvidenceBuilder.from_take(take, options.evidence, workers=1, use_masks=False)
+    reader = FramePrefetcher(take, use_masks=source == "masks", stop=n_total, threads=options.workers)
+    step = PeopleStep(work_rig, options.evidence, people)
+    tracker_options = tracker_options_for(options.tracker, source)
+    wall0 = time.perf_counter()
+    try:
+        for i in range(n_total):
+            images, masks, bad = reader.get(i, next_index=i + 1 if i + 1 < n_total else None)
+            good = {n: im for n, im in images.items() if n not in bad}
+            unions = _unions(builder, good, masks and {n: m for n, m in masks.items() if n not in bad}, work_rig)
+            _start_people(i, persons, work_rig, unions, people, tracker_options, out_dir, rig, options, rate)
+            active = [p for p in persons if p.tracker is not None]
+            outcomes, evidence, _ = step.step(i, [p.tracker for p in active], good, unions)
+            for p, outcome, ev in zip(active, outcomes, evidence, strict=True):
+                shown = [n for n, e in ev.items() if views_shown({n: e}, people.min_view_pixels)]
+                if len(shown) < people.min_views:  # gone: the frame is not this person's
+                    p.tracker = None
+                    continue
+                p.writer.write(outcome.frame, outcome.q, outcome.keypoints, outcome.diagnostics())
+                p.outcomes.append(outcome)
+                for n in shown:
+                    p.views[n] = p.views.get(n, 0) + 1
+                if p.spans and p.spans[-1][1] == i - 1:
+                    p.spans[-1][1] = i
+                else:
+                    p.spans.append([i, i])
+                p.last_root = outcome.q[:3].copy()
+            if progress is not None:
+                progress(i + 1, n_total)
+    finally:
+        reader.close()
+        if builder is not None:
+            builder.close()
+        for p in persons:
+            if p.writer is not None:
+                p.writer.close()
+    wall = time.perf_counter() - wall0
+    if not any(p.spans for p in persons):
+        raise NobodyFound(
+            f"{opened.take.path}: nobody found: in none of the {n_total} frames did any of the "
+            f"{len(persons)} --init people lie on foreground in {people.min_views} or more views "
+            f"(cameras {', '.join(work_rig.names)})"
+        )
+    return _finish(persons, out_dir, opened.take.path, work_rig, n_total, wall, options, people)
+
+
+def _start_people(i, persons, rig, unions, people, tracker_options, out_dir, full_rig, options, rate) -> None:
+    """Start every waiting person whose TRC pose at frame i is seen in enough views."""
+    waiting = [p for p in persons if p.tracker is None and p.pelvis[i]]
+    if not waiting:
+        return
+    tracked = [p for p in persons if p.tracker is not None]
+    tracked_depths = depth_maps([p.tracker for p in tracked], [p.tracker.predict() for p in tracked], rig)
+    for p in waiting:
+        _, q = initial_pose_from_trc(p.body, p.trc_path, scale=False, frame=i, up=options.init_up)
+        tracker = Tracker(p.body, rig, q, tracker_options)
+        own = depth_maps([tracker], [q], rig)[0]
+        cover = unexplained_cover(own, unions, tracked_depths, rig)
+        if np.count_nonzero(cover >= people.start_cover) < people.min_views:
+            continue
+        if p.writer is None:
+            p.writer = _person_writer(out_dir, p, full_rig, options, rate)
+        elif p.last_root is not None:  # identity across a gap: how far the root moved
+            p.jumps_m.append(float(np.linalg.norm(q[:3] - p.last_root)))
+        p.tracker = tracker
+        p.cover.append(float(np.mean(cover[cover > 0])) if np.any(cover > 0) else 0.0)
+        tracked.append(p)
+        tracked_depths.append(own)
+
+
+def _person_writer(out_dir: Path, p: _Person, rig: Rig, options: RunOptions, rate: float) -> ResultWriter:
+    folder = out_dir / person_folder(p.number)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "body.urdf").write_text(p.body.description.xml)
+    rig.save(folder / "calibration.toml")
+    record = {"options": options_dict(options), "rate": rate, "person": p.number, "init": str(p.trc_path)}
+    (folder / "run.json").write_text(json.dumps(record, indent=2))
+    return ResultWriter(folder, p.body.joint_names, p.body.keypoint_names, rate)
+
+
+def _finish(persons, out_dir, take_path, rig, n_total, wall, options, people) -> dict:
+    from tracker.io.export import export_result
+
+    entries = []
+    for p in persons:
+        entry = {"person": p.number, "folder": person_folder(p.number) if p.spans else None,
+                 "init": str(p.trc_path), "frames": sum(b - a + 1 for a, b in p.spans),
+                 "spans": p.spans, "views": p.views}  # fmt: skip
+        if p.spans:
+            folder = out_dir / person_folder(p.number)
+            summary = summarise(p.outcomes, wall)
+            summary.update({"take": str(take_path), "cameras": list(rig.names), "person": p.number})
+            p.writer.write_summary(summary)  # closed files; summary.json is written atomically
+            for fmt in PERSON_EXPORTS:
+                try:
+                    export_result(folder, fmt)
+                except TrackerError as exc:  # an export the installation lacks: said, not fatal
+                    entry.setdefault("exports_failed", {})[fmt] = str(exc)
+            rms = [o.fit.rms_px for o in p.outcomes if o.fit is not None]
+            entry["association"] = {
+                "start_cover": [round(c, 4) for c in p.cover],
+                "median_rms_px": round(float(np.median(rms)), 4) if rms else None,
+                "gap_root_jump_m": [round(j, 4) for j in p.jumps_m],
+            }
+            entry["fps"] = summary.get("fps")
+        entries.append(entry)
+    record = {"format": "tracker-people", "version": 1, "take": str(take_path), "frames": n_total,
+              "cameras": list(rig.names), "min_views": people.min_views, "people": entries}  # fmt: skip
+    (out_dir / PEOPLE_JSON).write_text(json.dumps(record, indent=2) + "\n")
+    return record

@@ -1,0 +1,240 @@
+"""Several people in one take: one ``Tracker`` each, sharing every view's evidence by depth order.
+
+Per frame and view, each person's body is drawn at its current pose with its depth
+(``tracker.contours.depth_order.body_depth``). For person p, the pixels where another body lies
+in front of p's (``nearer_others``: also every other body's pixels where p is not predicted)
+are taken out of the view's union silhouette before p's edges and chamfer map are built, and
+they become p's ``Evidence.hidden``: p's contour points on them do not count in the fit
+(model->image), and the outline they cut and the silhouette comparisons leave them out
+(image->model: the "unexplained" test, the lost-limb search, the silhouette term).
+
+Each person is solved on its own (``Tracker.step``); there is no joint system. The masks are
+first drawn at the predicted poses; where people overlap in a view, they are drawn again from
+quick fits of the overlapping people, once or twice (``PeopleOptions.passes``), before each
+person's frame is tracked with them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from tracker.camera.rig import Rig
+from tracker.contours.depth_order import body_depth, nearer_others
+from tracker.errors import OptionError
+from tracker.evidence.builder import build_evidence
+from tracker.evidence.evidence import Evidence, EvidenceOptions
+from tracker.evidence.roi import Roi
+from tracker.track.record import FrameOutcome
+from tracker.track.tracker import Tracker
+
+
+@dataclass(frozen=True)
+class PeopleOptions:
+    """Settings of the several-people loop.
+
+    Attributes:
+        passes: occlusion passes per frame: 1, masks from the predicted poses only; k, the
+            people that overlap in some view are fitted k - 1 times first (``PeopleStep.step``),
+            the masks drawn again from each fit.
+        grow_px: pixels by which another person's region is grown before it is taken out of a
+            person's silhouette (the predictions' error), and by which a person's own depth is
+            carried past its outline.
+        min_views: a person is tracked in a frame when at least this many views show it
+            (``min_view_pixels`` of its own silhouette); it starts when first seen so, and ends
+            when it is not.
+        min_view_pixels: pixels of a person's own silhouette that make a view count.
+        hidden_pixels: two people overlap in a view when at least this many pixels are
+            drawn for both.
+        start_cover: a not-yet-tracked person is seen in a view when this fraction of its
+            predicted silhouette lies on foreground no tracked person explains.
+    """
+
+    passes: int = 3
+    grow_px: int = 3
+    min_views: int = 2
+    min_view_pixels: int = 50
+    hidden_pixels: int = 20
+    start_cover: float = 0.5
+
+    def __post_init__(self):
+        for name, low in (("passes", 1), ("grow_px", 0), ("min_views", 2), ("min_view_pixels", 1),
+                          ("hidden_pixels", 1)):  # fmt: skip
+            value = getattr(self, name)
+            if int(value) != value or value < low:
+                raise OptionError(f"PeopleOptions.{name}", f"a whole number >= {low}", value)
+        if not 0 < self.start_cover <= 1:
+            raise OptionError("PeopleOptions.start_cover", "a fraction in (0, 1]", self.start_cover)
+
+
+def depth_maps(trackers: Sequence[Tracker], qs: Sequence[np.ndarray], rig: Rig) -> list[list[np.ndarray]]:
+    """Per person, per camera of ``rig``, the (H, W) float32 ``body_depth`` at ``qs[p]``."""
+    return [[body_depth(t.body, q, cam) for cam in rig.cameras] for t, q in zip(trackers, qs, strict=True)]
+
+
+def hidden_masks(depths: list[list[np.ndarray]], grow_px: int) -> list[list[np.ndarray]]:
+    """Per person, per camera, the (H, W) bool pixels of the other bodies in front of it."""
+    n_cams = len(depths[0]) if depths else 0
+    return [[nearer_others([d[j] for d in depths], p, grow_px) for j in range(n_cams)] for p in range(len(depths))]
+
+
+def hidden_counts(depths: list[list[np.ndarray]], hidden: list[list[np.ndarray]]) -> np.ndarray:
+    """(P, J) int: per person and camera, its drawn pixels that lie behind another body."""
+    return np.array([[int(np.count_nonzero(np.isfinite(d) & h)) for d, h in zip(dp, hp, strict=True)]
+                     for dp, hp in zip(depths, hidden, strict=True)]).reshape(len(depths), -1)  # fmt: skip
+
+
+def overlapping(depths: list[list[np.ndarray]], min_pixels: int) -> list[int]:
+    """The people whose drawn bodies overlap another's by at least ``min_pixels`` pixels in
+    some camera (``depths``: per person, per camera, ``body_depth``)."""
+    drawn = [[np.isfinite(d) for d in dp] for dp in depths]
+    out = set()
+    for j in range(len(depths[0]) if depths else 0):
+        for a in range(len(depths)):
+            for b in range(a + 1, len(depths)):
+                if np.count_nonzero(drawn[a][j] & drawn[b][j]) >= min_pixels:
+                    out.update((a, b))
+    return sorted(out)
+
+
+def person_evidence(
+    image: np.ndarray,
+    union: np.ndarray,
+    hidden: np.ndarray,
+    bbox,
+    options: EvidenceOptions,
+    camera: str,
+) -> Evidence:
+    """One person's evidence in one view: the union silhouette without ``hidden``.
+
+    Args:
+        image: (H, W) or (H, W, 3) uint8 image.
+        union: (H, W) uint8 mask of everybody, nonzero = a person.
+        hidden: (H, W) bool, another person in front (``hidden_masks``).
+        bbox: the person's predicted box (x0, y0, x1, y1) pixels, or None: the whole image.
+        options: evidence settings.
+        camera: camera name (messages).
+    """
+    mask = np.where(hidden, 0, union).astype(np.uint8)
+    ev = build_evidence(image, mask, bbox, options, camera)
+    crop = hidden[ev.roi.slices]
+    if not crop.any():
+        return ev
+    return replace(ev, hidden=np.ascontiguousarray(crop))
+
+
+def views_shown(evidence: Mapping[str, Evidence], min_pixels: int) -> int:
+    """Views whose evidence holds at least ``min_pixels`` silhouette pixels."""
+    return sum(1 for e in evidence.values() if not e.empty and cv2.countNonZero(e.silhouette) >= min_pixels)
+
+
+def unexplained_cover(
+    candidate_depth: Sequence[np.ndarray],
+    unions: Mapping[str, np.ndarray],
+    tracked: Sequence[Sequence[np.ndarray]],
+    rig: Rig,
+) -> np.ndarray:
+    """(J,) per camera, the fraction of a candidate's drawn pixels (``candidate_depth``, per
+    camera) on foreground that no tracked person's drawn body (``tracked[p][j]``) covers; 0
+    where the candidate is not drawn or the camera has no mask."""
+    out = np.zeros(len(rig))
+    for j, name in enumerate(rig.names):
+        own = np.isfinite(candidate_depth[j])
+        n = int(np.count_nonzero(own))
+        if n == 0 or name not in unions:
+            continue
+        free = unions[name] > 0
+        for d in tracked:
+            free &= ~np.isfinite(d[j])
+        out[j] = np.count_nonzero(own & free) / n
+    return out
+
+
+class PeopleStep:
+    """One frame of several people's trackers (module docstring).
+
+    Args:
+        rig: the cameras (the trackers' rig, at the processing scale).
+        evidence: evidence settings.
+        options: the several-people settings.
+    """
+
+    def __init__(self, rig: Rig, evidence: EvidenceOptions | None = None, options: PeopleOptions | None = None):
+        self.rig = rig
+        self.evidence = evidence or EvidenceOptions()
+        self.options = options or PeopleOptions()
+
+    def step(
+        self,
+        frame: int,
+        trackers: Sequence[Tracker],
+        images: Mapping[str, np.ndarray],
+        unions: Mapping[str, np.ndarray],
+    ) -> tuple[list[FrameOutcome], list[dict[str, Evidence]], np.ndarray]:
+        """Track every person of ``trackers`` through frame ``frame``.
+
+        The masks are drawn from the predicted poses; where some person is hidden by another
+        in a view, each person overlapping another is first fitted alone (``FrameSolver.fit``
+        from its prediction, no checks, its tracker's state untouched) and the masks are drawn
+        again from those fits, ``passes - 1`` times; then every person's frame is tracked
+        (``Tracker.step``) with the last masks.
+
+        Args:
+            frame: the frame index.
+            trackers: the people tracked in this frame.
+            images: per camera the frame's image (a camera left out is a view without evidence).
+            unions: per camera the (H, W) uint8 mask of everybody.
+
+        Returns:
+            (outcomes, evidence, hidden) per person: the frame's outcome, the evidence of its
+            fit per camera, and (P, J) its pixels hidden by others per camera at the output.
+        """
+        o = self.options
+        if not trackers:
+            return [], [], np.zeros((0, len(self.rig)), int)
+        predicted = [t.predict() for t in trackers]
+        qs = list(predicted)
+        depths = depth_maps(trackers, qs, self.rig)
+        hidden = hidden_masks(depths, o.grow_px)
+        for _ in range(1, o.passes):
+            involved = overlapping(depths, o.hidden_pixels)
+            if not involved:
+                break
+            for p in involved:
+                boxes = trackers[p].predicted_boxes(predicted[p])
+                ev = self._evidence(p, images, unions, hidden, boxes)
+                per_camera = [ev.get(name) for name in self.rig.names]
+                if any(e is not None and not e.empty for e in per_camera):
+                    qs[p] = trackers[p].solver.fit(predicted[p], per_camera).q
+            depths = depth_maps(trackers, qs, self.rig)
+            hidden = hidden_masks(depths, o.grow_px)
+        outcomes, evidence = [], []
+        for p, tracker in enumerate(trackers):
+            seen: dict[str, Evidence] = {}
+
+            def evidence_fn(i, boxes, p=p, seen=seen):
+                seen.update(self._evidence(p, images, unions, hidden, boxes))
+                return seen
+
+            outcomes.append(tracker.step(frame, evidence_fn))
+            evidence.append(seen)
+        depths = depth_maps(trackers, [out.q for out in outcomes], self.rig)
+        return outcomes, evidence, hidden_counts(depths, hidden_masks(depths, o.grow_px))
+
+    def _evidence(self, p, images, unions, hidden, boxes) -> dict[str, Evidence]:
+        """Person p's evidence per camera (the frame loop's ``EvidenceFn`` contract: boxes
+        None, the whole images; a camera whose box is None gets no evidence)."""
+        out = {}
+        for j, cam in enumerate(self.rig.cameras):
+            name = cam.name
+            if name not in images or name not in unions:
+                continue
+            box = None if boxes is None else boxes.get(name)
+            if boxes is not None and box is None:  # nobody predicted in this view
+                out[name] = Evidence.none(name, cam.size, Roi(0, 0, 0, 0), "no predicted body box")
+                continue
+            out[name] = person_evidence(images[name], unions[name], hidden[p][j], box, self.evidence, name)
+        return out
