@@ -216,11 +216,16 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("track", help="track a take folder")
     s.add_argument("take", help="take folder")
     start = s.add_mutually_exclusive_group()  # one first pose: a TRC or a q.csv
-    start.add_argument("--init", default=None,
+    start.add_argument("--init", default=None, action="append",
                        help="TRC whose first frame initialises the pose (IK); default: the automatic start, "
-                            "2-D keypoints detected in the first frames and triangulated (extra video)")  # fmt: skip
+                            "2-D keypoints detected in the first frames and triangulated (extra video). "
+                            "With --max-people N: once per person, numbering them (blank rows where the "
+                            "person is absent)")  # fmt: skip
     start.add_argument("--init-q", default=None, help="q.csv whose first row is the initial configuration")
     _up_flag(s, "--init-up", "the --init TRC")
+    s.add_argument("--max-people", type=int, default=1, metavar="N",
+                   help="track up to N people, one body each, occluding each other (default 1: one person); "
+                        "N > 1 writes OUT/person_00, person_01, ... and OUT/people.json (docs/formats.md)")  # fmt: skip
     s.add_argument("--no-scale", action="store_true", help="keep the model's segment lengths")
     s.add_argument("--urdf", default=None, help="body URDF (default: the shipped humanoid)")
     s.add_argument("--body", default=None,

@@ -91,7 +91,9 @@ def initial_pose_from_trc(
                       stacklevel=2)  # fmt: skip
     try:
         if scale:
-            body = fit_subject(body, trc)
+            # frames without the markers (a person outside the take then) are left out
+            finite = np.isfinite(trc.points).all(axis=2).sum(axis=1) >= MIN_TRC_KEYPOINTS
+            body = fit_subject(body, trc, frames=None if finite.all() else np.flatnonzero(finite))
     except TrackingError as exc:  # names the frame that failed
         raise TrackingError(f"{trc_path}: scaling the body to its markers: {exc}") from None
     try:

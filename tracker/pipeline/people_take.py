@@ -4,8 +4,9 @@
 Each person gets ``<out>/person_NN/`` with what a single-person run writes (q.csv, frames.csv,
 keypoints.trc, summary.json, body.urdf, calibration.toml, run.json) and the exports of
 ``tracker export`` (markers.trc, markers.c3d, motion.mot, motion.bvh, body.osim); ``<out>/
-people.json`` lists the people, their frame spans, views and association quality
-(docs/formats.md, "Several people").
+people.json`` lists the people, their frame spans, views and association quality, and
+``<out>/<take>_P<n>_<first>-<last>.trc`` is each person's markers.trc under Pose2Sim's
+multi-person name (docs/formats.md, "Several people").
 
 The people come from one ``--init`` TRC each (numbered in their order; blank rows where the
 person is absent). A person starts in the first frame where its TRC gives the pelvis and its
@@ -17,6 +18,7 @@ same number and folder, when it is seen again. The frame loop is ``tracker.track
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -84,6 +86,7 @@ def track_people(
     options: RunOptions | None = None,
     people: PeopleOptions | None = None,
     frames: int | None = None,
+    force: bool = False,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
     """Track up to ``max_people`` people of a take (module docstring); returns people.json's
@@ -99,6 +102,7 @@ def track_people(
         options: run settings (masks or background subtraction; no shape calibration yet).
         people: the several-people settings.
         frames: track only the first ``frames`` frames.
+        force: first remove the person_NN folders and people.json an earlier run left there.
         progress: called after every frame with (frames done, total frames).
 
     Raises:
@@ -136,9 +140,22 @@ def track_people(
                 f"(--silhouettes masks|background); this take's silhouettes would come from {source!r}"
             )
         n_total = take.n_frames if frames is None else min(int(frames), take.n_frames)
+        if force:
+            _clear_people(out_dir)
         persons = [_start_file(k, Path(p), body, options, take.n_frames) for k, p in enumerate(init_trcs)]
         return _run(opened, rig, work_rig, persons, out_dir, options, people, source, n_total,
                     take.frame_rate.hz, progress)  # fmt: skip
+
+
+def _clear_people(out_dir: Path) -> None:
+    """Remove what a several-people run writes: people.json, the Pose2Sim-named TRCs and the
+    person_NN folders."""
+    (out_dir / PEOPLE_JSON).unlink(missing_ok=True)
+    for trc in out_dir.glob("*_P[0-9]*_[0-9]*-[0-9]*.trc"):  # the Pose2Sim-named copies
+        trc.unlink()
+    for folder in out_dir.glob("person_[0-9][0-9]"):
+        if folder.is_dir() and not folder.is_symlink():
+            shutil.rmtree(folder)
 
 
 def _start_file(number: int, path: Path, body: Body | None, options: RunOptions, n_frames: int) -> _Person:
@@ -187,6 +204,12 @@ def _run(opened, rig, work_rig, persons, out_dir, options, people, source, n_tot
             unions = _unions(builder, good, masks and {n: m for n, m in masks.items() if n not in bad}, work_rig)
             _start_people(i, persons, work_rig, unions, people, tracker_options, out_dir, rig, options, rate)
             active = [p for p in persons if p.tracker is not None]
+            if active:  # drawn where the images show nobody: gone before this frame's fit
+                seen = step.views_seen([p.tracker for p in active], [p.tracker.predict() for p in active], unions)
+                for p, n in zip(active, seen, strict=True):
+                    if n < people.min_views:
+                        p.tracker = None
+                active = [p for p in active if p.tracker is not None]
             outcomes, evidence, _ = step.step(i, [p.tracker for p in active], good, unions)
             for p, outcome, ev in zip(active, outcomes, evidence, strict=True):
                 shown = [n for n, e in ev.items() if views_shown({n: e}, people.min_view_pixels)]
@@ -273,6 +296,11 @@ def _finish(persons, out_dir, take_path, rig, n_total, wall, options, people) ->
                     export_result(folder, fmt)
                 except TrackerError as exc:  # an export the installation lacks: said, not fatal
                     entry.setdefault("exports_failed", {})[fmt] = str(exc)
+            # Pose2Sim's multi-person name (its pose-3d/<take>_P<n>_<first>-<last>.trc)
+            pose2sim = f"{Path(take_path).name}_P{p.number}_{p.spans[0][0]}-{p.spans[-1][1]}.trc"
+            if (folder / "markers.trc").is_file():
+                shutil.copyfile(folder / "markers.trc", out_dir / pose2sim)
+                entry["pose2sim_trc"] = pose2sim
             rms = [o.fit.rms_px for o in p.outcomes if o.fit is not None]
             entry["association"] = {
                 "start_cover": [round(c, 4) for c in p.cover],

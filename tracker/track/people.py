@@ -51,6 +51,9 @@ class PeopleOptions:
             drawn for both.
         start_cover: a not-yet-tracked person is seen in a view when this fraction of its
             predicted silhouette lies on foreground no tracked person explains.
+        keep_cover: a tracked person is still seen in a view when this fraction of its
+            predicted silhouette (where no nearer body hides it) lies on foreground
+            (``PeopleStep.views_seen``); seen in fewer than ``min_views``, it has left.
     """
 
     passes: int = 3
@@ -59,6 +62,7 @@ class PeopleOptions:
     min_view_pixels: int = 50
     hidden_pixels: int = 20
     start_cover: float = 0.5
+    keep_cover: float = 0.3
 
     def __post_init__(self):
         for name, low in (("passes", 1), ("grow_px", 0), ("min_views", 2), ("min_view_pixels", 1),
@@ -66,8 +70,9 @@ class PeopleOptions:
             value = getattr(self, name)
             if int(value) != value or value < low:
                 raise OptionError(f"PeopleOptions.{name}", f"a whole number >= {low}", value)
-        if not 0 < self.start_cover <= 1:
-            raise OptionError("PeopleOptions.start_cover", "a fraction in (0, 1]", self.start_cover)
+        for name in ("start_cover", "keep_cover"):
+            if not 0 < getattr(self, name) <= 1:
+                raise OptionError(f"PeopleOptions.{name}", "a fraction in (0, 1]", getattr(self, name))
 
 
 def depth_maps(trackers: Sequence[Tracker], qs: Sequence[np.ndarray], rig: Rig) -> list[list[np.ndarray]]:
@@ -166,6 +171,24 @@ class PeopleStep:
         self.rig = rig
         self.evidence = evidence or EvidenceOptions()
         self.options = options or PeopleOptions()
+
+    def views_seen(self, trackers: Sequence[Tracker], qs: Sequence[np.ndarray], unions: Mapping[str, np.ndarray]):
+        """(P,) int: per person at ``qs[p]``, the views in which at least ``keep_cover`` of its
+        drawn pixels that no nearer body hides lie on foreground (and they are at least
+        ``min_view_pixels``): a person drawn where the images show nobody has left."""
+        o = self.options
+        depths = depth_maps(trackers, qs, self.rig)
+        hidden = hidden_masks(depths, 0)
+        seen = np.zeros(len(trackers), int)
+        for p in range(len(trackers)):
+            for j, name in enumerate(self.rig.names):
+                if name not in unions:
+                    continue
+                own = np.isfinite(depths[p][j]) & ~hidden[p][j]
+                n = int(np.count_nonzero(own))
+                if n >= o.min_view_pixels and np.count_nonzero(own & (unions[name] > 0)) >= o.keep_cover * n:
+                    seen[p] += 1
+        return seen
 
     def step(
         self,
