@@ -10,6 +10,7 @@ import numpy as np
 from tracker.body.body import Body, segment_lengths_of
 from tracker.errors import FormatError, TrackingError
 from tracker.ik.keypoints import fit_keypoints
+from tracker.ik.solver import MIN_KEYPOINTS
 from tracker.ik.subject import fit_subject, ik_reason
 from tracker.io.trc import Trc, read_trc
 
@@ -91,8 +92,9 @@ def initial_pose_from_trc(
                       stacklevel=2)  # fmt: skip
     try:
         if scale:
-            # frames without the markers (a person outside the take then) are left out
-            finite = np.isfinite(trc.points).all(axis=2).sum(axis=1) >= MIN_TRC_KEYPOINTS
+            # frames with fewer markers than a fit needs, which fit_subject refuses (a person
+            # outside the take then), are left out
+            finite = np.isfinite(trc.points).all(axis=2).sum(axis=1) >= MIN_KEYPOINTS
             body = fit_subject(body, trc, frames=None if finite.all() else np.flatnonzero(finite))
     except TrackingError as exc:  # names the frame that failed
         raise TrackingError(f"{trc_path}: scaling the body to its markers: {exc}") from None

@@ -122,7 +122,9 @@ def track_people(
             "people from detections is not available yet)"
         )
     if len(init_trcs) > max_people:
-        raise OptionError("--max-people", f"at least the number of --init files ({len(init_trcs)})", max_people)
+        raise OptionError(
+            "--max-people", f"at least the number of --init files ({len(init_trcs)})", max_people
+        )
     take_dir, out_dir = Path(take_dir), Path(out_dir)
     with open_take(take_dir, options.image_scale, rate=options.rate, cameras=options.cameras,
                    camera_map=options.camera_map) as opened, hold_result_folder(out_dir):  # fmt: skip
@@ -131,7 +133,9 @@ def track_people(
             rig = Rig(tuple(rig[n] for n in opened.frames.cameras))
             work_rig = Rig(tuple(work_rig[n] for n in opened.frames.cameras))
         if len(rig) < 2:
-            raise TrackingError(f"{take_dir}: tracking needs at least two cameras, the calibration has {len(rig)}")
+            raise TrackingError(
+                f"{take_dir}: tracking needs at least two cameras, the calibration has {len(rig)}"
+            )
         video = (take_dir / "videos").is_dir()
         source = silhouette_source(opened.frames, options.silhouettes, video, options.use_masks)
         if source not in ("masks", "background"):
@@ -201,11 +205,15 @@ def _run(opened, rig, work_rig, persons, out_dir, options, people, source, n_tot
         for i in range(n_total):
             images, masks, bad = reader.get(i, next_index=i + 1 if i + 1 < n_total else None)
             good = {n: im for n, im in images.items() if n not in bad}
-            unions = _unions(builder, good, masks and {n: m for n, m in masks.items() if n not in bad}, work_rig)
+            unions = _unions(
+                builder, good, masks and {n: m for n, m in masks.items() if n not in bad}, work_rig
+            )
             _start_people(i, persons, work_rig, unions, people, tracker_options, out_dir, rig, options, rate)
             active = [p for p in persons if p.tracker is not None]
             if active:  # drawn where the images show nobody: gone before this frame's fit
-                seen = step.views_seen([p.tracker for p in active], [p.tracker.predict() for p in active], unions)
+                seen = step.views_seen(
+                    [p.tracker for p in active], [p.tracker.predict() for p in active], unions
+                )
                 for p, n in zip(active, seen, strict=True):
                     if n < people.min_views:
                         p.tracker = None

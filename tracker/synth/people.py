@@ -66,7 +66,9 @@ def placed(trc: Trc, x: float, y: float, yaw_deg: float) -> Trc:
 
 def _together(posed: list[PosedCones]) -> PosedCones:
     """One PosedCones of several bodies' cones, in order (labels index the concatenation)."""
-    params = ConeParams(*(np.concatenate([getattr(p.params, f) for p in posed]) for f in ("a", "b", "k", "z1", "z2")))
+    params = ConeParams(
+        *(np.concatenate([getattr(p.params, f) for p in posed]) for f in ("a", "b", "k", "z1", "z2"))
+    )
     return PosedCones(
         np.concatenate([p.R for p in posed]),
         np.concatenate([p.t for p in posed]),
@@ -209,7 +211,7 @@ def synthesise_people_take(
     """
     from tracker.ik.subject import fit_sequence
     from tracker.io.trc import read_trc
-    from tracker.synth.clip import looped_frames, loop_clip, shipped_clip
+    from tracker.synth.clip import loop_clip, looped_frames, shipped_clip
 
     if len(placements) != len(motions):
         raise ValueError(f"placements: {len(placements)} for {len(motions)} motions")

@@ -83,7 +83,9 @@ def depth_maps(trackers: Sequence[Tracker], qs: Sequence[np.ndarray], rig: Rig) 
 def hidden_masks(depths: list[list[np.ndarray]], grow_px: int) -> list[list[np.ndarray]]:
     """Per person, per camera, the (H, W) bool pixels of the other bodies in front of it."""
     n_cams = len(depths[0]) if depths else 0
-    return [[nearer_others([d[j] for d in depths], p, grow_px) for j in range(n_cams)] for p in range(len(depths))]
+    return [
+        [nearer_others([d[j] for d in depths], p, grow_px) for j in range(n_cams)] for p in range(len(depths))
+    ]
 
 
 def hidden_counts(depths: list[list[np.ndarray]], hidden: list[list[np.ndarray]]) -> np.ndarray:
@@ -167,12 +169,16 @@ class PeopleStep:
         options: the several-people settings.
     """
 
-    def __init__(self, rig: Rig, evidence: EvidenceOptions | None = None, options: PeopleOptions | None = None):
+    def __init__(
+        self, rig: Rig, evidence: EvidenceOptions | None = None, options: PeopleOptions | None = None
+    ):
         self.rig = rig
         self.evidence = evidence or EvidenceOptions()
         self.options = options or PeopleOptions()
 
-    def views_seen(self, trackers: Sequence[Tracker], qs: Sequence[np.ndarray], unions: Mapping[str, np.ndarray]):
+    def views_seen(
+        self, trackers: Sequence[Tracker], qs: Sequence[np.ndarray], unions: Mapping[str, np.ndarray]
+    ):
         """(P,) int: per person at ``qs[p]``, the views in which at least ``keep_cover`` of its
         drawn pixels that no nearer body hides lie on foreground (and they are at least
         ``min_view_pixels``): a person drawn where the images show nobody has left."""
