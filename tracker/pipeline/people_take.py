@@ -208,7 +208,7 @@ def _run(opened, rig, work_rig, persons, out_dir, options, people, source, n_tot
             unions = _unions(
                 builder, good, masks and {n: m for n, m in masks.items() if n not in bad}, work_rig
             )
-            _start_people(i, persons, work_rig, unions, people, tracker_options, out_dir, rig, options, rate)
+            _start_people(i, persons, step, unions, people, tracker_options, out_dir, rig, options, rate)
             active = [p for p in persons if p.tracker is not None]
             if active:  # drawn where the images show nobody: gone before this frame's fit
                 seen = step.views_seen(
@@ -252,13 +252,16 @@ def _run(opened, rig, work_rig, persons, out_dir, options, people, source, n_tot
     return _finish(persons, out_dir, opened.take.path, work_rig, n_total, wall, options, people)
 
 
-def _start_people(i, persons, rig, unions, people, tracker_options, out_dir, full_rig, options, rate) -> None:
+def _start_people(
+    i, persons, step, unions, people, tracker_options, out_dir, full_rig, options, rate
+) -> None:
     """Start every waiting person whose TRC pose at frame i is seen in enough views."""
     waiting = [p for p in persons if p.tracker is None and p.pelvis[i]]
     if not waiting:
         return
     tracked = [p for p in persons if p.tracker is not None]
-    tracked_depths = depth_maps([p.tracker for p in tracked], [p.tracker.predict() for p in tracked], rig)
+    rig = step.rig
+    tracked_depths = step.depths([p.tracker for p in tracked], [p.tracker.predict() for p in tracked])
     for p in waiting:
         _, q = initial_pose_from_trc(p.body, p.trc_path, scale=False, frame=i, up=options.init_up)
         tracker = Tracker(p.body, rig, q, tracker_options)

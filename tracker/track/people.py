@@ -175,6 +175,18 @@ class PeopleStep:
         self.rig = rig
         self.evidence = evidence or EvidenceOptions()
         self.options = options or PeopleOptions()
+        self._drawn: dict = {}  # (body id, q bytes) -> per camera depth: the last frame's drawings
+
+    def depths(self, trackers: Sequence[Tracker], qs: Sequence[np.ndarray]) -> list[list[np.ndarray]]:
+        """``depth_maps`` of ``trackers`` at ``qs``, each body and pose drawn once (the
+        presence test, the start test and the step of a frame draw the same predictions)."""
+        keys = [(id(t.body), np.asarray(q, float).tobytes()) for t, q in zip(trackers, qs, strict=True)]
+        drawn = {k: self._drawn[k] for k in keys if k in self._drawn}
+        for k, t, q in zip(keys, trackers, qs, strict=True):
+            if k not in drawn:
+                drawn[k] = depth_maps([t], [q], self.rig)[0]
+        self._drawn = drawn
+        return [drawn[k] for k in keys]
 
     def views_seen(
         self, trackers: Sequence[Tracker], qs: Sequence[np.ndarray], unions: Mapping[str, np.ndarray]
@@ -183,7 +195,7 @@ class PeopleStep:
         drawn pixels that no nearer body hides lie on foreground (and they are at least
         ``min_view_pixels``): a person drawn where the images show nobody has left."""
         o = self.options
-        depths = depth_maps(trackers, qs, self.rig)
+        depths = self.depths(trackers, qs)
         hidden = hidden_masks(depths, 0)
         seen = np.zeros(len(trackers), int)
         for p in range(len(trackers)):
@@ -219,14 +231,15 @@ class PeopleStep:
 
         Returns:
             (outcomes, evidence, hidden) per person: the frame's outcome, the evidence of its
-            fit per camera, and (P, J) its pixels hidden by others per camera at the output.
+            fit per camera, and (P, J) its drawn pixels that the masks it was fitted with hid
+            (another person in front), per camera.
         """
         o = self.options
         if not trackers:
             return [], [], np.zeros((0, len(self.rig)), int)
         predicted = [t.predict() for t in trackers]
         qs = list(predicted)
-        depths = depth_maps(trackers, qs, self.rig)
+        depths = self.depths(trackers, qs)
         hidden = hidden_masks(depths, o.grow_px)
         for _ in range(1, o.passes):
             involved = overlapping(depths, o.hidden_pixels)
@@ -238,7 +251,7 @@ class PeopleStep:
                 per_camera = [ev.get(name) for name in self.rig.names]
                 if any(e is not None and not e.empty for e in per_camera):
                     qs[p] = trackers[p].solver.fit(predicted[p], per_camera).q
-            depths = depth_maps(trackers, qs, self.rig)
+            depths = self.depths(trackers, qs)
             hidden = hidden_masks(depths, o.grow_px)
         outcomes, evidence = [], []
         for p, tracker in enumerate(trackers):
@@ -250,8 +263,7 @@ class PeopleStep:
 
             outcomes.append(tracker.step(frame, evidence_fn))
             evidence.append(seen)
-        depths = depth_maps(trackers, [out.q for out in outcomes], self.rig)
-        return outcomes, evidence, hidden_counts(depths, hidden_masks(depths, o.grow_px))
+        return outcomes, evidence, hidden_counts(depths, hidden)
 
     def _evidence(self, p, images, unions, hidden, boxes) -> dict[str, Evidence]:
         """Person p's evidence per camera (the frame loop's ``EvidenceFn`` contract: boxes
