@@ -64,7 +64,11 @@ def add_commands(subparsers) -> None:
 
 
 def cmd_view(args) -> int:
+    from viz.people import is_people_result
     from viz.result import load_result
+
+    if is_people_result(args.result):
+        return _view_people(args)
 
     try:
         from viz.viewer import Viewer
@@ -155,6 +159,10 @@ def cmd_overlay(args) -> int:
 
     if args.sheet is None and args.out is None:
         raise TrackerError("overlay: give --out FILE (video or image) or --sheet PNG")
+    from viz.people import is_people_result
+
+    if is_people_result(args.result):
+        return _overlay_people(args)
     if args.samples < 1:  # 0 would draw no contour at all
         raise OptionError("--samples", "an integer >= 1 (contour samples per generator line)", args.samples)
     view = load_result(args.result, args.take)
@@ -216,6 +224,69 @@ def cmd_overlay(args) -> int:
                 )
     finally:
         frames.close()
+    return 0
+
+
+def _view_people(args) -> int:
+    """``tracker view`` of a several-people result: every body, each in its colour."""
+    from viz.people import animate_people, load_people, people_viewer
+
+    people = load_people(args.result, args.take)
+    first = people[0][1]
+    fps = args.fps if args.fps is not None else first.rate
+    if fps <= 0:
+        raise TrackerError(f"view: --fps must be positive, got {fps}")
+    with _terminate_as_interrupt():
+        try:
+            viewer = people_viewer(people, first.rig, zmq_url=args.zmq_url)
+        except ImportError as exc:
+            raise TrackerError(str(exc)) from None
+        try:
+            n = animate_people(viewer, people, fps, play=args.html is None)
+            what = f"{len(people)} people, {n} frames at {fps:g} fps"
+            if args.html:
+                print(f"wrote {viewer.save_html(args.html)} ({what})")
+                return 0
+            try:
+                print(f"meshcat viewer: {viewer.url}  ({what})\npress Ctrl-C to stop")
+                sys.stdout.flush()
+                if args.open:
+                    viewer.vis.open()
+                while True:
+                    time.sleep(3600)
+            except KeyboardInterrupt:
+                print("stopped")
+            return 0
+        finally:
+            viewer.close()
+
+
+def _overlay_people(args) -> int:
+    """``tracker overlay`` of a several-people result: a sheet or an image of one frame."""
+    from tracker.io.take import open_take
+    from viz.overlay import contact_sheet, label_image
+    from viz.people import load_people, overlay_people
+
+    people = load_people(args.result, args.take)
+    first = people[0][1]
+    take, rig = first.require_take(), first.rig
+    frame = args.frame if args.frame is not None else min(int(v.results.frames[0]) for _, v in people)
+    cameras = [args.camera] if args.camera else list(rig.names)
+    if args.camera is not None and args.camera not in rig.names:
+        raise TrackerError(f"overlay: no camera {args.camera!r}; cameras: {', '.join(rig.names)}")
+    with open_take(take, cameras=list(rig.names)) as opened:
+        images = {name: opened.frames.read_camera(name, frame) for name in cameras}
+    drawn = overlay_people(people, frame, rig, images, samples_per_line=args.samples, show_hidden=args.hidden)
+    drawn = {name: label_image(img, f"{name}  frame {frame}") for name, img in drawn.items()}
+    picture = drawn[cameras[0]] if len(cameras) == 1 else contact_sheet(drawn, labels=[])
+    for path in (args.sheet, args.out):
+        if path is None:
+            continue
+        if Path(path).suffix.lower() not in IMAGE_EXTENSIONS:
+            raise TrackerError(f"overlay: several people are drawn on one frame's image ({', '.join(IMAGE_EXTENSIONS)}), "
+                               f"got {Path(path).name}")  # fmt: skip
+        _write_image(path, picture)
+        print(f"wrote {path} ({len(people)} people, frame {frame})")
     return 0
 
 

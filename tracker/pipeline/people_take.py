@@ -318,9 +318,11 @@ def _finish(persons, out_dir, take_path, rig, n_total, wall, options, people) ->
                 "median_rms_px": round(float(np.median(rms)), 4) if rms else None,
                 "gap_root_jump_m": [round(j, 4) for j in p.jumps_m],
             }
-            entry["fps"] = summary.get("fps")
         entries.append(entry)
+    person_frames = sum(e["frames"] for e in entries)
     record = {"format": "tracker-people", "version": 1, "take": str(take_path), "frames": n_total,
-              "cameras": list(rig.names), "min_views": people.min_views, "people": entries}  # fmt: skip
+              "cameras": list(rig.names), "min_views": people.min_views, "loop_s": round(wall, 3),
+              "person_frames_per_s": round(person_frames / wall, 3) if wall > 0 else None,
+              "people": entries}  # fmt: skip
     (out_dir / PEOPLE_JSON).write_text(json.dumps(record, indent=2) + "\n")
     return record
