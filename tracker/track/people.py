@@ -9,9 +9,11 @@ they become p's ``Evidence.hidden``: p's contour points on them do not count in 
 (image->model: the "unexplained" test, the lost-limb search, the silhouette term).
 
 Each person is solved on its own (``Tracker.step``); there is no joint system. The masks are
-first drawn at the predicted poses; where people overlap in a view, they are drawn again from
-quick fits of the overlapping people, once or twice (``PeopleOptions.passes``), before each
-person's frame is tracked with them.
+first drawn at the predicted poses; the people are then tracked one after the other, the least
+hidden first, and the masks of those still to track are drawn again from the fits made
+(``PeopleOptions.ordered``): where two people overlap in a view, the one behind is fitted with
+masks drawn from the fit of the one in front. ``PeopleOptions.passes`` adds rounds of quick fits
+that redraw the masks before that (measured: no gain worth their time, bench/bench_people.py).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from tracker.errors import OptionError
 from tracker.evidence.builder import build_evidence
 from tracker.evidence.evidence import Evidence, EvidenceOptions
 from tracker.evidence.roi import Roi
+from tracker.fit.solver import FrameSolver
 from tracker.track.record import FrameOutcome
 from tracker.track.tracker import Tracker
 
@@ -37,9 +40,10 @@ class PeopleOptions:
     """Settings of the several-people loop.
 
     Attributes:
-        passes: occlusion passes per frame: 1, masks from the predicted poses only; k, the
-            people that overlap in some view are fitted k - 1 times first (``PeopleStep.step``),
-            the masks drawn again from each fit.
+        passes: mask drawings before the people are tracked: 1, from the predicted poses; k,
+            the people that overlap in some view are also fitted k - 1 times quickly first
+            (``PeopleStep.step``), the masks drawn again from each fit. With ``ordered`` the
+            masks are drawn once more for each person after the first anyway.
         grow_px: pixels by which another person's region is grown before it is taken out of a
             person's silhouette (the predictions' error), and by which a person's own depth is
             carried past its outline.
@@ -47,6 +51,9 @@ class PeopleOptions:
             (``min_view_pixels`` of its own silhouette); it starts when first seen so, and ends
             when it is not.
         min_view_pixels: pixels of a person's own silhouette that make a view count.
+        quick_iter: iteration cap of the quick fits that redraw the masks.
+        ordered: track the people of a frame in order, the least hidden first, each one's
+            masks drawn from the fits of those before it (False: all from the last drawing).
         hidden_pixels: two people overlap in a view when at least this many pixels are
             drawn for both.
         start_cover: a not-yet-tracked person is seen in a view when this fraction of its
@@ -56,17 +63,19 @@ class PeopleOptions:
             (``PeopleStep.views_seen``); seen in fewer than ``min_views``, it has left.
     """
 
-    passes: int = 3
+    passes: int = 1
     grow_px: int = 3
     min_views: int = 2
     min_view_pixels: int = 50
     hidden_pixels: int = 20
     start_cover: float = 0.5
     keep_cover: float = 0.3
+    quick_iter: int = 10
+    ordered: bool = True
 
     def __post_init__(self):
         for name, low in (("passes", 1), ("grow_px", 0), ("min_views", 2), ("min_view_pixels", 1),
-                          ("hidden_pixels", 1)):  # fmt: skip
+                          ("hidden_pixels", 1), ("quick_iter", 1)):  # fmt: skip
             value = getattr(self, name)
             if int(value) != value or value < low:
                 raise OptionError(f"PeopleOptions.{name}", f"a whole number >= {low}", value)
@@ -175,6 +184,7 @@ class PeopleStep:
         self.rig = rig
         self.evidence = evidence or EvidenceOptions()
         self.options = options or PeopleOptions()
+        self._quick_solvers: dict = {}  # id of a tracker's solver -> its quick FrameSolver
         self._drawn: dict = {}  # (body id, q bytes) -> per camera depth: the last frame's drawings
 
     def depths(self, trackers: Sequence[Tracker], qs: Sequence[np.ndarray]) -> list[list[np.ndarray]]:
@@ -217,11 +227,11 @@ class PeopleStep:
     ) -> tuple[list[FrameOutcome], list[dict[str, Evidence]], np.ndarray]:
         """Track every person of ``trackers`` through frame ``frame``.
 
-        The masks are drawn from the predicted poses; where some person is hidden by another
-        in a view, each person overlapping another is first fitted alone (``FrameSolver.fit``
-        from its prediction, no checks, its tracker's state untouched) and the masks are drawn
-        again from those fits, ``passes - 1`` times; then every person's frame is tracked
-        (``Tracker.step``) with the last masks.
+        The masks are drawn from the predicted poses; with ``passes`` k > 1, each person
+        overlapping another in a view is first fitted alone (``FrameSolver.fit`` from its
+        prediction, no checks, its tracker's state untouched) and the masks drawn again from
+        those fits, k - 1 times. Then each person's frame is tracked (``Tracker.step``), in
+        ``ordered`` order, the masks redrawn after each fit of a person who overlaps another.
 
         Args:
             frame: the frame index.
@@ -250,20 +260,41 @@ class PeopleStep:
                 ev = self._evidence(p, images, unions, hidden, boxes)
                 per_camera = [ev.get(name) for name in self.rig.names]
                 if any(e is not None and not e.empty for e in per_camera):
-                    qs[p] = trackers[p].solver.fit(predicted[p], per_camera).q
+                    qs[p] = self._quick(trackers[p]).fit(predicted[p], per_camera).q
             depths = self.depths(trackers, qs)
             hidden = hidden_masks(depths, o.grow_px)
-        outcomes, evidence = [], []
-        for p, tracker in enumerate(trackers):
+        n = len(trackers)
+        outcomes: list = [None] * n
+        evidence: list = [None] * n
+        used = [None] * n  # the masks each person was fitted with
+        order = range(n)
+        if o.ordered:  # the least hidden first; the others' masks then drawn from its fit
+            counts = hidden_counts(depths, hidden).sum(axis=1)
+            order = sorted(range(n), key=lambda p: (counts[p], p))
+        for k, p in enumerate(order):
+            if o.ordered and k > 0 and order[k - 1] in overlapping(depths, o.hidden_pixels):
+                depths = self.depths(trackers, qs)
+                hidden = hidden_masks(depths, o.grow_px)
             seen: dict[str, Evidence] = {}
 
-            def evidence_fn(i, boxes, p=p, seen=seen):
+            def evidence_fn(i, boxes, p=p, seen=seen, hidden=hidden):
                 seen.update(self._evidence(p, images, unions, hidden, boxes))
                 return seen
 
-            outcomes.append(tracker.step(frame, evidence_fn))
-            evidence.append(seen)
-        return outcomes, evidence, hidden_counts(depths, hidden)
+            outcomes[p] = trackers[p].step(frame, evidence_fn)
+            evidence[p], used[p] = seen, (depths, hidden)
+            qs[p] = outcomes[p].q
+        counts = np.array([hidden_counts(*used[p])[p] for p in range(n)]).reshape(n, -1)
+        return outcomes, evidence, counts
+
+    def _quick(self, tracker: Tracker) -> FrameSolver:
+        """The solver of the masks' quick fits: the tracker's, capped at ``quick_iter``."""
+        key = id(tracker.solver)
+        if key not in self._quick_solvers:
+            so = tracker.solver.options
+            self._quick_solvers = {**self._quick_solvers, key: FrameSolver(tracker.body, tracker.rig, replace(
+                so, max_iter=min(so.max_iter, self.options.quick_iter)))}  # fmt: skip
+        return self._quick_solvers[key]
 
     def _evidence(self, p, images, unions, hidden, boxes) -> dict[str, Evidence]:
         """Person p's evidence per camera (the frame loop's ``EvidenceFn`` contract: boxes
