@@ -9,8 +9,9 @@ the single-person run from the same TRC: the baseline, measured in the same run.
 
 Figures: MPJPE per person (mm, mean over frames) together and alone, their ratio, swaps (frames
 in which a person's keypoints lie nearer the other's truth than its own), the largest share of
-a person's silhouette the other hides in a view, and the time per person-frame together against
-the single-person run's time per frame (both the frame loop's wall time, 1 worker).
+a person's silhouette the other hides in a view, the time per person-frame together ("s/pf")
+against the single-person run's time per frame ("s/f 1p"), and per pair the time of the frame
+loop together against the sum of both single-person loops (wall times, 1 worker).
 
     python bench/bench_people.py [--frames 30] [--pairs walk:kick,walk:punch,kick:punch] [--out DIR]
 """
@@ -110,7 +111,7 @@ def main() -> None:
           f"Python {platform.python_version()}, {platform.system()}")  # fmt: skip
     print(
         f"settings: 5-camera ring 320x240, {args.frames} frames per take, seed {SEED}, masks, "
-        "no shape calibration, 1 worker, PeopleOptions() defaults (3 passes)"
+        "no shape calibration, 1 worker, PeopleOptions() defaults (ordered, 1 pass)"
     )
     head = f"{'pair':<12} {'person':<7} {'hidden':>6} {'together':>9} {'alone':>7} {'ratio':>6} {'swaps':>5} {'s/pf':>6} {'s/f 1p':>6} {'time x':>6}"
     print(head)
@@ -120,10 +121,19 @@ def main() -> None:
               f"{r['s_per_person_frame']:6.3f} {r['s_per_frame_alone']:6.3f} "
               f"{r['s_per_person_frame'] / r['s_per_frame_alone']:6.2f}")  # fmt: skip
     ratios = [r["ratio"] for r in rows]
-    times = [r["s_per_person_frame"] / r["s_per_frame_alone"] for r in rows]
+    # the pair's time together against both tracked alone, frame loops only
+    pairs_x = []
+    for pair in dict.fromkeys(r["pair"] for r in rows):
+        mine = [r for r in rows if r["pair"] == pair]
+        together = sum(r["s_per_person_frame"] * r["frames"] for r in mine)
+        alone = sum(r["s_per_frame_alone"] * r["frames"] for r in mine)
+        pairs_x.append(together / alone)
+        print(
+            f"{pair:<12} time together / both alone: {together:.1f} s / {alone:.1f} s = {together / alone:.2f}x"
+        )
     print(f"median MPJPE ratio {np.median(ratios):.2f} (max {max(ratios):.2f}; target <= 1.5), "
-          f"swaps {sum(r['swaps'] for r in rows)} (target 0), median time per person-frame "
-          f"{np.median(times):.2f}x the single-person frame (target <= 1.3)")  # fmt: skip
+          f"swaps {sum(r['swaps'] for r in rows)} (target 0), median time together / alone "
+          f"{np.median(pairs_x):.2f}x (target <= 1.3)")  # fmt: skip
     (root / "bench_people.json").write_text(json.dumps(rows, indent=2))
     print(f"results: {root / 'bench_people.json'}")
 

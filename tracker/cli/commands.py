@@ -170,7 +170,14 @@ def cmd_track(args) -> int:
 
     inits = args.init or []
     if args.max_people != 1:
-        return _track_people(args, inits)
+        from tracker.cli.people import track_people_command
+
+        options = replace(_run_options(args), calibrate="off")  # no shape calibration with several people
+        if inits:
+            options = replace(
+                options, init_up=_trc_up("track", inits[0], args.init_up, "--init-up", not args.json)
+            )
+        return track_people_command(args, inits, options)
     if len(inits) > 1:
         raise TrackerError(f"track: {len(inits)} --init files for one person: several people need "
                            f"--max-people {len(inits)} or more")  # fmt: skip
@@ -211,43 +218,6 @@ def cmd_track(args) -> int:
         if not args.resume and (line := shape_line("track", out)):
             lines.insert(-1, line)
         print("\n".join(lines))
-    return 0
-
-
-def _track_people(args, inits: list) -> int:
-    """``tracker track --max-people N`` (N > 1): ``tracker.pipeline.people_take``."""
-    from tracker.body.body import Body
-    from tracker.pipeline.people_take import PEOPLE_JSON, track_people
-    from tracker.util.progress import FrameProgress
-
-    out = Path(args.out)
-    for flag, given in (("--init-q", args.init_q), ("--resume", args.resume)):
-        if given:
-            raise TrackerError(f"track --max-people: {flag} is for one person (give one --init TRC per person)")
-    if not args.force and (out / PEOPLE_JSON).is_file():
-        raise TrackerError(f"{out} already holds a result ({PEOPLE_JSON}): --force overwrites it, or give another --out")
-    options = replace(_run_options(args), calibrate="off")
-    if inits:
-        options = replace(options, init_up=_trc_up("track", inits[0], args.init_up, "--init-up", not args.json))
-    record = track_people(
-        args.take,
-        out,
-        init_trcs=inits,
-        max_people=args.max_people,
-        body=Body.from_urdf(args.body or args.urdf) if (args.body or args.urdf) else None,
-        options=options,
-        frames=args.frames,
-        force=args.force,
-        progress=FrameProgress("track", not args.quiet and not args.json),
-    )
-    if args.json:
-        print(json.dumps(record, indent=2))
-        return 0
-    for p in record["people"]:
-        spans = ", ".join(f"{a}-{b}" for a, b in p["spans"]) or "never seen in enough views"
-        where = f"-> {out / p['folder']}" if p["folder"] else ""
-        print(f"track: person {p['person']}: {p['frames']} frames ({spans}) {where}".rstrip())
-    print(f"track: wrote {out / PEOPLE_JSON}")
     return 0
 
 
