@@ -111,7 +111,7 @@ def main() -> None:
           f"Python {platform.python_version()}, {platform.system()}")  # fmt: skip
     print(
         f"settings: 5-camera ring 320x240, {args.frames} frames per take, seed {SEED}, masks, "
-        "no shape calibration, 1 worker, PeopleOptions() defaults (ordered, 1 pass)"
+        "no shape calibration, 1 worker, PeopleOptions() defaults (ordered, 2 passes)"
     )
     head = f"{'pair':<12} {'person':<7} {'hidden':>6} {'together':>9} {'alone':>7} {'ratio':>6} {'swaps':>5} {'s/pf':>6} {'s/f 1p':>6} {'time x':>6}"
     print(head)

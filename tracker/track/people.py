@@ -12,8 +12,8 @@ Each person is solved on its own (``Tracker.step``); there is no joint system. T
 first drawn at the predicted poses; the people are then tracked one after the other, the least
 hidden first, and the masks of those still to track are drawn again from the fits made
 (``PeopleOptions.ordered``): where two people overlap in a view, the one behind is fitted with
-masks drawn from the fit of the one in front. ``PeopleOptions.passes`` adds rounds of quick fits
-that redraw the masks before that (measured: no gain worth their time, bench/bench_people.py).
+masks drawn from the fit of the one in front. Before that, the people that overlap in some view
+are fitted quickly once and the masks drawn from those fits (``PeopleOptions.passes``: 2).
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ class PeopleOptions:
             (``PeopleStep.views_seen``); seen in fewer than ``min_views``, it has left.
     """
 
-    passes: int = 1
+    passes: int = 2
     grow_px: int = 3
     min_views: int = 2
     min_view_pixels: int = 50
