@@ -39,6 +39,7 @@ from tracker.io.results import ResultWriter
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
 from tracker.pipeline.options import RunOptions, options_dict, silhouette_source
+from tracker.track.checks import capture_counts
 from tracker.track.people import PeopleOptions, PeopleStep, depth_maps, unexplained_cover, views_shown
 from tracker.track.record import summarise
 from tracker.track.segmenter_loop import tracker_options_for
@@ -66,6 +67,7 @@ class _Person:
     trc_path: Path
     body: Body
     pelvis: np.ndarray  # (F,) bool: frames where the TRC gives RHip and LHip
+    pelvis_world: np.ndarray  # (F, 3) their midpoint, metres (NaN where not given)
     tracker: Tracker | None = None
     writer: ResultWriter | None = None
     spans: list = field(default_factory=list)  # [first, last] frames of each tracked stretch
@@ -168,14 +170,15 @@ def _start_file(number: int, path: Path, body: Body | None, options: RunOptions,
     names = list(trc.names)
     if "RHip" not in names or "LHip" not in names:
         raise TrackingError(f"{path}: person {number}'s --init TRC needs RHip and LHip")
-    pelvis = np.all(np.isfinite(trc.points[:, [names.index("RHip"), names.index("LHip")]]), axis=(1, 2))
-    pelvis = np.pad(pelvis[:n_frames], (0, max(0, n_frames - len(pelvis))))
+    hips = trc.points[:n_frames, [names.index("RHip"), names.index("LHip")]]  # (F, 2, 3)
+    hips = np.concatenate([hips, np.full((max(0, n_frames - len(hips)), 2, 3), np.nan)])
+    pelvis = np.all(np.isfinite(hips), axis=(1, 2))
     if not pelvis.any():
         raise TrackingError(f"{path}: person {number}'s --init TRC has no frame with both RHip and LHip")
     first = int(np.argmax(pelvis))
     scaled, _ = initial_pose_from_trc(body or Body.from_urdf(), path, scale=options.scale, frame=first,
                                       up=options.init_up)  # fmt: skip
-    return _Person(number, path, scaled, pelvis)
+    return _Person(number, path, scaled, pelvis, hips.mean(axis=1))
 
 
 def _unions(builder: EvidenceBuilder | None, images: dict, masks: dict | None, rig: Rig) -> dict:
@@ -263,6 +266,8 @@ def _start_people(
     rig = step.rig
     tracked_depths = step.depths([p.tracker for p in tracked], [p.tracker.predict() for p in tracked])
     for p in waiting:
+        if capture_counts(rig, p.pelvis_world[i][None])[0] < people.min_views:  # no IK for nothing
+            continue
         _, q = initial_pose_from_trc(p.body, p.trc_path, scale=False, frame=i, up=options.init_up)
         tracker = Tracker(p.body, rig, q, tracker_options)
         own = depth_maps([tracker], [q], rig)[0]
