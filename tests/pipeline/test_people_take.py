@@ -103,6 +103,27 @@ def test_a_person_entering_at_10_and_leaving_at_30_is_tracked_in_those_frames(tm
     assert read_results(tmp_path / "out" / "person_01").frames.tolist() == list(range(10, 30))
 
 
+def test_a_person_who_leaves_and_comes_back_keeps_its_number_and_folder(crossing, tmp_path):
+    take = crossing[0]
+    rig = Rig.load(take / "calibration.toml")
+    people = []
+    for k in range(2):
+        _, body, qs = _truth(take, k)
+        present = np.ones(FRAMES, bool)
+        if k == 1:
+            present[8:14] = False  # out of the scene for 6 frames
+        people.append(SynthPerson(body, qs, present))
+    gap = tmp_path / "gap"
+    write_people_take(gap, people, rig, rate=30.0, options=SynthOptions(seed=4))
+    record = track_people(gap, tmp_path / "out", init_trcs=_inits(gap, 2), max_people=2, options=OPTIONS)
+    back = record["people"][1]
+    assert back["spans"] == [[0, 7], [14, FRAMES - 1]] and back["folder"] == "person_01"
+    assert read_results(tmp_path / "out" / "person_01").frames.tolist() == [*range(8), *range(14, FRAMES)]
+    # it comes back where its own motion took it: the pelvis moved on, within a walk's reach
+    (jump,) = back["association"]["gap_root_jump_m"]
+    assert 0 < jump < 1.0
+
+
 def test_a_take_where_nobody_is_visible_ends_with_a_clear_message(tmp_path, capsys):
     body = Body.from_urdf()
     qs = np.stack([body.neutral()] * 3)
