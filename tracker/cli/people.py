@@ -22,9 +22,11 @@ def track_people_command(args, inits: list, options) -> int:
             raise TrackerError(
                 f"track --max-people: {flag} is for one person (give one --init TRC per person)"
             )
-    if not args.force and (out / PEOPLE_JSON).is_file():
+    earlier = [p.name for p in out.glob("person_[0-9][0-9]") if p.is_dir()]
+    if not args.force and ((out / PEOPLE_JSON).is_file() or earlier):
+        held = PEOPLE_JSON if (out / PEOPLE_JSON).is_file() else ", ".join(sorted(earlier))
         raise TrackerError(
-            f"{out} already holds a result ({PEOPLE_JSON}): --force overwrites it, or give another --out"
+            f"{out} already holds a result ({held}): --force overwrites it, or give another --out"
         )
     record = track_people(
         args.take,

@@ -86,7 +86,7 @@ def track_people(
     max_people: int,
     body: Body | None = None,
     options: RunOptions | None = None,
-    people: PeopleOptions | None = None,
+    people_options: PeopleOptions | None = None,
     frames: int | None = None,
     force: bool = False,
     progress: Callable[[int, int], None] | None = None,
@@ -102,18 +102,18 @@ def track_people(
         body: the body every person starts from (default: the shipped model), scaled to each
             person's TRC unless ``options.scale`` is False.
         options: run settings (masks or background subtraction; no shape calibration yet).
-        people: the several-people settings.
+        people_options: the several-people settings.
         frames: track only the first ``frames`` frames.
         force: first remove the person_NN folders and people.json an earlier run left there.
         progress: called after every frame with (frames done, total frames).
 
     Raises:
         OptionError: a bad ``max_people`` or ``frames``, more TRCs than ``max_people``.
-        NobodyFound: no person was seen in ``people.min_views`` views in any frame.
+        NobodyFound: no person was seen in ``people_options.min_views`` views in any frame.
         TrackingError: no TRC given, a silhouette source other than masks or background.
     """
     options = options or RunOptions()
-    people = people or PeopleOptions()
+    people_options = people_options or PeopleOptions()
     if isinstance(max_people, bool) or int(max_people) != max_people or max_people < 1:
         raise OptionError("--max-people", "a whole number >= 1", max_people)
     if frames is not None and not (int(frames) == frames and frames >= 1):
@@ -149,7 +149,7 @@ def track_people(
         if force:
             _clear_people(out_dir)
         persons = [_start_file(k, Path(p), body, options, take.n_frames) for k, p in enumerate(init_trcs)]
-        return _run(opened, rig, work_rig, persons, out_dir, options, people, source, n_total,
+        return _run(opened, rig, work_rig, persons, out_dir, options, people_options, source, n_total,
                     take.frame_rate.hz, progress)  # fmt: skip
 
 
@@ -195,13 +195,15 @@ def _unions(builder: EvidenceBuilder | None, images: dict, masks: dict | None, r
     return out
 
 
-def _run(opened, rig, work_rig, persons, out_dir, options, people, source, n_total, rate, progress) -> dict:
+def _run(
+    opened, rig, work_rig, persons, out_dir, options, people_options, source, n_total, rate, progress
+) -> dict:
     take = opened.frames
     builder = None
     if source == "background":
         builder = EvidenceBuilder.from_take(take, options.evidence, workers=1, use_masks=False)
     reader = FramePrefetcher(take, use_masks=source == "masks", stop=n_total, threads=options.workers)
-    step = PeopleStep(work_rig, options.evidence, people)
+    step = PeopleStep(work_rig, options.evidence, people_options)
     tracker_options = tracker_options_for(options.tracker, source)
     wall0 = time.perf_counter()
     try:
@@ -211,20 +213,22 @@ def _run(opened, rig, work_rig, persons, out_dir, options, people, source, n_tot
             unions = _unions(
                 builder, good, masks and {n: m for n, m in masks.items() if n not in bad}, work_rig
             )
-            _start_people(i, persons, step, unions, people, tracker_options, out_dir, rig, options, rate)
+            _start_people(
+                i, persons, step, unions, people_options, tracker_options, out_dir, rig, options, rate
+            )
             active = [p for p in persons if p.tracker is not None]
             if active:  # drawn where the images show nobody: gone before this frame's fit
                 seen = step.views_seen(
                     [p.tracker for p in active], [p.tracker.predict() for p in active], unions
                 )
                 for p, n in zip(active, seen, strict=True):
-                    if n < people.min_views:
+                    if n < people_options.min_views:
                         p.tracker = None
                 active = [p for p in active if p.tracker is not None]
             outcomes, evidence, _ = step.step(i, [p.tracker for p in active], good, unions)
             for p, outcome, ev in zip(active, outcomes, evidence, strict=True):
-                shown = [n for n, e in ev.items() if views_shown({n: e}, people.min_view_pixels)]
-                if len(shown) < people.min_views:  # gone: the frame is not this person's
+                shown = [n for n, e in ev.items() if views_shown({n: e}, people_options.min_view_pixels)]
+                if len(shown) < people_options.min_views:  # gone: the frame is not this person's
                     p.tracker = None
                     continue
                 p.writer.write(outcome.frame, outcome.q, outcome.keypoints, outcome.diagnostics())
@@ -249,14 +253,14 @@ def _run(opened, rig, work_rig, persons, out_dir, options, people, source, n_tot
     if not any(p.spans for p in persons):
         raise NobodyFound(
             f"{opened.take.path}: nobody found: in none of the {n_total} frames did any of the "
-            f"{len(persons)} --init people lie on foreground in {people.min_views} or more views "
+            f"{len(persons)} --init people lie on foreground in {people_options.min_views} or more views "
             f"(cameras {', '.join(work_rig.names)})"
         )
-    return _finish(persons, out_dir, opened.take.path, work_rig, n_total, wall, options, people)
+    return _finish(persons, out_dir, opened.take.path, work_rig, n_total, wall, options, people_options)
 
 
 def _start_people(
-    i, persons, step, unions, people, tracker_options, out_dir, full_rig, options, rate
+    i, persons, step, unions, people_options, tracker_options, out_dir, full_rig, options, rate
 ) -> None:
     """Start every waiting person whose TRC pose at frame i is seen in enough views."""
     waiting = [p for p in persons if p.tracker is None and p.pelvis[i]]
@@ -266,13 +270,13 @@ def _start_people(
     rig = step.rig
     tracked_depths = step.depths([p.tracker for p in tracked], [p.tracker.predict() for p in tracked])
     for p in waiting:
-        if capture_counts(rig, p.pelvis_world[i][None])[0] < people.min_views:  # no IK for nothing
+        if capture_counts(rig, p.pelvis_world[i][None])[0] < people_options.min_views:  # no IK for nothing
             continue
         _, q = initial_pose_from_trc(p.body, p.trc_path, scale=False, frame=i, up=options.init_up)
         tracker = Tracker(p.body, rig, q, tracker_options)
         own = depth_maps([tracker], [q], rig)[0]
         cover = unexplained_cover(own, unions, tracked_depths, rig)
-        if np.count_nonzero(cover >= people.start_cover) < people.min_views:
+        if np.count_nonzero(cover >= people_options.start_cover) < people_options.min_views:
             continue
         if p.writer is None:
             p.writer = _person_writer(out_dir, p, full_rig, options, rate)
@@ -294,7 +298,7 @@ def _person_writer(out_dir: Path, p: _Person, rig: Rig, options: RunOptions, rat
     return ResultWriter(folder, p.body.joint_names, p.body.keypoint_names, rate)
 
 
-def _finish(persons, out_dir, take_path, rig, n_total, wall, options, people) -> dict:
+def _finish(persons, out_dir, take_path, rig, n_total, wall, options, people_options) -> dict:
     from tracker.io.export import export_result
 
     entries = []
@@ -326,7 +330,7 @@ def _finish(persons, out_dir, take_path, rig, n_total, wall, options, people) ->
         entries.append(entry)
     person_frames = sum(e["frames"] for e in entries)
     record = {"format": "tracker-people", "version": 1, "take": str(take_path), "frames": n_total,
-              "cameras": list(rig.names), "min_views": people.min_views, "loop_s": round(wall, 3),
+              "cameras": list(rig.names), "min_views": people_options.min_views, "loop_s": round(wall, 3),
               "person_frames_per_s": round(person_frames / wall, 3) if wall > 0 else None,
               "people": entries}  # fmt: skip
     (out_dir / PEOPLE_JSON).write_text(json.dumps(record, indent=2) + "\n")
