@@ -9,6 +9,7 @@ import pytest
 from tracker.body import Body
 from tracker.camera.rig import Rig
 from tracker.cli import main
+from tracker.evidence import segmenter
 from tracker.io.qcsv import read_q_csv
 from tracker.io.results import read_results
 from tracker.io.trc import read_trc, write_trc
@@ -122,6 +123,24 @@ def test_a_person_who_leaves_and_comes_back_keeps_its_number_and_folder(crossing
     # it comes back where its own motion took it: the pelvis moved on, within a walk's reach
     (jump,) = back["association"]["gap_root_jump_m"]
     assert 0 < jump < 1.0
+
+
+@pytest.mark.skipif(not segmenter.available(), reason='needs the segmenter: pip install -e ".[video]"')
+def test_without_start_files_the_people_are_found_numbered_and_kept_apart(crossing, tmp_path):
+    take = crossing[0]
+    record = track_people(take, tmp_path / "out", init_trcs=[], max_people=2, options=OPTIONS)
+    assert [(p["start"], p["spans"]) for p in record["people"]] == [("detected", [[0, FRAMES - 1]])] * 2
+    truths = [read_trc(take / "people" / f"person_{k:02d}" / "truth.trc").points for k in range(2)]
+    matched = []
+    for p in record["people"]:
+        res = read_results(tmp_path / "out" / p["folder"])
+        dist = [np.linalg.norm(res.keypoints - t, axis=2).mean(axis=1) for t in truths]
+        own = int(np.argmin([d.mean() for d in dist]))
+        assert np.all(dist[own] < dist[1 - own])  # the same person in every frame: no swap
+        assert np.median(dist[own]) < 0.15  # on that person (the start's body and pose are rough)
+        matched.append(own)
+        assert p["association"]["triangulation_error_px"][0] < 5
+    assert sorted(matched) == [0, 1]
 
 
 def test_a_take_where_nobody_is_visible_ends_with_a_clear_message(tmp_path, capsys):

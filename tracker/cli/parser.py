@@ -225,7 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     _up_flag(s, "--init-up", "the --init TRC")
     s.add_argument("--max-people", type=int, default=1, metavar="N",
                    help="track up to N people, one body each, occluding each other (default 1: one person); "
-                        "N > 1 writes OUT/person_00, person_01, ... and OUT/people.json (docs/formats.md)")  # fmt: skip
+                        "N > 1 writes OUT/person_00, person_01, ... and OUT/people.json (docs/formats.md); "
+                        "without --init the people are detected in the images (extra video)")  # fmt: skip
     s.add_argument("--no-scale", action="store_true", help="keep the model's segment lengths")
     s.add_argument("--urdf", default=None, help="body URDF (default: the shipped humanoid)")
     s.add_argument("--body", default=None,

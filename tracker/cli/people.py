@@ -13,7 +13,8 @@ def track_people_command(args, inits: list, options) -> int:
     """``tracker track --max-people N`` (N > 1) with the run's ``options``
     (``tracker.cli.commands._run_options``): ``tracker.pipeline.people_take``."""
     from tracker.body.body import Body
-    from tracker.pipeline.people_take import PEOPLE_JSON, track_people
+    from tracker.pipeline.people_outputs import PEOPLE_JSON
+    from tracker.pipeline.people_take import track_people
     from tracker.util.progress import FrameProgress
 
     out = Path(args.out)

@@ -17,8 +17,6 @@ same number and folder, when it is seen again. The frame loop is ``tracker.track
 
 from __future__ import annotations
 
-import json
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -28,7 +26,7 @@ import numpy as np
 
 from tracker.body.body import Body
 from tracker.camera.rig import Rig
-from tracker.errors import OptionError, TrackerError, TrackingError
+from tracker.errors import OptionError, TrackingError
 from tracker.evidence.builder import EvidenceBuilder
 from tracker.evidence.roi import Roi
 from tracker.evidence.silhouette import clean_mask
@@ -38,41 +36,38 @@ from tracker.io.result_folder import hold_result_folder
 from tracker.io.results import ResultWriter
 from tracker.io.take import open_take
 from tracker.io.trc import read_trc
-from tracker.pipeline.options import RunOptions, options_dict, silhouette_source
+from tracker.pipeline.options import RunOptions, silhouette_source
+from tracker.pipeline.people_outputs import (
+    clear_people,
+    person_writer,
+    write_people,
+)
 from tracker.track.checks import capture_counts
 from tracker.track.people import PeopleOptions, PeopleStep, depth_maps, unexplained_cover, views_shown
-from tracker.track.record import summarise
 from tracker.track.segmenter_loop import tracker_options_for
 from tracker.track.tracker import Tracker
-
-#: The exports written into every person's folder (``tracker.io.export.FORMATS``).
-PERSON_EXPORTS = ("trc", "c3d", "mot", "bvh", "osim")
-PEOPLE_JSON = "people.json"
 
 
 class NobodyFound(TrackingError):
     """No person of a take was seen in enough views in any frame."""
 
 
-def person_folder(number: int) -> str:
-    """The folder name of person ``number`` (0-based): person_00, person_01, ..."""
-    return f"person_{number:02d}"
-
-
 @dataclass(eq=False)
 class _Person:
-    """One person of the run: the start file, the body, and while tracked its tracker."""
+    """One person of the run: where it comes from, its body, and while tracked its tracker."""
 
     number: int
-    trc_path: Path
+    source: str  # "init": the --init TRC; "detected": found in the images
     body: Body
-    pelvis: np.ndarray  # (F,) bool: frames where the TRC gives RHip and LHip
-    pelvis_world: np.ndarray  # (F, 3) their midpoint, metres (NaN where not given)
+    trc_path: Path | None = None
+    pelvis: np.ndarray | None = None  # (F,) bool: frames where the TRC gives RHip and LHip
+    pelvis_world: np.ndarray | None = None  # (F, 3) their midpoint, metres (NaN where not given)
     tracker: Tracker | None = None
     writer: ResultWriter | None = None
     spans: list = field(default_factory=list)  # [first, last] frames of each tracked stretch
     views: dict = field(default_factory=dict)  # camera -> frames in which it showed the person
     cover: list = field(default_factory=list)  # start frames' mean unexplained cover
+    errors_px: list = field(default_factory=list)  # detected starts: triangulation error, px
     last_root: np.ndarray | None = None
     jumps_m: list = field(default_factory=list)  # root distance across each gap, metres
     outcomes: list = field(default_factory=list)
@@ -118,11 +113,7 @@ def track_people(
         raise OptionError("--max-people", "a whole number >= 1", max_people)
     if frames is not None and not (int(frames) == frames and frames >= 1):
         raise OptionError("frames", "an integer >= 1", frames)
-    if not init_trcs:
-        raise TrackingError(
-            "track --max-people: give one --init TRC per person (the automatic start of several "
-            "people from detections is not available yet)"
-        )
+    init_trcs = list(init_trcs or [])
     if len(init_trcs) > max_people:
         raise OptionError(
             "--max-people", f"at least the number of --init files ({len(init_trcs)})", max_people
@@ -147,21 +138,15 @@ def track_people(
             )
         n_total = take.n_frames if frames is None else min(int(frames), take.n_frames)
         if force:
-            _clear_people(out_dir)
+            clear_people(out_dir)
         persons = [_start_file(k, Path(p), body, options, take.n_frames) for k, p in enumerate(init_trcs)]
-        return _run(opened, rig, work_rig, persons, out_dir, options, people_options, source, n_total,
-                    take.frame_rate.hz, progress)  # fmt: skip
-
-
-def _clear_people(out_dir: Path) -> None:
-    """Remove what a several-people run writes: people.json, the Pose2Sim-named TRCs and the
-    person_NN folders."""
-    (out_dir / PEOPLE_JSON).unlink(missing_ok=True)
-    for trc in out_dir.glob("*_P[0-9]*_[0-9]*-[0-9]*.trc"):  # the Pose2Sim-named copies
-        trc.unlink()
-    for folder in out_dir.glob("person_[0-9][0-9]"):
-        if folder.is_dir() and not folder.is_symlink():
-            shutil.rmtree(folder)
+        finder = None if init_trcs else _Finder(body or Body.from_urdf(), max_people)
+        try:
+            return _run(opened, rig, work_rig, persons, out_dir, options, people_options, source, n_total,
+                        take.frame_rate.hz, progress, finder)  # fmt: skip
+        finally:
+            if finder is not None:
+                finder.close()
 
 
 def _start_file(number: int, path: Path, body: Body | None, options: RunOptions, n_frames: int) -> _Person:
@@ -178,7 +163,7 @@ def _start_file(number: int, path: Path, body: Body | None, options: RunOptions,
     first = int(np.argmax(pelvis))
     scaled, _ = initial_pose_from_trc(body or Body.from_urdf(), path, scale=options.scale, frame=first,
                                       up=options.init_up)  # fmt: skip
-    return _Person(number, path, scaled, pelvis, hips.mean(axis=1))
+    return _Person(number, "init", scaled, path, pelvis, hips.mean(axis=1))
 
 
 def _unions(builder: EvidenceBuilder | None, images: dict, masks: dict | None, rig: Rig) -> dict:
@@ -196,7 +181,18 @@ def _unions(builder: EvidenceBuilder | None, images: dict, masks: dict | None, r
 
 
 def _run(
-    opened, rig, work_rig, persons, out_dir, options, people_options, source, n_total, rate, progress
+    opened,
+    rig,
+    work_rig,
+    persons,
+    out_dir,
+    options,
+    people_options,
+    source,
+    n_total,
+    rate,
+    progress,
+    finder=None,
 ) -> dict:
     take = opened.frames
     builder = None
@@ -213,9 +209,10 @@ def _run(
             unions = _unions(
                 builder, good, masks and {n: m for n, m in masks.items() if n not in bad}, work_rig
             )
-            _start_people(
-                i, persons, step, unions, people_options, tracker_options, out_dir, rig, options, rate
-            )
+            start = (i, step, unions, people_options, tracker_options, out_dir, rig, options, rate)
+            _start_people(persons, *start)
+            if finder is not None and i % people_options.detect_every == 0:
+                finder.start(persons, good, *start)
             active = [p for p in persons if p.tracker is not None]
             if active:  # drawn where the images show nobody: gone before this frame's fit
                 seen = step.views_seen(
@@ -251,19 +248,21 @@ def _run(
                 p.writer.close()
     wall = time.perf_counter() - wall0
     if not any(p.spans for p in persons):
+        who = (f"any of the {len(persons)} --init people lie on foreground" if finder is None else
+               f"{people_options.min_views} views agree on a detected person on foreground (every "
+               f"{people_options.detect_every} frames)")  # fmt: skip
         raise NobodyFound(
-            f"{opened.take.path}: nobody found: in none of the {n_total} frames did any of the "
-            f"{len(persons)} --init people lie on foreground in {people_options.min_views} or more views "
-            f"(cameras {', '.join(work_rig.names)})"
+            f"{opened.take.path}: nobody found: in none of the {n_total} frames did {who} in "
+            f"{people_options.min_views} or more views (cameras {', '.join(work_rig.names)})"
         )
-    return _finish(persons, out_dir, opened.take.path, work_rig, n_total, wall, options, people_options)
+    return write_people(persons, out_dir, opened.take.path, work_rig, n_total, wall, options, people_options)
 
 
 def _start_people(
-    i, persons, step, unions, people_options, tracker_options, out_dir, full_rig, options, rate
+    persons, i, step, unions, people_options, tracker_options, out_dir, full_rig, options, rate
 ) -> None:
     """Start every waiting person whose TRC pose at frame i is seen in enough views."""
-    waiting = [p for p in persons if p.tracker is None and p.pelvis[i]]
+    waiting = [p for p in persons if p.tracker is None and p.pelvis is not None and p.pelvis[i]]
     if not waiting:
         return
     tracked = [p for p in persons if p.tracker is not None]
@@ -278,60 +277,74 @@ def _start_people(
         cover = unexplained_cover(own, unions, tracked_depths, rig)
         if np.count_nonzero(cover >= people_options.start_cover) < people_options.min_views:
             continue
-        if p.writer is None:
-            p.writer = _person_writer(out_dir, p, full_rig, options, rate)
-        elif p.last_root is not None:  # identity across a gap: how far the root moved
-            p.jumps_m.append(float(np.linalg.norm(q[:3] - p.last_root)))
-        p.tracker = tracker
-        p.cover.append(float(np.mean(cover[cover > 0])) if np.any(cover > 0) else 0.0)
+        _begin(p, tracker, cover, out_dir, full_rig, options, rate)
         tracked.append(p)
         tracked_depths.append(own)
 
 
-def _person_writer(out_dir: Path, p: _Person, rig: Rig, options: RunOptions, rate: float) -> ResultWriter:
-    folder = out_dir / person_folder(p.number)
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "body.urdf").write_text(p.body.description.xml)
-    rig.save(folder / "calibration.toml")
-    record = {"options": options_dict(options), "rate": rate, "person": p.number, "init": str(p.trc_path)}
-    (folder / "run.json").write_text(json.dumps(record, indent=2))
-    return ResultWriter(folder, p.body.joint_names, p.body.keypoint_names, rate)
+def _begin(p: _Person, tracker: Tracker, cover: np.ndarray, out_dir, full_rig, options, rate) -> None:
+    """Person p is tracked from now on by ``tracker`` (its folder made the first time)."""
+    if p.writer is None:
+        p.writer = person_writer(out_dir, p, full_rig, options, rate)
+    elif p.last_root is not None:  # identity across a gap: how far the root moved
+        p.jumps_m.append(float(np.linalg.norm(tracker.predict()[:3] - p.last_root)))
+    p.tracker = tracker
+    p.cover.append(float(np.mean(cover[cover > 0])) if np.any(cover > 0) else 0.0)
 
 
-def _finish(persons, out_dir, take_path, rig, n_total, wall, options, people_options) -> dict:
-    from tracker.io.export import export_result
+class _Finder:
+    """The people of a take without start files: found in the images
+    (``tracker.track.people_start``) every ``PeopleOptions.detect_every`` frames."""
 
-    entries = []
-    for p in persons:
-        entry = {"person": p.number, "folder": person_folder(p.number) if p.spans else None,
-                 "init": str(p.trc_path), "frames": sum(b - a + 1 for a, b in p.spans),
-                 "spans": p.spans, "views": p.views}  # fmt: skip
-        if p.spans:
-            folder = out_dir / person_folder(p.number)
-            summary = summarise(p.outcomes, wall)
-            summary.update({"take": str(take_path), "cameras": list(rig.names), "person": p.number})
-            p.writer.write_summary(summary)  # closed files; summary.json is written atomically
-            for fmt in PERSON_EXPORTS:
-                try:
-                    export_result(folder, fmt)
-                except TrackerError as exc:  # an export the installation lacks: said, not fatal
-                    entry.setdefault("exports_failed", {})[fmt] = str(exc)
-            # Pose2Sim's multi-person name (its pose-3d/<take>_P<n>_<first>-<last>.trc)
-            pose2sim = f"{Path(take_path).name}_P{p.number}_{p.spans[0][0]}-{p.spans[-1][1]}.trc"
-            if (folder / "markers.trc").is_file():
-                shutil.copyfile(folder / "markers.trc", out_dir / pose2sim)
-                entry["pose2sim_trc"] = pose2sim
-            rms = [o.fit.rms_px for o in p.outcomes if o.fit is not None]
-            entry["association"] = {
-                "start_cover": [round(c, 4) for c in p.cover],
-                "median_rms_px": round(float(np.median(rms)), 4) if rms else None,
-                "gap_root_jump_m": [round(j, 4) for j in p.jumps_m],
-            }
-        entries.append(entry)
-    person_frames = sum(e["frames"] for e in entries)
-    record = {"format": "tracker-people", "version": 1, "take": str(take_path), "frames": n_total,
-              "cameras": list(rig.names), "min_views": people_options.min_views, "loop_s": round(wall, 3),
-              "person_frames_per_s": round(person_frames / wall, 3) if wall > 0 else None,
-              "people": entries}  # fmt: skip
-    (out_dir / PEOPLE_JSON).write_text(json.dumps(record, indent=2) + "\n")
-    return record
+    def __init__(self, body: Body, max_people: int):
+        from tracker.evidence import segmenter as seg
+
+        if not seg.available():
+            raise TrackingError(
+                "track --max-people: no --init TRCs, and finding the people needs the person segmenter: "
+                f"{seg.INSTALL_HINT}"
+            )
+        self.model = seg.MediaPipeSegmenter()
+        self.body = body
+        self.max_people = max_people
+
+    def start(self, persons, images, i, step, unions, people_options, tracker_options, out_dir, full_rig,
+              options, rate) -> None:  # fmt: skip
+        """Start the people of frame i not tracked yet: known ones (near where one who left was
+        last tracked) under their number, new ones under the next, up to ``max_people``."""
+        from tracker.track.people_start import body_and_pose, find_people, nearest
+
+        active = [p for p in persons if p.tracker is not None]
+        if len(active) >= self.max_people:
+            return
+        rig, o = step.rig, people_options
+        tracked = [p.tracker.predict() for p in active]
+        depths = step.depths([p.tracker for p in active], tracked)
+        pelvises = [q[:3] for q in tracked]
+        for found in find_people(rig, images, self.model, self.body, self.max_people):
+            if nearest(found.pelvis, pelvises, o.same_person_m) is not None:
+                continue
+            gone = [p for p in persons if p.tracker is None and p.last_root is not None]
+            k = nearest(found.pelvis, [p.last_root for p in gone], o.reidentify_m)
+            if k is None and len(persons) >= self.max_people:
+                continue
+            body, q = body_and_pose(self.body, found, gone[k].body if k is not None else None)
+            tracker = Tracker(body, rig, q, tracker_options)
+            own = depth_maps([tracker], [q], rig)[0]
+            cover = unexplained_cover(own, unions, depths, rig)
+            if np.count_nonzero(cover >= o.start_cover) < o.min_views:
+                continue
+            if k is not None:
+                p = gone[k]
+            else:
+                p = _Person(len(persons), "detected", body)
+                persons.append(p)
+            _begin(p, tracker, cover, out_dir, full_rig, options, rate)
+            p.errors_px.append(found.error_px)
+            pelvises.append(q[:3])
+            depths.append(own)
+            if sum(1 for p in persons if p.tracker is not None) >= self.max_people:
+                return
+
+    def close(self) -> None:
+        self.model.close()

@@ -52,6 +52,13 @@ class PeopleOptions:
             when it is not.
         min_view_pixels: pixels of a person's own silhouette that make a view count.
         quick_iter: iteration cap of the quick fits that redraw the masks.
+        detect_every: without start files, people are looked for (detected and triangulated,
+            ``tracker.track.people_start``) every this many frames while fewer than the most
+            allowed are tracked.
+        same_person_m: a triangulated pelvis this near a tracked person's predicted one is
+            that person, metres.
+        reidentify_m: a new person whose pelvis is this near where a person who left was last
+            tracked is that person again (same number), metres.
         ordered: track the people of a frame in order, the least hidden first, each one's
             masks drawn from the fits of those before it (False: all from the last drawing).
         hidden_pixels: two people overlap in a view when at least this many pixels are
@@ -72,13 +79,19 @@ class PeopleOptions:
     keep_cover: float = 0.3
     quick_iter: int = 10
     ordered: bool = True
+    detect_every: int = 5
+    same_person_m: float = 0.4
+    reidentify_m: float = 1.0
 
     def __post_init__(self):
         for name, low in (("passes", 1), ("grow_px", 0), ("min_views", 2), ("min_view_pixels", 1),
-                          ("hidden_pixels", 1), ("quick_iter", 1)):  # fmt: skip
+                          ("hidden_pixels", 1), ("quick_iter", 1), ("detect_every", 1)):  # fmt: skip
             value = getattr(self, name)
             if int(value) != value or value < low:
                 raise OptionError(f"PeopleOptions.{name}", f"a whole number >= {low}", value)
+        for name in ("same_person_m", "reidentify_m"):
+            if not (getattr(self, name) > 0 and np.isfinite(getattr(self, name))):
+                raise OptionError(f"PeopleOptions.{name}", "a distance in metres > 0", getattr(self, name))
         for name in ("start_cover", "keep_cover"):
             if not 0 < getattr(self, name) <= 1:
                 raise OptionError(f"PeopleOptions.{name}", "a fraction in (0, 1]", getattr(self, name))
