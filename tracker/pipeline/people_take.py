@@ -131,16 +131,20 @@ def track_people(
             )
         video = (take_dir / "videos").is_dir()
         source = silhouette_source(opened.frames, options.silhouettes, video, options.use_masks)
-        if source not in ("masks", "background"):
+        if source not in ("masks", "background", "segmenter"):
             raise TrackingError(
-                f"{take_dir}: tracking several people needs masks or background subtraction "
-                f"(--silhouettes masks|background); this take's silhouettes would come from {source!r}"
+                f"{take_dir}: tracking several people needs masks, background subtraction or the "
+                f"segmenter (--silhouettes masks|background|segmenter), not {source!r}"
             )
         n_total = take.n_frames if frames is None else min(int(frames), take.n_frames)
         if force:
             clear_people(out_dir)
         persons = [_start_file(k, Path(p), body, options, take.n_frames) for k, p in enumerate(init_trcs)]
-        finder = None if init_trcs else _Finder(body or Body.from_urdf(), max_people)
+        finder = (
+            None if init_trcs and source != "segmenter" else _Finder(body or Body.from_urdf(), max_people)
+        )
+        if finder is not None:
+            finder.find = not init_trcs  # with --init files the segmenter only makes the masks
         try:
             return _run(opened, rig, work_rig, persons, out_dir, options, people_options, source, n_total,
                         take.frame_rate.hz, progress, finder)  # fmt: skip
@@ -180,6 +184,15 @@ def _unions(builder: EvidenceBuilder | None, images: dict, masks: dict | None, r
     return out
 
 
+def _union_of(detections: list, image: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 {0, 255}: the union of the detected people's masks on ``image``."""
+    size = (image.shape[1], image.shape[0])
+    out = np.zeros((size[1], size[0]), np.uint8)
+    for d in detections:
+        out |= d.full_mask(size)
+    return out
+
+
 def _run(
     opened,
     rig,
@@ -206,13 +219,17 @@ def _run(
         for i in range(n_total):
             images, masks, bad = reader.get(i, next_index=i + 1 if i + 1 < n_total else None)
             good = {n: im for n, im in images.items() if n not in bad}
-            unions = _unions(
-                builder, good, masks and {n: m for n, m in masks.items() if n not in bad}, work_rig
-            )
+            detections = finder.detect(good) if source == "segmenter" else None
+            if detections is not None:  # everybody the segmenter found
+                unions = {n: _union_of(d, good[n]) for n, d in detections.items()}
+            else:
+                unions = _unions(
+                    builder, good, masks and {n: m for n, m in masks.items() if n not in bad}, work_rig
+                )
             start = (i, step, unions, people_options, tracker_options, out_dir, rig, options, rate)
             _start_people(persons, *start)
-            if finder is not None and i % people_options.detect_every == 0:
-                finder.start(persons, good, *start)
+            if finder is not None and finder.find and i % people_options.detect_every == 0:
+                finder.start(persons, good, *start, detections=detections)
             active = [p for p in persons if p.tracker is not None]
             if active:  # drawn where the images show nobody: gone before this frame's fit
                 seen = step.views_seen(
@@ -307,9 +324,14 @@ class _Finder:
         self.model = seg.MediaPipeSegmenter()
         self.body = body
         self.max_people = max_people
+        self.find = True
+
+    def detect(self, images: dict) -> dict:
+        """Per camera, the people the segmenter finds in its image (``max_people`` at most)."""
+        return {name: self.model.detect_people(image, self.max_people) for name, image in images.items()}
 
     def start(self, persons, images, i, step, unions, people_options, tracker_options, out_dir, full_rig,
-              options, rate) -> None:  # fmt: skip
+              options, rate, detections=None) -> None:  # fmt: skip
         """Start the people of frame i not tracked yet: known ones (near where one who left was
         last tracked) under their number, new ones under the next, up to ``max_people``."""
         from tracker.track.people_start import body_and_pose, find_people, nearest
@@ -321,7 +343,7 @@ class _Finder:
         tracked = [p.tracker.predict() for p in active]
         depths = step.depths([p.tracker for p in active], tracked)
         pelvises = [q[:3] for q in tracked]
-        for found in find_people(rig, images, self.model, self.body, self.max_people):
+        for found in find_people(rig, images, self.model, self.body, self.max_people, detections):
             if nearest(found.pelvis, pelvises, o.same_person_m) is not None:
                 continue
             gone = [p for p in persons if p.tracker is None and p.last_root is not None]

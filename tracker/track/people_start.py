@@ -41,7 +41,12 @@ class FoundPerson:
 
 
 def find_people(
-    rig: Rig, images: Mapping[str, np.ndarray], segmenter: Segmenter, body: Body, max_people: int
+    rig: Rig,
+    images: Mapping[str, np.ndarray],
+    segmenter: Segmenter,
+    body: Body,
+    max_people: int,
+    detections: Mapping[str, Sequence] | None = None,
 ) -> list[FoundPerson]:
     """The people ``max_people`` at most, that two views or more agree on in one frame, with a
     pelvis (both hips triangulated); first the one nearest where the cameras aim.
@@ -52,13 +57,13 @@ def find_people(
         segmenter: the person detector.
         body: the body whose keypoint names the targets take.
         max_people: detections per view and people at most.
+        detections: camera name -> the frame's ``PersonDetection`` list, when already made
+            (then ``images`` and ``segmenter`` are not used).
     """
+    if detections is None:
+        detections = {n: segmenter.detect_people(images[n], max_people) for n in rig.names if n in images}
     candidates = {
-        name: [
-            Candidate(p.keypoints, p.confidence) for p in segmenter.detect_people(images[name], max_people)
-        ]
-        for name in rig.names
-        if name in images
+        n: [Candidate(p.keypoints, p.confidence) for p in detections[n]] for n in rig.names if n in detections
     }
     found = []
     for person in triangulate_people(rig, candidates, max_people=max_people):
