@@ -44,8 +44,13 @@ from tracker.pipeline.people_outputs import (
 )
 from tracker.track.checks import capture_counts
 from tracker.track.people import PeopleOptions, PeopleStep, depth_maps, unexplained_cover, views_shown
-from tracker.track.segmenter_loop import tracker_options_for
+from tracker.track.people_keypoints import assign_keypoints
+from tracker.track.segmenter_loop import predicted_keypoints, tracker_options_for
 from tracker.track.tracker import Tracker
+
+#: A detection is a person's in a view when its keypoints lie within this fraction of the
+#: image height of the person's predicted keypoints (median).
+KEYPOINT_MATCH = 0.08
 
 
 class NobodyFound(TrackingError):
@@ -239,7 +244,13 @@ def _run(
                     if n < people_options.min_views:
                         p.tracker = None
                 active = [p for p in active if p.tracker is not None]
-            outcomes, evidence, _ = step.step(i, [p.tracker for p in active], good, unions)
+            keypoints = None
+            if detections is not None:  # each person its own detection per view
+                predicted = [predicted_keypoints(p.tracker, work_rig, p.tracker.predict()) for p in active]
+                keypoints = assign_keypoints(
+                    predicted, detections, KEYPOINT_MATCH * work_rig.cameras[0].height
+                )
+            outcomes, evidence, _ = step.step(i, [p.tracker for p in active], good, unions, keypoints)
             for p, outcome, ev in zip(active, outcomes, evidence, strict=True):
                 shown = [n for n, e in ev.items() if views_shown({n: e}, people_options.min_view_pixels)]
                 if len(shown) < people_options.min_views:  # gone: the frame is not this person's

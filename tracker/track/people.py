@@ -29,6 +29,7 @@ from tracker.contours.depth_order import body_depth, nearer_others
 from tracker.errors import OptionError
 from tracker.evidence.builder import build_evidence
 from tracker.evidence.evidence import Evidence, EvidenceOptions
+from tracker.evidence.keypoints2d import Keypoints2D
 from tracker.evidence.roi import Roi
 from tracker.fit.solver import FrameSolver
 from tracker.track.record import FrameOutcome
@@ -197,6 +198,7 @@ class PeopleStep:
         self.rig = rig
         self.evidence = evidence or EvidenceOptions()
         self.options = options or PeopleOptions()
+        self._keypoints = None  # the frame's detected keypoints per person (``step``)
         self._quick_solvers: dict = {}  # id of a tracker's solver -> its quick FrameSolver
         self._drawn: dict = {}  # (body id, q bytes) -> per camera depth: the last frame's drawings
 
@@ -237,6 +239,7 @@ class PeopleStep:
         trackers: Sequence[Tracker],
         images: Mapping[str, np.ndarray],
         unions: Mapping[str, np.ndarray],
+        keypoints: Sequence[Mapping[str, Keypoints2D]] | None = None,
     ) -> tuple[list[FrameOutcome], list[dict[str, Evidence]], np.ndarray]:
         """Track every person of ``trackers`` through frame ``frame``.
 
@@ -251,6 +254,8 @@ class PeopleStep:
             trackers: the people tracked in this frame.
             images: per camera the frame's image (a camera left out is a view without evidence).
             unions: per camera the (H, W) uint8 mask of everybody.
+            keypoints: per person, camera name -> its detected 2-D keypoints there
+                (``tracker.track.people_keypoints``), put in its evidence for the keypoint term.
 
         Returns:
             (outcomes, evidence, hidden) per person: the frame's outcome, the evidence of its
@@ -260,6 +265,7 @@ class PeopleStep:
         o = self.options
         if not trackers:
             return [], [], np.zeros((0, len(self.rig)), int)
+        self._keypoints = keypoints
         predicted = [t.predict() for t in trackers]
         qs = list(predicted)
         depths = self.depths(trackers, qs)
@@ -321,5 +327,7 @@ class PeopleStep:
             if boxes is not None and box is None:  # nobody predicted in this view
                 out[name] = Evidence.none(name, cam.size, Roi(0, 0, 0, 0), "no predicted body box")
                 continue
-            out[name] = person_evidence(images[name], unions[name], hidden[p][j], box, self.evidence, name)
+            ev = person_evidence(images[name], unions[name], hidden[p][j], box, self.evidence, name)
+            kp = self._keypoints[p].get(name) if self._keypoints is not None else None
+            out[name] = ev if kp is None or ev.empty else replace(ev, keypoints=kp)
         return out
