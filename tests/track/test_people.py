@@ -83,3 +83,25 @@ def test_a_tracked_person_drawn_on_empty_images_is_seen_in_no_view(scene):
 def test_people_options_refuse_values_out_of_range(field, value):
     with pytest.raises(OptionError, match=f"PeopleOptions.{field}"):
         PeopleOptions(**{field: value})
+
+
+class _Detection:
+    def __init__(self, keypoints, confidence):
+        self.keypoints, self.confidence = keypoints, confidence
+
+
+def test_each_view_gives_each_person_the_nearest_detection_and_none_too_far():
+    from tracker.body.keypoint_names import DETECTOR_NAMES, SWAP
+    from tracker.track.people_keypoints import assign_keypoints
+
+    rng = np.random.default_rng(3)
+    k = len(DETECTOR_NAMES)
+    a, b = rng.uniform(0, 100, (k, 2)), rng.uniform(200, 300, (k, 2))
+    ones = np.ones(k)
+    near_b = _Detection(b + 2.0, ones)
+    near_a_swapped = _Detection((a + 1.0)[SWAP], ones)  # left and right exchanged by the detector
+    far = _Detection(a + 500.0, ones)
+    out = assign_keypoints([{"c": a}, {"c": b}], {"c": [near_b, near_a_swapped, far]}, max_px=20)
+    assert np.allclose(out[0]["c"].pixels, (a + 1.0)[SWAP]) and np.allclose(out[1]["c"].pixels, b + 2.0)
+    alone = assign_keypoints([{"c": a}], {"c": [far]}, max_px=20)
+    assert alone == [{}]
