@@ -9,10 +9,15 @@ people.json`` lists the people, their frame spans, views and association quality
 multi-person name (docs/formats.md, "Several people").
 
 The people come from one ``--init`` TRC each (numbered in their order; blank rows where the
-person is absent). A person starts in the first frame where its TRC gives the pelvis and its
-body there lies on foreground no tracked person explains in ``PeopleOptions.min_views`` views
-or more; it ends in the first frame in which fewer views show it, and starts again, with the
-same number and folder, when it is seen again. The frame loop is ``tracker.track.people``.
+person is absent), or without them are found in the images (``tracker.track.people_start``,
+every ``PeopleOptions.detect_every`` frames). A person starts in the first frame where its pose
+(its TRC's, or its triangulation's) lies on foreground no tracked person explains in
+``PeopleOptions.min_views`` views or more; it ends in the first frame in which fewer views show
+it, and starts again, with the same number and folder, when it is seen again (its TRC, or a
+pelvis near where it was last tracked). The silhouettes are the take's masks, background
+subtraction's foreground, or on video the union of the segmenter's detected people, whose
+keypoints then feed each person's keypoint term (``tracker.track.people_keypoints``). The frame
+loop is ``tracker.track.people``; the outputs ``tracker.pipeline.people_outputs``.
 """
 
 from __future__ import annotations
@@ -48,6 +53,10 @@ from tracker.track.people_keypoints import assign_keypoints
 from tracker.track.segmenter_loop import predicted_keypoints, tracker_options_for
 from tracker.track.tracker import Tracker
 
+#: Detections per view beyond ``max_people`` (measured on Demo_MultiPerson, whose third person
+#: stands in the back of two views: the subject 84 mm from the single-person run with 1, 91
+#: mm with 0; docs/results.md).
+EXTRA_DETECTIONS = 1
 #: A detection is a person's in a view when its keypoints lie within this fraction of the
 #: image height of the person's predicted keypoints (median).
 KEYPOINT_MATCH = 0.08
@@ -338,8 +347,11 @@ class _Finder:
         self.find = True
 
     def detect(self, images: dict) -> dict:
-        """Per camera, the people the segmenter finds in its image (``max_people`` at most)."""
-        return {name: self.model.detect_people(image, self.max_people) for name, image in images.items()}
+        """Per camera, the people the segmenter finds in its image (``max_people`` +
+        ``EXTRA_DETECTIONS`` at most: a bystander found first must not leave a tracked person
+        out of the masks)."""
+        n = self.max_people + EXTRA_DETECTIONS
+        return {name: self.model.detect_people(image, n) for name, image in images.items()}
 
     def start(self, persons, images, i, step, unions, people_options, tracker_options, out_dir, full_rig,
               options, rate, detections=None) -> None:  # fmt: skip
