@@ -168,6 +168,20 @@ def cmd_track(args) -> int:
     from tracker.body.body import Body
     from tracker.pipeline.track_take import track_take
 
+    inits = args.init or []
+    if args.max_people != 1:
+        from tracker.cli.people import track_people_command
+
+        options = replace(_run_options(args), calibrate="off")  # no shape calibration with several people
+        if inits:
+            options = replace(
+                options, init_up=_trc_up("track", inits[0], args.init_up, "--init-up", not args.json)
+            )
+        return track_people_command(args, inits, options)
+    if len(inits) > 1:
+        raise TrackerError(f"track: {len(inits)} --init files for one person: several people need "
+                           f"--max-people {len(inits)} or more")  # fmt: skip
+    args.init = inits[0] if inits else None
     out = Path(args.out)
     if not args.resume and not args.force and (out / "q.csv").is_file():
         raise TrackerError(
