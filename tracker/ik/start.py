@@ -24,8 +24,9 @@ DERIVED_MARKERS = {"Hip": ("RHip", "LHip")}
 
 
 def initial_pose_from_trc(
-    body: Body, trc_path: Path, scale: bool = True, frame: int = 0, up: str = "auto"
-) -> tuple[Body, np.ndarray]:
+    body: Body, trc_path: Path, scale: bool = True, frame: int = 0, up: str = "auto",
+    skip_sparse_frames: bool = False,
+) -> tuple[Body, np.ndarray]:  # fmt: skip
     """Body (scaled to the subject when ``scale``) and its q fitted to one TRC frame.
 
     ``up``: the file's vertical axis (``read_trc``): "auto" tells it from the markers (a Y-up
@@ -38,7 +39,9 @@ def initial_pose_from_trc(
     warning. Markers that are not body keypoints are ignored. A keypoint without a position
     (NaN, a blank cell) at ``frame`` is an occlusion: a warning names it and the frame, and
     the pose is fitted without it, as long as the pelvis (RHip, LHip) and at least 3
-    keypoints remain. Scaling uses every frame, each without its NaNs.
+    keypoints remain. Scaling uses every frame, each without its NaNs; a frame with fewer
+    keypoints than a fit needs is an error, or with ``skip_sparse_frames`` left out of the
+    scaling (a person of a several-people take, outside the views in those frames).
 
     Raises:
         TrackingError: the file lacks RHip or LHip, or has fewer than
@@ -92,10 +95,9 @@ def initial_pose_from_trc(
                       stacklevel=2)  # fmt: skip
     try:
         if scale:
-            # frames with fewer markers than a fit needs, which fit_subject refuses (a person
-            # outside the take then), are left out
             finite = np.isfinite(trc.points).all(axis=2).sum(axis=1) >= MIN_KEYPOINTS
-            body = fit_subject(body, trc, frames=None if finite.all() else np.flatnonzero(finite))
+            use = None if finite.all() or not skip_sparse_frames else np.flatnonzero(finite)
+            body = fit_subject(body, trc, frames=use)
     except TrackingError as exc:  # names the frame that failed
         raise TrackingError(f"{trc_path}: scaling the body to its markers: {exc}") from None
     try:

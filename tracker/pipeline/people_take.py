@@ -180,7 +180,7 @@ def _start_file(number: int, path: Path, body: Body | None, options: RunOptions,
         raise TrackingError(f"{path}: person {number}'s --init TRC has no frame with both RHip and LHip")
     first = int(np.argmax(pelvis))
     scaled, _ = initial_pose_from_trc(body or Body.from_urdf(), path, scale=options.scale, frame=first,
-                                      up=options.init_up)  # fmt: skip
+                                      up=options.init_up, skip_sparse_frames=True)  # fmt: skip
     return _Person(number, "init", scaled, path, pelvis, hips.mean(axis=1))
 
 
