@@ -214,28 +214,13 @@ def test_eval_names_the_truth_markers_it_could_not_match(clean_take, clean_resul
 
 
 # 9 ---------------------------------------------------------------------------------------------
-def test_a_lost_wrist_at_320x240_is_flagged_and_eval_counts_lost_frames(tmp_path, capsys):
-    """The issue's run: synth --size 320x240 --frames 30, then track, loses the left wrist
-    from frame 20 on. Every frame with a keypoint more than 30 mm off must be flagged (or the
-    limb re-found there), and eval must print the lost-frame counts."""
+def _synth_and_track(tmp_path, capsys, *synth_args) -> tuple[np.ndarray, list[bool]]:
+    """The issue's run: ``synth --motion walk --size 320x240 --frames 30`` (plus
+    ``synth_args``), then track from the truth and eval. Per frame, the largest keypoint error
+    (mm) and whether the frame was flagged or a limb re-found there."""
     take, out = tmp_path / "take", tmp_path / "result"
-    assert (
-        main(
-            [
-                "synth",
-                "--motion",
-                "walk",
-                "--size",
-                "320x240",
-                "--frames",
-                "30",
-                "--out",
-                str(take),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    synth = ["synth", "--motion", "walk", "--size", "320x240", "--frames", "30", "--out", str(take), "--quiet"]
+    assert main([*synth, *synth_args]) == 0
     assert main(["track", str(take), "--init", str(take / "truth.trc"), "--out", str(out), "--quiet"]) == 0
     capsys.readouterr()
     assert main(["eval", str(out), "--truth", str(take / "truth.trc"), "--no-plots"]) == 0
@@ -247,8 +232,27 @@ def test_a_lost_wrist_at_320x240_is_flagged_and_eval_counts_lost_frames(tmp_path
     idx = [truth.names.index(n) for n in res.keypoint_names]
     err_mm = 1e3 * np.linalg.norm(res.keypoints - truth.points[res.frames][:, idx], axis=2).max(axis=1)
     caught = [r["failed"] == "1" or "refound:" in r["flags"] for r in res.diagnostics]
+    return err_mm, caught
+
+
+def test_the_issues_320x240_walk_loses_no_limb_and_eval_counts_lost_frames(tmp_path, capsys):
+    """The issue's run lost the left wrist from frame 20 on with the body before its
+    placements (docs/results.md, "Where the joints sit in the flesh"); it loses nothing now:
+    no keypoint is 30 mm off in any frame."""
+    err_mm, _ = _synth_and_track(tmp_path, capsys)
+    assert err_mm.max() < 30.0, err_mm.round(1)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="in 4 views of 320x240 the right shoulder drifts 30-60 mm high in frames 9-18 (a "
+    "clavicle elevation the silhouettes allow) and no flag says so; the same with the body "
+    "before its placements, which also lost the left wrist at frames 26-29 (flagged)",
+)
+def test_every_frame_with_a_keypoint_30_mm_off_is_flagged_in_4_views(tmp_path, capsys):
+    err_mm, caught = _synth_and_track(tmp_path, capsys, "--cameras", "4")
     off = np.flatnonzero(err_mm > 30.0)
-    assert len(off) > 0  # the loss this test is about still happens
+    assert len(off) > 0  # a loss or a drift happens in this run
     assert all(caught[i] for i in off), (off, caught)
 
 
