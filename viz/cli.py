@@ -88,19 +88,23 @@ def cmd_view(args) -> int:
                 path = viewer.save_html(args.html)
                 print(f"wrote {path} ({len(view.q)} frames at {fps:g} fps{ghost})")
                 return 0
-            try:
-                print(f"meshcat viewer: {viewer.url}  ({len(view.q)} frames at {fps:g} fps{ghost})")
-                print("press Ctrl-C to stop")
-                sys.stdout.flush()
-                if args.open:
-                    viewer.vis.open()
-                while True:
-                    time.sleep(3600)
-            except KeyboardInterrupt:
-                print("stopped")
-            return 0
+            return _serve(viewer, f"{len(view.q)} frames at {fps:g} fps{ghost}", args.open)
         finally:
             viewer.close()
+
+
+def _serve(viewer, what: str, open_browser: bool) -> int:
+    """Keep a live meshcat viewer up until Ctrl-C (or SIGTERM), saying where and ``what``."""
+    try:
+        print(f"meshcat viewer: {viewer.url}  ({what})\npress Ctrl-C to stop")
+        sys.stdout.flush()
+        if open_browser:
+            viewer.vis.open()
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        print("stopped")
+    return 0
 
 
 def _stop(signum, frame) -> None:
@@ -247,16 +251,7 @@ def _view_people(args) -> int:
             if args.html:
                 print(f"wrote {viewer.save_html(args.html)} ({what})")
                 return 0
-            try:
-                print(f"meshcat viewer: {viewer.url}  ({what})\npress Ctrl-C to stop")
-                sys.stdout.flush()
-                if args.open:
-                    viewer.vis.open()
-                while True:
-                    time.sleep(3600)
-            except KeyboardInterrupt:
-                print("stopped")
-            return 0
+            return _serve(viewer, what, args.open)
         finally:
             viewer.close()
 
